@@ -1,1 +1,4 @@
-"""Sans-I/O codecs (bytes in, typed messages out) and the ERS-7 body model. No sockets, threads or clocks."""
+"""Sans-I/O codecs (bytes in, typed messages out) and the ERS-7 body model.
+
+No sockets, threads or clocks live here.
+"""

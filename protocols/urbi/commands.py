@@ -1,0 +1,234 @@
+"""Client command builder: URBI 1.x statements as bytes ready to send to the robot.
+
+Values are in wire units (degrees, milliseconds, as `ers7.ini` defines each device); the SI
+conversion lives in protocols/ers7.py. Every name that goes on the wire is checked here, so a
+bad identifier raises CommandError instead of reaching the kernel's parser.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from decimal import Decimal
+
+from protocols.urbi.decoder import NUMBER_RE
+from protocols.urbi.messages import SAMPLE_SIGNED, SAMPLE_UNSIGNED, Message, SystemMessage
+
+IDENTIFIER_RE = re.compile(r"[A-Za-z_][A-Za-z0-9_]*")
+MAX_TAG_LENGTH = 64  # URBI_MAX_TAG_LENGTH; liburbi 1.x reads tags with %64[...]
+TERMINATORS = (";", ",", "|", "&")  # sequence, background, strict sequence, together
+# Words of the kernel 1.0 lexer (utoken.l): a tag or device with one of these names would not
+# parse as a name.
+_KERNEL_WORDS = """
+    if else var function class new event while timeout stopif freezeif every at whenever onleave
+    for foreach in loop loopn group alias echo wait waituntil emit def return BIN bin noop true
+    false copy only list stop unblock block unfreeze freeze killall disconnect info undef
+    mix add normal cancel discard queue on off switch motoron motoroff defcheckon defcheckoff
+    ping devices connections vars uservars undefall reset commands debugon debugoff quit stopall
+    reboot shutdown
+"""
+KEYWORDS = frozenset(_KERNEL_WORDS.split())
+_PONG = "pong time="
+
+
+class CommandError(ValueError):
+    """A command that cannot be built (bad identifier, tag, value or terminator)."""
+
+
+def check_identifier(name: str, what: str = "identifier") -> str:
+    """Return `name` if it is a plain URBI identifier that is not a keyword."""
+    if not isinstance(name, str) or not IDENTIFIER_RE.fullmatch(name):
+        raise CommandError(f"{what} must match [A-Za-z_][A-Za-z0-9_]*: {name!r}")
+    if name in KEYWORDS:
+        raise CommandError(f"{what} is an URBI keyword: {name!r}")
+    return name
+
+
+def check_tag(tag: str) -> str:
+    """Return `tag` if it is a valid command tag (an identifier of at most 64 characters)."""
+    check_identifier(tag, "tag")
+    if len(tag) > MAX_TAG_LENGTH:
+        raise CommandError(f"tag longer than {MAX_TAG_LENGTH} characters: {tag!r}")
+    return tag
+
+
+def format_number(value: float) -> str:
+    """A finite number in a form the kernel's lexer reads: shortest exact digits, no exponent."""
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise CommandError(f"not a number: {value!r}")
+    if isinstance(value, int):
+        return str(value)
+    if not math.isfinite(value):
+        raise CommandError(f"URBI cannot read a non-finite number: {value!r}")
+    text = format(Decimal(repr(value)), "f")  # repr is the shortest exact form; no exponent
+    if text.endswith(".0"):
+        text = text[:-2]
+    return "0" if text == "-0" else text
+
+
+def format_string(text: str) -> str:
+    """A double-quoted string literal; backslash, quote and newline escaped."""
+    if not isinstance(text, str) or not text.isascii():
+        raise CommandError(f"URBI strings must be ASCII str: {text!r}")
+    if any(ord(c) < 0x20 and c != "\n" for c in text):
+        raise CommandError(f"control character in a string: {text!r}")
+    escaped = text.replace("\\", "\\\\").replace('"', '\\"').replace("\n", "\\n")
+    return f'"{escaped}"'
+
+
+def format_value(value: float | str) -> str:
+    """A number or a string as an URBI literal."""
+    return format_string(value) if isinstance(value, str) else format_number(value)
+
+
+def statement(text: str, tag: str | None = None, terminator: str = ";") -> bytes:
+    """`tag: text;\\n` (or `text;\\n`): one statement of free URBI text."""
+    if terminator not in TERMINATORS:
+        raise CommandError(f"terminator must be one of {TERMINATORS}: {terminator!r}")
+    code = _code(text, "statement")
+    if code.endswith(TERMINATORS):
+        raise CommandError(f"statement already ends with a terminator: {text!r}")
+    head = f"{check_tag(tag)}: " if tag is not None else ""
+    return f"{head}{code}{terminator}\n".encode("ascii")
+
+
+def assign(
+    device: str,
+    value: float | str,
+    *,
+    time_ms: float | None = None,
+    speed: float | None = None,
+    tag: str | None = None,
+    terminator: str = ";",
+) -> bytes:
+    """`device.val = value[ time:T | speed:S];`: set a device, optionally moving over time.
+
+    time_ms reaches the target in that many milliseconds; speed goes to the kernel's `speed:`
+    modifier unchanged. Use at most one of them.
+    """
+    text = f"{_device(device)} = {format_value(value)}"
+    if time_ms is not None and speed is not None:
+        raise CommandError("give time_ms or speed, not both")
+    if time_ms is not None:
+        text += f" time:{format_number(_non_negative(time_ms, 'time_ms'))}"
+    if speed is not None:
+        text += f" speed:{format_number(_positive(speed, 'speed'))}"
+    return statement(text, tag, terminator)
+
+
+def read(device: str, tag: str) -> bytes:
+    """`tag: device.val;`: ask for a value; the reply carries `tag`."""
+    return statement(_device(device), check_tag(tag))
+
+
+def motor(on: bool, *, tag: str | None = None) -> bytes:
+    """`motor on;` / `motor off;` (the kernel 1.0 rev 153 no longer accepts `motoron`)."""
+    if not isinstance(on, bool):
+        raise CommandError(f"motor() takes a bool: {on!r}")
+    return statement("motor on" if on else "motor off", tag)
+
+
+def loop(tag: str, body: str) -> bytes:
+    """`tag: loop {body},`: a background loop, stopped with `stop(tag)`."""
+    return statement(f"loop {{{_code(body, 'loop body')}}}", check_tag(tag), ",")
+
+
+def every(tag: str, period_ms: float, body: str) -> bytes:
+    """`tag: every (period) {body},`: run `body` every period_ms milliseconds, in background."""
+    period = format_number(_positive(period_ms, "period_ms"))
+    return statement(f"every ({period}) {{{_code(body, 'every body')}}}", check_tag(tag), ",")
+
+
+def stop(tag: str) -> bytes:
+    """`stop tag;`: stop every command carrying `tag` (loops included)."""
+    return statement(f"stop {check_tag(tag)}")
+
+
+def ping(tag: str) -> bytes:
+    """`tag: ping;`: the server answers `*** pong time=<server time>` (see parse_pong)."""
+    return statement("ping", check_tag(tag))
+
+
+def call(func: str, *args: float | str, tag: str | None = None, terminator: str = ";") -> bytes:
+    """`func(arg, ...);` for a function or method such as `robot.walk`."""
+    if not isinstance(func, str):
+        raise CommandError(f"function name must be a str: {func!r}")
+    for part in func.split("."):
+        check_identifier(part, "function name part")
+    return statement(f"{func}({','.join(format_value(a) for a in args)})", tag, terminator)
+
+
+def upload(
+    device: str,
+    data: bytes,
+    *,
+    fmt: str = "raw",
+    channels: int = 1,
+    rate: int = 16000,
+    bits: int = 16,
+    sample_format: int = SAMPLE_SIGNED,
+    tag: str | None = None,
+) -> bytes:
+    """`device.val = BIN <n> raw <channels> <rate> <bits> <sample_format>;` + the n data bytes.
+
+    fmt="wav" sends `BIN <n> wav;` and `data` must be a whole RIFF/WAVE file. The data follow
+    the `;` directly: the kernel reads exactly n bytes after it.
+    """
+    data = bytes(data)
+    if not data:
+        raise CommandError("upload needs at least one data byte")
+    if fmt == "raw":
+        for name, number in (("channels", channels), ("rate", rate), ("bits", bits)):
+            if isinstance(number, bool) or not isinstance(number, int) or number <= 0:
+                raise CommandError(f"{name} must be a positive int: {number!r}")
+        if sample_format not in (SAMPLE_SIGNED, SAMPLE_UNSIGNED):
+            raise CommandError(f"sample_format must be 1 (signed) or 2: {sample_format!r}")
+        params = f"raw {channels} {rate} {bits} {sample_format}"
+    elif fmt == "wav":
+        if len(data) < 44 or data[:4] != b"RIFF" or data[8:12] != b"WAVE":
+            raise CommandError("wav data must start with a RIFF/WAVE header")
+        params = "wav"
+    else:
+        raise CommandError(f"fmt must be 'raw' or 'wav': {fmt!r}")
+    head = f"{check_tag(tag)}: " if tag is not None else ""
+    return f"{head}{_device(device)} = BIN {len(data)} {params};".encode("ascii") + data
+
+
+def parse_pong(message: Message) -> float | None:
+    """The server time of a `*** pong time=<t>` reply to ping(), or None for other messages."""
+    if not isinstance(message, SystemMessage) or not message.text.startswith(_PONG):
+        return None
+    raw = message.text[len(_PONG) :].strip().encode("latin-1")
+    return float(raw) if NUMBER_RE.fullmatch(raw) else None
+
+
+def _device(device: str) -> str:
+    """`headPan` -> `headPan.val`; `headPan.load` stays as it is."""
+    if not isinstance(device, str):
+        raise CommandError(f"device must be a str: {device!r}")
+    parts = device.split(".")
+    if len(parts) > 2:
+        raise CommandError(f"device must be `name` or `name.attribute`: {device!r}")
+    for part in parts:
+        check_identifier(part, "device name part")
+    return device if len(parts) == 2 else f"{device}.val"
+
+
+def _code(text: str, what: str) -> str:
+    if not isinstance(text, str) or not text.strip():
+        raise CommandError(f"{what} must be a non-empty str: {text!r}")
+    if not text.isascii() or any(ord(c) < 0x20 and c != "\t" for c in text):
+        raise CommandError(f"{what} must be one line of ASCII: {text!r}")
+    return text.strip()
+
+
+def _non_negative(value: float, name: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float) or not value >= 0:
+        raise CommandError(f"{name} must be a number >= 0: {value!r}")
+    return value
+
+
+def _positive(value: float, name: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float) or not value > 0:
+        raise CommandError(f"{name} must be a number > 0: {value!r}")
+    return value
