@@ -1,0 +1,131 @@
+"""``aibo emulator``: run the URBI emulator in the foreground until Ctrl-C.
+
+The lead wires :func:`add_parser` / :func:`run` into the ``aibo`` entry point; ``python -m
+emulator.cli`` (or :func:`main`) runs it on its own.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import signal
+import threading
+from collections.abc import Sequence
+
+from emulator.server import DEFAULT_PORT, Emulator
+
+__all__ = ["add_parser", "build_parser", "main", "run"]
+
+log = logging.getLogger(__name__)
+
+
+def _configure(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
+    parser.add_argument(
+        "--port",
+        type=int,
+        default=DEFAULT_PORT,
+        help=f"TCP port (default {DEFAULT_PORT}, the robot's; 0 = any free port)",
+    )
+    parser.add_argument("--host", default="127.0.0.1", help="address to bind (default 127.0.0.1)")
+    parser.add_argument(
+        "--allow-remote",
+        action="store_true",
+        help="allow binding a non-loopback address (anyone on the network can "
+        "then drive the emulated robot)",
+    )
+    parser.add_argument(
+        "--light",
+        choices=("bright", "dim"),
+        default="bright",
+        help="room lighting (default bright)",
+    )
+    clock = parser.add_mutually_exclusive_group()
+    clock.add_argument(
+        "--speed",
+        type=float,
+        default=1.0,
+        help="robot time per wall time (default 1.0 = real time)",
+    )
+    clock.add_argument(
+        "--lockstep", action="store_true", help="robot time moves only on emulator.advance(ms);"
+    )
+    parser.add_argument("--seed", type=int, default=0, help="world seed (default 0)")
+    parser.add_argument(
+        "--bandwidth",
+        type=float,
+        default=None,
+        metavar="BPS",
+        help="link cap in bits/s (an 802.11b Aibo: about 2000000)",
+    )
+    parser.add_argument(
+        "--small-write-delay",
+        type=float,
+        default=0.0,
+        metavar="S",
+        help="extra delay in seconds on writes under 1024 bytes (Nagle-like, "
+        "up to 0.2 on a real Aibo)",
+    )
+    parser.add_argument("-v", "--verbose", action="store_true", help="log debug messages")
+    parser.set_defaults(func=run)
+    return parser
+
+
+def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
+    """Add the ``emulator`` sub-command to an ``aibo`` argument parser."""
+    return _configure(
+        subparsers.add_parser(
+            "emulator",
+            help="run a socket-level ERS-7 (URBI 1.0 on TCP 54000)",
+            description=__doc__.splitlines()[0],
+        )
+    )
+
+
+def build_parser() -> argparse.ArgumentParser:
+    return _configure(argparse.ArgumentParser(prog="aibo emulator", description=__doc__))
+
+
+def run(args: argparse.Namespace) -> int:
+    """Start the emulator from parsed arguments and block until SIGINT/SIGTERM."""
+    if not logging.getLogger().handlers:
+        logging.basicConfig(
+            level=logging.DEBUG if args.verbose else logging.INFO,
+            format="%(asctime)s %(levelname)s %(name)s: %(message)s",
+        )
+    try:
+        emulator = Emulator(
+            seed=args.seed,
+            light=args.light,
+            port=args.port,
+            host=args.host,
+            speed=args.speed,
+            lockstep=args.lockstep,
+            bandwidth=args.bandwidth,
+            small_write_delay=args.small_write_delay,
+            allow_remote=args.allow_remote,
+        )
+        emulator.start()
+    except (ValueError, OSError) as exc:
+        log.error("cannot start the emulator: %s", exc)
+        return 2
+    stop = threading.Event()
+    previous = {
+        sig: signal.signal(sig, lambda *_: stop.set()) for sig in (signal.SIGINT, signal.SIGTERM)
+    }
+    try:
+        while not stop.wait(0.5):
+            pass
+        log.info("stopping")
+    finally:
+        emulator.stop()
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+    return 0
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    return run(build_parser().parse_args(argv))
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,177 @@
+"""One connection's send queue and the Wi-Fi link impairments between the kernel and the socket.
+
+The queue is the kernel's (at most 1,048,576 bytes, ``aiboconnection.h``): a message that does
+not fit is dropped whole, silently, as kernel 1.0 drops a binary ("Send queue full for binary...
+Drop command."). What counts as queued is everything not yet handed to the operating system:
+our own queue plus the asyncio transport's buffer.
+
+Impairments (reference §6), all off by default:
+
+* ``bandwidth``: a cap in bits per second (an 802.11b Aibo manages about 2 Mbps);
+* ``small_write_delay``: writes under 1024 bytes wait that many seconds before leaving, as the
+  OPEN-R IPStack's Nagle path holds small sends for up to 200 ms; what follows them waits too,
+  because TCP keeps order;
+* dropping the connection on demand (:meth:`Link.drop`).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import logging
+from collections import deque
+
+__all__ = ["SEND_QUEUE_MAX", "SMALL_WRITE", "Link"]
+
+log = logging.getLogger(__name__)
+
+SEND_QUEUE_MAX = 1_048_576
+SMALL_WRITE = 1024  # bytes; smaller writes take the Nagle-like delay
+
+
+class Link:
+    """Sends a connection's bytes in order, subject to the queue limit and the impairments."""
+
+    def __init__(
+        self,
+        transport: asyncio.WriteTransport,
+        *,
+        queue_limit: int = SEND_QUEUE_MAX,
+        bandwidth: float | None = None,
+        small_write_delay: float = 0.0,
+    ) -> None:
+        if bandwidth is not None and not bandwidth > 0:
+            raise ValueError(f"bandwidth must be > 0 bits/s, got {bandwidth!r}")
+        if not 0.0 <= small_write_delay <= 10.0:
+            raise ValueError(f"small_write_delay must be 0..10 s, got {small_write_delay!r}")
+        self.transport = transport
+        self.queue_limit = queue_limit
+        self.bandwidth = bandwidth
+        self.small_write_delay = small_write_delay
+        self._queue: deque[tuple[memoryview, float]] = deque()  # (bytes, when they may leave)
+        self._queued = 0
+        self._paused = False
+        self._closed = False
+        self._wake = asyncio.Event()
+        self._progress = asyncio.Event()
+        self._next_send = 0.0  # bandwidth: when the link is free again (loop time)
+        self._pump: asyncio.Task[None] | None = None
+        # Messages of one burst (a cycle, a received chunk) leave in one write, not one each.
+        self._batch: list[bytes] = []
+        self._batched = 0
+        self.dropped = 0  # messages dropped because the queue was full
+
+    @property
+    def pending(self) -> int:
+        """Bytes accepted but not yet handed to the OS."""
+        return self._batched + self._queued + self.transport.get_write_buffer_size()
+
+    @property
+    def impaired(self) -> bool:
+        return self.bandwidth is not None or self.small_write_delay > 0
+
+    def send(self, data: bytes) -> bool:
+        """Queue one whole message; False (and nothing queued) if it does not fit."""
+        if self._closed:
+            return False
+        if self.pending + len(data) > self.queue_limit:
+            self.dropped += 1
+            log.debug("send queue full (%d bytes): dropped %d bytes", self.pending, len(data))
+            return False
+        if not self._queue and not self._paused and not self.impaired:
+            if not self._batch:  # the fast path: write the burst once the loop is free
+                asyncio.get_running_loop().call_soon(self._flush)
+            self._batch.append(data)
+            self._batched += len(data)
+            return True
+        self._enqueue(data)
+        return True
+
+    def _flush(self) -> None:
+        data = b"".join(self._batch)
+        self._batch.clear()
+        self._batched = 0
+        if self._closed or not data:
+            return
+        if self._queue or self._paused:
+            self._enqueue(data)
+        else:
+            self.transport.write(data)
+
+    def _enqueue(self, data: bytes) -> None:
+        loop = asyncio.get_running_loop()
+        delay = self.small_write_delay if len(data) < SMALL_WRITE else 0.0
+        self._queue.append((memoryview(data), loop.time() + delay))
+        self._queued += len(data)
+        if self._pump is None:
+            self._pump = loop.create_task(self._run())
+        self._wake.set()
+
+    def pause(self) -> None:
+        """The transport's buffer is above its high-water mark (asyncio pause_writing)."""
+        self._paused = True
+
+    def resume(self) -> None:
+        self._paused = False
+        self._wake.set()
+        self._progress.set()
+
+    async def wait_below(self, limit: int, timeout: float) -> bool:
+        """Wait until at most ``limit`` bytes are pending; False if ``timeout`` s passed first."""
+        loop = asyncio.get_running_loop()
+        deadline = loop.time() + timeout
+        while self.pending > limit and not self._closed:
+            left = deadline - loop.time()
+            if left <= 0:
+                return False
+            self._progress.clear()
+            # The transport's own buffer drains without telling us: poll as well.
+            with contextlib.suppress(TimeoutError):
+                await asyncio.wait_for(self._progress.wait(), min(left, 0.01))
+        return True
+
+    def drop(self) -> None:
+        """Cut the connection now, as a lost Wi-Fi link does (the peer sees a reset)."""
+        self.close()
+        self.transport.abort()
+
+    def close(self) -> None:
+        self._closed = True
+        self._queue.clear()
+        self._queued = 0
+        self._batch.clear()
+        self._batched = 0
+        if self._pump is not None:
+            self._pump.cancel()
+            self._pump = None
+
+    async def _run(self) -> None:
+        loop = asyncio.get_running_loop()
+        # About 10 ms of link time per write keeps the cap smooth without tiny writes.
+        chunk = max(512, int(self.bandwidth / 8 / 100)) if self.bandwidth else 1 << 20
+        try:
+            while not self._closed:
+                if not self._queue or self._paused:
+                    self._wake.clear()
+                    await self._wake.wait()
+                    continue
+                data, ready_at = self._queue[0]
+                now = loop.time()
+                wait = max(ready_at - now, self._next_send - now if self.bandwidth else 0.0)
+                if wait > 0:
+                    await asyncio.sleep(wait)
+                    continue
+                piece = data[:chunk]
+                if len(piece) == len(data):
+                    self._queue.popleft()
+                else:
+                    self._queue[0] = (data[chunk:], ready_at)
+                self._queued -= len(piece)
+                self.transport.write(bytes(piece))
+                if self.bandwidth:
+                    self._next_send = max(self._next_send, now) + len(piece) * 8 / self.bandwidth
+                self._progress.set()
+        except asyncio.CancelledError:
+            pass
+        except Exception:  # a transport error must not kill the server
+            log.exception("link writer failed")

@@ -1,0 +1,275 @@
+"""The client-script parser: statements, BIN uploads, typed errors, resync, any split, fuzz."""
+
+from __future__ import annotations
+
+import itertools
+
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from protocols.errors import ProtocolError
+from protocols.urbi import commands
+from protocols.urbi_script import (
+    Assign,
+    Binary,
+    Block,
+    Call,
+    DeviceSwitch,
+    Every,
+    ExprStatement,
+    Keyword,
+    Loop,
+    Name,
+    Number,
+    Parallel,
+    ScriptError,
+    ScriptParser,
+    Statement,
+    Stop,
+    String,
+    Tagged,
+    Unsupported,
+    parse_script,
+)
+
+
+def bodies(data: bytes) -> list:
+    return [x.body if isinstance(x, Statement) else x for x in parse_script(data)]
+
+
+def outcome(items: list) -> list:
+    """Comparable form: statements as trees, errors as (reason, offset)."""
+    return [(x.reason, x.offset) if isinstance(x, ScriptError) else x for x in items]
+
+
+def parse_in_pieces(data: bytes, cuts: list[int], **caps: int) -> list:
+    parser = ScriptParser(**caps)
+    out: list = []
+    bounds = [0, *sorted(set(c % (len(data) + 1) for c in cuts)), len(data)]
+    for a, b in itertools.pairwise(bounds):
+        parser.feed(data[a:b])
+        while True:
+            try:
+                stmt = parser.next_statement()
+            except ScriptError as err:
+                out.append(err)
+                continue
+            if stmt is None:
+                break
+            out.append(stmt)
+    return out
+
+
+def test_the_statements_official_clients_send() -> None:
+    script = (
+        b"motor on;\n"
+        b"pos: headPan.val;\n"
+        b"headPan.val = 15 time:1000;\n"
+        b"loop {uimg: camera.val; noop},\n"
+        b"loop usound: micro.val,\n"
+        b"looptag: loop {legLF1: legLF1.val& mouth: mouth.val},\n"
+        b"stop looptag;\n"
+        b"uping:ping;\n"
+    )
+    got = bodies(script)
+    assert got[0] == DeviceSwitch(("motor",), "on")
+    assert got[1] == Tagged("pos", ExprStatement(Name(("headPan", "val"))))
+    assert got[2] == Assign(("headPan", "val"), Number(15.0), (("time", Number(1000.0)),))
+    uimg = Tagged("uimg", ExprStatement(Name(("camera", "val"))))
+    assert got[3] == Loop(Block(((uimg, ";"), (Keyword("noop"), ";"))))
+    assert got[4] == Loop(Tagged("usound", ExprStatement(Name(("micro", "val")))))
+    assert got[5] == Tagged(
+        "looptag",
+        Loop(
+            Block(
+                (
+                    (
+                        Parallel(
+                            (
+                                Tagged("legLF1", ExprStatement(Name(("legLF1", "val")))),
+                                Tagged("mouth", ExprStatement(Name(("mouth", "val")))),
+                            )
+                        ),
+                        ";",
+                    ),
+                )
+            )
+        ),
+    )
+    assert got[6] == Stop("looptag")
+    assert got[7] == Tagged("uping", Keyword("ping"))
+    terms = [s.terminator for s in parse_script(script)]
+    assert terms == [";", ";", ";", ",", ",", ",", ";", ";"]
+
+
+def test_time_units_are_milliseconds() -> None:
+    (stmt,) = bodies(b"robot.walkspeed = 1s;")
+    assert stmt == Assign(("robot", "walkspeed"), Number(1000.0))
+    (stmt,) = bodies(b"every (500ms) x,")
+    assert isinstance(stmt, Every) and stmt.period == Number(500.0)
+
+
+def test_binary_upload_takes_exactly_n_raw_bytes() -> None:
+    payload = b";\n}{\"BIN 3 x;" + bytes(range(256))
+    data = commands.upload("speaker", payload, channels=2) + b"t: ping;"
+    (upload, ping) = parse_script(data)
+    assert isinstance(upload, Statement) and isinstance(ping, Statement)
+    assign = upload.body
+    assert isinstance(assign, Assign) and assign.target == ("speaker", "val")
+    assert assign.value == Binary(len(payload), ("raw", 2.0, 16000.0, 16.0, 1.0), payload)
+    assert ping.body == Tagged("t", Keyword("ping"))
+    assert ping.offset == len(data) - len(b"t: ping;")
+
+
+def test_commands_built_by_the_codec_parse() -> None:
+    built = [
+        commands.assign("headTilt", -10.5, speed=20),
+        commands.read("accelX", "ax"),
+        commands.motor(False),
+        commands.loop("cam", "camera.val"),
+        commands.every("sens", 32, "a: accelX.val; b: pawLF.val"),
+        commands.stop("cam"),
+        commands.ping("p"),
+        commands.call("robot.walk", 2000, tag="w", terminator=","),
+        commands.call("emulator.advance", 320, tag="adv"),
+    ]
+    for data in built:
+        (item,) = parse_script(data)
+        assert isinstance(item, Statement), (data, item)
+    (walk,) = bodies(built[7])
+    assert walk == Tagged("w", ExprStatement(Call(("robot", "walk"), (Number(2000.0),))))
+
+
+def test_strings_and_comments_hide_terminators() -> None:
+    got = bodies(b'x = "a;b,\\"c"; // y;\n /* z; */ # w;\n q;')
+    assert got[0] == Assign(("x",), String('a;b,"c'))
+    assert got[1] == ExprStatement(Name(("q",)))
+
+
+def test_parse_error_is_typed_with_offset_and_the_next_statement_survives() -> None:
+    items = parse_script(b"ok;  1 + ;  next;")
+    assert isinstance(items[0], Statement)
+    err = items[1]
+    assert isinstance(err, ScriptError) and isinstance(err, ProtocolError)
+    assert err.offset == 9  # the ';' that came too early
+    assert items[2].body == ExprStatement(Name(("next",)))
+
+
+def test_stray_closer_resyncs_at_the_next_separator() -> None:
+    items = parse_script(b"a); b;")
+    assert isinstance(items[0], ScriptError) and items[0].offset == 1
+    assert items[1].body == ExprStatement(Name(("b",)))
+    items = parse_script(b"x)}]\nheadPan;")
+    assert isinstance(items[0], ScriptError)
+    assert items[1].body == ExprStatement(Name(("headPan",)))
+
+
+def test_overlong_statement_fails_at_the_cap_and_resyncs_on_newline() -> None:
+    parser = ScriptParser(max_statement=64)
+    parser.feed(b"{" + b"a " * 100 + b"\nok;")
+    with pytest.raises(ScriptError) as info:
+        parser.next_statement()
+    assert info.value.offset == 64
+    assert parser.next_statement().body == ExprStatement(Name(("ok",)))
+    assert parser.next_statement() is None
+
+
+def test_nesting_is_bounded() -> None:
+    (err, ok) = parse_script(b"(" * 100 + b"\nfine;")
+    assert isinstance(err, ScriptError) and "nesting" in err.reason
+    assert ok.body == ExprStatement(Name(("fine",)))
+    (err,) = parse_script(b"loop " * 200 + b"x;")
+    assert isinstance(err, ScriptError) and "nested" in err.reason
+
+
+def test_oversized_binary_is_skipped_without_storing_it() -> None:
+    parser = ScriptParser(max_binary=10)
+    parser.feed(b"speaker.val = BIN 1000 raw 1 16000 16 1;")
+    with pytest.raises(ScriptError, match="exceeds"):
+        parser.next_statement()
+    parser.feed(b"\x00;" * 500)  # the 1000 payload bytes, full of terminators
+    assert parser.next_statement() is None
+    assert parser.buffered == 0
+    parser.feed(b"t: ping;")
+    assert parser.next_statement().body == Tagged("t", Keyword("ping"))
+
+
+def test_unmodelled_keywords_are_recognised_not_misparsed() -> None:
+    got = bodies(b"{at (x > 1) {a; b}; y}; function f(x) {x};")
+    assert got[0] == Block(((Unsupported("at"), ";"), (ExprStatement(Name(("y",))), ";")))
+    assert got[1] == Unsupported("function")
+
+
+def test_a_stray_quote_ends_at_the_newline() -> None:
+    (err, ok) = parse_script(b'x = "oops\nok;')
+    assert isinstance(err, ScriptError) and "newline" in err.reason
+    assert ok.body == ExprStatement(Name(("ok",)))
+
+
+def test_bad_bytes_and_long_tags_are_errors() -> None:
+    (err,) = parse_script(b"\xff\x00;")
+    assert isinstance(err, ScriptError) and err.offset == 0
+    (err,) = parse_script(b"t" * 65 + b": ping;")
+    assert isinstance(err, ScriptError) and "tag" in err.reason
+
+
+# ----------------------------------------------------------------------------- properties
+
+_SNIPPETS = [
+    b"motor on;",
+    b"pos: headPan.val;",
+    b"headPan.val = -15.5 time:1s;",
+    b"loop {uimg: camera.val; noop},",
+    b'x = "a;b\\"}";',
+    b"// comment ; here\n",
+    b"/* block ; */ y;",
+    b"# hash ;\n",
+    b"every (100) { a: accelX; b: pawLF },",
+    b"speaker.val = BIN 5 raw 1 16000 16 1;\x00;\n{}",
+    b"speaker.val = BIN 40 raw 1 16000 16 1;" + b";" * 40,
+    b"1 + ;",
+    b"a));",
+    b"robot.walk(-2000) & robot.turn(100) | noop,",
+    b"{{{{",
+    b"\xff\xfe;",
+    b"\n",
+    b"stop uimg;",
+    b'"unterminated',
+]
+
+
+@settings(max_examples=200, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(
+    parts=st.lists(st.sampled_from(_SNIPPETS), max_size=12),
+    cuts=st.lists(st.integers(min_value=0, max_value=10_000), max_size=8),
+)
+def test_any_split_gives_the_same_statements(parts: list[bytes], cuts: list[int]) -> None:
+    data = b"".join(parts)
+    caps = {"max_statement": 48, "max_binary": 16}
+    whole = parse_in_pieces(data, [], **caps)
+    assert outcome(parse_in_pieces(data, cuts, **caps)) == outcome(whole)
+
+
+@settings(max_examples=300, deadline=None)
+@given(data=st.binary(max_size=400), cuts=st.lists(st.integers(0, 1000), max_size=6))
+def test_random_bytes_only_raise_the_typed_error(data: bytes, cuts: list[int]) -> None:
+    caps = {"max_statement": 40, "max_binary": 32}
+    items = parse_in_pieces(data, cuts, **caps)  # any other exception fails the test
+    assert all(isinstance(x, Statement | ScriptError) for x in items)
+    assert outcome(items) == outcome(parse_in_pieces(data, [], **caps))
+
+
+@settings(max_examples=100, deadline=None)
+@given(chunks=st.lists(st.binary(min_size=1, max_size=300), min_size=1, max_size=30))
+def test_memory_stays_bounded(chunks: list[bytes]) -> None:
+    parser = ScriptParser(max_statement=100, max_binary=200)
+    for chunk in chunks:
+        parser.feed(chunk)
+        while True:
+            try:
+                if parser.next_statement() is None:
+                    break
+            except ScriptError:
+                pass
+        assert parser.buffered < 200
