@@ -1,0 +1,300 @@
+"""The IMRL agent (paper Fig. 2): events, intrinsic reward, option growth, updates, execution."""
+
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+import pytest
+
+from brain.imrl import IMRLAgent, IMRLParams, OptionCreated, SalientEvent
+from brain.options import Option, SkillKB
+
+GAMMA = 0.9
+
+
+def agent_for(actions, seed=0, skills=None, **params) -> IMRLAgent:
+    return IMRLAgent(actions, np.random.default_rng(seed), IMRLParams(**params), skills=skills)
+
+
+def two_state_run(q: float, steps: int, seed: int = 0, **params) -> IMRLAgent:
+    """s0 --go--> s1 with probability q (salient event "hit"), else stay; s1 --go--> s0."""
+    agent = agent_for(["go"], seed, **params)
+    rng = np.random.default_rng(seed + 100)
+    s = "s0"
+    agent.start(s)
+    for _ in range(steps):
+        if s == "s0" and rng.random() < q:
+            s, events = "s1", {"hit"}
+        else:
+            s, events = "s0", set()
+        agent.step(0.0, s, events)
+    return agent
+
+
+# -- salient events and intrinsic reward -------------------------------------------------------
+
+
+def test_first_occurrence_creates_an_option_and_logs_it():
+    agent = agent_for(["a", "b"])
+    heard = []
+    agent.add_listener(heard.append)
+    agent.start("x")
+    agent.step(0.0, "y", frozenset({"ping"}), time=12.5)
+    assert [o.name for o in agent.options] == ["ping"]
+    ping = agent.skills["ping"]
+    assert ping.initiation == {"x"} and ping.termination == {"y"} and ping.event == "ping"
+    assert ping.terminal_value == IMRLParams().terminal_value
+    created, event = agent.log
+    assert isinstance(created, OptionCreated) and created.option == "ping" and created.step == 1
+    assert isinstance(event, SalientEvent)
+    assert (event.event, event.intrinsic_reward, event.prediction) == ("ping", 1.0, 0.0)
+    assert (event.state, event.next_state, event.time, event.option) == ("x", "y", 12.5, "ping")
+    assert heard == agent.log
+    agent.step(0.0, "z")
+    agent.step(0.0, "y", {"ping"})
+    assert len(agent.options) == 1 and len(agent.events("ping")) == 2
+    assert ping.initiation == {"x", "z"}  # z led into the termination state y
+
+
+def test_intrinsic_reward_is_computed_from_the_model_before_its_update():
+    agent = agent_for(["go"], tau=2.0, alpha_model=0.5)
+    agent.start("s0")
+    rewards, before = [], []
+    for _ in range(12):
+        model = agent.skills["hit"].model if "hit" in agent.skills else None
+        before.append(model.p("s1", "s0") if model else 0.0)
+        agent.step(0.0, "s1", {"hit"})
+        rewards.append(agent.last_intrinsic_reward)
+        agent.step(0.0, "s0")
+    logged = agent.events("hit")
+    assert [e.prediction for e in logged] == before
+    assert rewards == pytest.approx([2.0 * (1.0 - p) for p in before])
+    assert rewards[0] == 2.0
+    # Boredom: the prediction improves, so the reward falls, strictly once the model learns.
+    assert all(b <= a for a, b in itertools.pairwise(rewards))
+    assert rewards[-1] < 0.5
+
+
+@pytest.mark.parametrize(
+    ("q", "normalise", "expected"),
+    [
+        (1.0, False, 1 - GAMMA),  # tau (1 - gamma) = 0.1
+        (0.75, False, 1 - GAMMA * 0.75 / (1 - GAMMA * 0.25)),  # 0.129
+        (1.0, True, 0.0),
+        (0.75, True, 1 - 0.75 / (1 - GAMMA * 0.25)),
+    ],
+)
+def test_reward_floor_of_pitfall6(q, normalise, expected):
+    agent = two_state_run(q, 12_000, alpha_model=0.05, normalise_prediction=normalise)
+    late = [e.intrinsic_reward for e in agent.events("hit")][-1500:]
+    assert np.mean(late) == pytest.approx(expected, abs=0.01)
+
+
+def test_without_intrinsic_motivation_no_option_is_created_but_events_are_logged():
+    agent = agent_for(["a"], intrinsic=False)
+    agent.start("x")
+    agent.step(0.0, "y", {"ping"})
+    assert agent.options == [] and agent.last_intrinsic_reward == 0.0
+    (event,) = agent.log
+    assert event.event == "ping" and event.intrinsic_reward == 0.0 and event.option is None
+
+
+def test_only_the_configured_salient_events_create_options():
+    agent = agent_for(["a"], salient_events=frozenset({"ball"}))
+    agent.start("x")
+    agent.step(0.0, "y", {"ball", "noise"})
+    assert [o.name for o in agent.options] == ["ball"]
+    assert {e.event: e.intrinsic_reward for e in agent.events()} == {"ball": 1.0, "noise": 0.0}
+
+
+def test_simultaneous_events_add_their_intrinsic_rewards():
+    agent = agent_for(["a"], alpha=1.0)
+    agent.start("x")
+    agent.step(0.0, "y", {"bell", "monkey"})
+    assert agent.last_intrinsic_reward == 2.0
+    assert [o.name for o in agent.options] == ["bell", "monkey"]  # sorted: reproducible
+
+
+# -- the behaviour value function --------------------------------------------------------------
+
+
+def test_behaviour_targets_q_learning_for_primitives_and_smdp_planning_without_extra_gamma():
+    kb = SkillKB(["a", "b"], GAMMA)
+    hop = Option("hop", initiation=["s"], termination=["g", "h"])
+    kb.add(hop)
+    hop.model.reward["s"] = 0.3
+    hop.model.transition["s"] = {"g": 0.5, "h": 0.2}
+    agent = agent_for(["a", "b"], skills=kb, alpha=1.0, learn_options=False, epsilon=0.0)
+    a1 = agent.start("g")
+    agent.step(1.0, "h")  # Q_B(g, a1) = 1
+    agent.step(2.0, "s")  # Q_B(h, .) = 2
+    agent.step(0.0, "g")
+    q_s = agent.q_values("s")
+    taken = [c for c, v in q_s.items() if c in ("a", "b") and v != 0.0]
+    assert len(taken) == 1 and q_s[taken[0]] == pytest.approx(GAMMA * 1.0)
+    assert q_s[hop] == pytest.approx(0.3 + 0.5 * 1.0 + 0.2 * 2.0)
+    assert agent.q_values("g")[a1] == pytest.approx(1.0)
+
+
+def test_terminated_does_not_bootstrap_and_truncated_does():
+    for flag, expected in (("terminated", 1.0), ("truncated", 1.0 + GAMMA * 5.0)):
+        agent = agent_for(["a"], alpha=1.0)
+        agent.start("x")
+        agent.step(5.0, "end")  # Q_B(x, a) = 5 so that V(x) = 5
+        agent.step(0.0, "x")
+        assert agent.step(1.0, "x", **{flag: True}) is None
+        assert agent.q_values("x")["a"] == pytest.approx(expected)
+        assert agent.current_option is None
+        with pytest.raises(RuntimeError, match="start"):
+            agent.step(0.0, "x")
+
+
+def test_q_values_report_options_only_where_they_are_available():
+    agent = agent_for(["a"])
+    agent.start("x")
+    agent.step(0.0, "y", {"e"})
+    assert set(agent.q_values("x")) == {"a", agent.skills["e"]}
+    assert set(agent.q_values("elsewhere")) == {"a"}
+
+
+# -- executing options -------------------------------------------------------------------------
+
+
+def chain_kb(terminal_in_initiation: bool = False) -> SkillKB:
+    """States 0..3, option "go" (learned, Q^o prefers "right") from {0,1,2} to 3."""
+    kb = SkillKB(["left", "right"], GAMMA)
+    initiation = [0, 1, 2] + ([3] if terminal_in_initiation else [])
+    go = Option("go", initiation=initiation, termination=[3])
+    kb.add(go)
+    for s in initiation:
+        go.q[s] = [0.0, 1.0, 0.0]
+    return kb
+
+
+def start_with_option(kb, state, name, **params):
+    for seed in range(100):
+        agent = agent_for(["left", "right"], seed, skills=kb, epsilon=1.0, **params)
+        action = agent.start(state)
+        if agent.current_option == name:
+            return agent, action
+    raise AssertionError("the option was never chosen")
+
+
+def test_an_option_is_followed_until_its_termination_state():
+    agent, action = start_with_option(chain_kb(), 0, "go", learn_options=False)
+    seen = [action]
+    for s in (1, 2):
+        seen.append(agent.step(0.0, s))
+        assert agent.current_option == "go"
+    agent.step(0.0, 3)
+    assert seen == ["right", "right", "right"]
+    assert agent.current_option is None  # terminated in 3, where "go" is not available
+
+
+def test_an_option_started_in_its_termination_state_takes_at_least_one_step():
+    agent, action = start_with_option(chain_kb(terminal_in_initiation=True), 3, "go",
+                                      learn_options=False)
+    assert action == "right" and agent.current_option == "go"
+
+
+def test_an_option_stops_when_it_leaves_its_initiation_set_or_times_out():
+    agent, _ = start_with_option(chain_kb(), 0, "go", learn_options=False)
+    agent.step(0.0, 7)  # slipped somewhere "go" is not defined
+    assert agent.current_option != "go"
+    agent, _ = start_with_option(chain_kb(), 0, "go", learn_options=False, max_option_steps=2)
+    agent.step(0.0, 0)
+    assert agent.current_option == "go"
+    assert agent.option_steps == 2
+    agent.step(0.0, 0)  # a third step would exceed the limit: a new decision is made
+    assert agent.current_option != "go" or agent.option_steps == 1
+
+
+def test_learned_options_reach_their_event_and_get_boring():
+    """Corridor 0..9; "fwd" from 9 reaches "top" (salient), from where the agent falls to 0."""
+    agent = agent_for(["fwd", "back"], seed=3, alpha=0.3)
+    s = 0
+    a = agent.start(s)
+    for _ in range(20_000):
+        if s == "top":
+            nxt = 0
+        elif a == "fwd":
+            nxt = "top" if s == 9 else s + 1
+        else:
+            nxt = max(s - 1, 0)
+        a = agent.step(0.0, nxt, {"up"} if nxt == "top" else ())
+        s = nxt
+    up = agent.skills["up"]
+    assert up.initiation == set(range(10)) | {"top"} and up.termination == {"top"}
+    assert all(agent.skills.flat_action(up, s) == 0 for s in range(10))  # "fwd"
+    assert up.model.p("top", 5) == pytest.approx(GAMMA**5, abs=0.02)
+    rewards = [e.intrinsic_reward for e in agent.events("up")]
+    assert rewards[0] == 1.0 and np.mean(rewards[-20:]) < 0.2
+
+
+# -- experiment 3, reproducibility, bad input ---------------------------------------------------
+
+
+def test_preloaded_options_from_json_are_used_and_not_extended(tmp_path):
+    learner = agent_for(["a", "b"])
+    learner.start("x")
+    learner.step(0.0, "y", {"e"})
+    path = tmp_path / "skills.json"
+    learner.save_options(str(path))
+    kb = SkillKB.load(path)
+    agent = agent_for(["a", "b"], skills=kb, intrinsic=False)
+    agent.start("x")
+    agent.step(0.0, "y", {"e", "other"})
+    assert [o.name for o in agent.options] == ["e"]
+    assert agent.skills["e"] in agent.q_values("x")
+    with pytest.raises(ValueError, match="actions"):
+        agent_for(["b", "a"], skills=SkillKB.load(path))
+    with pytest.raises(ValueError, match="gamma"):
+        agent_for(["a", "b"], skills=SkillKB.load(path), gamma=0.8)
+    reordered = SkillKB.load(path, actions=["b", "a"])
+    assert agent_for(["b", "a"], skills=reordered).options[0].name == "e"
+
+
+def random_domain_run(seed: int, steps: int = 3000):
+    rng = np.random.default_rng(99)
+    table = rng.integers(0, 12, size=(12, 3))
+    agent = agent_for([0, 1, 2], seed)
+    s = 0
+    a = agent.start(s)
+    actions = [a]
+    for _ in range(steps):
+        nxt = int(table[s, a])
+        a = agent.step(0.0, nxt, {"e3"} if nxt == 3 else {"e7"} if nxt == 7 else ())
+        actions.append(a)
+        s = nxt
+    return actions, agent.log
+
+
+def test_seeded_runs_are_reproducible():
+    assert random_domain_run(5) == random_domain_run(5)
+    assert random_domain_run(5)[0] != random_domain_run(6)[0]
+
+
+def test_bad_input_is_rejected():
+    agent = agent_for(["a"])
+    with pytest.raises(RuntimeError, match="start"):
+        agent.step(0.0, "x")
+    agent.start("x")
+    with pytest.raises(TypeError, match="collection"):
+        agent.step(0.0, "y", "ping")
+    kb = SkillKB(["a"], GAMMA)
+    kb.add(Option("ping", initiation=None, policy=lambda s: "a"))
+    agent = agent_for(["a"], skills=kb)
+    agent.start("x")
+    with pytest.raises(ValueError, match="hand-written"):
+        agent.step(0.0, "y", {"ping"})
+
+
+@pytest.mark.parametrize(
+    "bad",
+    [dict(alpha=0.0), dict(alpha_model=1.5), dict(gamma=1.0), dict(epsilon=-0.1), dict(tau=-1.0),
+     dict(option_reward="intrinsic"), dict(max_option_steps=0), dict(alpha_plan=2.0)],
+)
+def test_params_are_validated(bad):
+    with pytest.raises(ValueError):
+        IMRLParams(**bad)
