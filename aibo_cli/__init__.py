@@ -13,10 +13,13 @@ import logging
 import sys
 from collections.abc import Sequence
 
-# subcommand -> (module providing add_parser(subparsers) and run(args) -> int, one-line help)
+# subcommand -> (module providing add_parser(subparsers) and run(args) -> int, one-line help);
+# "module:name" names a module that provides several: add_<name>_parser and run_<name>.
 _COMMANDS: dict[str, tuple[str, str]] = {
     "demo": ("aibo_cli.demo", "a short experiment 2 on the embedded emulator, with plots"),
     "emulator": ("emulator.cli", "run the socket-level ERS-7 emulator (URBI on TCP)"),
+    "check": ("aibo_driver.cli:check", "run the conformance suite against a robot URL"),
+    "status": ("aibo_driver.cli:status", "live sensors, camera rate and link figures of a robot"),
     "tone": ("aibo_driver.audio_cli", "play the play room's pure tone on the PC speaker"),
     "listen": ("aibo_driver.audio_cli", "play a robot's microphones on the PC"),
     "say": ("aibo_driver.audio_cli", "send a WAV file or the PC microphone to a robot's speaker"),
@@ -34,9 +37,11 @@ def _build_parser(argv: Sequence[str]) -> argparse.ArgumentParser:
     # Import only the module of the chosen command; list the others by name so --help shows them.
     wanted = next((a for a in argv if not a.startswith("-")), None)
     if wanted in _COMMANDS:
-        mod = importlib.import_module(_COMMANDS[wanted][0])
-        mod.add_parser(sub)  # one module may add several commands (audio_cli: tone, listen, say)
-        parser.set_defaults(func=mod.run)
+        module, _, name = _COMMANDS[wanted][0].partition(":")
+        mod = importlib.import_module(module)
+        # One module may add several commands (audio_cli: tone, listen, say).
+        getattr(mod, f"add_{name}_parser" if name else "add_parser")(sub)
+        parser.set_defaults(func=getattr(mod, f"run_{name}" if name else "run"))
     for name, (_, help_text) in _COMMANDS.items():
         if name not in sub.choices:
             sub.add_parser(name, help=help_text, add_help=False)

@@ -1,0 +1,25 @@
+"""Backends: how the Robot reaches a robot. Every backend ends in an URBI connection.
+
+* ``urbi://host[:port]``: a real ERS-7 running the URBI 1.0 memory stick (or any server that
+  speaks the same bytes, e.g. ``aibo emulator``).
+* ``emulator://``: starts an embedded emulator on loopback and connects to it over URBI, the
+  same code path as a real robot (:mod:`.emulator`, the one module that imports ``emulator``).
+"""
+
+from __future__ import annotations
+
+from ..url import RobotUrl
+from .urbi import UrbiBackend
+
+__all__ = ["Backend", "open_backend"]
+
+Backend = UrbiBackend  # the interface: .rate, .connect(on_event, on_down, timeout), .close()
+
+
+def open_backend(url: RobotUrl) -> Backend:
+    """The backend for a parsed URL (an ``emulator://`` one starts its emulator now)."""
+    if url.scheme == "emulator":
+        from .emulator import EmulatorBackend  # only emulator:// users load the emulator
+
+        return EmulatorBackend(url)
+    return UrbiBackend(url)

@@ -1,0 +1,116 @@
+"""The robot clock as seen from the PC: offset and round trip from pings, NTP-style.
+
+Each ping gives one sample: the PC sends at ``t0`` (monotonic), the robot stamps its reply with
+its own time ``tr`` and the PC receives it at ``t1``. Assuming the reply was stamped half-way,
+``offset = tr - (t0 + t1) / 2`` (robot minus PC) and ``rtt = t1 - t0``.
+
+The robot clock may run at a known ``rate`` (robot seconds per PC second): 1 on a real robot,
+the ``speed`` factor of an emulator running faster than real time; then
+``offset = tr - rate * (t0 + t1) / 2`` and robot time = ``offset + rate * pc_time``.
+
+Samples with a long round trip carry a large error (the stamp could be anywhere within it), so,
+like NTP's clock filter, the estimate uses only the faster half of a sliding window and takes the
+median of their offsets: a few delayed replies (Wi-Fi retries, Nagle's 200 ms) do not move it.
+
+URBI stamps by work cycle (32 ms), which biases a ping estimate low by up to a cycle. Every
+stream message adds a causal bound: it cannot arrive before it was stamped, so
+``offset >= stamp - rate * received``. The estimate is the larger of the ping estimate and the
+tightest such bound over the last few seconds, so that a frame's age at the consumer
+(``now() - frame.robot_time``) is never negative.
+"""
+
+from __future__ import annotations
+
+import statistics
+import threading
+import time
+from collections import deque
+
+__all__ = ["RobotClock"]
+
+
+class RobotClock:
+    """Offset (robot - PC, s) and RTT (s) estimated from ping samples. Thread-safe."""
+
+    def __init__(self, window: int = 32, rate: float = 1.0, bound_window: float = 5.0) -> None:
+        if rate <= 0:
+            raise ValueError("rate must be > 0")
+        self.rate = rate
+        self._bound_window = bound_window  # s of PC time the causal bound looks back
+        self._bounds: deque[tuple[float, float]] = deque()  # (received, bound), bound decreasing
+        self._lock = threading.Lock()
+        self._samples: deque[tuple[float, float]] = deque(maxlen=window)  # (rtt, offset)
+        self._offset: float | None = None
+        self._rtt: float | None = None
+        self._last_robot_time: float | None = None
+
+    def add_sample(self, t_sent: float, robot_time: float, t_received: float) -> None:
+        """Record one ping: PC monotonic send/receive times and the robot's time (s)."""
+        rtt = t_received - t_sent
+        if rtt < 0:
+            raise ValueError("a ping cannot be received before it was sent")
+        with self._lock:
+            if self._last_robot_time is not None and robot_time < self._last_robot_time - 1.0:
+                self._samples.clear()  # the robot restarted: its clock started again
+            self._last_robot_time = robot_time
+            self._samples.append((rtt, robot_time - self.rate * (t_sent + t_received) / 2.0))
+            ordered = sorted(self._samples)
+            fast = ordered[: max(1, (len(ordered) + 1) // 2)]
+            self._offset = statistics.median(o for _, o in fast)
+            self._rtt = statistics.median(r for r, _ in self._samples)
+
+    def observe_stamp(self, robot_time: float, received: float) -> None:
+        """A stream message stamped ``robot_time`` arrived at PC time ``received``."""
+        bound = robot_time - self.rate * received
+        with self._lock:
+            bounds = self._bounds
+            while bounds and bounds[-1][1] <= bound:  # a monotone deque: max of a sliding window
+                bounds.pop()
+            bounds.append((received, bound))
+            while bounds[0][0] < received - self._bound_window:
+                bounds.popleft()
+
+    def reset(self) -> None:
+        """Forget every sample (a new connection may reach a restarted robot)."""
+        with self._lock:
+            self._samples.clear()
+            self._bounds.clear()
+            self._offset = self._rtt = self._last_robot_time = None
+
+    @property
+    def offset(self) -> float | None:
+        """Robot time minus (rate x) PC monotonic time (s), None before the first ping."""
+        with self._lock:
+            if self._offset is None or not self._bounds:
+                return self._offset
+            return max(self._offset, self._bounds[0][1])
+
+    @property
+    def rtt(self) -> float | None:
+        """Median ping round trip over the window (s), None before the first ping."""
+        with self._lock:
+            return self._rtt
+
+    @property
+    def samples(self) -> int:
+        with self._lock:
+            return len(self._samples)
+
+    def rtts(self) -> list[float]:
+        """The round trips in the window, oldest first (for percentiles)."""
+        with self._lock:
+            return [r for r, _ in self._samples]
+
+    def to_robot(self, pc_time: float) -> float | None:
+        """PC monotonic time -> robot time, None before the first ping."""
+        off = self.offset
+        return None if off is None else off + self.rate * pc_time
+
+    def to_local(self, robot_time: float) -> float | None:
+        """Robot time -> PC monotonic time, None before the first ping."""
+        off = self.offset
+        return None if off is None else (robot_time - off) / self.rate
+
+    def now(self) -> float | None:
+        """The current robot time estimate, None before the first ping."""
+        return self.to_robot(time.monotonic())

@@ -1,0 +1,137 @@
+"""The driver's one error hierarchy.
+
+Every error the driver raises is an :class:`AiboError`. The two branches tell a caller what to do:
+
+* :class:`RetryableError`: the same call may succeed later without changing anything (the link
+  dropped and is being restored, a reply timed out, the command stream is over its rate limit).
+* :class:`PersistentError`: retrying will not help until someone changes something (a bad URL, a
+  feature the robot does not have, a latched e-stop, a robot that speaks another protocol).
+
+Each message says what to check, because "connection refused" alone sends users hunting.
+"""
+
+from __future__ import annotations
+
+__all__ = [
+    "AiboError",
+    "BadUrl",
+    "CommandRejected",
+    "CorruptFrame",
+    "EStopActive",
+    "InvalidCommand",
+    "LinkLost",
+    "PersistentError",
+    "ProtocolVersionError",
+    "RetryableError",
+    "RobotBusy",
+    "Timeout",
+    "Unsupported",
+]
+
+
+class AiboError(Exception):
+    """Base of every error raised by :mod:`aibo_driver`."""
+
+
+class RetryableError(AiboError):
+    """A transient failure: retrying the same call later may succeed."""
+
+
+class PersistentError(AiboError):
+    """A failure that retrying will not fix until the cause is changed."""
+
+
+class LinkLost(RetryableError):
+    """The TCP link to the robot is down or cannot be made (once connected, the driver
+    reconnects by itself with backoff)."""
+
+    def __init__(self, url: str, detail: str = "", reconnecting: bool = True) -> None:
+        why = f" ({detail})" if detail else ""
+        then = "; the driver is reconnecting" if reconnecting else ""
+        super().__init__(
+            f"link to {url} lost{why}{then}. Check that the robot is powered, booted from the "
+            "URBI memory stick and on the same Wi-Fi network, and the address and port "
+            "(for emulator:// check the emulator log)."
+        )
+        self.url = url
+
+
+class Timeout(RetryableError):
+    """The robot did not answer a request in time."""
+
+    def __init__(self, what: str, seconds: float, url: str) -> None:
+        super().__init__(
+            f"no reply to {what} from {url} within {seconds:.2f} s; check the link quality "
+            "(802.11b is slow) and that no other client is flooding the robot."
+        )
+        self.what = what
+        self.seconds = seconds
+
+
+class RobotBusy(RetryableError):
+    """The command stream is over its rate limit; send fewer commands per second."""
+
+    def __init__(self, kind: str, rate_hz: float) -> None:
+        super().__init__(
+            f"{kind} commands exceed the limit of {rate_hz:g}/s; the ERS-7 runs one motion "
+            "cycle every 32 ms, so send at most one command per cycle (retry a little later)."
+        )
+        self.kind = kind
+        self.rate_hz = rate_hz
+
+
+class CorruptFrame(RetryableError):
+    """A camera frame's bytes do not decode; the next frame usually will."""
+
+
+class BadUrl(PersistentError):
+    """The robot URL cannot be understood."""
+
+    def __init__(self, url: str, detail: str) -> None:
+        super().__init__(
+            f"bad robot URL {url!r}: {detail}. Use urbi://HOST[:PORT] (default port 54000) or "
+            "emulator://[?seed=N&light=bright|dim&speed=X&lockstep=0|1]."
+        )
+        self.url = url
+
+
+class Unsupported(PersistentError):
+    """The robot (or this backend) does not have the requested feature."""
+
+
+class InvalidCommand(PersistentError, ValueError):
+    """A command argument is wrong (unknown device name, NaN target, bad array shape)."""
+
+
+class EStopActive(PersistentError):
+    """A motion command was refused because the e-stop is latched."""
+
+    def __init__(self, command: str) -> None:
+        super().__init__(
+            f"{command} refused: the e-stop is latched. Make the robot safe, then call "
+            "robot.release_estop() and robot.motors_on()."
+        )
+        self.command = command
+
+
+class ProtocolVersionError(PersistentError):
+    """The peer does not speak URBI 1.x the way the ERS-7 memory stick does."""
+
+    def __init__(self, url: str, detail: str) -> None:
+        super().__init__(
+            f"{url} does not look like an URBI 1.x server for the Aibo ({detail}); check the "
+            "port (URBI listens on 54000) and that the robot booted the URBI memory stick."
+        )
+        self.url = url
+
+
+class CommandRejected(PersistentError):
+    """The robot answered a request with an URBI error (`!!! ...`)."""
+
+    def __init__(self, command: str, text: str) -> None:
+        super().__init__(
+            f"the robot rejected {command!r}: {text}. Check the device name and the URBI "
+            "syntax accepted by the kernel on the memory stick."
+        )
+        self.command = command
+        self.text = text

@@ -1,0 +1,114 @@
+"""The data the Robot hands out: sensor frames, camera frames and audio chunks.
+
+All in SI units and radians, stamped with robot time (seconds, from URBI's millisecond prefix) and
+a sequence number derived from robot time (one per 32 ms work cycle), so that gaps are visible
+and numbering survives a reconnect to the same robot. ``received`` is the PC's monotonic clock
+when the driver decoded the message (for link figures; 0.0 when built by hand).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from protocols import ers7
+
+from .errors import CorruptFrame
+
+__all__ = ["AudioChunk", "CameraFrame", "LinkStats", "SensorFrame", "cycle_seq"]
+
+
+def cycle_seq(robot_time: float) -> int:
+    """The sequence number of the 32 ms robot work cycle that contains ``robot_time`` (s)."""
+    return round(robot_time / ers7.TIMING.cycle)
+
+
+@dataclass(frozen=True, slots=True)
+class SensorFrame:
+    """One reading of every body sensor, taken in one robot work cycle."""
+
+    robot_time: float
+    seq: int
+    joints: dict[str, float]  # rad, ers7.URBI_JOINT_ORDER
+    touch: dict[str, float]  # raw AD: headSensor, backSensorF/M/R
+    buttons: dict[str, bool]  # pawLF/LH/RF/RH, chinSensor, WIFIswitch
+    distances: dict[str, float]  # m: distanceNear, distance, distanceChest
+    accel: tuple[float, float, float]  # m/s^2: accelX (front-back), accelY, accelZ
+    battery: float | None = None  # 0..1, None until the robot reported it
+    received: float = 0.0
+
+
+@dataclass(frozen=True, slots=True)
+class CameraFrame:
+    """One camera image as the robot sent it (``jpeg`` bytes or interleaved Y,Cb,Cr bytes)."""
+
+    robot_time: float
+    seq: int
+    width: int
+    height: int
+    format: str  # "jpeg" | "YCbCr"
+    data: bytes
+    received: float = 0.0
+
+    def bgr(self) -> np.ndarray:
+        """Decode to an (H, W, 3) uint8 BGR array; :class:`CorruptFrame` if it does not decode."""
+        import cv2  # imported here: only callers that look at pixels pay for OpenCV
+
+        if self.format == "jpeg":
+            img = cv2.imdecode(np.frombuffer(self.data, np.uint8), cv2.IMREAD_COLOR)
+            if img is None:
+                raise CorruptFrame(f"camera frame {self.seq}: JPEG data does not decode")
+            if img.shape[:2] != (self.height, self.width):
+                raise CorruptFrame(
+                    f"camera frame {self.seq}: JPEG is {img.shape[1]}x{img.shape[0]}, "
+                    f"header said {self.width}x{self.height}"
+                )
+            return img
+        if self.format == "YCbCr":
+            expected = self.width * self.height * 3
+            if len(self.data) != expected:
+                raise CorruptFrame(
+                    f"camera frame {self.seq}: {len(self.data)} YCbCr bytes, expected {expected}"
+                )
+            ycbcr = np.frombuffer(self.data, np.uint8).reshape(self.height, self.width, 3)
+            # OpenCV's full-range (JPEG) conversion wants Y, Cr, Cb.
+            return cv2.cvtColor(np.ascontiguousarray(ycbcr[:, :, [0, 2, 1]]), cv2.COLOR_YCrCb2BGR)
+        raise CorruptFrame(f"camera frame {self.seq}: unknown format {self.format!r}")
+
+
+@dataclass(frozen=True, slots=True)
+class AudioChunk:
+    """One 32 ms microphone buffer: (512, 2) int16, left and right.
+
+    ``gap`` counts the chunks missing between the previous chunk this consumer received and this
+    one (0 when continuous), so a consumer always knows when sound was lost.
+    """
+
+    robot_time: float
+    seq: int
+    rate: int
+    samples: np.ndarray
+    gap: int = 0
+    received: float = 0.0
+
+
+@dataclass(slots=True)
+class LinkStats:
+    """Counters and figures about the link, for ``aibo status`` and logs."""
+
+    connected: bool = False
+    reconnects: int = 0
+    bytes_received: int = 0
+    messages: int = 0
+    protocol_errors: int = 0
+    robot_errors: int = 0  # `!!!` replies to driver commands
+    unsolicited: int = 0  # messages with tags the driver did not send (battery monitor...)
+    camera_frames: int = 0
+    sensor_frames: int = 0
+    audio_chunks: int = 0
+    audio_gaps: int = 0  # chunks the robot never delivered
+    audio_overflows: int = 0  # chunks dropped because a consumer fell too far behind
+    last_error: str = ""
+    kernel_id: str = ""  # the `U...` id from the banner
+    banner: list[str] = field(default_factory=list)
