@@ -13,6 +13,7 @@ The Robot offers streams (``sensors()``, ``camera()``,
 rate limit, reconnect that never resumes motion), the robot clock and lockstep ``advance()``.
 """
 
+from .api import RobotAPI
 from .clock import RobotClock
 from .errors import (
     AiboError,
@@ -47,6 +48,7 @@ __all__ = [
     "ProtocolVersionError",
     "RetryableError",
     "Robot",
+    "RobotAPI",
     "RobotBusy",
     "RobotClock",
     "SensorFrame",

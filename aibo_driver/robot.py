@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import importlib
 import logging
 import math
 import threading
@@ -27,6 +28,7 @@ import numpy as np
 from protocols import ers7
 from protocols.urbi import Message, NumberMessage
 
+from .api import RobotAPI
 from .backends import Backend, open_backend
 from .backends.urbi import Pending, UrbiConnection, pong_time
 from .backends.urbi_session import (
@@ -52,6 +54,8 @@ __all__ = ["Robot", "connect"]
 
 log = logging.getLogger(__name__)
 _CLOCK_SEED_PINGS = 5
+# Schemes whose robot is not an URBI connection: scheme -> module with its own connect().
+_OTHER_BACKENDS = {"link": ".link", "replay": ".replay"}
 
 
 def connect(
@@ -60,12 +64,19 @@ def connect(
     expiry: float | None = None,
     on_reconnect: Callable[[int], None] | None = None,
     timeout: float = 5.0,
-) -> Robot:
-    """Connect to ``urbi://host[:port]`` or ``emulator://[?...]`` and return a ready Robot.
+) -> RobotAPI:
+    """Connect to a robot URL and return a ready robot (see :class:`~aibo_driver.api.RobotAPI`).
 
+    ``urbi://host[:port]`` and ``emulator://[?...]`` give a :class:`Robot`; ``link://host:port``
+    (a robot shared by ``aibo serve``) and ``replay://file.mcap`` (a recording) give the same
+    API from :mod:`aibo_driver.link` and :mod:`aibo_driver.replay`.
     ``expiry`` overrides the command expiry (s; default 0.5 or the URL's ``expiry=``);
     ``on_reconnect(count)`` is called after every automatic reconnect.
     """
+    scheme = url.partition("://")[0].lower() if isinstance(url, str) else ""
+    if scheme in _OTHER_BACKENDS:
+        module = importlib.import_module(_OTHER_BACKENDS[scheme], __package__)
+        return module.connect(url, expiry=expiry, on_reconnect=on_reconnect, timeout=timeout)
     parsed = parse_url(url)
     backend = open_backend(parsed)
     try:
