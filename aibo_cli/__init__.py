@@ -20,6 +20,10 @@ _COMMANDS: dict[str, tuple[str, str]] = {
     "emulator": ("emulator.cli", "run the socket-level ERS-7 emulator (URBI on TCP)"),
     "check": ("aibo_driver.cli:check", "run the conformance suite against a robot URL"),
     "status": ("aibo_driver.cli:status", "live sensors, camera rate and link figures of a robot"),
+    "record": (
+        "aibo_driver.record_cli",
+        "record every stream of a robot to an MCAP file (Foxglove)",
+    ),
     "tone": ("aibo_driver.audio_cli", "play the play room's pure tone on the PC speaker"),
     "listen": ("aibo_driver.audio_cli", "play a robot's microphones on the PC"),
     "say": ("aibo_driver.audio_cli", "send a WAV file or the PC microphone to a robot's speaker"),

@@ -1,0 +1,342 @@
+"""The recording format: schemas Foxglove reads, exact codecs, events, and a reader that survives
+truncation and corruption (fuzzed)."""
+
+import base64
+import contextlib
+import json
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from mcap.reader import make_reader
+
+from aibo_driver import InvalidCommand, connect
+from aibo_driver.perception import Observation
+from aibo_driver.record import (
+    AUDIO_TOPIC,
+    CAMERA_JPEG_TOPIC,
+    CAMERA_RAW_TOPIC,
+    OBSERVATION_TOPIC,
+    SCHEMAS,
+    SENSORS_TOPIC,
+    BadRecording,
+    Recorder,
+    audio_from_message,
+    audio_message,
+    camera_from_message,
+    camera_message,
+    observation_from_message,
+    observation_message,
+    sensors_from_message,
+    sensors_message,
+    to_ns,
+)
+from aibo_driver.replay import RecordingReader
+from aibo_driver.types import AudioChunk, CameraFrame, SensorFrame
+
+URL = "emulator://?lockstep=1&seed=11"
+
+
+@pytest.fixture(scope="module")
+def short(tmp_path_factory):
+    """2 s of the lockstep emulator, flushed every 0.1 s of robot time, with brain events."""
+    path = tmp_path_factory.mktemp("format") / "short.mcap"
+    with connect(URL) as robot, Recorder(robot, path, url=URL, flush_interval=0.1) as rec:
+        robot.motors_on()
+        for i in range(20):
+            rec.advance(0.1)
+            rec.write_event("/brain/option", {"name": "explore", "step": i, "q": [0.5, None]})
+    return path
+
+
+def _messages(path):
+    with RecordingReader(path) as reader:
+        return list(reader.messages())
+
+
+# ---------------------------------------------------------------------------- a JSON schema check
+
+_TYPES = {
+    "object": lambda v: isinstance(v, dict),
+    "array": lambda v: isinstance(v, list),
+    "string": lambda v: isinstance(v, str),
+    "integer": lambda v: isinstance(v, int) and not isinstance(v, bool),
+    "number": lambda v: isinstance(v, int | float) and not isinstance(v, bool),
+    "boolean": lambda v: isinstance(v, bool),
+    "null": lambda v: v is None,
+}
+
+
+def validate(value, schema, where="$"):
+    """The JSON-schema keywords our schemas use: type, enum, properties, required,
+    additionalProperties, items, minItems/maxItems, minimum/maximum, contentEncoding."""
+    kinds = schema.get("type")
+    if kinds is not None:
+        kinds = [kinds] if isinstance(kinds, str) else kinds
+        assert any(_TYPES[k](value) for k in kinds), f"{where}: {value!r} is not {kinds}"
+    if "enum" in schema:
+        assert value in schema["enum"], f"{where}: {value!r} not in {schema['enum']}"
+    if isinstance(value, dict):
+        for key in schema.get("required", []):
+            assert key in value, f"{where}: {key} missing"
+        props, extra = schema.get("properties", {}), schema.get("additionalProperties", True)
+        for key, item in value.items():
+            if key in props:
+                validate(item, props[key], f"{where}.{key}")
+            else:
+                assert extra is not False, f"{where}: unexpected field {key}"
+                if isinstance(extra, dict):
+                    validate(item, extra, f"{where}.{key}")
+    if isinstance(value, list):
+        assert len(value) >= schema.get("minItems", 0)
+        assert len(value) <= schema.get("maxItems", len(value))
+        for i, item in enumerate(value):
+            validate(item, schema.get("items", {}), f"{where}[{i}]")
+    if _TYPES["number"](value):
+        assert value >= schema.get("minimum", -math.inf), where
+        assert value <= schema.get("maximum", math.inf), where
+    if schema.get("contentEncoding") == "base64":
+        base64.b64decode(value, validate=True)
+
+
+# ---------------------------------------------------------------------------- the file
+
+
+def test_every_message_matches_its_schema_and_robot_time(short):
+    messages = _messages(short)
+    assert {m.topic for m in messages} == {
+        CAMERA_JPEG_TOPIC,
+        SENSORS_TOPIC,
+        AUDIO_TOPIC,
+        OBSERVATION_TOPIC,
+        "/brain/option",
+    }
+    for m in messages:
+        msg = m.json()
+        validate(msg, SCHEMAS[m.schema])
+        stamp = msg["timestamp"]
+        assert m.log_time == m.publish_time == stamp["sec"] * 10**9 + stamp["nsec"]
+        assert m.log_time == to_ns(msg["robot_time"])
+
+
+def test_streams_use_foxglove_schemas_with_the_robot_formats(short):
+    by_topic = {}
+    for m in _messages(short):
+        by_topic.setdefault(m.topic, []).append(m)
+    image = by_topic[CAMERA_JPEG_TOPIC][0]
+    assert image.schema == "foxglove.CompressedImage" and image.json()["format"] == "jpeg"
+    assert base64.b64decode(image.json()["data"])[:2] == b"\xff\xd8"  # a JPEG start marker
+    sound = by_topic[AUDIO_TOPIC][0].json()
+    assert by_topic[AUDIO_TOPIC][0].schema == "foxglove.RawAudio"
+    assert (sound["format"], sound["sample_rate"], sound["number_of_channels"]) == (
+        "pcm-s16",
+        16000,
+        2,
+    )
+    obs = by_topic[OBSERVATION_TOPIC][0]
+    assert obs.channel_metadata["version"] == str(Observation.VERSION)
+    assert tuple(json.loads(obs.channel_metadata["fields"])) == Observation.FIELDS
+    assert len(obs.json()["vector"]) == len(Observation.FIELDS)
+    events = [m.json() for m in by_topic["/brain/option"]]
+    assert [e["step"] for e in events] == list(range(20))
+    assert events[3]["q"] == [0.5, None] and events[3]["name"] == "explore"
+
+
+def test_a_closed_file_has_the_summary_seeking_readers_need(short):
+    messages = _messages(short)
+    with open(short, "rb") as f:
+        reader = make_reader(f)
+        summary = reader.get_summary()
+        assert summary.statistics.message_count == len(messages)
+        assert len(summary.chunk_indexes) >= 10  # flushed every 0.1 s of robot time
+        for schema in summary.schemas.values():
+            assert schema.encoding == "jsonschema"
+            assert json.loads(schema.data) == SCHEMAS[schema.name]
+        assert {c.message_encoding for c in summary.channels.values()} == {"json"}
+        times = [msg.log_time for _, _, msg in reader.iter_messages(log_time_order=True)]
+    assert len(times) == len(messages) and times == sorted(times)
+    with RecordingReader(short) as ours:
+        list(ours.messages())
+        assert ours.complete and not ours.truncated
+        assert ours.metadata["aibo.recording"]["url"] == URL
+
+
+def test_reader_refuses_what_is_not_a_recording(tmp_path):
+    with pytest.raises(BadRecording, match="cannot open"):
+        RecordingReader(tmp_path / "missing.mcap")
+    other = tmp_path / "other.mcap"
+    other.write_bytes(b"PK\x03\x04 a zip file, not MCAP")
+    with pytest.raises(BadRecording, match="not an MCAP file"):
+        RecordingReader(other)
+
+
+# ---------------------------------------------------------------------------- codecs
+
+
+def _json_round_trip(msg):
+    return json.loads(json.dumps(msg, allow_nan=False))
+
+
+def test_codecs_round_trip_frames_exactly():
+    frame = SensorFrame(
+        robot_time=12.345,
+        seq=385,
+        joints={"headPan": 0.25, "neck": -1.1},
+        touch={"headSensor": 3.0},
+        buttons={"pawLF": True, "chinSensor": False},
+        distances={"distance": math.nan, "distanceNear": 0.31},
+        accel=(0.1, -0.2, -9.81),
+        battery=None,
+    )
+    back = sensors_from_message(_json_round_trip(sensors_message(frame)))
+    assert math.isnan(back.distances["distance"])
+    same = {**back.distances, "distance": 0.0} == {**frame.distances, "distance": 0.0}
+    assert same and back.battery is None
+    assert (back.robot_time, back.seq, back.joints, back.accel) == (
+        12.345,
+        385,
+        frame.joints,
+        frame.accel,
+    )
+
+    rng = np.random.default_rng(1)
+    raw = CameraFrame(
+        1.5, 47, 52, 40, "YCbCr", rng.integers(0, 256, 52 * 40 * 3, np.uint8).tobytes()
+    )
+    jpeg = CameraFrame(1.5, 47, 208, 160, "jpeg", b"\xff\xd8 not decoded here \xff\xd9")
+    for image in (raw, jpeg):
+        topic, schema, msg = camera_message(image)
+        assert camera_from_message(topic, _json_round_trip(msg)) == image
+        validate(msg, SCHEMAS[schema])
+    assert camera_message(raw)[0] == CAMERA_RAW_TOPIC
+    assert camera_message(raw)[2]["encoding"] == "8UC3"
+
+    samples = rng.integers(-32768, 32768, (512, 2)).astype(np.int16)
+    chunk = AudioChunk(2.048, 64, 16000, samples, gap=3)
+    back = audio_from_message(_json_round_trip(audio_message(chunk)))
+    assert (back.robot_time, back.seq, back.rate, back.gap) == (2.048, 64, 16000, 3)
+    assert back.samples.dtype == np.int16 and np.array_equal(back.samples, samples)
+
+    vector = rng.normal(size=len(Observation.FIELDS))
+    vector[[0, 1]] = [3.5, 0.0]
+    vector[8] = math.nan  # ball.x when the ball is not visible
+    obs = Observation.from_vector(vector)
+    back = observation_from_message(_json_round_trip(observation_message(obs)))
+    assert np.array_equal(back, obs.to_vector(np.float64), equal_nan=True)
+
+
+def test_recorder_refuses_bad_arguments_and_events(tmp_path):
+    with connect(URL) as robot:
+        with pytest.raises(InvalidCommand, match="compression"):
+            Recorder(robot, tmp_path / "a.mcap", compression="gzip")
+        with pytest.raises(InvalidCommand, match="flush_interval"):
+            Recorder(robot, tmp_path / "a.mcap", flush_interval=0)
+        rec = Recorder(robot, tmp_path / "b.mcap")
+        with pytest.raises(InvalidCommand, match="topic"):
+            rec.write_event(SENSORS_TOPIC, {"x": 1})
+        with pytest.raises(InvalidCommand, match="set by the recorder"):
+            rec.write_event("/brain/x", {"robot_time": 1.0})
+        with pytest.raises(InvalidCommand, match="JSON"):
+            rec.write_event("/brain/x", {"x": object()})
+        with pytest.raises(InvalidCommand, match=">= 0"):
+            rec.write_event("/brain/x", {"x": 1}, robot_time=-1.0)
+        with pytest.raises(InvalidCommand, match="camera format"):
+            rec.write_camera(CameraFrame(1.0, 31, 2, 2, "png", b"\x89PNG"))
+        rec.write_event("/brain/x", {"x": math.nan, "q": np.array([np.float32(0.5), 2.0])})
+        rec.close()
+        with pytest.raises(InvalidCommand, match="closed"):
+            rec.write_event("/brain/x", {"x": 1})
+    events = [m.json() for m in _messages(tmp_path / "b.mcap") if m.topic == "/brain/x"]
+    assert [(e["x"], e["q"]) for e in events] == [(None, [0.5, 2.0])]  # NaN is stored as null
+
+
+# ---------------------------------------------------------------------------- fuzzing
+
+
+@pytest.fixture(scope="module")
+def original(short):
+    data = short.read_bytes()
+    return data, [(m.topic, m.log_time, m.data) for m in _messages(short)]
+
+
+@settings(max_examples=60, deadline=None)
+@given(cut=st.floats(0.0, 1.0))
+def test_a_truncated_file_reads_a_prefix_of_its_messages(original, tmp_path_factory, cut):
+    data, full = original
+    path = tmp_path_factory.mktemp("cut") / "cut.mcap"
+    path.write_bytes(data[: max(8, int(len(data) * cut))])
+    with RecordingReader(path) as reader:
+        got = [(m.topic, m.log_time, m.data) for m in reader.messages()]
+        assert got == full[: len(got)]
+        assert reader.truncated or len(path.read_bytes()) == len(data)
+
+
+@settings(max_examples=80, deadline=None)
+@given(flips=st.lists(st.tuples(st.floats(0.0, 1.0), st.integers(1, 255)), min_size=1, max_size=4))
+def test_a_corrupted_file_reads_or_raises_bad_recording(original, tmp_path_factory, flips):
+    data = bytearray(original[0])
+    for where, mask in flips:
+        data[min(len(data) - 1, 8 + int((len(data) - 8) * where))] ^= mask
+    path = tmp_path_factory.mktemp("flip") / "flip.mcap"
+    path.write_bytes(bytes(data))
+    try:
+        with RecordingReader(path) as reader:
+            for m in reader.messages():
+                _decode(m)
+    except BadRecording:
+        pass
+
+
+def _decode(m):
+    msg = m.json()
+    if m.topic == SENSORS_TOPIC:
+        sensors_from_message(msg)
+    elif m.topic in (CAMERA_JPEG_TOPIC, CAMERA_RAW_TOPIC):
+        camera_from_message(m.topic, msg)
+    elif m.topic == AUDIO_TOPIC:
+        audio_from_message(msg)
+    elif m.topic == OBSERVATION_TOPIC:
+        observation_from_message(msg)
+
+
+_JSON = st.recursive(
+    st.none()
+    | st.booleans()
+    | st.integers(-(2**70), 2**70)
+    | st.floats(allow_nan=False)
+    | st.text(max_size=8),
+    lambda inner: (
+        st.lists(inner, max_size=4) | st.dictionaries(st.text(max_size=6), inner, max_size=4)
+    ),
+    max_leaves=12,
+)
+_VALID = {
+    SENSORS_TOPIC: sensors_message(
+        SensorFrame(1.0, 31, {"neck": 0.1}, {"headSensor": 0.0}, {"pawLF": False}, {}, (0, 0, -9.8))
+    ),
+    CAMERA_JPEG_TOPIC: camera_message(CameraFrame(1.0, 31, 4, 2, "jpeg", b"xy"))[2],
+    CAMERA_RAW_TOPIC: camera_message(CameraFrame(1.0, 31, 1, 1, "YCbCr", b"abc"))[2],
+    AUDIO_TOPIC: audio_message(AudioChunk(1.0, 31, 16000, np.zeros((4, 2), np.int16))),
+    OBSERVATION_TOPIC: {"timestamp": {"sec": 1, "nsec": 0}, "robot_time": 1.0, "vector": [1.0]},
+}
+_DECODERS = {
+    SENSORS_TOPIC: (sensors_from_message, SensorFrame),
+    CAMERA_JPEG_TOPIC: (lambda m: camera_from_message(CAMERA_JPEG_TOPIC, m), CameraFrame),
+    CAMERA_RAW_TOPIC: (lambda m: camera_from_message(CAMERA_RAW_TOPIC, m), CameraFrame),
+    AUDIO_TOPIC: (audio_from_message, AudioChunk),
+    OBSERVATION_TOPIC: (observation_from_message, np.ndarray),
+}
+
+
+@settings(max_examples=300, deadline=None)
+@given(data=st.data())
+def test_decoders_accept_valid_messages_and_reject_the_rest(data):
+    topic = data.draw(st.sampled_from(sorted(_VALID)))
+    decode, kind = _DECODERS[topic]
+    assert isinstance(decode(_VALID[topic]), kind)
+    field = data.draw(st.sampled_from(sorted(_VALID[topic])))
+    for candidate in ({**_VALID[topic], field: data.draw(_JSON)}, data.draw(_JSON)):
+        with contextlib.suppress(BadRecording):
+            assert isinstance(decode(candidate), kind)
