@@ -3,7 +3,8 @@
 One client on a loopback socket streams ``camera.val`` (208x160 JPEG at the default
 jpegfactor) and ``micro.val`` in loops and polls ten sensors every 32 ms cycle, then advances
 robot time one second at a time with ``emulator.advance(1000);``. Prints medians: robot seconds
-per wall second (goal >= 30) and JPEG bytes per frame.
+per wall second (goal >= 30) and JPEG bytes per frame, and the CPU time the process spent per
+robot second (steadier than wall time on a machine shared with other work).
 
     python bench/bench_emulator.py [--seconds 12] [--profile]
 
@@ -27,8 +28,16 @@ from protocols.urbi import ImageMessage, SoundMessage, UrbiDecoder
 from protocols.urbi_script import ScriptParser
 
 SENSORS = (
-    "accelX", "accelY", "accelZ", "distance", "distanceNear", "distanceChest",
-    "pawLF", "headSensor", "backSensorM", "headPan",
+    "accelX",
+    "accelY",
+    "accelZ",
+    "distance",
+    "distanceNear",
+    "distanceChest",
+    "pawLF",
+    "headSensor",
+    "backSensorM",
+    "headPan",
 )
 SCRIPT = (
     "motor on;"
@@ -39,9 +48,11 @@ SCRIPT = (
 ).encode()
 
 
-def stream(seconds: int, seed: int) -> tuple[list[float], list[int], int, float]:
-    """Per-second wall times, JPEG sizes, sound-buffer count, client decoding time (s)."""
+def stream(seconds: int, seed: int) -> tuple[list[float], list[float], list[int], int, float]:
+    """Per-second wall and process CPU times, JPEG sizes, sound-buffer count, client decoding
+    time (s)."""
     walls: list[float] = []
+    cpus: list[float] = []
     decoding = 0.0
     jpeg_sizes: list[int] = []
     sounds = 0
@@ -50,7 +61,7 @@ def stream(seconds: int, seed: int) -> tuple[list[float], list[int], int, float]
         decoder = UrbiDecoder()
         sock.sendall(SCRIPT)
         for second in range(seconds):
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             sock.sendall(f"adv{second}: emulator.advance(1000);".encode())
             done = False
             while not done:
@@ -66,8 +77,9 @@ def stream(seconds: int, seed: int) -> tuple[list[float], list[int], int, float]
                         done = True
                 decoding += time.perf_counter() - t1
             walls.append(time.perf_counter() - t0)
+            cpus.append(time.process_time() - c0)
         sock.close()
-    return walls, jpeg_sizes, sounds, decoding
+    return walls, cpus, jpeg_sizes, sounds, decoding
 
 
 class _NullLink:
@@ -110,13 +122,22 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--profile", action="store_true", help="also profile the kernel")
     args = parser.parse_args()
-    walls, sizes, sounds, decoding = stream(args.seconds, args.seed)
+    walls, cpus, sizes, sounds, decoding = stream(args.seconds, args.seed)
     rates = [1.0 / w for w in walls]
     print(f"robot seconds: {args.seconds}, camera frames: {len(sizes)}, micro buffers: {sounds}")
-    print(f"the client's decoding (same process, same GIL) took {decoding / sum(walls):.0%} "
-          "of the wall time")
-    print(f"robot seconds per wall second (median of {len(rates)}): {statistics.median(rates):.1f}"
-          f"  (min {min(rates):.1f}, max {max(rates):.1f}; goal >= 30)")
+    print(
+        f"the client's decoding (same process, same GIL) took {decoding / sum(walls):.0%} "
+        "of the wall time"
+    )
+    print(
+        f"robot seconds per wall second (median of {len(rates)}): {statistics.median(rates):.1f}"
+        f"  (min {min(rates):.1f}, max {max(rates):.1f}; goal >= 30)"
+    )
+    print(
+        f"CPU per robot second, emulator and client threads (median): "
+        f"{statistics.median(cpus) * 1000:.1f} ms (so at most {1 / statistics.median(cpus):.0f}x "
+        "on one free core)"
+    )
     print(f"JPEG bytes per 208x160 frame at jpegfactor 80 (median): {statistics.median(sizes):.0f}")
     if args.profile:
         profile(min(args.seconds, 5), args.seed)

@@ -69,8 +69,10 @@ class Soundscape:
         self._noise_bank: np.ndarray | None = None
         sx, sy = cfg.speaker_position
         self._tone_at = np.array([sx, sy, 0.8 * cfg.speaker_size[2]])
+        self._tone_images = self._images(self._tone_at)  # the speaker never moves
         self._omega = 2.0 * np.pi * cfg.tone_hz / RATE
         self._carrier = np.exp(1j * self._omega * np.arange(FRAMES))
+        self._ramp = np.arange(1, FRAMES + 1)[:, None] / FRAMES  # a whole buffer's interpolation
 
     # --- sources
 
@@ -125,19 +127,22 @@ class Soundscape:
             self._buf = np.concatenate([self._buf[new:], chunk])
             self._recorded_to = now
             self._clips = [c for c in self._clips if c.end + RATE > now]  # echoes die within 1 s
-        return np.clip(np.round(self._buf), _INT16.min, _INT16.max).astype(np.int16)
+        out = np.rint(self._buf)  # np.round without its wrapper: read every 32 ms
+        np.minimum(np.maximum(out, _INT16.min, out=out), _INT16.max, out=out)
+        return out.astype(np.int16)
 
     def _synthesise(self, s0: int, s1: int, ear: Listener, fresh: bool) -> np.ndarray:
         cfg = self._cfg
         n = s1 - s0
         # The tone: one phasor per ear, interpolated from the last buffer's. The carrier at sample
         # k is exp(i w k) = exp(i w s0) * _CARRIER[k - s0]; the phase of s0 is taken modulo 2 pi.
-        gain, delay = self._paths(self._tone_at, ear)
-        phasor = (gain * np.exp(-1j * self._omega * delay * RATE)).sum(axis=1) * cfg.tone_level
+        gain, delay = self._paths(self._tone_at, ear, self._tone_images)
+        phasor = np.add.reduce(gain * np.exp(-1j * self._omega * delay * RATE), axis=1)
+        phasor *= cfg.tone_level
         old = phasor if fresh or self._tone_phasor is None else self._tone_phasor
         self._tone_phasor = phasor
         start = cmath.exp(1j * ((self._omega * s0) % (2.0 * math.pi)))
-        ramp = np.arange(1, n + 1)[:, None] / n
+        ramp = self._ramp if n == FRAMES else np.arange(1, n + 1)[:, None] / n
         envelope = start * (old[None, :] + (phasor - old)[None, :] * ramp)
         out = (self._carrier[:n, None] * envelope).imag
         # Finite clips: direct path and echoes at whole-sample delays.
@@ -170,9 +175,22 @@ class Soundscape:
             return self._noise_bank[a:b]
         return np.concatenate([self._noise_bank[a:], self._noise_bank[:b]])
 
-    def _paths(self, src: np.ndarray, ear: Listener) -> tuple[np.ndarray, np.ndarray]:
+    def _paths(
+        self, src: np.ndarray, ear: Listener, images: tuple[np.ndarray, np.ndarray] | None = None
+    ) -> tuple[np.ndarray, np.ndarray]:
         """Gain and delay (s) of the direct path and one echo per wall, from ``src`` to each ear:
-        arrays shaped (2 ears, paths)."""
+        arrays shaped (2 ears, paths). ``images``: :meth:`_images` of ``src``, if known."""
+        cfg = self._cfg
+        points, reflect = self._images(src) if images is None else images
+        vec = points[None, :, :] - ear.ears[:, None, :]
+        r = np.maximum(np.sqrt(np.add.reduce(vec**2, axis=2)), 0.05)
+        cos = np.add.reduce(vec * ear.axes[:, None, :], axis=2) / r
+        d = cfg.ear_directivity
+        gain = reflect[None, :] * (d + (1.0 - d) * cos) / r
+        return gain, r / cfg.speed_of_sound
+
+    def _images(self, src: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """A source and its mirror images in the walls (paths, 3), and each path's reflectance."""
         cfg = self._cfg
         size = cfg.size
         images = [src]
@@ -188,12 +206,7 @@ class Soundscape:
             if inside:
                 images.append(image)
                 reflect.append(cfg.wall_reflectance)
-        vec = np.asarray(images)[None, :, :] - ear.ears[:, None, :]
-        r = np.maximum(np.sqrt((vec**2).sum(axis=2)), 0.05)
-        cos = (vec * ear.axes[:, None, :]).sum(axis=2) / r
-        d = cfg.ear_directivity
-        gain = np.asarray(reflect)[None, :] * (d + (1.0 - d) * cos) / r
-        return gain, r / cfg.speed_of_sound
+        return np.asarray(images), np.asarray(reflect)
 
 
 def clap(rng: np.random.Generator, level: float) -> np.ndarray:

@@ -1,9 +1,12 @@
 """The ERS-7 camera: ray-cast frames of the room, and the two URBI image encodings.
 
-Rendering is vectorised over pixels: each size keeps its camera-frame ray directions, one matrix
-product turns them into world rays, the room's ray casting finds what each ray hits (testing each
-object only inside its image footprint), and a small colour table (surface x brightness level, the
-lighting already applied) turns the result into BGR in one lookup. Sensor noise comes from a
+Rendering is vectorised over pixels: each size keeps its camera-frame ray directions and scratch
+arrays, one matrix product turns the rays into world rays, and a small colour table (palette label
+x brightness level, the lighting already applied) turns brightness-table indices into BGR in one
+lookup. The bare room (walls, carpet tiles, the lab beyond) is classified in place, only in the
+rows that can see more than a wall; the objects (speaker, experimenter, ball) are ray cast only
+inside their image footprints. Every pixel comes out as a full :func:`emulator.room.cast` of the
+frame would make it (``tests/emulator/test_fast_paths.py`` checks). Sensor noise comes from a
 pre-drawn bank read at a random offset each frame.
 
 Dim light lowers brightness and saturation and raises noise, so a fixed colour segmentation finds
@@ -13,14 +16,24 @@ fewer pink pixels on the same ball at the same distance (the effect behind the p
 from __future__ import annotations
 
 import math
-from typing import NamedTuple
+from collections.abc import Iterable
 
 import cv2
 import numpy as np
 
 from protocols import ers7
 
-from .room import Lighting, RoomConfig, Surface, Vec3, closer, room_hit, solids
+from .room import (
+    Lighting,
+    RoomConfig,
+    Solid,
+    Sphere,
+    Surface,
+    Vec3,
+    closer,
+    scenery,
+    wall_exit,
+)
 
 __all__ = ["MAX_SIZE", "Camera", "encode_jpeg", "to_ycbcr"]
 
@@ -47,6 +60,7 @@ _PALETTE = np.array(
 )
 _SURFACE_LABEL = np.array([_BACKGROUND, _FLOOR, _WALL, _SPEAKER, _LEGS, _BALL], dtype=np.uint8)
 assert len(_SURFACE_LABEL) == len(Surface)
+assert _FLOOR_ALT == _FLOOR + 1  # the bare room's levels add 1 to the floor's label on alt tiles
 
 _LEVELS = 128  # brightness steps in the colour table
 _SHADE_MAX = 1.25  # brightest shade the table holds (a lit ball top)
@@ -56,15 +70,72 @@ _BANK = MAX_SIZE[0] * MAX_SIZE[1] * 3 + 65536  # noise values per bank
 _NEAR = 1e-3  # m: the near plane for footprints of objects reaching behind the camera
 _TAN_HALF_FOV = (math.tan(ers7.CAMERA.fov[0] / 2), math.tan(ers7.CAMERA.fov[1] / 2))
 
+Rect = tuple[slice, slice]  # rows, columns
 
-class _Rays(NamedTuple):
+
+def _bounding(rects: Iterable[Rect], *, meet: bool = False) -> Rect:
+    """The smallest rectangle holding all of ``rects`` (``meet``: the largest in all of them)."""
+    rows, cols = zip(*rects, strict=True)
+    lo, hi = (max, min) if meet else (min, max)
+    return (
+        slice(lo(r.start for r in rows), hi(r.stop for r in rows)),
+        slice(lo(c.start for c in cols), hi(c.stop for c in cols)),
+    )
+
+
+def _shift(rect: Rect, region: Rect) -> Rect:
+    """``rect`` relative to ``region``'s top-left corner."""
+    r, c = region[0].start, region[1].start
+    return slice(rect[0].start - r, rect[0].stop - r), slice(rect[1].start - c, rect[1].stop - c)
+
+
+def _may_see(bounds: tuple[Vec3, Vec3], origin: Vec3, axes: list[list[float]]) -> bool:
+    """False if a box is surely out of view: its bounding sphere lies behind the near plane or
+    beyond a side of the view (a cheap test that spares most boxes :meth:`Camera._footprint`)."""
+    (x0, y0, z0), (x1, y1, z1) = bounds
+    px, py, pz = (
+        0.5 * (lo + hi) - o for lo, hi, o in zip(bounds[0], bounds[1], origin, strict=True)
+    )
+    radius = 0.5 * math.sqrt((x1 - x0) ** 2 + (y1 - y0) ** 2 + (z1 - z0) ** 2) * 1.001 + 1e-9
+    fwd, left, up = (a * px + b * py + c * pz for a, b, c in zip(*axes, strict=True))  # columns
+    tx, ty = _TAN_HALF_FOV
+    return (
+        fwd + radius > _NEAR
+        and abs(left) - tx * fwd <= radius * math.sqrt(1.0 + tx * tx)
+        and abs(up) - ty * fwd <= radius * math.sqrt(1.0 + ty * ty)
+    )
+
+
+class _Rays:
     """Per frame size: camera-frame ray directions (3, H*W) and, per pixel (H, W), their squared
-    lengths, the vignetting factor and the brightness level it gives."""
+    lengths, the vignetting factor and the brightness level it gives; plus the arrays a frame is
+    rendered in, reused from frame to frame (numpy's allocations would cost as much as the maths).
+    """
 
-    dirs: np.ndarray
-    dir_sq: np.ndarray
-    vignette: np.ndarray
-    level: np.ndarray
+    def __init__(self, width: int, height: int) -> None:
+        u = (np.arange(width) + 0.5) / width * 2.0 - 1.0  # -1 (left) .. 1 (right)
+        v = (np.arange(height) + 0.5) / height * 2.0 - 1.0  # -1 (top) .. 1 (bottom)
+        uu, vv = np.meshgrid(u, v)
+        y = -uu * _TAN_HALF_FOV[0]
+        z = -vv * _TAN_HALF_FOV[1]
+        dirs = np.stack([np.ones_like(y), y, z]).reshape(3, -1).astype(np.float32)
+        self.dirs = np.ascontiguousarray(dirs)
+        self.dir_sq = (dirs**2).sum(axis=0).astype(np.float32).reshape(height, width)
+        # cos^4 falloff, softened: the ERS-7 image is visibly darker in the corners.
+        self.vignette = (1.0 - 0.5 * (1.0 - 1.0 / self.dir_sq**2)).astype(np.float32)
+        # Brightness-table index = label * _LEVELS + this (int16: the indices stay below 1280).
+        self.level = (self.vignette * ((_LEVELS - 1) / _SHADE_MAX)).astype(np.int16)
+        self.wall_level = self.level + np.int16(_WALL * _LEVELS)
+        shape = (height, width)
+        self.d = np.empty((3, width * height), np.float32)  # world ray directions
+        self.exit = np.empty(shape, np.float32)  # distance to the walls' line (wall_exit)
+        self.floor_t = np.empty(shape, np.float32)  # distance to the floor's plane
+        self.scratch = np.empty(shape, np.float32)
+        self.over = np.empty(shape, bool)  # over the walls: the background
+        self.floor = np.empty(shape, bool)  # on the floor
+        self.tiles = np.empty((2, *shape), np.int16)
+        self.levels = np.empty(shape, np.int16)
+        self.bgra = np.empty(shape, np.uint32)
 
 
 class Camera:
@@ -73,6 +144,7 @@ class Camera:
     def __init__(self, cfg: RoomConfig, rng: np.random.Generator) -> None:
         self._cfg = cfg
         self._rng = rng
+        self._scenery = scenery(cfg)
         self._rays: dict[tuple[int, int], _Rays] = {}
         self._tables: dict[str, np.ndarray] = {}
         self._noise: dict[str, tuple[np.ndarray, np.ndarray]] = {}
@@ -89,96 +161,189 @@ class Camera:
         """One (height, width, 3) uint8 BGR frame seen from ``origin`` looking along
         ``rotation[:, 0]`` (``rotation[:, 2]`` is the image's up)."""
         table = self._table(light)  # validates the light name first
-        rays, o, d = self._view(origin, rotation, width, height)
-        t, surface, rects = self._trace(o, d, rays.dir_sq, origin, rotation, ball)
-        label = self._label(t, surface, rects, o, d, ball)
-        level = label * np.int32(_LEVELS)
-        level += rays.level
-        if Surface.BALL in rects:
-            self._shade_ball(level, t, surface, rects[Surface.BALL], o, d, ball, rays.vignette)
-        bgr = cv2.cvtColor(
-            table[level].view(np.uint8).reshape(height, width, 4), cv2.COLOR_BGRA2BGR
-        )
+        rays, o = self._view(origin, width, height)
+        axes = rotation.tolist()
+        objects = self._objects(ball)
+        rects = self._footprints(objects, o, axes, width, height)
+        # Where objects may show, the smallest rectangle holding every footprint (they may
+        # overlap) is traced exactly, from the rays and room distances _room_levels leaves there.
+        region = _bounding(rects.values()) if rects else None
+        level = self._room_levels(rays, o, rotation, axes, region)
+        d = rays.d.reshape(3, height, width)
+        if region is not None:
+            local = {s: _shift(r, region) for s, r in rects.items()}
+            shadow = None
+            if Surface.BALL in rects:  # the shadow's footprint lies inside the ball's
+                r = 0.9 * self._cfg.ball_radius
+                disc = ((ball[0] - r, ball[1] - r, 0.0), (ball[0] + r, ball[1] + r, 0.0))
+                shadow = self._footprint(disc, o, axes, width, height)
+                if shadow is not None:
+                    shadow = _shift(_bounding((shadow, rects[Surface.BALL]), meet=True), region)
+            rd = d[(slice(None), *region)]
+            t, surface = self._trace(rays, region, o, rd, objects, local)
+            self._object_levels(level[region], rays, region, t, surface, local, shadow, o, rd, ball)
+        np.take(table, level, out=rays.bgra, mode="clip")  # every level is in range
+        bgr = cv2.cvtColor(rays.bgra.view(np.uint8).reshape(height, width, 4), cv2.COLOR_BGRA2BGR)
         return self._add_noise(bgr, light)
 
     def trace(
         self, origin: np.ndarray, rotation: np.ndarray, ball: Vec3, width: int, height: int
     ) -> tuple[np.ndarray, np.ndarray]:
         """Distance and :class:`Surface` seen by each pixel, (height, width) each."""
-        rays, o, d = self._view(origin, rotation, width, height)
-        t, surface, _ = self._trace(o, d, rays.dir_sq, origin, rotation, ball)
-        return t, surface
+        rays, o = self._view(origin, width, height)
+        axes = rotation.tolist()
+        objects = self._objects(ball)
+        rects = self._footprints(objects, o, axes, width, height)
+        whole = (slice(0, height), slice(0, width))
+        self._room_levels(rays, o, rotation, axes, whole)
+        return self._trace(rays, whole, o, rays.d.reshape(3, height, width), objects, rects)
 
-    def _view(
-        self, origin: np.ndarray, rotation: np.ndarray, width: int, height: int
-    ) -> tuple[_Rays, Vec3, np.ndarray]:
-        """This size's rays, the origin as floats, and the world ray directions (3, H, W)."""
-        rays = self._rays_for(width, height)
-        d = (rotation.astype(np.float32) @ rays.dirs).reshape(3, height, width)
-        return rays, (float(origin[0]), float(origin[1]), float(origin[2])), d
+    def _view(self, origin: np.ndarray, width: int, height: int) -> tuple[_Rays, Vec3]:
+        """This size's rays and scratch arrays, and the origin as floats."""
+        o = (float(origin[0]), float(origin[1]), float(origin[2]))
+        return self._rays_for(width, height), o
+
+    def _room_levels(
+        self,
+        rays: _Rays,
+        o: Vec3,
+        rotation: np.ndarray,
+        axes: list[list[float]],
+        region: Rect | None,
+    ) -> np.ndarray:
+        """Brightness-table indices of the bare room at every pixel (``rays.levels``): the lab
+        over the walls, the walls, carpet tiles on the floor. The same sums as
+        :func:`emulator.room.room_hit` and the tiles' (so the same pixels), done in place and only
+        where they can matter: rows that may see over the walls, the floor or an object
+        (``region``, where the world rays ``rays.d`` and the room distances are left for
+        :meth:`_trace`); every other pixel sees a wall."""
+        cfg = self._cfg
+        height, width = rays.levels.shape
+        size, top = cfg.size, cfg.wall_height
+        ground = self._footprint(((0.0, 0.0, 0.0), (size, size, 0.0)), o, axes, width, height)
+        # Over the walls means through the room's open top, while the camera is below it.
+        sky = (
+            self._footprint(((0.0, 0.0, top), (size, size, top)), o, axes, width, height)
+            if o[2] < top
+            else (slice(0, height), slice(0, width))
+        )
+        level = rays.levels
+        np.copyto(level, rays.wall_level)
+        rows = [r[0] for r in (sky, ground, region) if r is not None]
+        if not rows:
+            return level
+        band = slice(min(r.start for r in rows), max(r.stop for r in rows))
+        # The band's world rays: each is the same dot product whichever columns are multiplied.
+        pixels = slice(band.start * width, band.stop * width)
+        np.matmul(rotation.astype(np.float32), rays.dirs[:, pixels], out=rays.d[:, pixels])
+        d = rays.d.reshape(3, height, width)
+        z = rays.floor_t[band]  # the height at the walls; the floor's distance below
+        wall_exit(cfg, o, d[:, band], rays.exit[band], z, rays.scratch[band])
+        over = np.greater_equal(z, top, out=rays.over[band])
+        # A ray meeting the wall below the floor met the floor.
+        np.less_equal(z, 0.0, out=rays.floor[band])
+        # label = WALL, but BACKGROUND (0) over the walls and FLOOR (+1 on alternate tiles) on the
+        # floor; level = label * _LEVELS + base, as integer sums over the masks.
+        level[band] -= np.multiply(over, np.int16(_WALL * _LEVELS), out=rays.tiles[1][band])
+        if ground is not None:
+            dg = d[(slice(None), *ground)]
+            ix, iy = rays.tiles[0][ground], rays.tiles[1][ground]
+            with np.errstate(divide="ignore", invalid="ignore"):  # rays that never meet the floor
+                t = np.divide(-o[2], dg[2], out=rays.floor_t[ground])
+                for k, tile in ((0, ix), (1, iy)):
+                    h = np.multiply(t, dg[k], out=rays.scratch[ground])  # where: x, then y
+                    h += o[k]
+                    h *= 1.0 / _TILE
+                    # Carpet tiles (floor hits have x, y >= 0, so truncation is floor).
+                    np.copyto(tile, h, casting="unsafe")
+            alt = np.add(ix, iy, out=ix)
+            alt &= 1
+            alt -= _WALL - _FLOOR
+            alt *= rays.floor[ground]
+            alt *= _LEVELS
+            level[ground] += alt
+        return level
 
     def _trace(
         self,
+        rays: _Rays,
+        region: Rect,
         o: Vec3,
         d: np.ndarray,
-        dir_sq: np.ndarray,
-        origin: np.ndarray,
-        rotation: np.ndarray,
-        ball: Vec3,
-    ) -> tuple[np.ndarray, np.ndarray, dict[Surface, tuple[slice, slice]]]:
-        """:func:`emulator.room.cast` for a frame, testing each object only inside its image
-        footprint (most of the frame never sees it); also returns the footprints."""
-        t, surface = room_hit(self._cfg, o, tuple(d))
-        height, width = t.shape
-        rects = {}
-        for solid in solids(self._cfg, ball):
-            rect = self._footprint(solid.bounds, origin, rotation, width, height)
+        objects: tuple[Solid, ...],
+        rects: dict[Surface, Rect],
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """:func:`emulator.room.cast` for the pixels of ``region`` (rays ``d``, (3, h, w)), from
+        the room distances :meth:`_room_levels` left, testing each object only inside its
+        footprint ``rects`` (relative to ``region``; most of the frame never sees an object)."""
+        over, floor = rays.over[region], rays.floor[region]
+        t = rays.exit[region].copy()
+        np.copyto(t, np.inf, where=over)
+        np.copyto(t, rays.floor_t[region], where=floor)
+        surface = np.full(t.shape, Surface.WALL, dtype=np.uint8)
+        np.copyto(surface, np.uint8(Surface.BACKGROUND), where=over)
+        np.copyto(surface, np.uint8(Surface.FLOOR), where=floor)
+        dir_sq = rays.dir_sq[region]
+        for solid in objects:
+            rect = rects.get(solid.surface)
             if rect is not None:
-                rects[solid.surface] = rect
                 hits = solid.hit(o, tuple(d[(slice(None), *rect)]), dir_sq[rect])
                 closer(t[rect], surface[rect], hits, solid.surface)
-        return t, surface, rects
+        return t, surface
 
-    def _label(
+    def _object_levels(
         self,
+        level: np.ndarray,
+        rays: _Rays,
+        region: Rect,
         t: np.ndarray,
         surface: np.ndarray,
-        rects: dict[Surface, tuple[slice, slice]],
-        o: tuple[float, float, float],
+        rects: dict[Surface, Rect],
+        shadow: Rect | None,
+        o: Vec3,
         d: np.ndarray,
-        ball: tuple[float, float, float],
-    ) -> np.ndarray:
-        """Palette labels: surfaces refined into carpet tiles, the ball's shadow, shirt and head."""
-        label = np.take(_SURFACE_LABEL, surface)
-        floor = surface == Surface.FLOOR
-        with np.errstate(invalid="ignore"):  # rays into the background have t = inf
-            hx, hy = o[0] + t * d[0], o[1] + t * d[1]
-            # Carpet tiles (floor hits have x, y >= 0, so truncation is floor).
-            alt = (
-                (hx * (1.0 / _TILE)).astype(np.int32) + (hy * (1.0 / _TILE)).astype(np.int32)
-            ) & 1
-        np.copyto(label, np.uint8(_FLOOR_ALT), where=floor & alt.astype(bool))
-        r = self._cfg.ball_radius
-        if Surface.BALL in rects:  # the ball's box reaches the floor, so it covers the shadow too
-            rect = rects[Surface.BALL]
-            dark = (hx[rect] - ball[0]) ** 2 + (hy[rect] - ball[1]) ** 2 < (0.9 * r) ** 2
-            np.copyto(label[rect], np.uint8(_SHADOW), where=floor[rect] & dark)
+        ball: Vec3,
+    ) -> None:
+        """Brightness-table indices of ``region`` (``level``, in place) where objects show: their
+        palette labels, the ball's shadow on the carpet (inside its footprint ``shadow``), the
+        experimenter's shirt and head, and the ball's shading. ``t``, ``surface``, ``rects``,
+        ``shadow`` and ``d`` are the region's."""
+        base = rays.level[region]
+        for what in (Surface.SPEAKER, Surface.PERSON):  # the ball's pixels are all shaded below
+            if what in rects:
+                rect = rects[what]
+                lit = base[rect] + np.int16(int(_SURFACE_LABEL[what]) * _LEVELS)
+                np.copyto(level[rect], lit, where=surface[rect] == what)
+        if shadow is not None:
+            rect = shadow
+            r = self._cfg.ball_radius
+            with np.errstate(invalid="ignore"):  # rays that never meet the floor
+                hx = o[0] + rays.floor_t[region][rect] * d[0][rect]
+                hy = o[1] + rays.floor_t[region][rect] * d[1][rect]
+                dark = (hx - ball[0]) ** 2 + (hy - ball[1]) ** 2 < (0.9 * r) ** 2
+            dark &= surface[rect] == Surface.FLOOR
+            np.copyto(level[rect], base[rect] + np.int16(_SHADOW * _LEVELS), where=dark)
         if Surface.PERSON in rects:
             rect = rects[Surface.PERSON]
             person, z = surface[rect] == Surface.PERSON, o[2] + t[rect] * d[2][rect]
-            np.copyto(label[rect], np.uint8(_SHIRT), where=person & (z > 0.85))
-            np.copyto(label[rect], np.uint8(_HEAD), where=person & (z > 1.45))
-        return label
+            for label, above in ((_SHIRT, 0.85), (_HEAD, 1.45)):
+                np.copyto(
+                    level[rect], base[rect] + np.int16(label * _LEVELS), where=person & (z > above)
+                )
+        if Surface.BALL in rects:
+            self._shade_ball(
+                level, t, surface, rects[Surface.BALL], o, d, ball, rays.vignette[region]
+            )
 
     def _shade_ball(
         self,
         level: np.ndarray,
         t: np.ndarray,
         surface: np.ndarray,
-        rect: tuple[slice, slice],
-        o: tuple[float, float, float],
+        rect: Rect,
+        o: Vec3,
         d: np.ndarray,
-        ball: tuple[float, float, float],
+        ball: Vec3,
         vignette: np.ndarray,
     ) -> None:
         """Lambertian shading of the ball's pixels, in place. The shade stays below _SHADE_MAX
@@ -193,6 +358,23 @@ class Camera:
         lit = (shade * ((_LEVELS - 1) / _SHADE_MAX)).astype(np.int32) + np.int32(_BALL * _LEVELS)
         np.copyto(level[rect], lit, where=on_ball)
 
+    def _objects(self, ball: Vec3) -> tuple[Solid, ...]:
+        """:func:`emulator.room.solids`, the fixed ones made once."""
+        return (*self._scenery, Sphere(ball, self._cfg.ball_radius))
+
+    def _footprints(
+        self, objects: tuple[Solid, ...], o: Vec3, axes: list[list[float]], width: int, height: int
+    ) -> dict[Surface, Rect]:
+        """The image footprint of each object that may be in view (``axes``: see _footprint)."""
+        rects = {}
+        for solid in objects:
+            if not _may_see(solid.bounds, o, axes):
+                continue
+            rect = self._footprint(solid.bounds, o, axes, width, height)
+            if rect is not None:
+                rects[solid.surface] = rect
+        return rects
+
     def _add_noise(self, bgr: np.ndarray, light: str) -> np.ndarray:
         """Sensor noise: a slice of the pre-drawn bank at a random offset, added with saturation."""
         pos, neg = self._noise_bank(light)
@@ -203,40 +385,40 @@ class Camera:
 
     @staticmethod
     def _footprint(
-        bounds: tuple[Vec3, Vec3],
-        origin: np.ndarray,
-        rotation: np.ndarray,
-        width: int,
-        height: int,
-    ) -> tuple[slice, slice] | None:
+        bounds: tuple[Vec3, Vec3], origin: Vec3, axes: list[list[float]], width: int, height: int
+    ) -> Rect | None:
         """The pixel rectangle (rows, columns) that can see an axis-aligned box; None if none can.
+        ``axes`` is the camera rotation as nested lists (rows; columns: fwd, left, up).
 
         The box's image lies in the hull of its projected corners. A box reaching behind the camera
         is first cut at a near plane: the cut box lies in the hull of the corners in front and of
         the points where segments from those to the corners behind cross the plane. (Plain floats:
         eight points are cheaper without numpy.)"""
         (x0, y0, z0), (x1, y1, z1) = bounds
-        ox, oy, oz = (float(v) for v in origin)
-        (ax, bx, cx), (ay, by, cy), (az, bz, cz) = rotation.tolist()  # columns: fwd, left, up
-        corners = []
-        for x in (x0 - ox, x1 - ox):
-            for y in (y0 - oy, y1 - oy):
-                for z in (z0 - oz, z1 - oz):
-                    corners.append(
-                        (
-                            ax * x + ay * y + az * z,
-                            bx * x + by * y + bz * z,
-                            cx * x + cy * y + cz * z,
-                        )
-                    )
+        ox, oy, oz = origin
+        (ax, bx, cx), (ay, by, cy), (az, bz, cz) = axes
+        # Camera coordinates of the corners: each box coordinate's share, summed per corner.
+        xs = [(ax * x, bx * x, cx * x) for x in (x0 - ox, x1 - ox)]
+        ys = [(ay * y, by * y, cy * y) for y in (y0 - oy, y1 - oy)]
+        # A flat box (the floor, the room's open top, a shadow) has only four distinct corners.
+        zs = [(az * z, bz * z, cz * z) for z in ((z0 - oz,) if z0 == z1 else (z0 - oz, z1 - oz))]
+        corners = [
+            (a0 + a1 + a2, b0 + b1 + b2, c0 + c1 + c2)
+            for a0, b0, c0 in xs
+            for a1, b1, c1 in ys
+            for a2, b2, c2 in zs
+        ]
         front = [c for c in corners if c[0] > _NEAR]
         if not front:
             return None  # all behind the camera
-        points = list(front)
-        for fx, fy, fz in front:
-            for bx_, by_, bz_ in (c for c in corners if c[0] <= _NEAR):
-                k = (fx - _NEAR) / (fx - bx_)
-                points.append((_NEAR, fy + k * (by_ - fy), fz + k * (bz_ - fz)))
+        points = front
+        if len(front) < len(corners):
+            behind = [c for c in corners if c[0] <= _NEAR]
+            points = list(front)
+            for fx, fy, fz in front:
+                for bx_, by_, bz_ in behind:
+                    k = (fx - _NEAR) / (fx - bx_)
+                    points.append((_NEAR, fy + k * (by_ - fy), fz + k * (bz_ - fz)))
         su = width / 2 / _TAN_HALF_FOV[0]
         sv = height / 2 / _TAN_HALF_FOV[1]
         cols = [width / 2 - su * py / px for px, py, _ in points]
@@ -255,17 +437,7 @@ class Camera:
                 raise ValueError(
                     f"camera size {width}x{height} outside 1x1..{MAX_SIZE[0]}x{MAX_SIZE[1]}"
                 )
-            u = (np.arange(width) + 0.5) / width * 2.0 - 1.0  # -1 (left) .. 1 (right)
-            v = (np.arange(height) + 0.5) / height * 2.0 - 1.0  # -1 (top) .. 1 (bottom)
-            uu, vv = np.meshgrid(u, v)
-            y = -uu * _TAN_HALF_FOV[0]
-            z = -vv * _TAN_HALF_FOV[1]
-            dirs = np.stack([np.ones_like(y), y, z]).reshape(3, -1).astype(np.float32)
-            dir_sq = (dirs**2).sum(axis=0).astype(np.float32).reshape(height, width)
-            # cos^4 falloff, softened: the ERS-7 image is visibly darker in the corners.
-            vignette = (1.0 - 0.5 * (1.0 - 1.0 / dir_sq**2)).astype(np.float32)
-            base_level = (vignette * ((_LEVELS - 1) / _SHADE_MAX)).astype(np.int32)
-            self._rays[key] = _Rays(np.ascontiguousarray(dirs), dir_sq, vignette, base_level)
+            self._rays[key] = _Rays(width, height)
         return self._rays[key]
 
     def _lighting(self, light: str) -> Lighting:

@@ -7,16 +7,43 @@ by one cycle each time the server runs one. Neither clock touches sockets or thr
 from __future__ import annotations
 
 import logging
+import math
 import time
 from collections.abc import Callable
 
 from protocols import ers7
 
-__all__ = ["CYCLE_MS", "LockstepClock", "RealTimeClock"]
+__all__ = [
+    "CYCLE_MS",
+    "LockstepClock",
+    "RealTimeClock",
+    "check_advance",
+    "check_speed",
+    "valid_advance",
+]
 
 log = logging.getLogger(__name__)
 
 CYCLE_MS: int = ers7.TIMING.cycle_ms  # the URBI work cycle = one OPEN-R sensor buffer (4 x 8 ms)
+
+
+def check_speed(speed: float) -> float:
+    """``speed`` if it is a real-time factor robot time can run at (> 0); else ValueError."""
+    if not speed > 0:
+        raise ValueError(f"speed must be > 0, got {speed!r}")
+    return speed
+
+
+def valid_advance(ms: float) -> bool:
+    """Whether ``ms`` is a robot time an advance may ask for (finite, >= 0)."""
+    return ms >= 0 and math.isfinite(ms)
+
+
+def check_advance(ms: float) -> float:
+    """``ms`` if a lockstep advance may ask for it (:func:`valid_advance`); else ValueError."""
+    if not valid_advance(ms):
+        raise ValueError(f"advance needs a finite number of ms >= 0, got {ms!r}")
+    return ms
 
 
 class RealTimeClock:
@@ -33,9 +60,7 @@ class RealTimeClock:
         max_lag_cycles: int = 8,
         now: Callable[[], float] = time.monotonic,
     ) -> None:
-        if not speed > 0:
-            raise ValueError(f"speed must be > 0, got {speed!r}")
-        self.speed = speed
+        self.speed = check_speed(speed)
         self.max_lag_cycles = max_lag_cycles
         self._now = now
         self._t0 = now()
@@ -75,9 +100,7 @@ class LockstepClock:
 
     def advance(self, ms: float) -> int:
         """Ask for ``ms`` more robot milliseconds; returns how many cycles to run now."""
-        if not ms >= 0 or ms == float("inf"):
-            raise ValueError(f"advance needs a finite number of ms >= 0, got {ms!r}")
-        self.target_ms += ms
+        self.target_ms += check_advance(ms)
         return int(self.target_ms // CYCLE_MS) - self.cycles
 
     def ran(self, cycles: int = 1) -> None:

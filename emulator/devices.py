@@ -70,6 +70,9 @@ _JOINTS = {j.name: j for j in ers7.JOINTS}
 _LEDS = {d.name: d for d in ers7.LEDS}
 _READ_ONLY = {d.name: d for d in (*ers7.SENSORS, *ers7.BUTTONS)}
 _ALIASES = {"distanceFar": "distance"}  # compat.u
+# Device.read's cache: a path as written -> (the path resolved, its device name, its attribute).
+_RESOLVED: dict[tuple[str, ...], tuple[tuple[str, ...], str, str]] = {}
+_RESOLVED_MAX = 4096  # names; a client inventing names must not grow it without bound
 
 
 def _groups() -> dict[str, tuple[str, ...]]:
@@ -141,8 +144,13 @@ class Devices:
     # ------------------------------------------------------------------------- reads
 
     def read(self, path: tuple[str, ...]) -> Value:
-        path = self.resolve(path)
-        name, attr = path[0], ".".join(path[1:])
+        resolved = _RESOLVED.get(path)
+        if resolved is None:  # scripts read the same few names every cycle: resolve each once
+            full = self.resolve(path)
+            resolved = (full, full[0], ".".join(full[1:]))
+            if len(_RESOLVED) < _RESOLVED_MAX:
+                _RESOLVED[path] = resolved
+        path, name, attr = resolved
         w = self.world
         if name in _JOINTS:
             joint = _JOINTS[name]

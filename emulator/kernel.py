@@ -24,9 +24,8 @@ from collections.abc import Callable, Generator
 from dataclasses import dataclass, field
 from typing import Any, Protocol
 
-from emulator.clock import CYCLE_MS
+from emulator.clock import CYCLE_MS, valid_advance
 from emulator.devices import CallResult, DeviceError, Devices, ImageValue, SoundValue, Value
-from protocols import ers7
 from protocols.urbi import (
     EncodeError,
     ErrorMessage,
@@ -75,7 +74,6 @@ __all__ = ["Kernel", "Outbox", "Session", "valid_advance"]
 log = logging.getLogger(__name__)
 
 NOTAG = "notag"
-FRAME_MS = round(ers7.TIMING.frame * 1000)
 # URBI.BIN rev 153 strings (reference §1.1); a rule of stars opens and closes the banner.
 BANNER = (
     "*" * 59,
@@ -94,11 +92,6 @@ class Outbox(Protocol):
     def send(self, data: bytes) -> bool: ...
 
     def close(self) -> None: ...
-
-
-def valid_advance(ms: float) -> bool:
-    """Whether ``ms`` is a robot time an advance may ask for (finite, >= 0)."""
-    return ms >= 0 and math.isfinite(ms)
 
 
 # --------------------------------------------------------------------------- jobs
@@ -326,8 +319,7 @@ class Kernel:
 
     def cycle(self) -> None:
         """One 32 ms work cycle: the world moves 4 OPEN-R frames, then due jobs run."""
-        for _ in range(CYCLE_MS // FRAME_MS):
-            self.world.step(FRAME_MS)
+        self.world.step(CYCLE_MS)  # in 8 ms frames
         self.cycle_no += 1
         now = self.world.time_ms
         if self.battery_monitor:

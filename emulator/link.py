@@ -21,12 +21,27 @@ import contextlib
 import logging
 from collections import deque
 
-__all__ = ["SEND_QUEUE_MAX", "SMALL_WRITE", "Link"]
+__all__ = ["SEND_QUEUE_MAX", "SMALL_WRITE", "Link", "check_bandwidth", "check_small_write_delay"]
 
 log = logging.getLogger(__name__)
 
 SEND_QUEUE_MAX = 1_048_576
 SMALL_WRITE = 1024  # bytes; smaller writes take the Nagle-like delay
+MAX_SMALL_WRITE_DELAY = 10.0  # s
+
+
+def check_bandwidth(bandwidth: float | None) -> float | None:
+    """``bandwidth`` if it is a link cap (> 0 bits/s) or None (no cap); else ValueError."""
+    if bandwidth is not None and not bandwidth > 0:
+        raise ValueError(f"bandwidth must be > 0 bits/s, got {bandwidth!r}")
+    return bandwidth
+
+
+def check_small_write_delay(delay: float) -> float:
+    """``delay`` if it is a small-write delay of 0..10 s; else ValueError."""
+    if not 0.0 <= delay <= MAX_SMALL_WRITE_DELAY:
+        raise ValueError(f"small_write_delay must be 0..10 s, got {delay!r}")
+    return delay
 
 
 class Link:
@@ -40,14 +55,10 @@ class Link:
         bandwidth: float | None = None,
         small_write_delay: float = 0.0,
     ) -> None:
-        if bandwidth is not None and not bandwidth > 0:
-            raise ValueError(f"bandwidth must be > 0 bits/s, got {bandwidth!r}")
-        if not 0.0 <= small_write_delay <= 10.0:
-            raise ValueError(f"small_write_delay must be 0..10 s, got {small_write_delay!r}")
         self.transport = transport
         self.queue_limit = queue_limit
-        self.bandwidth = bandwidth
-        self.small_write_delay = small_write_delay
+        self.bandwidth = check_bandwidth(bandwidth)
+        self.small_write_delay = check_small_write_delay(small_write_delay)
         self._queue: deque[tuple[memoryview, float]] = deque()  # (bytes, when they may leave)
         self._queued = 0
         self._paused = False

@@ -33,7 +33,9 @@ __all__ = [
     "room_hit",
     "rot_pitch",
     "rot_z",
+    "scenery",
     "solids",
+    "wall_exit",
 ]
 
 Vec3 = tuple[float, float, float]
@@ -219,30 +221,61 @@ class Surface(IntEnum):
     BALL = 5
 
 
+def wall_exit(
+    cfg: RoomConfig,
+    origin: tuple,
+    direction: tuple,
+    t: np.ndarray,
+    z: np.ndarray,
+    scratch: np.ndarray,
+) -> None:
+    """Where rays ``origin + t * direction`` would leave the room through walls of endless height:
+    the distance into ``t`` and the height there into ``z`` (``scratch`` is overwritten). The three
+    arrays are shaped like the rays; :func:`room_hit` and the camera both classify from ``z``."""
+    ox, oy, oz = origin
+    dx, dy, dz = direction
+    size = cfg.size
+    with np.errstate(divide="ignore", invalid="ignore"):
+        # The exit through the x walls and the y walls (the other slab bound is behind the origin),
+        # in place: the camera calls this for every pixel of every frame.
+        np.divide(1.0, dx, out=z)
+        np.multiply(z, size - ox, out=t)
+        np.multiply(z, -ox, out=z)
+        np.maximum(t, z, out=t)
+        np.divide(1.0, dy, out=z)
+        np.multiply(z, size - oy, out=scratch)
+        np.multiply(z, -oy, out=z)
+        np.maximum(scratch, z, out=scratch)
+        np.minimum(t, scratch, out=t)
+        np.multiply(t, dz, out=z)
+        z += oz
+
+
 def room_hit(cfg: RoomConfig, origin: tuple, direction: tuple) -> tuple[np.ndarray, np.ndarray]:
     """First hit on the floor or the (low) walls along rays ``origin + t * direction``, ``t > 0``.
 
     ``origin`` and ``direction`` are (x, y, z) triples of scalars or arrays that broadcast; the
     origin must be inside the room. Returns ``(t, surface)``, ``t = inf`` for rays over the walls.
     """
-    ox, oy, oz = origin
-    dx, dy, dz = direction
-    size = cfg.size
+    shape, dtype = np.broadcast(*origin, *direction).shape, np.result_type(*origin, *direction)
+    t, z, scratch = np.empty(shape, dtype), np.empty(shape, dtype), np.empty(shape, dtype)
+    wall_exit(cfg, origin, direction, t, z, scratch)
+    surface = np.empty(shape, np.uint8)
+    surface.fill(_WALL)
+    over = z >= cfg.wall_height
+    np.copyto(t, np.inf, where=over)
+    np.copyto(surface, _BACKGROUND, where=over)
+    floor = z <= 0.0  # a ray that meets the wall below the floor met the floor first
     with np.errstate(divide="ignore", invalid="ignore"):
-        ix, iy = 1.0 / dx, 1.0 / dy
-        # The exit through the x walls and the y walls (the other slab bound is behind the origin).
-        t = np.minimum(
-            np.maximum((size - ox) * ix, -ox * ix), np.maximum((size - oy) * iy, -oy * iy)
-        )
-        z_wall = oz + t * dz
-        surface = np.full(np.shape(t), Surface.WALL, dtype=np.uint8)
-        over = z_wall >= cfg.wall_height
-        np.copyto(t, np.inf, where=over)
-        np.copyto(surface, np.uint8(Surface.BACKGROUND), where=over)
-        floor = z_wall <= 0.0  # a ray that meets the wall below the floor met the floor first
-        np.copyto(t, -oz / dz, where=floor)
-        np.copyto(surface, np.uint8(Surface.FLOOR), where=floor)
+        np.divide(-origin[2], direction[2], out=t, where=floor)
+    np.copyto(surface, _FLOOR, where=floor)
     return t, surface
+
+
+# The room's surfaces as uint8 scalars (an IntEnum member costs a lookup on every use).
+_BACKGROUND, _FLOOR, _WALL = (
+    np.uint8(s) for s in (Surface.BACKGROUND, Surface.FLOOR, Surface.WALL)
+)
 
 
 @dataclass(frozen=True, slots=True)
@@ -328,16 +361,27 @@ class Sphere:
 Solid = Box | Cylinder | Sphere
 
 
-def solids(cfg: RoomConfig, ball: Vec3) -> tuple[Solid, ...]:
-    """The objects in (and by) the room, the ball at ``ball``."""
+def scenery(cfg: RoomConfig) -> tuple[Box, Cylinder]:
+    """The objects that never move: the speaker box and the experimenter."""
     sx, sy = cfg.speaker_position
     hx, hy, hz = cfg.speaker_size
     ex, ey = cfg.experimenter_position
     return (
         Box((sx - hx / 2, sy - hy / 2, 0.0), (sx + hx / 2, sy + hy / 2, hz)),
         Cylinder(ex, ey, cfg.experimenter_radius, cfg.experimenter_height),
-        Sphere(ball, cfg.ball_radius),
     )
+
+
+def solids(cfg: RoomConfig, ball: Vec3) -> tuple[Solid, ...]:
+    """The objects in (and by) the room, the ball at ``ball``."""
+    global _last_scenery
+    last = _last_scenery  # one read: emulators in other threads may replace it meanwhile
+    if last is None or last[0] is not cfg:  # the IR cast asks every 48 ms
+        last = _last_scenery = (cfg, scenery(cfg))
+    return (*last[1], Sphere(ball, cfg.ball_radius))
+
+
+_last_scenery: tuple[RoomConfig, tuple[Box, Cylinder]] | None = None
 
 
 def cast(
@@ -349,9 +393,54 @@ def cast(
     only the background is hit. The camera does the same per object inside its image footprint.
     """
     t, surface = room_hit(cfg, origin, direction)
+    # A few rays (the IR sensors' three) first check in plain floats which objects they could
+    # reach before the room: most reach none, and a hit test costs far more than the check.
+    segments = _segments(origin, direction, t) if t.size <= _FEW_RAYS else None
     for solid in solids(cfg, ball):
-        closer(t, surface, solid.hit(origin, direction, dir_sq), solid.surface)
+        if segments is None or any(_meets_box(solid.bounds, *seg) for seg in segments):
+            closer(t, surface, solid.hit(origin, direction, dir_sq), solid.surface)
     return t, surface
+
+
+_FEW_RAYS = 8
+# m and relative: a segment that misses the box grown by this misses the object, even allowing
+# for rounding in its hit test (float32 rays included).
+_SLACK = 1e-3
+
+
+def _segments(origin: tuple, direction: tuple, t: np.ndarray) -> list[tuple[Vec3, Vec3, float]]:
+    """Each ray as (origin, direction, where it meets the room in units of direction)."""
+    columns = [
+        (v if isinstance(v, np.ndarray) and v.shape == t.shape else np.broadcast_to(v, t.shape))
+        .ravel()
+        .tolist()
+        for v in (*origin, *direction, t)
+    ]
+    return [
+        ((ox, oy, oz), (dx, dy, dz), end)
+        for ox, oy, oz, dx, dy, dz, end in zip(*columns, strict=True)
+    ]
+
+
+def _meets_box(bounds: tuple[Vec3, Vec3], o: Vec3, d: Vec3, end: float) -> bool:
+    """Whether the segment ``o + s * d``, ``0 <= s <= end``, meets the box (slightly grown); True
+    when unsure (infinite or undefined values), since True only means "run the exact test"."""
+    if not math.isfinite(end):
+        return True
+    lo_s, hi_s = 0.0, end * (1.0 + _SLACK) + _SLACK
+    for oa, da, lo, hi in zip(o, d, bounds[0], bounds[1], strict=True):
+        lo, hi = lo - _SLACK, hi + _SLACK
+        if abs(da) < 1e-12:
+            if not lo <= oa <= hi:
+                return False
+            continue
+        s0, s1 = (lo - oa) / da, (hi - oa) / da
+        if s0 > s1:
+            s0, s1 = s1, s0
+        lo_s, hi_s = max(lo_s, s0), min(hi_s, s1)
+        if lo_s > hi_s:
+            return False
+    return True
 
 
 def closer(t: np.ndarray, surface: np.ndarray, t_new: np.ndarray, what: Surface) -> None:
@@ -487,14 +576,24 @@ class Room:
             if self.captured:
                 self.ball_x, self.ball_y = self.to_world(cfg.capture_offset, 0.0)
             return
+        # Pressed against something (pure floats: this runs every frame while the robot pushes
+        # against a wall, and max() calls cost more than the comparisons).
+        outline, size = self._outline(), cfg.size
+        c, s = math.cos(self.heading), math.sin(self.heading)
         for _ in range(2):  # a push off one obstacle can press into another; twice settles it
             lo_x = hi_x = lo_y = hi_y = 0.0
-            for bx, by, rad in self._outline():
-                px, py = self.to_world(bx, by)
-                lo_x = max(lo_x, rad - px)
-                hi_x = max(hi_x, px + rad - cfg.size)
-                lo_y = max(lo_y, rad - py)
-                hi_y = max(hi_y, py + rad - cfg.size)
+            x, y = self.x, self.y
+            for bx, by, rad in outline:
+                px, py = x + c * bx - s * by, y + s * bx + c * by  # to_world()
+                # How far each wall must push this point back in.
+                if rad - px > lo_x:
+                    lo_x = rad - px
+                if px + rad - size > hi_x:
+                    hi_x = px + rad - size
+                if rad - py > lo_y:
+                    lo_y = rad - py
+                if py + rad - size > hi_y:
+                    hi_y = py + rad - size
                 # Speaker box: push out along the axis of least penetration.
                 pen_x = hx + rad - abs(px - sx)
                 pen_y = hy + rad - abs(py - sy)

@@ -20,9 +20,9 @@ import threading
 from collections.abc import Callable
 from typing import Any, TypeVar
 
-from emulator.clock import LockstepClock, RealTimeClock
-from emulator.kernel import Kernel, Session, valid_advance
-from emulator.link import SEND_QUEUE_MAX, Link
+from emulator.clock import LockstepClock, RealTimeClock, check_advance, check_speed
+from emulator.kernel import Kernel, Session
+from emulator.link import SEND_QUEUE_MAX, Link, check_bandwidth, check_small_write_delay
 from emulator.world import World
 
 __all__ = ["DEFAULT_PORT", "Emulator"]
@@ -33,6 +33,11 @@ DEFAULT_PORT = 54000  # UServer::TCP_PORT
 OS_SEND_BUFFER = 65536  # bytes of SO_SNDBUF per connection (Linux doubles it)
 MAX_PENDING = 1024  # statements waiting behind a blocking one before we stop reading the socket
 DRAIN_TIMEOUT = 10.0  # s a lockstep cycle waits for a slow reader before it goes on regardless
+# Lockstep runs cycles back to back for up to this long (wall s) between visits to the event
+# loop: the sockets then move in a few large writes, not a small one per cycle (each wakes the
+# client), and input arriving during an advance waits at most this long. _drain still runs
+# before every cycle, so no queue overflows.
+LOCKSTEP_SLICE = 0.01
 
 T = TypeVar("T")
 
@@ -173,16 +178,20 @@ class _Core:
     async def _lockstep(self) -> None:
         clock = self.clock
         assert isinstance(clock, LockstepClock)
+        now = asyncio.get_running_loop().time
         while True:
             await self.advance_wanted.wait()
             self.advance_wanted.clear()
             while self.kernel.advances:
                 ms, done = self.kernel.advances.popleft()
+                slice_end = now() + LOCKSTEP_SLICE
                 for _ in range(clock.advance(ms)):
                     await self._drain()
                     self._cycle()
                     clock.ran()
-                    await asyncio.sleep(0)  # let the sockets move between cycles
+                    if now() >= slice_end:
+                        await asyncio.sleep(0)  # let the sockets move
+                        slice_end = now() + LOCKSTEP_SLICE
                 done()
                 self.kernel_changed()
 
@@ -261,12 +270,10 @@ class Emulator:
         battery_monitor: bool = True,
         send_queue: int = SEND_QUEUE_MAX,
     ) -> None:
-        if not speed > 0:
-            raise ValueError(f"speed must be > 0, got {speed!r}")
-        if bandwidth is not None and not bandwidth > 0:
-            raise ValueError(f"bandwidth must be > 0 bits/s, got {bandwidth!r}")
-        if not 0.0 <= small_write_delay <= 10.0:
-            raise ValueError(f"small_write_delay must be 0..10 s, got {small_write_delay!r}")
+        # The clock and the links check these again; checking here fails before the thread starts.
+        check_speed(speed)
+        check_bandwidth(bandwidth)
+        check_small_write_delay(small_write_delay)
         if not 0 <= port <= 65535:
             raise ValueError(f"port must be 0..65535, got {port!r}")
         if not allow_remote and not _is_loopback(host):
@@ -379,8 +386,7 @@ class Emulator:
         """Lockstep: run robot time ``ms`` further; returns the robot time (ms) after it."""
         if not self.lockstep:
             raise RuntimeError("advance() needs Emulator(lockstep=True)")
-        if not valid_advance(ms):
-            raise ValueError(f"advance needs a finite number of ms >= 0, got {ms!r}")
+        check_advance(ms)
         return self._call(lambda core: core.advance(ms), timeout)
 
     def drop_connections(self) -> int:

@@ -79,15 +79,23 @@ _FRAME_MS = round(ers7.TIMING.frame * 1000)
 
 # Trot (CMPack walk.prm): LF+RH swing together, RF+LH half a period later.
 _GAIT_OFFSET = np.array([0.0, 0.5, 0.5, 0.0])
-_SIDE = np.array([1.0, -1.0, 1.0, -1.0])  # left +1, also the J1 mirror sign
+_SIDES = (1.0, -1.0, 1.0, -1.0)  # left +1, also the J1 mirror sign
 _J1 = np.array([_INDEX[f"leg{leg}1"] for leg in _LEGS])
 _J3 = np.array([_INDEX[f"leg{leg}3"] for leg in _LEGS])
+_J1_J3 = np.concatenate([_J1, _J3])
 _LEG_JOINTS = np.array([_INDEX[f"leg{leg}{k}"] for leg in _LEGS for k in (1, 2, 3)])
+_IS_LEG = np.isin(np.arange(len(_MOTORS)), _LEG_JOINTS)
+_HIND_KNEES = (_INDEX["legLH3"], _INDEX["legRH3"])
 
 _IR = ("distanceNear", "distance", "distanceChest")
 _ACCEL = ("accelX", "accelY", "accelZ")
 _RANGE = {name: ers7.device(name).range for name in (*_IR, *_ACCEL)}
 _PADS = tuple(b for b in ers7.BUTTONS if b.kind == "touch")
+# Names World.sensor reads (sensors and buttons, and their aliases) -> the device's own name.
+_READABLE = {
+    name: ers7.device(name).name
+    for name in (*(d.name for d in (*ers7.SENSORS, *ers7.BUTTONS)), "distanceFar")
+}
 # The IR sensors measure every ~50 ms (head) and ~40 ms (chest) (reference §3.1); between
 # measurements they hold their value.
 _IR_PERIOD_MS = 48
@@ -122,6 +130,7 @@ class World:
         self._lo = np.array([j.limit[0] for j in _MOTORS])
         self._hi = np.array([j.limit[1] for j in _MOTORS])
         self._load = np.ones(len(_MOTORS), dtype=bool)
+        self._legs_loaded = True  # every leg motor on: the robot can walk
         self._ears = dict.fromkeys(_EARS, 0.0)
         self._leds = {led.name: 0.0 for led in ers7.LEDS}
         self._battery = cfg.battery_start
@@ -132,11 +141,18 @@ class World:
         self._swing = np.zeros(4, dtype=bool)
         self._gait_was_on = False
         self._settled = False  # every joint at its target (or unloaded), no gait: nothing to step
-        self._accel_motion = np.zeros(3)  # the trunk's own acceleration, body axes
+        self._accel_motion = (0.0, 0.0, 0.0)  # the trunk's own acceleration, body axes
         self._presses: dict[str, tuple[float, float]] = {}  # name -> (until s, value)
         self._snapshot: tuple[int, dict[str, float]] | None = None
         self._ir_cache: tuple[int, dict[str, float]] | None = None  # (measured at ms, values)
         self._pose_cache: tuple[int, _Frame, _Frame] | None = None
+        left = np.asarray(cfg.ear_offset)
+        # The ears (head frame; the right one mirrored) and the loudspeaker (body frame).
+        self._ears_and_speaker = (
+            left,
+            left * np.array([1.0, -1.0, 1.0]),
+            np.asarray(cfg.own_speaker_offset),
+        )
 
     # ------------------------------------------------------------------------------------------
     # time
@@ -180,12 +196,10 @@ class World:
         activity = max(abs(fwd), abs(turn))
         w = 2.0 * math.pi * self._phase
         step_rate = 2.0 * math.pi / period if moving else 0.0
-        self._accel_motion = np.array(
-            [
-                (room.speed - old_speed) / dt,
-                room.speed * room.turn_rate + 0.4 * activity * math.sin(w),
-                -cfg.walk_bob * activity * (2.0 * step_rate) ** 2 * math.sin(2.0 * w),
-            ]
+        self._accel_motion = (
+            (room.speed - old_speed) / dt,
+            room.speed * room.turn_rate + 0.4 * activity * math.sin(w),
+            -cfg.walk_bob * activity * (2.0 * step_rate) ** 2 * math.sin(2.0 * w),
         )
         drain = cfg.battery_idle_drain + cfg.battery_walk_drain * activity
         self._battery = max(self._battery - drain * dt, 0.0)
@@ -197,7 +211,7 @@ class World:
             self._walk = None
         if self._turn is not None and t >= self._turn[0]:
             self._turn = None
-        standing = self._posture_blend() < 0.2 and bool(self._load[_LEG_JOINTS].all())
+        standing = self._posture_blend() < 0.2 and self._legs_loaded
         if not standing or self.experimenter.patting(t):
             return 0.0, 0.0, 1.0
         drive = []
@@ -211,19 +225,21 @@ class World:
         return drive[0], drive[1], period
 
     def _move_joints(self, dt: float, moving: bool) -> None:
+        # Runs every 8 ms frame: numpy calls on 18 joints cost more than their maths, so as few as
+        # can be (np.minimum/np.maximum rather than np.clip, whose Python wrapper costs more).
         target, speed = self._target, self._speed
         if moving:
             # The trot overrides the leg targets while the robot walks or turns.
             fwd, turn = self._drive
             cycle = 2.0 * math.pi * (self._phase + _GAIT_OFFSET)
-            stride = 0.3 * np.clip(fwd - _SIDE * turn, -1.0, 1.0)
             lift = np.cos(cycle)
+            # Per leg: the hip (J1) swings side * stride * sin, the knee (J3) lifts while cos > 0.
+            hip = [side * (0.3 * min(max(fwd - side * turn, -1.0), 1.0)) for side in _SIDES]
+            knee = 0.35 * max(abs(fwd), abs(turn))
             target = target.copy()
-            speed = speed.copy()
-            target[_J1] += _SIDE * stride * np.sin(cycle)
-            target[_J3] += 0.35 * max(abs(fwd), abs(turn)) * np.maximum(lift, 0.0)
-            np.clip(target, self._lo, self._hi, out=target)
-            speed[_LEG_JOINTS] = self._max_speed[_LEG_JOINTS]
+            target[_J1_J3] += np.concatenate([hip * np.sin(cycle), knee * np.maximum(lift, 0.0)])
+            np.minimum(np.maximum(target, self._lo, out=target), self._hi, out=target)
+            speed = np.where(_IS_LEG, self._max_speed, speed)
             self._swing = lift > 0.2
         elif self._gait_was_on:
             # The gait just ended: the legs go back to their targets at full speed.
@@ -234,13 +250,15 @@ class World:
             return  # every joint at its target or unloaded: nothing to step (most frames)
         self._gait_was_on = moving
         limit = speed * dt
-        delta = np.clip(target - self._angle, -limit, limit) * self._load
+        delta = np.subtract(target, self._angle)
+        np.minimum(np.maximum(delta, -limit, out=delta), limit, out=delta)
+        delta *= self._load
         self._angle += delta
-        self._settled = not moving and not delta.any()
+        self._settled = not moving and not np.count_nonzero(delta)
 
     def _posture_blend(self) -> float:
         """0 standing .. 1 sitting, from the hind knees."""
-        knee = 0.5 * (self._angle[_INDEX["legLH3"]] + self._angle[_INDEX["legRH3"]])
+        knee = 0.5 * (self._angle[_HIND_KNEES[0]] + self._angle[_HIND_KNEES[1]])
         return min(max((knee - STAND["legLH3"]) / (SIT["legLH3"] - STAND["legLH3"]), 0.0), 1.0)
 
     def _log(self, name: str, detail: str) -> None:
@@ -306,6 +324,7 @@ class World:
         joint = ers7.joint(name)
         if joint.kind == "motor":
             self._load[_INDEX[name]] = bool(on)
+            self._legs_loaded = bool(self._load[_LEG_JOINTS].all())
             self._settled = False
 
     def load(self, name: str) -> bool:
@@ -403,18 +422,25 @@ class World:
 
     def sensor(self, name: str) -> float:
         """One sensor or switch reading (see the module docstring for units)."""
+        known = _READABLE.get(name)
+        if known is not None:  # the usual case, without the lookups below
+            return self._readings()[known]
         dev = ers7.device(name)
         if isinstance(dev, ers7.Joint):
             raise KeyError(f"{name!r} is a joint: use World.joint()")
         if isinstance(dev, ers7.Led):
             raise KeyError(f"{name!r} is an LED: use World.led()")
-        return self.sensors()[dev.name]
+        return self._readings()[dev.name]
 
     def sensors(self) -> dict[str, float]:
         """All sensor and switch readings at the current robot time (one consistent snapshot)."""
+        return dict(self._readings())
+
+    def _readings(self) -> dict[str, float]:
+        """This robot time's snapshot (not a copy: callers must not change it)."""
         if self._snapshot is None or self._snapshot[0] != self._time_ms:
             self._snapshot = (self._time_ms, self._read_sensors())
-        return dict(self._snapshot[1])
+        return self._snapshot[1]
 
     def _read_sensors(self) -> dict[str, float]:
         body, head = self._frames()
@@ -429,14 +455,14 @@ class World:
         (p_body, r_body), (nose, r_head) = body, self._camera_frame(head)
         chest = p_body + r_body @ np.asarray(cfg.chest_ir_offset)
         chest_dir = r_body @ rot_pitch(cfg.chest_ir_pitch)[:, 0]
-        origins = np.stack([nose, nose, chest], axis=1)  # rows x, y, z; one column per sensor
-        dirs = np.stack([r_head[:, 0], r_head[:, 0], chest_dir], axis=1)
+        origins = np.array([nose, nose, chest]).T  # rows x, y, z; one column per sensor
+        dirs = np.array([r_head[:, 0], r_head[:, 0], chest_dir]).T
         dist, _ = cast(cfg, self._ball_xyz(), tuple(origins), tuple(dirs))
-        noise = rng.normal(size=(2, 3))
+        scale, offset = rng.normal(size=(2, 3)).tolist()
         out = {}
-        for k, name in enumerate(_IR):
+        for name, d, n0, n1 in zip(_IR, dist.tolist(), scale, offset, strict=True):
             lo, hi = _RANGE[name]
-            d = float(dist[k]) * (1.0 + 0.01 * noise[0, k]) + 0.002 * noise[1, k]
+            d = d * (1.0 + 0.01 * n0) + 0.002 * n1
             out[name] = min(max(d, lo), hi)  # nothing in range reads the maximum
         return out
 
@@ -446,8 +472,8 @@ class World:
         moving = max(abs(self._drive[0]), abs(self._drive[1]))
         accel = gravity - self._accel_motion + rng.normal(0.0, 0.05 + 0.3 * moving, 3)
         return {
-            name: float(min(max(accel[k], _RANGE[name][0]), _RANGE[name][1]))
-            for k, name in enumerate(_ACCEL)
+            name: min(max(value, _RANGE[name][0]), _RANGE[name][1])
+            for name, value in zip(_ACCEL, accel.tolist(), strict=True)
         }
 
     def _buttons(self, rng: np.random.Generator) -> dict[str, float]:
@@ -492,11 +518,10 @@ class World:
         """The latest 32 ms of sound, (512, 2) int16 (left, right), ending at :attr:`time_ms`."""
         cfg, room = self.config, self.room
         body, (p_head, r_head) = self._frames()
-        left = np.asarray(cfg.ear_offset)
-        right = left * np.array([1.0, -1.0, 1.0])
-        ears = np.stack([p_head + r_head @ left, p_head + r_head @ right])
-        axes = np.stack([r_head[:, 1], -r_head[:, 1]])  # out of each side of the head
-        own = body[0] + body[1] @ np.asarray(cfg.own_speaker_offset)
+        left, right, speaker = self._ears_and_speaker
+        ears = np.array([p_head + r_head @ left, p_head + r_head @ right])
+        axes = np.array([r_head[:, 1], -r_head[:, 1]])  # out of each side of the head
+        own = body[0] + body[1] @ speaker
         activity = max(abs(room.speed) / cfg.walk_max_forward, abs(room.turn_rate) / cfg.turn_max)
         listener = Listener(ears, axes, own, min(activity, 1.0))
         return self._sound.record(self._time_ms * RATE // 1000, listener)
