@@ -17,9 +17,13 @@ from collections.abc import Sequence
 # "module:name" names a module that provides several: add_<name>_parser and run_<name>.
 _COMMANDS: dict[str, tuple[str, str]] = {
     "demo": ("aibo_cli.demo", "a short experiment 2 on the embedded emulator, with plots"),
+    "experiment": ("brain.cli", "run the paper's experiments 1, 2, 3 or the lighting study"),
+    "plot": ("brain.cli:plot", "draw Figs. 5-8 from experiment results"),
     "emulator": ("emulator.cli", "run the socket-level ERS-7 emulator (URBI on TCP)"),
     "check": ("aibo_driver.cli:check", "run the conformance suite against a robot URL"),
     "status": ("aibo_driver.cli:status", "live sensors, camera rate and link figures of a robot"),
+    "serve": ("aibo_driver.link_cli:serve", "share a robot on the Aibo Link (ZeroMQ)"),
+    "keys": ("aibo_driver.link_cli:keys", "make CURVE keys for a Link server and its clients"),
     "record": (
         "aibo_driver.record_cli",
         "record every stream of a robot to an MCAP file (Foxglove)",

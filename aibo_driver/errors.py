@@ -19,7 +19,11 @@ __all__ = [
     "CorruptFrame",
     "EStopActive",
     "InvalidCommand",
+    "LeaseHeld",
     "LinkLost",
+    "LinkRefused",
+    "LinkServerLost",
+    "LinkVersionError",
     "PersistentError",
     "ProtocolVersionError",
     "RetryableError",
@@ -135,3 +139,56 @@ class CommandRejected(PersistentError):
         )
         self.command = command
         self.text = text
+
+
+# -- the Aibo Link (link://): a robot shared by `aibo serve` ------------------------------------
+
+
+class LinkServerLost(LinkLost):
+    """The Aibo Link server cannot be reached or has stopped answering heartbeats."""
+
+    def __init__(self, url: str, detail: str = "", reconnecting: bool = True) -> None:
+        why = f" ({detail})" if detail else ""
+        then = "; the client is reconnecting" if reconnecting else ""
+        RetryableError.__init__(
+            self,
+            f"Aibo Link server {url} unreachable{why}{then}. Check that `aibo serve` runs "
+            "there, the host and port (default 5555), and for a server on a LAN address that "
+            "the URL names the client keys (link://HOST:PORT?keys=DIR).",
+        )
+        self.url = url
+
+
+class LinkVersionError(ProtocolVersionError):
+    """The Aibo Link peer speaks another major version of the protocol."""
+
+    def __init__(self, url: str, detail: str) -> None:
+        PersistentError.__init__(
+            self,
+            f"{url}: {detail}. Both ends of an Aibo Link must have the same major protocol "
+            "version: upgrade the older of the server (`aibo serve`) and this client.",
+        )
+        self.url = url
+
+
+class LinkRefused(PersistentError):
+    """The Aibo Link server refused this client (its CURVE key is not allowed, or the hello
+    was not understood)."""
+
+    def __init__(self, url: str, detail: str) -> None:
+        super().__init__(f"the Aibo Link server {url} refused this client: {detail}")
+        self.url = url
+        self.detail = detail
+
+
+class LeaseHeld(PersistentError):
+    """A command was refused because another client holds the command lease."""
+
+    def __init__(self, command: str, holder: str) -> None:
+        super().__init__(
+            f"{command} refused: {holder or 'another client'} holds the command lease of this "
+            "robot. This client can still observe; call robot.take_lease() to take over "
+            "explicitly (the other client's walk stops)."
+        )
+        self.command = command
+        self.holder = holder

@@ -1,0 +1,908 @@
+"""``aibo serve``: put any robot (urbi://, emulator://, replay://, even link://) on the Aibo Link.
+
+Sockets (the wire format is protocols/LINK.md):
+
+* ``ROUTER`` on the bound port: hello, heartbeats and requests from any number of clients.
+* ``PUB`` on port + 1: sensors, audio (never conflated) and observation vectors.
+* ``PUB`` on port + 2: camera frames only (clients keep the newest: latest wins).
+
+Threads: the I/O thread owns the ROUTER; it answers hellos, heartbeats, pings, lease changes
+and the e-stop at once (an e-stop never waits behind a queued command) and hands every other
+request to one worker thread, which runs them on the robot in arrival order. In real time, one
+pump thread per stream waits on the robot and publishes what arrives (and one more computes
+an observation after each sensor frame); in lockstep the worker
+publishes everything new after each ``advance`` and tells the commander which messages to wait
+for. A PUB socket never blocks: a slow subscriber loses its own messages (and sees the gaps in
+the sequence numbers); it cannot delay the robot or the other subscribers.
+
+Safety: the served robot clamps and expires commands as it does for a local brain. On top of
+that, one client at a time holds the command lease (taken implicitly when free, or explicitly
+with ``take_lease``); a commander whose heartbeats stop for ``lease_timeout`` s loses it and the
+robot stops walking. Any client may press the e-stop.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import ipaddress
+import logging
+import math
+import queue
+import secrets
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+from urllib.parse import urlsplit
+
+import numpy as np
+import zmq
+import zmq.auth
+from zmq.auth.thread import ThreadAuthenticator
+
+from protocols import ers7
+from protocols.link import (
+    HEADER,
+    MAJOR,
+    MAX_BODY,
+    MINOR,
+    OPS,
+    SENSOR_FIELDS,
+    AudioBlock,
+    Bye,
+    CameraImage,
+    ErrorInfo,
+    Heartbeat,
+    Hello,
+    ProtocolError,
+    Refused,
+    Reply,
+    Request,
+    SensorSample,
+    Status,
+    Stream,
+    StreamInfo,
+    Vector,
+    VersionMismatch,
+    Welcome,
+    pack,
+    stream_of,
+    summary,
+    unpack,
+)
+from protocols.link.control import encode_control
+from protocols.link.envelope import Envelope, MessageType, decode, encode
+from protocols.link.session import LeaseTable
+
+from .api import RobotAPI
+from .errors import AiboError, InvalidCommand, LeaseHeld, Timeout, Unsupported
+from .types import cycle_seq
+
+__all__ = [
+    "ALLOWED_DIR",
+    "SERVER_KEY",
+    "LinkServer",
+    "ServerKeys",
+    "ServerStats",
+    "check_bind",
+    "is_loopback",
+]
+
+log = logging.getLogger(__name__)
+
+SERVER_KEY = "server"  # DIR/server.key (public) and DIR/server.key_secret
+ALLOWED_DIR = "allowed"  # DIR/allowed/*.key: the public keys of the clients let in
+_SOFTWARE = f"aibo-imrl serve (Aibo Link {MAJOR}.{MINOR})"
+_MAX_FRAME = HEADER.size + MAX_BODY
+_FAST_OPS = {"ping", "estop", "take_lease", "release_lease", "snapshot"}
+_STREAM_NAMES = {s: s.name.lower() for s in Stream if s != Stream.NONE}
+_EVENTS, _POLLIN = int(zmq.EVENTS), int(zmq.POLLIN)  # plain ints: enum flag arithmetic is slow
+
+
+def is_loopback(host: str) -> bool:
+    """Whether ``host`` (a name or an address) is this machine only."""
+    if host == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host.strip("[]")).is_loopback
+    except ValueError:
+        return False
+
+
+def check_bind(bind: str, keys: ServerKeys | None) -> tuple[str, int]:
+    """``(host, port)`` of a ``tcp://HOST:PORT`` bind address; ValueError if it is malformed,
+    or not loopback while ``keys`` is None (anyone on that network could drive the robot)."""
+    parts = urlsplit(bind)
+    if parts.scheme != "tcp" or not parts.hostname:
+        raise ValueError(f"bind must be tcp://HOST:PORT, not {bind!r}")
+    try:
+        port = parts.port or 0
+    except ValueError:
+        raise ValueError(f"bad port in {bind!r}") from None
+    if not is_loopback(parts.hostname) and keys is None:
+        raise ValueError(
+            f"refusing to bind {parts.hostname} without CURVE keys: anyone on that network "
+            "could drive the robot. Make keys with `aibo keys DIR` and pass --keys DIR, or "
+            "bind 127.0.0.1."
+        )
+    return parts.hostname, port
+
+
+@dataclass(frozen=True, slots=True)
+class ServerKeys:
+    """CURVE keys of a server: its keypair and the directory of allowed client public keys."""
+
+    public: bytes
+    secret: bytes
+    allowed: Path
+
+    @classmethod
+    def load(cls, directory: str | Path, allowed: str | Path | None = None) -> ServerKeys:
+        """Read ``DIR/server.key_secret`` and use ``DIR/allowed`` (made by ``aibo keys DIR``)."""
+        base = Path(directory)
+        public, secret = zmq.auth.load_certificate(base / f"{SERVER_KEY}.key_secret")
+        if secret is None:
+            raise ValueError(f"{base / SERVER_KEY}.key_secret holds no secret key")
+        allow = Path(allowed) if allowed is not None else base / ALLOWED_DIR
+        if not allow.is_dir():
+            raise ValueError(f"no allow-list directory {allow} (client public keys, *.key)")
+        return cls(public, secret, allow)
+
+
+@dataclass(slots=True)
+class ServerStats:
+    """Counters of a LinkServer (for logs, ``aibo status`` and the tests)."""
+
+    published: dict[str, int] = field(
+        default_factory=lambda: dict.fromkeys(_STREAM_NAMES.values(), 0)
+    )
+    requests: int = 0
+    refused: int = 0
+    malformed: int = 0
+    dropped_late: int = 0  # requests that waited past their timeout and were not run
+    lease_changes: int = 0
+    quiet_commanders: int = 0
+
+
+@dataclass(frozen=True, slots=True)
+class _Job:
+    rid: bytes
+    seq: int
+    request: Request
+    received: float
+
+
+class LinkServer:
+    """Serves one robot on the Aibo Link. ``start()`` binds and runs; ``stop()`` (or leaving
+    the ``with`` block) stops it. The robot stays open: whoever opened it closes it.
+
+    ``bind`` is ``tcp://HOST:PORT`` (PORT 0: ephemeral ports for all three sockets, for tests).
+    A non-loopback HOST needs ``keys`` (CURVE: encrypted, and only clients whose public key is
+    in ``keys.allowed`` get in); keys on loopback turn CURVE on there too.
+    """
+
+    def __init__(
+        self,
+        robot: RobotAPI,
+        bind: str = "tcp://127.0.0.1:5555",
+        *,
+        keys: ServerKeys | None = None,
+        heartbeat: float = 0.25,
+        lease_timeout: float = 2.0,
+        client_timeout: float = 30.0,
+    ) -> None:
+        host, port = check_bind(bind, keys)
+        self.robot = robot
+        self.host = host
+        self.keys = keys
+        self.heartbeat = heartbeat
+        self.lease_timeout = lease_timeout
+        self.client_timeout = client_timeout
+        self.session = secrets.token_hex(8)
+        self.lockstep = bool(getattr(robot, "lockstep", False))
+        self.stats = ServerStats()
+        self._requested_port = port
+        self.port = self.stream_port = self.camera_port = 0
+        self._ctx: zmq.Context | None = None
+        self._auth: ThreadAuthenticator | None = None
+        self._stop = threading.Event()
+        self._new_sensors = threading.Event()
+        self._threads: list[threading.Thread] = []
+        self._jobs: queue.SimpleQueue[_Job | Callable[[], None] | None] = queue.SimpleQueue()
+        self._lock = threading.Lock()  # guards the lease table
+        self._leases = LeaseTable(lease_timeout, client_timeout)
+        self._pub_lock = threading.Lock()  # the streams PUB socket and the sequence numbers
+        self._cam_lock = threading.Lock()  # the camera PUB socket
+        self._seq = dict.fromkeys(_STREAM_NAMES, 0)
+        self._latest: dict[Stream, bytes] = {}  # the newest frame of each latest-wins stream
+        self._published_items: dict[Stream, object] = {}  # the last robot item published
+
+    # ------------------------------------------------------------------------ lifecycle
+
+    @property
+    def url(self) -> str:
+        """The ``link://`` URL clients connect to."""
+        return f"link://{self.host}:{self.port}"
+
+    def start(self) -> LinkServer:
+        self._ctx = ctx = zmq.Context()
+        try:
+            if self.keys is not None:
+                self._auth = ThreadAuthenticator(ctx, log=logging.getLogger(f"{__name__}.auth"))
+                self._auth.start()
+                self._auth.configure_curve(domain="*", location=str(self.keys.allowed))
+            self._router = self._socket(zmq.ROUTER)
+            self._router.maxmsgsize = _MAX_FRAME
+            self._pub = self._socket(zmq.PUB)
+            self._pub.sndhwm = 2000  # ~20 s of sensors, audio and observations per subscriber
+            self._cam = self._socket(zmq.PUB)
+            # Bounded (64 frames, 6.4 MB of raw frames) per subscriber; clients drain to the
+            # newest frame. (A tiny HWM would cap the rate: ZeroMQ wakes its I/O thread per
+            # HWM/2 messages, about 2000 messages/s at HWM 2 on a 2-core machine.)
+            self._cam.sndhwm = 64
+            self.port = self._bind(self._router, self._requested_port)
+            base = self._requested_port
+            self.stream_port = self._bind(self._pub, base + 1 if base else 0)
+            self.camera_port = self._bind(self._cam, base + 2 if base else 0)
+            self._replies_in = ctx.socket(zmq.PAIR)
+            self._replies_in.bind(f"inproc://link-replies-{self.session}")
+            self._replies_out = ctx.socket(zmq.PAIR)
+            self._replies_out.connect(f"inproc://link-replies-{self.session}")
+        except BaseException:
+            self._close_sockets()
+            raise
+        self._spawn("aibo-link-io", self._serve_io)
+        self._spawn("aibo-link-worker", self._work)
+        if self.lockstep:
+            self._jobs.put(self._flush)  # what the robot has now, for the first observers
+        else:
+            self._spawn("aibo-link-sensors", self._pump_sensors)
+            self._spawn("aibo-link-camera", self._pump_camera)
+            self._spawn("aibo-link-audio", self._pump_audio)
+            self._spawn("aibo-link-observations", self._pump_observations)
+        log.info(
+            "serving %s on %s (streams :%d, camera :%d, %s)",
+            _robot_url(self.robot) or "a robot",
+            self.url,
+            self.stream_port,
+            self.camera_port,
+            "CURVE" if self.keys else "no encryption: loopback only",
+        )
+        return self
+
+    def stop(self) -> None:
+        """Stop serving (idempotent); commanders' walks are stopped first."""
+        if self._stop.is_set():
+            return
+        with self._lock:
+            commander = self._leases.holder
+            if commander is not None:
+                self._leases.release(commander)
+        if commander is not None:
+            self._jobs.put(self._stop_walk)
+        self._jobs.put(None)
+        self._stop.set()
+        for thread in self._threads:
+            thread.join(timeout=5.0)
+        self._close_sockets()
+        log.info("stopped serving on %s", self.url)
+
+    def __enter__(self) -> LinkServer:
+        return self.start()
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
+
+    @property
+    def commander(self) -> str | None:
+        """The client id holding the command lease, or None."""
+        with self._lock:
+            return self._leases.holder
+
+    @property
+    def clients(self) -> int:
+        with self._lock:
+            return len(self._leases)
+
+    def _socket(self, kind: int) -> zmq.Socket:
+        assert self._ctx is not None
+        sock = self._ctx.socket(kind)
+        sock.linger = 0
+        if self.keys is not None:
+            sock.curve_secretkey = self.keys.secret
+            sock.curve_publickey = self.keys.public
+            sock.curve_server = True
+        if ":" in self.host:
+            sock.ipv6 = True
+        return sock
+
+    def _bind(self, sock: zmq.Socket, port: int) -> int:
+        host = f"[{self.host}]" if ":" in self.host else self.host
+        if port:
+            sock.bind(f"tcp://{host}:{port}")
+            return port
+        return sock.bind_to_random_port(f"tcp://{host}")
+
+    def _spawn(self, name: str, target: Callable[[], None]) -> None:
+        thread = threading.Thread(target=target, name=name, daemon=True)
+        thread.start()
+        self._threads.append(thread)
+
+    def _close_sockets(self) -> None:
+        if self._auth is not None:
+            self._auth.stop()
+            self._auth = None
+        if self._ctx is not None:
+            self._ctx.destroy(linger=0)
+            self._ctx = None
+
+    # ------------------------------------------------------------------------ streams
+
+    def _publish(self, body: SensorSample | CameraImage | AudioBlock | Vector, t: float) -> None:
+        stream = stream_of(body)
+        robot_time = t if math.isfinite(t) and t >= 0 else math.nan
+        sock, lock = (
+            (self._cam, self._cam_lock)
+            if stream == Stream.CAMERA
+            else (
+                self._pub,
+                self._pub_lock,
+            )
+        )
+        with lock:
+            seq = self._seq[stream] + 1
+            frame = pack(body, seq=seq, robot_time=robot_time, send_time=time.time_ns())
+            self._seq[stream] = seq
+            if stream != Stream.AUDIO:
+                self._latest[stream] = frame
+            if not self._stop.is_set():
+                sock.send(frame)
+            self.stats.published[_STREAM_NAMES[stream]] += 1
+
+    def _publish_sensors(self, frame) -> None:
+        sample = SensorSample(
+            frame.seq,
+            frame.joints,
+            frame.touch,
+            frame.buttons,
+            frame.distances,
+            tuple(frame.accel),
+            frame.battery,
+        )
+        self._publish(sample, frame.robot_time)
+
+    def _publish_camera(self, frame) -> None:
+        self._publish(
+            CameraImage(frame.seq, frame.width, frame.height, frame.format, frame.data),
+            frame.robot_time,
+        )
+
+    def _publish_audio(self, chunk) -> None:
+        samples = np.ascontiguousarray(chunk.samples, dtype="<i2")
+        channels = samples.shape[1] if samples.ndim == 2 else 1
+        block = AudioBlock(chunk.seq, chunk.rate, channels, samples.tobytes())
+        self._publish(block, chunk.robot_time)
+
+    def _publish_observation(self) -> None:
+        obs = self.robot.observe()
+        values = obs.to_vector(np.float64)
+        t = obs.robot_time
+        seq = cycle_seq(t) if math.isfinite(t) and t >= 0 else 0
+        self._publish(Vector(seq, obs.VERSION, tuple(values.tolist())), t)
+
+    def _guarded(self, what: str, publish: Callable[..., None], *item: object) -> None:
+        """Publish, logging (not raising) what the robot handed over that does not encode."""
+        try:
+            publish(*item)
+        except (ValueError, AiboError) as err:
+            self.stats.malformed += 1
+            if self.stats.malformed <= 10 or self.stats.malformed % 1000 == 0:
+                log.warning("could not publish a %s message: %s", what, err)
+
+    def _pump_latest(
+        self,
+        what: str,
+        wait: Callable[[float], object | None],
+        latest: Callable[[], object | None],
+        publish: Callable[[object], None],
+    ) -> None:
+        """Real time: publish every new item of a latest-wins stream as soon as it arrives."""
+        last = None
+        while not self._stop.is_set():
+            try:
+                item = wait(0.2)
+            except AiboError:
+                self._stop.wait(0.1)
+                continue
+            # After publishing, look again: an item that arrived meanwhile goes out at once.
+            while item is not None and item is not last and not self._stop.is_set():
+                self._guarded(what, publish, item)
+                last = item
+                item = latest()
+
+    def _pump_sensors(self) -> None:
+        def publish(frame) -> None:
+            self._publish_sensors(frame)
+            self._new_sensors.set()
+
+        self._pump_latest("sensors", self.robot.wait_sensors, self._latest_sensors, publish)
+
+    def _pump_observations(self) -> None:
+        """One observation after each new sensor frame, in a thread of its own so that
+        perception (milliseconds per camera frame) never delays the sensor stream; when it
+        falls behind, it skips to the newest (latest wins)."""
+        while not self._stop.is_set():
+            if self._new_sensors.wait(0.2):
+                self._new_sensors.clear()
+                self._guarded("observation", self._publish_observation)
+
+    def _pump_camera(self) -> None:
+        self._pump_latest("camera", self.robot.wait_camera, self.robot.camera, self._publish_camera)
+
+    def _pump_audio(self) -> None:
+        while not self._stop.is_set():
+            try:
+                for chunk in self.robot.audio(timeout=0.2):
+                    self._guarded("audio", self._publish_audio, chunk)
+                    if self._stop.is_set():
+                        return
+            except AiboError:
+                self._stop.wait(0.1)
+
+    def _latest_sensors(self):
+        try:
+            return self.robot.sensors(timeout=0.0)
+        except AiboError:
+            return None
+
+    def _flush(self) -> dict[str, int]:
+        """Lockstep: publish what is new since the last flush; the marks (stream name -> seq of
+        its last message) of the streams that published, for the commander to wait for."""
+        before = dict(self._seq)
+        for stream, item, publish in (
+            (Stream.SENSORS, self._latest_sensors(), self._publish_sensors),
+            (Stream.CAMERA, self.robot.camera(), self._publish_camera),
+        ):
+            if item is not None and item is not self._published_items.get(stream):
+                self._guarded(_STREAM_NAMES[stream], publish, item)
+                self._published_items[stream] = item
+        for chunk in self.robot.audio(timeout=0):
+            self._guarded("audio", self._publish_audio, chunk)
+        self._guarded("observation", self._publish_observation)
+        return {_STREAM_NAMES[s]: n for s, n in self._seq.items() if n != before[s]}
+
+    def _republish(self) -> dict[str, int]:
+        """Send the newest message of each latest-wins stream again (same seq: subscribers that
+        have it ignore it); a new subscriber gets the robot's state without waiting."""
+        marks = {}
+        for stream in (Stream.SENSORS, Stream.OBSERVATION, Stream.CAMERA):
+            cam = stream == Stream.CAMERA
+            with self._cam_lock if cam else self._pub_lock:
+                frame = self._latest.get(stream)
+                if frame is not None:
+                    (self._cam if cam else self._pub).send(frame, copy=False)
+                    marks[_STREAM_NAMES[stream]] = self._seq[stream]
+        return marks
+
+    # ------------------------------------------------------------------------ I/O thread
+
+    def _serve_io(self) -> None:
+        poller = zmq.Poller()
+        poller.register(self._router, zmq.POLLIN)
+        poller.register(self._replies_in, zmq.POLLIN)
+        next_check = time.monotonic()
+        while not self._stop.is_set():
+            try:
+                poller.poll(50)
+                # Drain both sockets; EVENTS says whether a message waits (no exception per poll).
+                while self._replies_in.getsockopt(_EVENTS) & _POLLIN:
+                    self._router.send_multipart(self._replies_in.recv_multipart())
+                while self._router.getsockopt(_EVENTS) & _POLLIN:
+                    parts = self._router.recv_multipart()
+                    if len(parts) == 2:
+                        self._on_frame(parts[0], parts[1])
+                    else:
+                        self.stats.malformed += 1
+                now = time.monotonic()
+                if now >= next_check:
+                    self._check_clients(now)
+                    next_check = now + 0.05
+            except zmq.ContextTerminated:
+                return
+            except Exception:  # never let the I/O thread die: it carries the e-stop
+                log.exception("Link server I/O error")
+
+    def _send(self, rid: bytes, body, *, ref: int = 0, robot_time: float | None = None) -> None:
+        """I/O thread: send one control message to one client."""
+        t = self._robot_time() if robot_time is None else robot_time
+        self._router.send_multipart([rid, _frame(body, ref, t)])
+
+    def _robot_time(self) -> float:
+        try:
+            t = float(self.robot.time())
+        except Exception:
+            return math.nan
+        return t if math.isfinite(t) and t >= 0 else math.nan
+
+    def _on_frame(self, rid: bytes, data: bytes) -> None:
+        try:
+            envelope, body = unpack(data)
+        except VersionMismatch as err:
+            self.stats.refused += 1
+            log.warning("refused a client that speaks Aibo Link %d.x", err.peer_major)
+            self._send(
+                rid,
+                Refused(
+                    "version",
+                    f"this server speaks Aibo Link {MAJOR}.{MINOR}; the client speaks "
+                    f"{err.peer_major}.x. Use a client and server of the same major version.",
+                ),
+            )
+            return
+        except ProtocolError as err:
+            self._malformed(rid, data, err)
+            return
+        if isinstance(body, Hello):
+            self._hello(rid, body)
+        elif isinstance(body, Heartbeat):
+            if self._known(rid, body.client, body.session, envelope.seq):
+                self._send(rid, self._status(body.client), ref=envelope.seq)
+        elif isinstance(body, Request):
+            self.stats.requests += 1
+            if self._known(rid, body.client, body.session, envelope.seq):
+                self._request(rid, envelope.seq, body)
+        elif isinstance(body, Bye):
+            if body.session == self.session:
+                self._bye(body.client)
+        else:
+            self.stats.malformed += 1
+            log.debug("ignored a %s message from a client", envelope.type.name)
+
+    def _malformed(self, rid: bytes, data: bytes, err: ProtocolError) -> None:
+        self.stats.malformed += 1
+        if self.stats.malformed <= 20 or self.stats.malformed % 1000 == 0:
+            log.warning("malformed Link message from a client: %s", err)
+        try:  # answer a request whose envelope is fine, so its caller does not wait in vain
+            envelope = decode(data).envelope
+        except ProtocolError:
+            return
+        if envelope.type == MessageType.REQUEST:
+            info = ErrorInfo("InvalidCommand", f"malformed request: {err}")
+            self._send(rid, Reply(False, error=info), ref=envelope.seq)
+        elif envelope.type == MessageType.HELLO:
+            self._send(rid, Refused("malformed", f"malformed hello: {err}"))
+
+    def _hello(self, rid: bytes, hello: Hello) -> None:
+        with self._lock:
+            self._leases.seen(hello.client, time.monotonic(), hello.name)
+        log.info("client %s (%s) connected", hello.client, hello.name or "unnamed")
+        self._send(rid, self._welcome())
+
+    def _known(self, rid: bytes, client: str, session: str, seq: int) -> bool:
+        """Check the session (a restarted server refuses its predecessor's clients) and note
+        that the client is alive."""
+        if session != self.session:
+            self._send(
+                rid,
+                Refused("session", "this server restarted: say hello again"),
+                ref=seq,
+            )
+            return False
+        with self._lock:
+            self._leases.seen(client, time.monotonic())
+        return True
+
+    def _welcome(self) -> Welcome:
+        from .perception import Observation
+
+        r = self.robot
+        stats = r.stats
+        rate = 0.0 if self.lockstep else 1.0 / ers7.TIMING.cycle
+        streams = (
+            StreamInfo(1, "sensors", "streams", "sensors-v1", True, rate, SENSOR_FIELDS),
+            StreamInfo(2, "camera", "camera", "camera-v1", True, rate),
+            StreamInfo(3, "audio", "streams", "pcm16-v1", False, rate),
+            StreamInfo(
+                4,
+                "observation",
+                "streams",
+                f"observation-v{Observation.VERSION}",
+                True,
+                rate,
+                Observation.FIELDS,
+            ),
+        )
+        return Welcome(
+            session=self.session,
+            server=_SOFTWARE,
+            model="ERS-7",
+            body=summary(),
+            streams=streams,
+            stream_port=self.stream_port,
+            camera_port=self.camera_port,
+            lockstep=self.lockstep,
+            clock_rate=float(r.clock.rate),
+            expiry=float(r.command_expiry),
+            heartbeat=self.heartbeat,
+            lease_timeout=self.lease_timeout,
+            kernel_id=stats.kernel_id,
+            banner=tuple(stats.banner),
+            url=_robot_url(r),
+        )
+
+    def _status(self, client: str) -> Status:
+        with self._lock:
+            lease, holder = self._leases.lease_of(client), self._leases.name(self._leases.holder)
+        r = self.robot
+        return Status(
+            self.session,
+            bool(r.connected),
+            bool(r.estop_active),
+            lease,
+            holder,
+            float(r.command_expiry),
+        )
+
+    def _check_clients(self, now: float) -> None:
+        """A quiet commander loses the lease and the robot stops; long-quiet clients go."""
+        with self._lock:
+            silence = self._leases.quiet_for(self._leases.holder, now) if self._leases.holder else 0
+            quiet = self._leases.expire(now)
+            name = self._leases.name(quiet)
+        if quiet is None:
+            return
+        self.stats.quiet_commanders += 1
+        self.stats.lease_changes += 1
+        log.warning(
+            "commander %s went quiet for %.1f s: lease dropped, walk stopped", name, silence
+        )
+        self._jobs.put(self._stop_walk)
+
+    def _bye(self, client: str) -> None:
+        with self._lock:
+            name = self._leases.name(client)
+            held = self._leases.forget(client)
+        if held:
+            self.stats.lease_changes += 1
+            self._jobs.put(self._stop_walk)
+        log.info("client %s left%s", name, " (lease released, walk stopped)" if held else "")
+
+    def _request(self, rid: bytes, seq: int, req: Request) -> None:
+        if req.op not in _FAST_OPS:
+            self._jobs.put(_Job(rid, seq, req, time.monotonic()))
+            return
+        now = self._robot_time()
+        try:
+            result = self._fast(req, now)
+        except AiboError as err:
+            self._send(rid, Reply(False, error=_error_info(err)), ref=seq, robot_time=now)
+        else:
+            self._send(rid, Reply(True, result), ref=seq, robot_time=now)
+
+    def _fast(self, req: Request, now: float) -> dict[str, Any]:
+        """I/O thread: the requests that must never wait behind a queued command."""
+        if req.op == "ping":
+            return {}  # the answer's envelope carries the robot time
+        if req.op == "estop":
+            self.robot.estop()
+            log.warning("e-stop pressed by client %s", self._name(req.client))
+            return {"estop": True}
+        if req.op == "snapshot":
+            return {"marks": self._republish()}
+        with self._lock:
+            if req.op == "take_lease":
+                previous = self._leases.take(req.client)
+                lost = previous is not None
+                who, whom = self._leases.name(req.client), self._leases.name(previous)
+            else:
+                lost = self._leases.release(req.client)
+            lease = self._leases.lease_of(req.client)
+        if lost:  # the old commander's motion never carries over
+            self.stats.lease_changes += 1
+            self._jobs.put(self._stop_walk)
+        if req.op == "take_lease":
+            log.warning("client %s took the command lease%s", who, f" from {whom}" if lost else "")
+        return {"lease": lease}
+
+    def _name(self, client: str | None) -> str:
+        with self._lock:
+            return self._leases.name(client)
+
+    # ------------------------------------------------------------------------ worker
+
+    def _work(self) -> None:
+        while True:
+            job = self._jobs.get()
+            if job is None:
+                return
+            try:
+                if isinstance(job, _Job):
+                    self._run(job)
+                else:
+                    job()
+            except zmq.ContextTerminated:
+                return
+            except Exception:
+                log.exception("Link server worker error")
+
+    def _stop_walk(self) -> None:
+        with contextlib.suppress(AiboError):
+            self.robot.stop()
+
+    def _run(self, job: _Job) -> None:
+        req = job.request
+        now = time.monotonic()
+        if now - job.received > req.timeout:
+            self.stats.dropped_late += 1
+            err: AiboError = Timeout(f"{req.op} (queued on the server)", req.timeout, self.url)
+            self._reply(job, Reply(False, error=_error_info(err)))
+            return
+        try:
+            self._check_lease(req, job.received)
+            result = _HANDLERS[req.op](self, req.args, req.blob)
+        except AiboError as err:
+            reply = Reply(False, error=_error_info(err))
+        except (TypeError, ValueError) as err:  # a peer that is not our client sent odd args
+            reply = Reply(False, error=ErrorInfo("InvalidCommand", f"{req.op}: {err}"))
+        except Exception as err:
+            log.exception("%s failed on the served robot", req.op)
+            reply = Reply(False, error=ErrorInfo("AiboError", f"the server failed: {err!r}"))
+        else:
+            reply = Reply(True, result)
+        self._reply(job, reply)
+
+    def _reply(self, job: _Job, reply: Reply) -> None:
+        self._replies_out.send_multipart([job.rid, _frame(reply, job.seq, self._robot_time())])
+
+    def _check_lease(self, req: Request, received: float) -> None:
+        if not OPS[req.op].lease:
+            return
+        with self._lock:
+            verdict = self._leases.admit(req.client, received)
+            name = self._leases.name(req.client)
+        if verdict.granted:
+            self.stats.lease_changes += 1
+            log.info("client %s took the free command lease", name)
+        elif not verdict.ok and verdict.holder:
+            raise LeaseHeld(req.op, verdict.holder)
+        elif not verdict.ok:  # queued before its client went quiet and lost the lease
+            raise Timeout(f"{req.op} (queued before this client lost the lease)", 0.0, self.url)
+
+
+# ---------------------------------------------------------------------------- operations
+
+
+def _number(args: dict[str, Any], key: str, default: float | None = None) -> float:
+    value = args.get(key, default)
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise InvalidCommand(f"{key} must be a number: {value!r}")
+    return float(value)
+
+
+def _text(args: dict[str, Any], key: str) -> str:
+    value = args.get(key)
+    if not isinstance(value, str):
+        raise InvalidCommand(f"{key} must be a string: {value!r}")
+    return value
+
+
+def _optional(robot: RobotAPI, name: str) -> Callable[..., Any]:
+    method = getattr(robot, name, None)
+    if method is None:
+        raise Unsupported(f"the served robot has no {name}()")
+    return method
+
+
+def _set_joints(s: LinkServer, args: dict[str, Any], _: bytes) -> dict[str, Any]:
+    duration = args.get("duration", 0.5)
+    if duration is not None:
+        duration = _number(args, "duration")
+    targets = args["targets"]
+    if not isinstance(targets, dict):
+        raise InvalidCommand(f"targets must be an object name -> rad: {targets!r}")
+    s.robot.set_joints({str(k): v for k, v in targets.items()}, duration)
+    return {}
+
+
+def _walk(s: LinkServer, args: dict[str, Any], _: bytes) -> dict[str, Any]:
+    forward, turn = s.robot.walk(_number(args, "forward", 0.0), _number(args, "turn", 0.0))
+    return {"forward": forward, "turn": turn}
+
+
+def _set_led(s: LinkServer, args: dict[str, Any], _: bytes) -> dict[str, Any]:
+    s.robot.set_led(_text(args, "name"), _number(args, "value"))
+    return {}
+
+
+def _play_sound(s: LinkServer, args: dict[str, Any], blob: bytes) -> dict[str, Any]:
+    rate = args.get("rate", ers7.SPEAKER.rate)
+    if isinstance(rate, bool) or not isinstance(rate, int):
+        raise InvalidCommand(f"rate must be an integer (Hz): {rate!r}")
+    if len(blob) % 2:
+        raise InvalidCommand("play_sound data must be whole int16 samples")
+    samples = np.frombuffer(blob, dtype="<i2").astype(np.int16)
+    return {"duration": s.robot.play_sound(samples, rate)}
+
+
+def _advance(s: LinkServer, args: dict[str, Any], _: bytes) -> dict[str, Any]:
+    robot_time = s.robot.advance(_number(args, "dt"))
+    return {"robot_time": robot_time, "marks": s._flush()}
+
+
+def _set_expiry(s: LinkServer, args: dict[str, Any], _: bytes) -> dict[str, Any]:
+    try:
+        s.robot.command_expiry = _number(args, "seconds")  # type: ignore[misc]
+    except AttributeError:
+        raise Unsupported("the served robot's command expiry cannot be changed") from None
+    return {"expiry": s.robot.command_expiry}
+
+
+def _read(s: LinkServer, args: dict[str, Any], _: bytes) -> dict[str, Any]:
+    return {"value": _optional(s.robot, "read")(_text(args, "device"))}
+
+
+def _configure_camera(s: LinkServer, args: dict[str, Any], _: bytes) -> dict[str, Any]:
+    resolution = args["resolution"]
+    if isinstance(resolution, bool) or not isinstance(resolution, int):
+        raise InvalidCommand(f"resolution must be an integer: {resolution!r}")
+    _optional(s.robot, "configure_camera")(_text(args, "format"), resolution)
+    return {}
+
+
+def _simple(name: str) -> Callable[[LinkServer, dict[str, Any], bytes], dict[str, Any]]:
+    def run(s: LinkServer, args: dict[str, Any], _: bytes) -> dict[str, Any]:
+        getattr(s.robot, name)()
+        return {}
+
+    return run
+
+
+_HANDLERS: dict[str, Callable[[LinkServer, dict[str, Any], bytes], dict[str, Any]]] = {
+    "motors_on": _simple("motors_on"),
+    "motors_off": _simple("motors_off"),
+    "stop": _simple("stop"),
+    "release_estop": _simple("release_estop"),
+    "set_joints": _set_joints,
+    "walk": _walk,
+    "set_led": _set_led,
+    "play_sound": _play_sound,
+    "advance": _advance,
+    "set_expiry": _set_expiry,
+    "read": _read,
+    "configure_camera": _configure_camera,
+}
+assert set(_HANDLERS) | _FAST_OPS == set(OPS), "every op has exactly one handler"
+
+
+# ---------------------------------------------------------------------------- helpers
+
+
+_OK = encode_control(Reply(True, {}))  # the most common answer, encoded once
+
+
+def _frame(body, ref: int, robot_time: float) -> bytes:
+    """One control message to a client, stamped now."""
+    if isinstance(body, Reply) and body.ok and not body.result:
+        envelope = Envelope(
+            MessageType.REPLY, ref=ref, robot_time=robot_time, send_time=time.time_ns()
+        )
+        return encode(envelope, _OK)
+    return pack(body, ref=ref, robot_time=robot_time, send_time=time.time_ns())
+
+
+def _error_info(err: AiboError) -> ErrorInfo:
+    """An error as the client will raise it: class name, message and plain attributes."""
+    plain = (str, int, float, bool)
+    attrs = {
+        k: v
+        for k, v in vars(err).items()
+        if isinstance(v, plain) and not (isinstance(v, float) and not math.isfinite(v))
+    }
+    return ErrorInfo(type(err).__name__, str(err)[:4000], attrs)
+
+
+def _robot_url(robot: RobotAPI) -> str:
+    url = getattr(robot, "url", "")
+    return str(getattr(url, "text", url))

@@ -1,0 +1,92 @@
+"""``aibo serve`` and ``aibo keys``, through their argparse front ends."""
+
+from __future__ import annotations
+
+import argparse
+import os
+import signal
+import subprocess
+import sys
+from pathlib import Path
+
+import zmq.auth
+
+import aibo_driver
+from aibo_driver import link_cli
+
+ROOT = Path(__file__).resolve().parents[2]
+SERVE = """
+import argparse, sys
+from aibo_driver import link_cli
+parser = argparse.ArgumentParser()
+link_cli.add_serve_parser(parser.add_subparsers())
+sys.exit(link_cli.run_serve(parser.parse_args(sys.argv[1:])))
+"""
+
+
+def run(command: str, *argv: str) -> int:
+    """``aibo COMMAND ARGV...`` as aibo_cli wires it: add_<command>_parser, run_<command>."""
+    parser = argparse.ArgumentParser()
+    getattr(link_cli, f"add_{command}_parser")(parser.add_subparsers())
+    return getattr(link_cli, f"run_{command}")(parser.parse_args([command, *argv]))
+
+
+def test_keys_makes_owner_only_certificates_that_zmq_reads(tmp_path, capsys):
+    keys = tmp_path / "keys"
+    assert run("keys", str(keys)) == 0
+    assert run("keys", str(keys), "--client", "recorder") == 0
+    names = sorted(p.relative_to(keys).as_posix() for p in keys.rglob("*") if p.is_file())
+    assert names == [
+        "allowed/client.key",
+        "allowed/recorder.key",
+        "client.key",
+        "client.key_secret",
+        "recorder.key",
+        "recorder.key_secret",
+        "server.key",
+        "server.key_secret",
+    ]
+    for path in keys.rglob("*"):
+        assert path.stat().st_mode & 0o777 == (0o700 if path.is_dir() else 0o600), path
+    public, secret = zmq.auth.load_certificate(keys / "recorder.key_secret")
+    assert secret is not None and len(public) == len(secret) == 40
+    assert zmq.auth.load_certificate(keys / "allowed" / "recorder.key") == (public, None)
+    assert "keys=" in capsys.readouterr().out
+    assert run("keys", str(keys)) == 1  # never overwrites silently
+    assert "--force" in capsys.readouterr().err
+
+
+def test_serve_refuses_a_lan_address_without_keys(capsys):
+    assert run("serve", "emulator://", "--bind", "tcp://0.0.0.0:5555") == 2
+    assert "CURVE" in capsys.readouterr().err
+
+
+def test_serve_runs_until_sigterm():
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-c",
+            SERVE,
+            "serve",
+            "emulator://?lockstep=1",
+            "--bind",
+            "tcp://127.0.0.1:0",
+        ],
+        cwd=ROOT,
+        stdout=subprocess.PIPE,
+        text=True,
+        env={**os.environ, "PYTHONPATH": str(ROOT)},
+    )
+    try:
+        line = proc.stdout.readline()
+        assert line.startswith("serving emulator://?lockstep=1 on link://127.0.0.1:"), line
+        url = line.split(" on ", 1)[1].split()[0]
+        with aibo_driver.connect(url) as robot:
+            robot.motors_on()
+            assert robot.advance(0.064) > 0 and robot.sensors() is not None
+        proc.send_signal(signal.SIGTERM)
+        assert proc.wait(timeout=10) == 0
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
