@@ -1,0 +1,177 @@
+"""The Aibo agent loop and the experiment runner: a short experiment 2 end to end on the lockstep
+emulator writes its results, event log and options; experiment 3 loads those options; the
+hill-climbing trials, the multi-seed summary, the acceptance findings and the plots."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from aibo_driver.perception import Observation
+from brain import cli
+from brain.aibo import ACTIONS, BallTuner, PlayroomSkills
+from brain.experiments import (
+    ExperimentError,
+    acceptance,
+    falloff_time,
+    options_path,
+    run_experiment,
+    summarise,
+)
+from brain.hillclimb import HillClimber
+from brain.plots import make_plots
+from brain.skills import SkillResult
+from brain.state import EVENTS, NearnessThresholds
+
+pytestmark = pytest.mark.timeout(120)
+
+SEED = 0  # the scripted room of seed 0 gives all three salient events within 3 robot minutes
+
+
+@pytest.fixture(scope="module")
+def exp2(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict]:
+    out = tmp_path_factory.mktemp("exp2")
+    return out, run_experiment("2", out, seed=SEED, minutes=3.0)
+
+
+def test_experiment_2_writes_results_log_and_options(exp2: tuple[Path, dict]) -> None:
+    out, results = exp2
+    on_disk = json.loads((out / "results.json").read_text())
+    assert on_disk["experiment"] == "2" and on_disk["seed"] == SEED
+    assert on_disk["robot_seconds"] >= 180.0  # robot time, not the PC clock
+    assert on_disk["metrics"] == json.loads(json.dumps(results["metrics"]))
+    m = on_disk["metrics"]
+    assert m["decisions"] > 10
+    assert set(m["options_created"]) <= set(EVENTS) and m["options_created"]
+    # each created option appeared with its event, the first time the event happened
+    for event in m["options_created"]:
+        assert on_disk["run"]["options_created"][event] == pytest.approx(
+            m["first_event"][event])
+        assert on_disk["run"]["events"][event][0][1] == pytest.approx(1.0)  # P was 0: r = tau
+    records = [json.loads(line) for line in (out / "events.jsonl").read_text().splitlines()]
+    assert records[0]["kind"] == "header" and records[0]["robot"].startswith("emulator://")
+    kinds = {r["kind"] for r in records}
+    assert {"start", "decision", "salient", "option_created", "end"} <= kinds
+    decisions = [r for r in records if r["kind"] == "decision"]
+    assert len(decisions) == m["decisions"]
+    assert all(r["skill"] in ACTIONS for r in decisions)
+    times = [r["t"] for r in decisions]
+    assert times == sorted(times)
+    saved = json.loads((out / "options.json").read_text())
+    assert sorted(o["name"] for o in saved["options"]) == sorted(m["options_created"])
+
+
+def test_experiment_3_starts_with_the_options_of_experiment_2(
+    exp2: tuple[Path, dict], tmp_path: Path,
+) -> None:
+    out2, results2 = exp2
+    loaded = PlayroomSkills.load(options_path(out2), actions=ACTIONS)
+    assert [o.name for o in loaded.options] == sorted(
+        results2["metrics"]["options_created"], key=results2["run"]["options_created"].get)
+    results3 = run_experiment("3", tmp_path, seed=SEED + 1, minutes=0.5, options_from=out2)
+    assert results3["options_from"] == str(out2 / "options.json")
+    assert results3["metrics"]["options_created"] == []  # no salient events, no new options
+    saved = json.loads((tmp_path / "options.json").read_text())
+    assert [o["name"] for o in saved["options"]] == [o.name for o in loaded.options]
+
+
+def test_experiment_arguments_are_checked(tmp_path: Path) -> None:
+    with pytest.raises(ExperimentError, match="options"):
+        run_experiment("3", tmp_path, minutes=1.0)
+    with pytest.raises(ExperimentError, match=r"no options\.json"):
+        run_experiment("3", tmp_path, minutes=1.0, options_from=tmp_path)
+    (tmp_path / "options.json").write_text("{not json")
+    with pytest.raises(ExperimentError, match="cannot load"):
+        run_experiment("3", tmp_path / "x", minutes=1.0, options_from=tmp_path)
+    with pytest.raises(ExperimentError, match="only experiment 3"):
+        run_experiment("1", tmp_path, minutes=1.0, options_from=tmp_path)
+    with pytest.raises(ExperimentError, match="minutes"):
+        run_experiment("1", tmp_path, minutes=0.0)
+    with pytest.raises(ExperimentError, match="light"):
+        run_experiment("1", tmp_path, minutes=1.0, light="dark")
+    assert not (tmp_path / "x").exists()  # nothing was started
+
+
+def test_plots_are_drawn_from_a_run(exp2: tuple[Path, dict], tmp_path: Path) -> None:
+    written = make_plots(exp2[0], tmp_path)
+    names = sorted(p.name for p in written)
+    assert names == ["fig5_successes.png", "fig6_intrinsic.png", "fig8_threshold.png"]
+    for p in written:
+        assert p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and p.stat().st_size > 5000
+
+
+def _result(name: str, start: float, end: float, outcome: str = "done",
+            check: bool | None = None) -> SkillResult:
+    return SkillResult(name=name, start=start, end=end, outcome=outcome,
+                       observation=_dummy_observation(), check=check)
+
+
+def _dummy_observation() -> Observation:
+    return Observation.from_vector(np.zeros(len(Observation.FIELDS)))
+
+
+def test_ball_tuner_scores_approach_then_capture() -> None:
+    th = NearnessThresholds(ball_pixels=2000.0)
+    climber = HillClimber(2000.0, 500.0, lower=500.0, upper=8000.0,
+                          rng=np.random.default_rng(0), trials_per_candidate=1)
+    tuner = BallTuner(climber, th, failure_cost=30.0)
+    tried = th.ball_pixels
+    tuner.before("approach_ball", 10.0)
+    assert tuner.after(_result("approach_ball", 10.0, 14.0)) is None  # capture decides
+    tuner.before("capture_ball", 14.0)
+    trial = tuner.after(_result("capture_ball", 14.0, 21.0, check=True))
+    assert trial["tried"] == tried and trial["cost"] == pytest.approx(11.0)
+    assert tuner.captures == 1
+    # A lost ball costs the failure cost; another skill in between voids the trial.
+    tuner.before("approach_ball", 30.0)
+    assert tuner.after(_result("approach_ball", 30.0, 31.0, "lost"))["cost"] == 30.0
+    tuner.before("approach_ball", 40.0)
+    tuner.after(_result("approach_ball", 40.0, 44.0))
+    tuner.before("check_ball", 44.0)
+    tuner.after(_result("check_ball", 44.0, 45.0, check=False))
+    tuner.before("capture_ball", 45.0)
+    assert tuner.after(_result("capture_ball", 45.0, 50.0, check=True)) is None
+    assert len(climber.history) == 2
+    assert th.ball_pixels == climber.propose()  # the skills see the next value to try
+
+
+def test_summary_and_acceptance_from_results() -> None:
+    def run(successes: list[float], events: dict, created: list[str], ball: float) -> dict:
+        return {"robot_per_wall": 10.0, "metrics": {
+            "successes": len(successes), "first_success": successes[0] if successes else None,
+            "decisions": 100,
+            "first_event": {e: (events[e][0][0] if events.get(e) else None) for e in EVENTS},
+            "falloff": {e: falloff_time(events.get(e, []), 1.0) for e in EVENTS},
+            "options_created": created, "options_used": created,
+            "final_ball_threshold": ball, "final_sound_threshold": -25.0}}
+
+    ev = {"acquire_ball": [(10.0, 1.0), (50.0, 0.3)], "arrive_at_sound": [(20.0, 1.0),
+          (60.0, 0.4)], "arrive_at_sound_with_ball": [(90.0, 1.0), (300.0, 0.2)]}
+    exp1 = summarise("1", [run([500.0, 900.0], {}, [], 2000.0), run([700.0], {}, [], 2000.0)])
+    exp2 = summarise("2", [run([600.0, 1000.0], ev, list(EVENTS), 2000.0)] * 2)
+    exp3 = summarise("3", [run([200.0, 400.0, 800.0], ev, [], 2000.0)] * 2)
+    light = summarise("lighting", [{"metrics": {"final_ball_threshold_bright": 4000.0,
+                                                "final_ball_threshold_dim": 2500.0,
+                                                "dim_minus_bright": -1500.0}}])
+    assert exp1["metrics"]["successes"]["median"] == 1.5
+    assert exp1["metrics"]["first_success"]["min"] == 500.0
+    verdicts = acceptance(exp1, exp2, exp3, light, minutes=30.0)
+    assert [held for _, held, _ in verdicts] == [True] * 5
+    # A run that never succeeds counts as succeeding at the end, not as missing.
+    never = summarise("3", [run([], {}, [], 2000.0)] * 3)
+    assert not acceptance(exp1, exp2, never, light, minutes=30.0)[3][1]
+    assert summarise("1", [])["metrics"] == {}
+
+
+def test_the_command_line(exp2: tuple[Path, dict], tmp_path: Path,
+                          capsys: pytest.CaptureFixture[str]) -> None:
+    assert cli.run_plot(argparse.Namespace(dir=exp2[0], out=tmp_path)) == 0
+    assert "fig6_intrinsic.png" in capsys.readouterr().out
+    assert cli.run_plot(argparse.Namespace(dir=tmp_path / "none", out=None)) == 2
+    assert cli.main(["3", "--minutes", "1", "--out", str(tmp_path / "e3")]) == 2
+    assert "--options-from" in capsys.readouterr().err
+    assert cli.main(["1", "--seeds", "0"]) == 2
