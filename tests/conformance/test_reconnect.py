@@ -50,6 +50,7 @@ def own_robot(robot_url):
         yield r
 
 
+@pytest.mark.realtime
 def test_reconnect_after_the_server_restarts(own_robot):
     robot = own_robot
     robot.walk(0.08)

@@ -3,6 +3,8 @@
 import itertools
 import math
 
+import pytest
+
 from protocols import ers7
 
 
@@ -22,6 +24,7 @@ def test_distances_and_gravity_are_sane(robot):
     assert 9.81 * 0.7 < math.dist(frame.accel, (0, 0, 0)) < 9.81 * 1.3  # the robot is still
 
 
+@pytest.mark.realtime
 def test_sensor_frames_come_every_work_cycle(robot, frames_over):
     frames = frames_over(0.5)
     assert len(frames) >= 10

@@ -30,6 +30,7 @@ def leg_spread(robot, seconds):
     return max(values) - min(values)
 
 
+@pytest.mark.realtime
 def test_server_killed_and_restarted_mid_stream(caplog):
     caplog.set_level(logging.INFO, logger="aibo_driver")
     reconnects = []
@@ -60,6 +61,7 @@ def test_server_killed_and_restarted_mid_stream(caplog):
     assert "reconnect attempt 1" in text and "reconnected to emulator://?seed=2" in text
 
 
+@pytest.mark.realtime
 def test_camera_flows_on_a_2_mbps_link_with_delayed_small_writes():
     url = "emulator://?bandwidth=2000000&small_write_delay=0.2"
     with aibo_driver.connect(url) as robot:
