@@ -253,11 +253,11 @@ class LinkServer:
         except BaseException:
             self._close_sockets()
             raise
+        if self.lockstep:
+            self._flush()  # what the robot has now, before any client can ask for a snapshot
         self._spawn("aibo-link-io", self._serve_io)
         self._spawn("aibo-link-worker", self._work)
-        if self.lockstep:
-            self._jobs.put(self._flush)  # what the robot has now, for the first observers
-        else:
+        if not self.lockstep:
             self._spawn("aibo-link-sensors", self._pump_sensors)
             self._spawn("aibo-link-camera", self._pump_camera)
             self._spawn("aibo-link-audio", self._pump_audio)

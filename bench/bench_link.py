@@ -7,10 +7,13 @@ this one, so the two sides do not share a GIL. The camera payloads are real emul
 bytes (behind an 8-byte timestamp) on a plain PUB to a plain SUB.
 
 Figures (bare and Link windows interleaved, so that load changes hit both alike):
-* camera throughput, source unpaced, both publishers with a 64-frame send queue: frames per
-  second that *arrive* at the consumer's socket (bare: its recv loop; Link: the client's
-  receiver thread), and that are *decoded* (Link: the client decodes only the newest frame of
-  each batch into its latest-frame slot; skipping the rest is the point of latest-wins);
+* camera throughput: the source sends 1000..16000 frames/s (the same pacing code on both
+  sides; both publishers with a 64-frame send queue); frames per second that *arrive* at the
+  consumer (bare: its recv loop; Link: the client's receiver thread; best of ``--runs``
+  windows), and the highest rate at which >= 95 % arrive. The Link client also reports the
+  frames it *decoded*: only the newest of each batch goes into its latest-frame slot (skipping
+  the rest is the point of latest wins). (An unpaced source would measure how a spinning
+  publisher starves its own ZeroMQ I/O thread of CPU, not the Link.)
 * camera age at 30 fps: from the frame's creation at the source to the consumer holding it
   (Link: ``wait_camera()`` returns; bare: ``recv()`` returns), on the shared monotonic clock,
   for an idle consumer and for one that thinks 50 ms (pure Python) per frame;
@@ -31,6 +34,7 @@ import struct
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 from pathlib import Path
 
@@ -46,6 +50,8 @@ from aibo_driver.types import CameraFrame, LinkStats  # noqa: E402
 from protocols.link import Request, pack  # noqa: E402
 
 STAMP = struct.Struct("<d")
+#: Offered camera rates (frames/s) per payload for the throughput sweep.
+RATES = {"jpeg": (1000, 2000, 4000, 8000, 16000), "YCbCr": (500, 1000, 2000, 4000, 8000)}
 
 
 # ---------------------------------------------------------------------------- the source robot
@@ -53,8 +59,8 @@ STAMP = struct.Struct("<d")
 
 class FrameSource:
     """A robot whose only stream is a camera replaying captured frames, ``fps`` per second
-    (0: as fast as the server takes them). Each frame's robot time is the monotonic clock at
-    its creation (one clock for every process on this machine), so consumers can age it."""
+    (0: paused). Each frame's robot time is the monotonic clock at its creation (one clock for
+    every process on this machine), so consumers can age it."""
 
     lockstep = False
     connected = True
@@ -73,10 +79,13 @@ class FrameSource:
     def time(self) -> float:
         return time.monotonic()
 
-    def wait_camera(self, timeout: float = 1.0) -> CameraFrame:
-        if self.fps:
-            self._next += 1.0 / self.fps
-            time.sleep(max(0.0, self._next - time.monotonic()))
+    def wait_camera(self, timeout: float = 1.0) -> CameraFrame | None:
+        if not self.fps:  # paused
+            time.sleep(min(timeout, 0.05))
+            self._next = time.monotonic()
+            return None
+        self._next = max(self._next + 1.0 / self.fps, time.monotonic() - 0.1)  # no long bursts
+        time.sleep(max(0.0, self._next - time.monotonic()))
         self._n += 1
         data = self.frames[self._n % len(self.frames)]
         self._latest = CameraFrame(time.monotonic(), self._n, 208, 160, self.format, data)
@@ -99,16 +108,38 @@ class FrameSource:
 # ---------------------------------------------------------------------------- child processes
 
 
-def child(role: str, payload: str, fmt: str, fps: float) -> None:
-    """Run one publisher/server until stdin closes; print its address first."""
-    frames = Path(payload).read_bytes().split(b"\0FRAME\0") if role.endswith("camera") else []
+def child(role: str, payload: str) -> None:
+    """Run one publisher/server until stdin closes; print its address first. Camera children
+    send ``fps`` frames per second as the lines ``fps N`` on stdin say (0, the start: paused),
+    so that the side not being measured does not use the CPU."""
     ctx = zmq.Context()
+    if role.endswith("camera"):
+        frames = Path(payload).read_bytes().split(b"\0FRAME\0")
+        source = FrameSource(frames, Path(payload).stem, 0.0)  # capture_frames names the file
+
+        def listen() -> None:
+            for line in sys.stdin:
+                source.fps = float(line.split()[1])
+            source.fps = -1.0  # stdin closed: stop
+
+        threading.Thread(target=listen, daemon=True).start()
     if role == "link-camera":
         from aibo_driver.serve import LinkServer
 
-        with LinkServer(FrameSource(frames, fmt, fps), "tcp://127.0.0.1:0") as server:
+        with LinkServer(source, "tcp://127.0.0.1:0") as server:
             print(server.url, flush=True)
-            sys.stdin.read()
+            while source.fps >= 0:
+                time.sleep(0.1)
+        return
+    if role == "bare-camera":
+        sock = ctx.socket(zmq.PUB)
+        sock.linger = 0
+        sock.sndhwm = 64  # as the Link's camera socket
+        print(sock.bind_to_random_port("tcp://127.0.0.1"), flush=True)
+        while source.fps >= 0:
+            frame = source.wait_camera(0.05)  # the same pacing as the Link's source
+            if frame is not None:
+                sock.send(STAMP.pack(frame.robot_time) + frame.data, copy=False)
         return
     if role == "emulator":  # the robot, in a process of its own as a real robot would be
         from emulator import Emulator
@@ -140,37 +171,21 @@ def child(role: str, payload: str, fmt: str, fps: float) -> None:
                 sock.send_multipart(sock.recv_multipart())
             if sys.stdin.fileno() in events:
                 return
-    if role == "bare-camera":
-        sock = ctx.socket(zmq.PUB)
-        sock.linger = 0
-        sock.sndhwm = 64  # as the Link's camera socket
-        print(sock.bind_to_random_port("tcp://127.0.0.1"), flush=True)
-        sys.stdin.readline()  # "go": the subscriber has joined
-        interval = 1.0 / fps if fps else 0.0
-        next_send = time.monotonic()
-        n = 0
-        stdin = zmq.Poller()
-        stdin.register(sys.stdin, zmq.POLLIN)
-        while not (n % 64 == 0 and stdin.poll(0)):
-            if interval:
-                next_send += interval
-                time.sleep(max(0.0, next_send - time.monotonic()))
-            n += 1
-            sock.send(STAMP.pack(time.monotonic()) + frames[n % len(frames)], copy=False)
 
 
 class Child:
-    def __init__(self, role: str, payload: str = "", fmt: str = "jpeg", fps: float = 0.0):
+    def __init__(self, role: str, payload: str = ""):
         self.proc = subprocess.Popen(
-            [sys.executable, __file__, "--child", role, payload, fmt, str(fps)],
+            [sys.executable, __file__, "--child", role, payload],
             stdin=subprocess.PIPE,
             stdout=subprocess.PIPE,
             text=True,
         )
         self.address = self.proc.stdout.readline().strip()
 
-    def say(self, text: str) -> None:
-        self.proc.stdin.write(text)
+    def rate(self, fps: float) -> None:
+        """Camera children: send ``fps`` frames per second from now on (0: pause)."""
+        self.proc.stdin.write(f"fps {fps}\n")
         self.proc.stdin.flush()
 
     def close(self) -> None:
@@ -198,44 +213,55 @@ def busy(seconds: float) -> None:
 
 
 class BareCamera:
-    """A plain SUB on a bare-camera child (started before the first window)."""
+    """A plain SUB on a bare-camera child."""
 
-    def __init__(self, ctx, payload: str, fmt: str, fps: float) -> None:
-        self.child = Child("bare-camera", payload, fmt, fps)
+    def __init__(self, ctx, payload: str) -> None:
+        self.child = Child("bare-camera", payload)
         self.sub = ctx.socket(zmq.SUB)
         self.sub.linger = 0
         self.sub.rcvhwm = 64  # the same queues as the Link's camera sockets
         self.sub.subscribe(b"")
         self.sub.connect(f"tcp://127.0.0.1:{self.child.address}")
         time.sleep(0.3)  # the slow joiner
-        self.child.say("go\n")
-        self.sub.recv()
 
-    def _age(self, msg) -> float:
-        return time.monotonic() - STAMP.unpack_from(msg.buffer)[0]
-
-    def drain(self) -> None:
-        """Forget what queued while the other side was measured."""
-        while self.sub.poll(0):
+    def _drain(self, quiet: float = 0.0) -> None:
+        """Forget what is queued (with ``quiet``: until nothing came for that long, which
+        only ends while the source is paused)."""
+        while self.sub.poll(int(quiet * 1000)):
             self.sub.recv(copy=False)
 
-    def throughput(self, seconds: float) -> dict[str, float]:
-        self.drain()
+    def arrivals(self, fps: float, seconds: float) -> float:
+        """Frames per second that arrive while the source sends ``fps``."""
+        self._drain(quiet=0.05)  # the backlog of earlier windows
+        self.child.rate(fps)
+        warm = time.monotonic() + 0.3
+        while time.monotonic() < warm:  # receive all along, as the Link client's thread does
+            if self.sub.poll(10):
+                self.sub.recv(copy=False)
         count, start = 0, time.monotonic()
         while time.monotonic() - start < seconds:
             if self.sub.poll(100):
                 self.sub.recv(copy=False)
                 count += 1
         rate = count / (time.monotonic() - start)
-        return {"arrived": rate, "decoded": rate}
+        self.child.rate(0)
+        return rate
 
     def ages(self, seconds: float, work: float = 0.0) -> list[float]:
-        self.drain()
+        """Frame ages (s) at 30 fps for a consumer that thinks ``work`` s per frame."""
+        self._drain(quiet=0.05)
+        self.child.rate(30)
+        warm = time.monotonic() + 0.3
+        while time.monotonic() < warm:
+            if self.sub.poll(10):
+                self.sub.recv(copy=False)
         out, start = [], time.monotonic()
         while time.monotonic() - start < seconds:
             if self.sub.poll(100):
-                out.append(self._age(self.sub.recv(copy=False)))
+                msg = self.sub.recv(copy=False)
+                out.append(time.monotonic() - STAMP.unpack_from(msg.buffer)[0])
                 busy(work)
+        self.child.rate(0)
         return out
 
     def close(self) -> None:
@@ -246,27 +272,32 @@ class BareCamera:
 class LinkCamera:
     """A link:// client of a LinkServer child serving a FrameSource."""
 
-    def __init__(self, payload: str, fmt: str, fps: float) -> None:
-        self.child = Child("link-camera", payload, fmt, fps)
+    def __init__(self, payload: str) -> None:
+        self.child = Child("link-camera", payload)
         self.robot = aibo_driver.connect(self.child.address)
-        self.robot.wait_camera(2.0)
+        self.decoded = 0.0
 
-    def throughput(self, seconds: float) -> dict[str, float]:
+    def arrivals(self, fps: float, seconds: float) -> float:
+        """Frames per second that arrive at the client (``decoded``: into its camera slot)."""
+        self.child.rate(fps)
+        time.sleep(0.3)
         s0, start = self.robot.stats, time.monotonic()
-        time.sleep(seconds)  # the receiver thread works; the consumer reads camera() when it wants
+        time.sleep(seconds)  # the receiver thread works; a consumer would read camera()
         s1, elapsed = self.robot.stats, time.monotonic() - start
-        return {
-            "arrived": (s1.messages - s0.messages) / elapsed,  # camera frames into the client
-            "decoded": (s1.camera_frames - s0.camera_frames) / elapsed,  # the newest of each batch
-        }
+        self.child.rate(0)
+        self.decoded = (s1.camera_frames - s0.camera_frames) / elapsed
+        return (s1.messages - s0.messages) / elapsed
 
     def ages(self, seconds: float, work: float = 0.0) -> list[float]:
+        self.child.rate(30)
+        time.sleep(0.3)
         out, start = [], time.monotonic()
         while time.monotonic() - start < seconds:
             frame = self.robot.camera() if work else self.robot.wait_camera(0.5)
             if frame is not None:
                 out.append(time.monotonic() - frame.robot_time)
                 busy(work)
+        self.child.rate(0)
         return out
 
     def close(self) -> None:
@@ -305,6 +336,7 @@ def round_trips(ctx, count: int) -> dict[str, list[float]]:
                 if i >= 50:
                     out[name].append(time.perf_counter() - t0)
             robot.advance(0.032)
+            list(robot.audio(timeout=0))  # nobody listens here: keep the queue short
         sock.close()
     return out
 
@@ -346,46 +378,62 @@ def main() -> None:
     parser.add_argument("--seconds", type=float, default=2.0, help="per measuring window")
     parser.add_argument("--runs", type=int, default=3, help="windows per figure")
     parser.add_argument("--pings", type=int, default=1000, help="round trips of each kind")
-    parser.add_argument("--child", nargs=4, help=argparse.SUPPRESS)
+    parser.add_argument("--child", nargs=2, help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.child:
-        role, payload, fmt, fps = args.child
-        child(role, payload, fmt, float(fps))
+        child(*args.child)
         return
 
     ctx = zmq.Context()
     head = f"{'bare':>9} {'link':>9} {'link/bare':>9} {'bare p90':>9} {'link p90':>9}"
     with tempfile.TemporaryDirectory() as tmp:
         payloads = capture_frames(Path(tmp))
-        print(f"camera, source unpaced (frames/s){'':<6}{'bare':>9} {'link':>9} {'link/bare':>9}")
-        for fmt, path in payloads.items():
-            size = statistics.median(len(f) for f in path.read_bytes().split(b"\0FRAME\0"))
-            bare, link = BareCamera(ctx, str(path), fmt, 0), LinkCamera(str(path), fmt, 0)
-            got = {"bare": [], "link": []}
-            for _ in range(args.runs):  # interleaved, so that load changes hit both alike
-                got["bare"].append(bare.throughput(args.seconds))
-                got["link"].append(link.throughput(args.seconds))
-            bare.close()
-            link.close()
-            for kind in ("arrived", "decoded"):
-                b = statistics.median(r[kind] for r in got["bare"])
-                k = statistics.median(r[kind] for r in got["link"])
-                label = f"{fmt} {size / 1000:.1f} KB, {kind}"
-                print(f"  {label:<36} {b:>9.0f} {k:>9.0f} {k / b:>9.2f}")
+        cameras = {
+            fmt: (BareCamera(ctx, str(path)), LinkCamera(str(path)))
+            for fmt, path in payloads.items()
+        }
+        sustained = {}
+        print("camera throughput: frames/s arriving at the consumer (share of those sent)")
+        for fmt, (bare, link) in cameras.items():
+            size = statistics.median(len(f) for f in payloads[fmt].read_bytes().split(b"\0FRAME\0"))
+            head_row = f"{'bare':>16} {'link':>16} {'link decoded':>13}"
+            print(f"  {fmt} {size / 1000:.1f} KB   sent {head_row}")
+            best = {"bare": 0.0, "link": 0.0}
+            for fps in RATES[fmt]:
+                got = {"bare": 0.0, "link": 0.0}
+                decoded = 0.0
+                for _ in range(args.runs):  # interleaved; the best window (load only slows down)
+                    got["bare"] = max(got["bare"], bare.arrivals(fps, args.seconds))
+                    got["link"] = max(got["link"], link.arrivals(fps, args.seconds))
+                    decoded = max(decoded, link.decoded)
+                cells = []
+                for side, rate in got.items():
+                    share = rate / fps
+                    if share >= 0.95:
+                        best[side] = max(best[side], fps)
+                    cells.append(f"{rate:>9.0f} ({share:>4.0%})")
+                print(f"  {'':<16}{fps:>7} {cells[0]:>16} {cells[1]:>16} {decoded:>13.0f}")
+            sustained[fmt] = best
+        for fmt, best in sustained.items():
+            ratio = best["link"] / best["bare"] if best["bare"] else float("nan")
+            print(
+                f"  {fmt}: sustained (>= 95% arrive) bare {best['bare']:.0f}, link "
+                f"{best['link']:.0f} frames/s: link/bare {ratio:.2f}"
+            )
         for title, work in (
             ("camera age at 30 fps (ms)", 0.0),
             ("... consumer busy 50 ms/frame", 0.05),
         ):
             print(f"{title:<38} {head}")
-            for fmt, path in payloads.items():
-                bare, link = BareCamera(ctx, str(path), fmt, 30.0), LinkCamera(str(path), fmt, 30.0)
+            for fmt, (bare, link) in cameras.items():
                 bare_ages, link_ages = [], []
-                for _ in range(args.runs):
+                for _ in range(args.runs):  # interleaved, so that load changes hit both alike
                     bare_ages += bare.ages(args.seconds, work)
                     link_ages += link.ages(args.seconds, work)
-                bare.close()
-                link.close()
                 print(row(fmt, bare_ages, link_ages))
+        for bare, link in cameras.values():
+            bare.close()
+            link.close()
         print(f"{'command round trip (ms)':<38} {head}")
         rtt = round_trips(ctx, args.pings)
         print(row("ping (server I/O thread)", rtt["bare"], rtt["ping"]))

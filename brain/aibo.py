@@ -26,7 +26,7 @@ import numpy as np
 from brain.hillclimb import HillClimber
 from brain.imrl import IMRLAgent, IMRLParams, OptionCreated, SalientEvent
 from brain.options import SkillKB
-from brain.skills import DONE, INTERRUPTED, Skill, SkillResult, Ticker, make_skills
+from brain.skills import BLOCKED, DONE, INTERRUPTED, Skill, SkillResult, Ticker, make_skills
 from brain.state import ARRIVE_WITH_BALL, EVENTS, NearnessThresholds, StateTracker, Transition
 
 if TYPE_CHECKING:
@@ -138,6 +138,11 @@ class BallTuner:
         if result.name == "approach_ball":
             if result.outcome == DONE:
                 return None  # the capture that follows decides
+            if result.outcome == BLOCKED or not result.detail.get("max_pixels"):
+                # Blocked by a wall, or no ball in view from the start: that says nothing
+                # about the threshold (H1).
+                self._trial_start = None
+                return None
             cost = self.failure_cost  # lost sight of it, or never got near enough
         elif result.name == "capture_ball":
             cost = result.end - self._trial_start if result.check else self.failure_cost

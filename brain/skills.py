@@ -53,6 +53,7 @@ DONE = "done"  # its termination condition held
 TIMEOUT = "timeout"
 LOST = "lost"  # the ball it was going for went out of sight
 GAVE_UP = "gave_up"  # Explore: two full turns without seeing the ball
+BLOCKED = "blocked"  # Approach/Capture Ball: no progress toward the ball (a wall in the way)
 INTERRUPTED = "interrupted"  # the experimenter's pat (they hold the robot and reset the room)
 
 # Head pitch (neck + headTilt, radians, negative down) for each job (K1).
@@ -70,7 +71,7 @@ class SkillResult:
     name: str
     start: float  # robot time (s)
     end: float
-    outcome: str  # done | timeout | lost | gave_up | interrupted
+    outcome: str  # done | timeout | lost | gave_up | blocked | interrupted
     observation: Observation  # the last observation
     check: bool | None = None  # ball seen between the fore limbs (Check/Capture Ball), or None
     arrived: bool | None = None  # Approach Sound(experimenter): stopped because it got there
@@ -221,6 +222,29 @@ def _pitch(obs: Observation) -> float:
     return p if math.isfinite(p) else LOOK_AHEAD
 
 
+class _Progress:
+    """Tells when a measure of closeness (the ball's pink pixels) has not improved by
+    ``margin`` (relative) for ``patience`` robot seconds."""
+
+    def __init__(self, patience: float, margin: float = 0.05, grace: float = 0.0) -> None:
+        self.patience = patience
+        self.margin = margin
+        self._grace = grace  # s during which the view is still being framed: no verdict
+        self._best = -math.inf
+        self._since = 0.0
+
+    def stalled(self, value: float) -> bool:
+        if self._grace > 0.0:
+            self._grace -= CONTROL_PERIOD
+            self._best, self._since = value, 0.0
+            return False
+        if value > self._best + self.margin * abs(self._best):
+            self._best, self._since = value, 0.0
+            return False
+        self._since += CONTROL_PERIOD
+        return self._since >= self.patience
+
+
 class _HeadTracker:
     """Keeps the ball vertically centred by pitching the head (neck first, then headTilt), so
     that its pink pixel count grows steadily as the robot closes in."""
@@ -307,17 +331,20 @@ class ApproachBall(Skill):
         speed: float = 0.16,
         turn_gain: float = 1.5,
         lost_after: float = 0.5,
+        stall: float = 3.0,
         timeout: float = 15.0,
     ) -> None:
         self.thresholds = thresholds
         self.speed = speed
         self.turn_gain = turn_gain
         self.lost_after = lost_after
+        self.stall = stall
         self.timeout = timeout
 
     def begin(self, robot: Robot, obs: Observation) -> None:
         self.look(robot, LOOK_AHEAD)
         self._unseen = 0.0
+        self._progress = _Progress(self.stall)
         self.detail["threshold"] = self.thresholds.ball_pixels
         self.detail["max_pixels"] = 0.0
 
@@ -327,6 +354,8 @@ class ApproachBall(Skill):
         self.detail["max_pixels"] = max(self.detail["max_pixels"], pixels)
         if pixels >= self.thresholds.ball_pixels:
             return DONE
+        if self._progress.stalled(pixels):
+            return BLOCKED  # walking, but the ball grows no bigger: a wall or the speaker box
         if not obs.ball.visible:
             self._unseen += CONTROL_PERIOD
             if self._unseen >= self.lost_after:
@@ -357,12 +386,14 @@ class CaptureBall(Skill):
         push: float = 0.5,
         back: float = 1.5,
         lost_after: float = 0.7,
+        stall: float = 4.0,
         timeout: float = 12.0,
     ) -> None:
         self.speed = speed
         self.turn_gain = turn_gain
         self.push = push
         self.back = back
+        self.stall = stall
         self.lost_after = lost_after
         self.timeout = timeout
         self._look = CheckBall()
@@ -376,6 +407,8 @@ class CaptureBall(Skill):
         # Seen from a look down, the ball is already at the chest but not between the fore
         # limbs (or the last look would have said so): step back first to come at it centred.
         self._backing = self.back if obs.ball.visible and _pitch(obs) <= LOOK_DOWN else 0.0
+        # The head starts wherever the last skill left it: give tracking a second to frame.
+        self._progress = _Progress(self.stall, margin=0.02, grace=1.0)
 
     def control(self, robot: Robot, obs: Observation, elapsed: float) -> str | None:
         if self._backing > 0.0:
@@ -399,6 +432,10 @@ class CaptureBall(Skill):
             return None
         self._unseen = 0.0
         self._head.track(obs, target_y=0.3)
+        # Closing in, the tracked ball keeps growing; if it stops, the ball is out of reach
+        # (against a wall, in the speaker's corner).
+        if self._progress.stalled(ball_pixels(obs)):
+            return BLOCKED
         x = obs.ball.x
         self._close = self._head.pitch <= CHECK_NECK + 0.05 and abs(x) < 0.25
         robot.walk(self.speed * _clip(1.0 - 2.0 * abs(x), 0.0, 1.0),

@@ -105,9 +105,10 @@ def test_plots_are_drawn_from_a_run(exp2: tuple[Path, dict], tmp_path: Path) -> 
 
 
 def _result(name: str, start: float, end: float, outcome: str = "done",
-            check: bool | None = None) -> SkillResult:
+            check: bool | None = None, seen: float = 1500.0) -> SkillResult:
     return SkillResult(name=name, start=start, end=end, outcome=outcome,
-                       observation=_dummy_observation(), check=check)
+                       observation=_dummy_observation(), check=check,
+                       detail={"max_pixels": seen})
 
 
 def _dummy_observation() -> Observation:
@@ -126,9 +127,14 @@ def test_ball_tuner_scores_approach_then_capture() -> None:
     trial = tuner.after(_result("capture_ball", 14.0, 21.0, check=True))
     assert trial["tried"] == tried and trial["cost"] == pytest.approx(11.0)
     assert tuner.captures == 1
-    # A lost ball costs the failure cost; another skill in between voids the trial.
+    # A ball lost on the way costs the failure cost. A blocked approach, one that never saw the
+    # ball, or another skill in between say nothing about the threshold: no trial.
     tuner.before("approach_ball", 30.0)
     assert tuner.after(_result("approach_ball", 30.0, 31.0, "lost"))["cost"] == 30.0
+    tuner.before("approach_ball", 32.0)
+    assert tuner.after(_result("approach_ball", 32.0, 35.0, "blocked")) is None
+    tuner.before("approach_ball", 35.0)
+    assert tuner.after(_result("approach_ball", 35.0, 35.5, "lost", seen=0.0)) is None
     tuner.before("approach_ball", 40.0)
     tuner.after(_result("approach_ball", 40.0, 44.0))
     tuner.before("check_ball", 44.0)

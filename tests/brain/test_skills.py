@@ -104,6 +104,14 @@ def test_approach_ball_reports_a_ball_out_of_sight_as_lost(robot, ticker) -> Non
     assert result.outcome == "lost" and result.duration < 1.5
 
 
+def test_approach_ball_gives_up_on_a_ball_it_cannot_reach(robot, ticker) -> None:
+    # The ball in the gap between the speaker box and the west wall; the box is in the way.
+    scene(robot, (0.12, 0.87, 1.88), ball=(0.05, 1.1))
+    result = ApproachBall(NearnessThresholds(ball_pixels=4000.0)).run(ticker)
+    assert result.outcome == "blocked"
+    assert result.detail["max_pixels"] < 4000.0 and result.duration < 5.0
+
+
 def test_capture_ball_gets_it_between_the_fore_limbs(robot, ticker) -> None:
     scene(robot, (0.4, 0.6, 0.0), ball=(0.75, 0.61))
     result = CaptureBall().run(ticker)

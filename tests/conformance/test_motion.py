@@ -51,6 +51,7 @@ def spread(frames, joint):
     return max(values) - min(values) if values else 0.0
 
 
+@pytest.mark.realtime
 def test_command_expiry_stops_a_walk(robot, frames_over):
     frames = []
     for _ in range(6):  # a brain renewing every 0.1 s

@@ -169,6 +169,7 @@ def realtime_robot():
             proc.wait()
 
 
+@pytest.mark.realtime
 def test_several_subscribers_and_a_stalled_one_that_delays_nobody(realtime_robot):
     served = realtime_robot
     with LinkServer(served, "tcp://127.0.0.1:0") as server:
@@ -279,6 +280,7 @@ def test_a_quiet_commander_loses_the_lease_and_its_walk_stops(served):
 # ---------------------------------------------------------------------------- failures
 
 
+@pytest.mark.realtime
 def test_the_client_reconnects_when_the_server_restarts(served):
     first = LinkServer(served, "tcp://127.0.0.1:0").start()
     calls = []
