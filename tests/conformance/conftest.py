@@ -70,8 +70,13 @@ def settle(robot: Robot):
     def run(seconds: float) -> None:
         if robot.lockstep:
             robot.advance(seconds)
-        else:
-            time.sleep(seconds)
+            return
+        # Real time: wait in robot time (sensor frame stamps), not on the PC clock, so a robot
+        # or emulator that runs behind (a busy machine, a slow link) still gets its `seconds`.
+        until = robot.sensors().robot_time + seconds
+        deadline = time.monotonic() + 10 * seconds + 2.0
+        while robot.sensors().robot_time < until and time.monotonic() < deadline:
+            robot.wait_sensors(timeout=0.1)
 
     return run
 
