@@ -328,6 +328,7 @@ def test_say_refuses_an_unreadable_wav_before_connecting(null_home: Path, tmp_pa
 # ---------------------------------------------------------------------------- against the emulator
 
 
+@pytest.mark.realtime
 def test_aibo_listen_plays_the_robots_microphones(speaker_file: tuple[Path, Path]) -> None:
     home, played = speaker_file
     done = aibo(home, "listen", "emulator://?seed=2", "--seconds", "1")
