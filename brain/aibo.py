@@ -63,7 +63,8 @@ Sink = Callable[[dict[str, Any]], None]
 PRIMITIVE_INITIATION: dict[str, frozenset[str]] = {
     "explore": frozenset({"lost"}),
     "approach_ball": frozenset({"visible"}),
-    "capture_ball": frozenset({"visible", "near"}),
+    "capture_ball": frozenset({"near"}),
+    "check_ball": frozenset({"captured_first_time", "captured", "capture_unsure"}),
 }
 
 
@@ -89,7 +90,9 @@ class AiboConfig:
         salient_events=frozenset(EVENTS)))
     thresholds: NearnessThresholds = field(default_factory=NearnessThresholds)
     check_timeout: float = 10.0  # robot s after a check before "captured" becomes unsure
-    step_cost: float = 0.01  # reward -step_cost per decision, so fruitless loops lose value: A3
+    # Reward -(decision_cost + time_cost * robot seconds) per decision: A3.
+    decision_cost: float = 0.01
+    time_cost: float = 0.001
     tune_ball: bool = True
     tune_sound: bool = True
     ball_step: float = 1000.0  # hill-climbing step of the Approach Ball threshold (pixels)
@@ -98,7 +101,8 @@ class AiboConfig:
     sound_step: float = 2.0  # dB
     sound_bounds: tuple[float, float] = (-40.0, -12.0)
     trip_limit: float = 180.0  # robot s a ball-to-sound-to-experimenter trip may take
-    trials_per_candidate: int = 3
+    ball_trials: int = 1  # hill-climbing trials per candidate threshold (H1: acquisitions are few)
+    sound_trials: int = 2
     pat_wait: float = 3.0  # robot s to wait for the experimenter to finish patting
 
 
@@ -262,12 +266,12 @@ class AiboAgent:
         self.ball_tuner = BallTuner(
             HillClimber(t.ball_pixels, cfg.ball_step, lower=cfg.ball_bounds[0],
                         upper=cfg.ball_bounds[1], rng=ball_rng,
-                        trials_per_candidate=cfg.trials_per_candidate),
+                        trials_per_candidate=cfg.ball_trials),
             t, cfg.ball_failure_cost) if cfg.tune_ball else None
         self.sound_tuner = SoundTuner(
             HillClimber(t.sound_db, cfg.sound_step, lower=cfg.sound_bounds[0],
                         upper=cfg.sound_bounds[1], rng=sound_rng,
-                        trials_per_candidate=cfg.trials_per_candidate),
+                        trials_per_candidate=cfg.sound_trials),
             t, cfg.trip_limit) if cfg.tune_sound else None
         self.record = RunRecord(events={e: [] for e in EVENTS})
         self._t0 = 0.0
@@ -300,7 +304,7 @@ class AiboAgent:
             rec.decisions += 1
             rec.skill_outcomes[f"{result.name}:{result.outcome}"] += 1
             self._tune_ball(result)
-            cost = -self.config.step_cost
+            cost = -(self.config.decision_cost + self.config.time_cost * result.duration)
             if result.patted:
                 tr = self._rewarded(ticker, result)
                 self.agent.step(1.0 + cost, tr.state, tr.events, terminated=True,

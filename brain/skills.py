@@ -534,12 +534,16 @@ class ApproachSound(Skill):
 class ApproachExperimenter(ApproachSound):
     """Approach Sound for the experimenter, who is heard only now and then (K8).
 
-    The experimenter whistles and claps at random (seconds to a minute apart), so the robot goes
-    in legs: listen standing still (a still robot does not lose a carried ball), turn toward the
-    cue heard (a right angle for a cue fully to one side), walk toward it for ``leg`` s, listen
-    again. It stops, arrived, when the whistle's level reaches the nearness threshold or the nose
-    IR sees an obstacle close ahead (the wall the experimenter stands behind); it gives up
-    (``timeout``) when nothing is heard for ``listen`` s or after ``timeout`` s.
+    The experimenter claps and whistles at random, and calls the robot over (claps every few
+    seconds) once the ball has been to the sound. The robot goes in legs: listen standing still
+    (a still robot loses no carried ball), turn toward each clap (a right angle for one fully to
+    one side), walk toward it for ``leg`` s, listen again. A clap straight ahead or straight
+    behind reads the same level at both ears; a quarter turn to the left tells which it was (the
+    next clap is then on the right or on the left). It stops, arrived, when the whistle's level
+    reaches the nearness threshold or the nose IR sees an obstacle close ahead with the last clap
+    ahead (the wall the experimenter stands behind; a wall with the clap to one side is turned
+    away from). It gives up (``timeout``) when nothing is heard for ``listen`` s or after
+    ``timeout`` s.
     """
 
     band = "whistle"
@@ -549,17 +553,21 @@ class ApproachExperimenter(ApproachSound):
         thresholds: NearnessThresholds,
         speed: float = 0.04,
         turn_rate: float = 0.3,
-        listen: float = 15.0,
+        listen: float = 8.0,
         leg: float = 8.0,
         heard_db: float = -50.0,
+        ahead: float = 0.12,
+        burst: float = 1.5,
         obstacle: float = 0.13,
-        timeout: float = 25.0,
+        timeout: float = 12.0,
     ) -> None:
         super().__init__(thresholds, speed=speed, timeout=timeout)
+        self.burst = burst  # s after a clap during which more claps are the same burst
         self.turn_rate = turn_rate
         self.listen = listen
         self.leg = leg
         self.heard_db = heard_db
+        self.ahead = ahead  # |ILD| below which a cue is straight ahead (or straight behind)
         self.obstacle = obstacle
 
     def _threshold(self) -> float:
@@ -570,6 +578,22 @@ class ApproachExperimenter(ApproachSound):
         self._turn_left = 0.0  # rad still to turn toward the last cue
         self._walk_left = 0.0  # s still to walk toward it
         self._quiet = 0.0  # s listened without hearing anything
+        self._hearing = False  # a cue is sounding now (act on its onset only)
+        self._probed = False  # the last turn was the quarter turn that resolves front/back
+        self._last_cue = 0.0
+        self._last_onset = -math.inf
+
+    def _on_cue(self, cue: float) -> None:
+        self.detail["claps"] = self.detail.get("claps", 0.0) + 1.0
+        self._quiet = 0.0
+        self._last_cue = cue
+        if abs(cue) >= self.ahead:  # to one side: turn toward it, then walk
+            self._turn_left = math.copysign(min(abs(cue) / 0.35, 1.0) * math.pi / 2, cue)
+            self._walk_left, self._probed = self.leg, False
+        elif self._walk_left > 0.0 or self._probed:
+            self._walk_left = self.leg  # ahead: (still) walking toward it
+        else:  # ahead or behind: turn a quarter to the left and hear the next cue
+            self._turn_left, self._walk_left, self._probed = math.pi / 2, 0.0, True
 
     def control(self, robot: Robot, obs: Observation, elapsed: float) -> str | None:
         db = sound_level_db(obs.whistle)
@@ -577,14 +601,14 @@ class ApproachExperimenter(ApproachSound):
         if db >= self._threshold():
             self._arrived = True
             return DONE
-        cue = obs.whistle.direction if db >= self.heard_db else (
-            obs.clap_direction if obs.clap else None)
-        if cue is not None:
-            # A clap 45-135 degrees to one side reads |ILD| ~ 0.3-0.45 in the play room, one
-            # ahead or behind ~0 (the two cannot be told apart): turn up to a right angle.
-            self._turn_left = math.copysign(min(abs(cue) / 0.35, 1.0) * math.pi / 2, cue)
-            self._walk_left = self.leg
-            self._quiet = 0.0
+        if db >= self.heard_db:
+            self._quiet = 0.0  # whistling: someone is there, but see below for the direction
+        # Only claps give the direction: a whistle is narrow-band, and the room's echoes make its
+        # level difference between the ears depend on where the robot stands (K8).
+        if obs.clap and not self._hearing and elapsed - self._last_onset >= self.burst:
+            self._last_onset = elapsed  # one turn per burst of claps
+            self._on_cue(obs.clap_direction)
+        self._hearing = bool(obs.clap)
         if abs(self._turn_left) >= 0.05:
             _, realised = robot.walk(0.0, math.copysign(self.turn_rate, self._turn_left))
             left = self._turn_left - realised * CONTROL_PERIOD
@@ -593,10 +617,16 @@ class ApproachExperimenter(ApproachSound):
         if self._walk_left > 0.0:
             ahead = obs.distances.get("distanceNear", math.nan)
             if math.isfinite(ahead) and ahead <= self.obstacle:
-                self._arrived = True
-                self.detail["obstacle"] = ahead
-                return DONE
+                if abs(self._last_cue) < self.ahead:
+                    self._arrived = True
+                    self.detail["obstacle"] = ahead
+                    return DONE
+                # A wall, with the experimenter off to one side: turn along it toward them.
+                self._turn_left = math.copysign(math.pi / 2, self._last_cue)
+                self._last_cue = 0.0
+                return None
             self._walk_left -= CONTROL_PERIOD
+            self.detail["walked"] = self.detail.get("walked", 0.0) + CONTROL_PERIOD
             robot.walk(self.speed, 0.0)
             return None
         self._quiet += CONTROL_PERIOD

@@ -3,7 +3,8 @@
 The task (paper §IV): bring the ball to the sound, then to the experimenter, in sequence. The
 experimenter watches for the robot arriving near the speaker with the ball captured, and after that
 for it arriving near them (the spot by the east wall closest to where they stand) with the ball
-captured. Losing and re-capturing the ball in between does not undo the first step. On success they
+captured. Losing and re-capturing the ball in between does not undo the first step; after it they
+call the robot over, clapping every few seconds (``call_interval``). On success they
 pat the robot's back for :attr:`RoomConfig.pat_duration` seconds, holding it still, then put robot
 and ball back near their start positions (with some noise) and the sequence starts over.
 """
@@ -49,6 +50,7 @@ class Experimenter:
                 self._pat_until = None
                 room.reset()
                 self.ball_was_at_sound = False
+                self._next_clap = self._after(t, self._cfg.clap_interval)
                 self._near_sound = room.near_speaker()
                 self._near_me = room.near_experimenter()
                 events.append(
@@ -70,6 +72,8 @@ class Experimenter:
 
         if near_sound and room.captured and not self.ball_was_at_sound:
             self.ball_was_at_sound = True
+            # Now they call the robot over: the next clap comes soon.
+            self._next_clap = min(self._next_clap, self._after(t, self._cfg.call_interval))
             events.append(("ball_to_sound", ""))
         if near_me and room.captured and self.ball_was_at_sound:
             self._pat_until = t + self._cfg.pat_duration
@@ -81,7 +85,8 @@ class Experimenter:
         if t >= self._next_clap:
             samples = clap(rng, cfg.clap_level)
             self._sound.add(Clip(round(t * RATE), samples, self._hands))
-            self._next_clap = self._after(t, cfg.clap_interval)
+            interval = cfg.call_interval if self.ball_was_at_sound else cfg.clap_interval
+            self._next_clap = self._after(t, interval)
             events.append(("clap", f"{len(samples) / RATE:.2f} s"))
         if t >= self._next_whistle:
             samples = whistle(rng, cfg.whistle_level, cfg.whistle_band)

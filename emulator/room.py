@@ -133,6 +133,9 @@ class RoomConfig:
     # --- the experimenter's script
     clap_interval: float = 30.0  # mean s between claps (Poisson); math.inf disables
     whistle_interval: float = 45.0
+    # Once the ball has been to the sound the experimenter calls the robot over, clapping at
+    # this mean interval instead of clap_interval until the pat (math.inf: no calling).
+    call_interval: float = 3.0
     pat_duration: float = 1.0
 
     # --- battery (fraction per second)

@@ -267,6 +267,27 @@ def test_pat_only_after_ball_to_sound_then_to_experimenter() -> None:
     assert not w.ball_captured and w.experimenter.ball_was_at_sound is False
 
 
+def test_experimenter_calls_the_robot_once_the_ball_was_at_the_sound() -> None:
+    """Claps come every few seconds after ball -> sound, and at the usual rate before."""
+    w = World(seed=4)
+    cfg = w.config
+    sx, sy = cfg.speaker_position
+
+    def claps(seconds: float) -> int:
+        start = len(w.events)
+        run(w, seconds)
+        return sum(1 for e in w.events[start:] if e[1] == "clap")
+
+    before = claps(60.0)
+    w.place_ball(0.6, 0.6)
+    capture(w, sx + cfg.speaker_size[0] / 2 + 0.30, sy, math.pi)
+    run(w, 0.2)
+    assert w.experimenter.ball_was_at_sound
+    after = claps(60.0)
+    assert before <= 6  # clap_interval 30 s: a Poisson count this high is ~1e-3 likely
+    assert after >= 60.0 / cfg.call_interval / 2
+
+
 def _script(w: World) -> list:
     out = []
     w.set_joint("neck", -0.5, duration=0.5)
