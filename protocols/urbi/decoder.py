@@ -51,6 +51,12 @@ _STRING_BODY_RE = re.compile(rb'(?:[^"\\]|\\.)*', re.S)
 _ESCAPE_RE = re.compile(rb"\\(.)", re.S)
 _UNESCAPE = {b"n": b"\n", b"\\": b"\\", b'"': b'"'}  # what liburbi 1.x unescapes
 _LIST_TOKEN_RE = re.compile(rb' *(?:([\[\],])|"((?:[^"\\]|\\.)*)"|([^,\[\]" ]+)) *', re.S)
+# A flat list of numbers (a sensor loop's reply), in exactly the syntax `_parse_list` accepts:
+# its elements go straight to float(), which ignores the spaces around them. Group 1 is the
+# inside of the brackets, None for an empty list.
+_NUMBER_LIST_RE = re.compile(
+    rb"\[ *(?:((?:%(n)s) *(?:, *(?:%(n)s) *)*))?\] *" % {b"n": NUMBER_RE.pattern}
+)
 _SIZE_DIGITS_MAX = 18  # a longer size is refused outright, so int() never sees a huge string
 _UINT_DIGITS_MAX = 9  # width, height, rate...: larger is not an image/sound header
 _TAG_CACHE_MAX = 512
@@ -120,6 +126,16 @@ _OUTER, _VALUE, _VALUE_OR_CLOSE, _COMMA_OR_CLOSE = range(4)
 
 def _parse_list(payload: bytes) -> tuple:
     """Parse `[a,b,"c",[d]]`: numbers -> float, strings -> str, lists -> tuple."""
+    flat = _NUMBER_LIST_RE.fullmatch(payload)
+    if flat is None:
+        return _parse_list_tokens(payload)
+    # The common case (a sensor loop's reply), ~7x faster than the token loop.
+    inside = flat.group(1)
+    return tuple(map(float, inside.split(b","))) if inside is not None else ()
+
+
+def _parse_list_tokens(payload: bytes) -> tuple:
+    """The general list parser: any nesting of numbers, strings and lists, token by token."""
     stack: list[list] = []
     state, pos, size = _OUTER, 0, len(payload)
     while pos < size:

@@ -129,9 +129,12 @@ def _unknown_text(text: str) -> bytes:
 
 
 def _list(items: tuple) -> bytes:
-    parts = []
     if not isinstance(items, tuple):
         raise EncodeError(f"list items must be a tuple: {items!r}")
+    if items and all(type(item) is float for item in items):
+        # A sensor loop's list of floats: one %-format, the same bytes as the loop below.
+        return b"[" + (b"%f," * len(items) % items)[:-1] + b"]"
+    parts = []
     for item in items:
         if isinstance(item, str):
             parts.append(quote_string(item))

@@ -21,6 +21,8 @@ from protocols.urbi import (
     UrbiDecoder,
     encode,
 )
+from protocols.urbi import decoder as decoder_module
+from protocols.urbi.encoder import format_number
 from protocols.urbi.messages import IMAGE_FORMATS, SOUND_FORMATS
 from tests.protocols.test_urbi_vectors import ALL_WIRE, comparable, decode_chunks, drain, split
 
@@ -228,3 +230,61 @@ def test_round_trip_of_a_wav_sound_with_header():
     sound = SoundMessage(3, "w", "wav", 1, 16000, 16, 1, header + b"\x00\x01\x02\x03")
     events, _ = decode_chunks([encode(sound)])
     assert events == [sound]
+
+
+# -- fast paths agree with the general code -----------------------------------------------------
+
+# Number spellings the wire may carry (C %f, %g, nan/inf in any case) and the list separators
+# the general list parser accepts, so the flat-list fast path is exercised on every shape.
+_number_words = st.one_of(
+    numbers.map(lambda x: b"%f" % x),
+    st.floats().map(lambda x: repr(x).encode()),
+    st.sampled_from([b"nan", b"-NaN", b"+inf", b"Infinity", b"-.5", b"7.", b"1e-3", b"+2E+8"]),
+)
+_list_junk = st.sampled_from([b"[", b"]", b'"a,b"', b"x", b"1_0", b"\t", b"", b"[1]", b"1 2"])
+
+
+@st.composite
+def _near_flat_lists(draw) -> bytes:
+    """Flat number lists with, now and then, a separator, element or bracket gone wrong."""
+    words = draw(st.lists(st.one_of(_number_words, _number_words, _list_junk), max_size=12))
+    seps = st.sampled_from([b",", b", ", b" , ", b",", b"", b" ", b",,", b"_", b",\t"])
+    body = b"".join(w + draw(seps) for w in words[:-1]) + (words[-1] if words else b"")
+    opening = draw(st.sampled_from([b"[", b"[", b"[ ", b"[\t"]))
+    return opening + body + draw(st.sampled_from([b"]", b" ]", b"] ", b"", b"]]", b"],", b"] x"]))
+
+
+def _same(a, b) -> bool:
+    return repr(a) == repr(b)  # nan == nan, -0.0 != 0.0
+
+
+@FAST
+@given(st.lists(_number_words, max_size=40), st.sampled_from([b",", b", ", b" , ", b" ,"]),
+       st.sampled_from([(b"[", b"]"), (b"[ ", b" ]"), (b"[", b"]  ")]))
+def test_flat_number_list_fast_path_equals_the_token_parser(words, sep, brackets):
+    payload = brackets[0] + sep.join(words) + brackets[1]
+    assert decoder_module._NUMBER_LIST_RE.fullmatch(payload) is not None  # the fast path ran
+    assert _same(decoder_module._parse_list(payload),
+                 decoder_module._parse_list_tokens(payload))
+
+
+@settings(max_examples=400, deadline=None)
+@given(_near_flat_lists())
+def test_list_parser_with_fast_path_equals_the_token_parser(payload):
+    try:
+        expected = decoder_module._parse_list_tokens(payload)
+    except decoder_module.PayloadError as err:
+        expected = ("error", err.reason, err.index)
+    try:
+        got = decoder_module._parse_list(payload)
+    except decoder_module.PayloadError as err:
+        got = ("error", err.reason, err.index)
+    assert _same(got, expected)
+
+
+@FAST
+@given(st.lists(st.floats(), min_size=1, max_size=40).map(tuple), times, tags)
+def test_float_list_fast_encoding_equals_item_by_item(items, time_ms, tag):
+    expected = b"[" + b",".join(format_number(x) for x in items) + b"]"
+    wire = encode(ListMessage(time_ms, tag, items))
+    assert wire[wire.index(b"] ") + 2 :] == expected + b"\n"
