@@ -352,12 +352,13 @@ def _frame_image(frame: CameraFrame) -> tuple[np.ndarray, bool]:
 
 
 def power_spectrum(samples: np.ndarray, rate: float) -> tuple[np.ndarray, np.ndarray]:
-    """Bin frequencies (Hz) and per-bin mean-square power (re full scale) of int16 (N, C) samples.
+    """Bin frequencies (Hz) and per-bin mean-square power (re full scale) of int16 (N, C) samples
+    (or of a stack of such windows, (..., N, C): one FFT call, the same numbers as one each).
 
     Hann-windowed FFT, scaled so that summing the bins of a band gives that band's mean square:
     a sine of amplitude A (full scale 1) reads A**2 / 2 whatever N.
     """
-    n = samples.shape[0]
+    n = samples.shape[-2]
     key = (n, float(rate))
     if key not in _WINDOWS:
         window = np.hanning(n)
@@ -367,7 +368,7 @@ def power_spectrum(samples: np.ndarray, rate: float) -> tuple[np.ndarray, np.nda
         _WINDOWS[key] = (window.astype(np.float32), scale, np.fft.rfftfreq(n, 1.0 / rate))
     window, scale, freqs = _WINDOWS[key]
     x = samples.astype(np.float32) * window[:, None]
-    fx = np.fft.rfft(x, axis=0)
+    fx = np.fft.rfft(x, axis=-2)
     return freqs, (fx.real**2 + fx.imag**2) * (scale / 32768.0**2)
 
 
@@ -456,17 +457,17 @@ class Perception:
         # A Hann window all but ignores the ends of a chunk, where a clap may start or end. So the
         # window straddling the boundary with the previous chunk is analysed too: Hann windows at
         # 50% overlap weigh every sample alike.
-        windows = [samples]
         last = self._last_samples
         if last is not None and chunk.gap == 0 and last.shape == samples.shape:
             half = samples.shape[0] // 2
-            windows.insert(0, np.concatenate([last[half:], samples[:half]]))
+            windows = np.stack([np.concatenate([last[half:], samples[:half]]), samples])
+        else:
+            windows = samples[None]
         self._last_samples = samples
-        raws = []
-        for window in windows:
-            freqs, power = power_spectrum(window, rate)
-            raws.append(np.stack([power[m].sum(axis=0) for m in self._masks(freqs, rate)]))
-        raw = np.mean(raws, axis=0)  # (tone, whistle, broadband) x (L, R) over the chunk
+        # Both windows in one FFT; the band sums add the bins in the same order as one by one.
+        freqs, power = power_spectrum(windows, rate)
+        raws = np.stack([power[:, m].sum(axis=1) for m in self._masks(freqs, rate)], axis=1)
+        raw = raws.mean(axis=0)  # (tone, whistle, broadband) x (L, R) over the chunk
         dt = samples.shape[0] / rate
         if self._levels is None or c.level_time_constant == 0:
             self._levels = raw

@@ -21,6 +21,7 @@ from aibo_driver.perception import (
     PerceptionConfig,
     PerceptionError,
     band_power,
+    power_spectrum,
 )
 from aibo_driver.types import AudioChunk, CameraFrame, SensorFrame
 from emulator.audio import clap
@@ -229,6 +230,20 @@ def test_band_power_reads_a_sines_mean_square() -> None:
     p = band_power(x, RATE, (1900, 2100))
     assert p == pytest.approx([(10000 / 32768) ** 2 / 2, (5000 / 32768) ** 2 / 2], rel=0.01)
     assert band_power(x, RATE, (2700, 3700)).max() < 1e-4 * p.max()
+
+
+def test_a_stack_of_windows_has_the_spectra_of_each_window_alone() -> None:
+    # update_audio analyses the boundary window and the chunk in one FFT call: the numbers must
+    # be exactly those of one call per window, or a seeded run would change.
+    rng = np.random.default_rng(7)
+    windows = rng.integers(-32768, 32767, size=(2, N, 2)).astype(np.int16)
+    freqs, stacked = power_spectrum(windows, RATE)
+    for k in range(2):
+        alone_freqs, alone = power_spectrum(windows[k], RATE)
+        assert np.array_equal(alone_freqs, freqs)
+        assert np.array_equal(stacked[k], alone)
+        band = (freqs >= 500) & (freqs <= 3000)
+        assert np.array_equal(stacked[:, band].sum(axis=1)[k], alone[band].sum(axis=0))
 
 
 def test_tone_level_and_direction_follow_the_ears() -> None:
