@@ -610,6 +610,12 @@ _STRING_SPECIAL = re.compile(rb'["\\\n]')
 _RESYNC = re.compile(rb"[;,\n]")
 _OPENERS = {ord("{"): ord("}"), ord("("): ord(")"), ord("["): ord("]")}
 _CLOSERS = frozenset(_OPENERS.values())
+# ``tag: rest``: one leading tag (the lexer's identifier, blanks around it; ':' never starts a
+# longer operator). Clients put a fresh tag on each request (``drvR17: emulator.advance(32);``),
+# so the parse cache keys such statements by ``rest``.
+_TAG_PREFIX = re.compile(r"[ \t\r\n\f\v]*([A-Za-z_][A-Za-z0-9_]*)[ \t\r\n\f\v]*:(.*)", re.DOTALL)
+_MAX_TAG = 64  # URBI_MAX_TAG_LENGTH
+PARSE_CACHE_SIZE = 256  # statements; a client repeats a handful of them every work cycle
 
 
 class ScriptParser:
@@ -626,6 +632,9 @@ class ScriptParser:
         self._pending: tuple[list[_Tok], int, str, int] | None = None  # tokens waiting for payload
         self._remaining = 0  # payload bytes still to collect or discard
         self._out: deque[Statement | ScriptError] = deque()
+        # Parsed statements by text (or by the text after a leading tag): syntax trees are
+        # immutable and hold no stream offsets, so a repeated statement is parsed once.
+        self._cache: dict[str | tuple[str], tuple[Node, str]] = {}
 
     @property
     def buffered(self) -> int:
@@ -751,6 +760,8 @@ class ScriptParser:
         self._drop_to(term + 1)
         self._state = _CODE
         text = raw.decode("latin-1")
+        if self._from_cache(text, offset):
+            return
         try:
             toks = _tokenize(text, offset)
             size = _binary_size(toks)
@@ -760,7 +771,7 @@ class ScriptParser:
         if len(toks) == 2:  # an empty statement: just the terminator
             return
         if size is None:
-            self._parse(toks, None, text[-1], offset)
+            self._parse(toks, None, text[-1], offset, text)
             return
         self._remaining = size
         if size > self.max_binary:
@@ -793,13 +804,52 @@ class ScriptParser:
         self._parse(toks, payload, term, offset)
         return True
 
-    def _parse(self, toks: list[_Tok], payload: bytes | None, term: str, offset: int) -> None:
+    def _parse(
+        self, toks: list[_Tok], payload: bytes | None, term: str, offset: int, text: str = ""
+    ) -> None:
         try:
             body, term = _Grammar(toks, payload).top()
         except ScriptError as err:
             self._out.append(err)
             return
         self._out.append(Statement(body, term, offset))
+        if text:  # no BIN payload: the text alone decides the tree
+            self._remember(text, body, term)
+
+    # -- the parse cache ------------------------------------------------------------------
+
+    def _from_cache(self, text: str, offset: int) -> bool:
+        """Emit the statement ``text`` from the cache; False if it has to be parsed."""
+        cache = self._cache
+        key: str | tuple[str] = text
+        hit = cache.get(key)
+        tag = None
+        if hit is None:
+            m = _TAG_PREFIX.fullmatch(text)
+            if m is None or len(m.group(1)) > _MAX_TAG:
+                return False
+            tag, key = m.group(1), (m.group(2),)
+            hit = cache.get(key)
+            if hit is None:
+                return False
+        cache[key] = cache.pop(key)  # most recently used last
+        body, term = hit
+        self._out.append(Statement(body if tag is None else Tagged(tag, body), term, offset))
+        return True
+
+    def _remember(self, text: str, body: Node, term: str) -> None:
+        """Cache a parsed statement: ``tag: rest`` parses to ``Tagged(tag, <rest's tree>)``
+        whatever the tag (the grammar only checks its length), so it is kept by ``rest``."""
+        m = _TAG_PREFIX.fullmatch(text)
+        if m is not None and type(body) is Tagged and body.tag == m.group(1):
+            key: str | tuple[str] = (m.group(2),)
+            value = (body.body, term)
+        else:
+            key, value = text, (body, term)
+        cache = self._cache
+        if len(cache) >= PARSE_CACHE_SIZE:
+            del cache[next(iter(cache))]  # the least recently used
+        cache[key] = value
 
 
 def parse_script(data: bytes) -> list[Statement | ScriptError]:

@@ -273,3 +273,82 @@ def test_memory_stays_bounded(chunks: list[bytes]) -> None:
             except ScriptError:
                 pass
         assert parser.buffered < 200
+
+
+# ----------------------------------------------------------------------------- parse cache
+
+
+class _Uncached(ScriptParser):
+    """The parser with its cache switched off: the reference the cached parser must match."""
+
+    def _from_cache(self, text: str, offset: int) -> bool:
+        return False
+
+
+def _all(parser: ScriptParser, data: bytes) -> list:
+    parser.feed(data)
+    out: list = []
+    while True:
+        try:
+            stmt = parser.next_statement()
+        except ScriptError as err:
+            out.append(err)
+            continue
+        if stmt is None:
+            return out
+        out.append(stmt)
+
+
+_TAGS = [b"drvR1", b"drvR2", b"t", b"_x9", b"loop", b"T" * 64, b"T" * 65]
+_RESTS = [
+    b" emulator.advance(32);\n",
+    b"headPan.val;",
+    b" x | y;",
+    b"x & y | z,",
+    b" u: v: accelX;",
+    b"loop {a: accelX; noop},",
+    b" ;",
+    b" speaker.val = BIN 3 raw 1 16000 16 1;abc",
+    b" 1 + ;",
+    b"/* c */ x;",
+]
+
+
+@settings(max_examples=200, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(
+    st.lists(
+        st.tuples(
+            st.integers(0, len(_TAGS) - 1),
+            st.sampled_from([b":", b" :", b"\n: ", b""]),  # no colon: an untagged statement
+            st.sampled_from(_RESTS + _SNIPPETS),
+        ),
+        max_size=12,
+    )
+)
+def test_the_parse_cache_gives_what_parsing_gives(parts: list[tuple[int, bytes, bytes]]) -> None:
+    # Each statement comes again under the next tag, so every cached tree is reused.
+    def script(shift: int) -> bytes:
+        return b"".join(
+            (_TAGS[(i + shift) % len(_TAGS)] + sep if sep else b"") + rest
+            for i, sep, rest in parts
+        )
+
+    data = script(0) + script(1) + script(0)
+    caps = {"max_statement": 200, "max_binary": 16}
+    assert outcome(_all(ScriptParser(**caps), data)) == outcome(_all(_Uncached(**caps), data))
+
+
+def test_a_repeated_request_with_a_fresh_tag_gets_its_own_tag_and_offset() -> None:
+    first, second = parse_script(b"drvR1: emulator.advance(32);drvR22: emulator.advance(32);")
+    advance = ExprStatement(Call(("emulator", "advance"), (Number(32.0),)))
+    assert first == Statement(Tagged("drvR1", advance), ";", 0)
+    assert second == Statement(Tagged("drvR22", advance), ";", 28)
+
+
+def test_the_parse_cache_is_bounded() -> None:
+    from protocols.urbi_script import PARSE_CACHE_SIZE
+
+    parser = ScriptParser()
+    statements = _all(parser, b"".join(b"x%d;" % i for i in range(PARSE_CACHE_SIZE + 50)))
+    assert len(statements) == PARSE_CACHE_SIZE + 50
+    assert len(parser._cache) == PARSE_CACHE_SIZE
