@@ -373,8 +373,9 @@ class Robot:
             fwd, trn = conn.quantize_walk(float(forward), float(turn))
             action = self.safety.deadman.command(fwd, trn, now)
             conn.walk(action)
-        with self._wake:
-            self._wake.notify_all()
+        if not self.lockstep:  # in lockstep advance() runs the deadman, not the supervisor
+            with self._wake:
+                self._wake.notify_all()
         return fwd, trn
 
     def stop(self) -> None:
