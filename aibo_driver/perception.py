@@ -313,14 +313,26 @@ def segment_pink(image: np.ndarray, lower: Sequence[int], upper: Sequence[int]) 
     count = cv2.countNonZero(mask)
     if count == 0:
         return PinkBlob(0, h * w, 0, _NAN, _NAN)
-    n, _, stats, centroids = cv2.connectedComponentsWithStats(mask, connectivity=8)
+    # Label only the pink pixels' bounding box (the labelling's cost is per pixel). Its corner is
+    # rounded down to even coordinates, so OpenCV's 2x2-block scan meets the blobs in the same
+    # order (equal areas resolve alike); the centroids are put back into frame coordinates from
+    # their exact integer sums, i.e. the very division OpenCV does on the whole frame.
+    bx, by, bw, bh = cv2.boundingRect(mask)
+    x0, y0 = bx & ~1, by & ~1
+    n, _, stats, centroids = cv2.connectedComponentsWithStats(
+        mask[y0 : by + bh, x0 : bx + bw], connectivity=8
+    )
     biggest = 1 + int(np.argmax(stats[1:n, cv2.CC_STAT_AREA]))
-    cx, cy = centroids[biggest]
+    area = int(stats[biggest, cv2.CC_STAT_AREA])
+    cx, cy = (
+        (round(float(c) * area) + origin * area) / area
+        for c, origin in zip(centroids[biggest], (x0, y0), strict=True)
+    )
     # OpenCV's centroid is in pixel indices; pixel i spans [i, i+1), so its centre is i + 0.5.
     return PinkBlob(
         pink_pixels=count,
         frame_pixels=h * w,
-        blob_pixels=int(stats[biggest, cv2.CC_STAT_AREA]),
+        blob_pixels=area,
         x=float(2.0 * (cx + 0.5) / w - 1.0),
         y=float(2.0 * (cy + 0.5) / h - 1.0),
     )

@@ -22,6 +22,7 @@ from aibo_driver.perception import (
     PerceptionError,
     band_power,
     power_spectrum,
+    segment_pink,
 )
 from aibo_driver.types import AudioChunk, CameraFrame, SensorFrame
 from emulator.audio import clap
@@ -203,6 +204,43 @@ def pink_rows(top: int, bottom: int) -> np.ndarray:
     img[:] = CARPET
     img[top:bottom] = PINK
     return img
+
+
+def _whole_frame_blob(image: np.ndarray, lower, upper) -> tuple:
+    """The biggest blob labelled on the whole frame: what segment_pink must reproduce."""
+    mask = cv2.inRange(image, np.array(lower, np.uint8), np.array(upper, np.uint8))
+    n, _, stats, centroids = cv2.connectedComponentsWithStats(mask, connectivity=8)
+    if n < 2:
+        return (0,)
+    biggest = 1 + int(np.argmax(stats[1:n, cv2.CC_STAT_AREA]))
+    h, w = mask.shape
+    cx, cy = centroids[biggest]
+    return (int(np.count_nonzero(mask)), int(stats[biggest, cv2.CC_STAT_AREA]),
+            2.0 * (cx + 0.5) / w - 1.0, 2.0 * (cy + 0.5) / h - 1.0)
+
+
+def test_segmenting_the_pink_bounding_box_gives_the_whole_frames_numbers() -> None:
+    # Blobs anywhere (odd corners too), specks and equal-area twins (the tie goes to the blob
+    # OpenCV labels first): bit-identical counts, areas and centroids.
+    rng = np.random.default_rng(11)
+    pink, other = (200, 200, 100), (90, 128, 128)
+    for _ in range(300):
+        image = np.full((160, 208, 3), other, np.uint8)
+        for _ in range(int(rng.integers(0, 6))):
+            x, y = int(rng.integers(0, 208)), int(rng.integers(0, 160))
+            if rng.random() < 0.5:
+                cv2.circle(image, (x, y), int(rng.integers(0, 25)), pink, -1)
+            else:
+                size = int(rng.integers(1, 4))
+                image[y : y + size, x : x + size] = pink
+                image[y + 50 : y + 50 + size, x - 40 : x - 40 + size] = pink  # a twin
+        lower, upper = (150, 180, 60), (255, 220, 140)
+        blob = segment_pink(image, lower, upper)
+        expected = _whole_frame_blob(image, lower, upper)
+        if expected == (0,):
+            assert blob.pink_pixels == 0
+        else:
+            assert (blob.pink_pixels, blob.blob_pixels, blob.x, blob.y) == expected
 
 
 def test_ball_between_forelimbs_needs_the_head_down_and_a_big_low_blob() -> None:
