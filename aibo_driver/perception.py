@@ -313,14 +313,26 @@ def segment_pink(image: np.ndarray, lower: Sequence[int], upper: Sequence[int]) 
     count = cv2.countNonZero(mask)
     if count == 0:
         return PinkBlob(0, h * w, 0, _NAN, _NAN)
-    n, _, stats, centroids = cv2.connectedComponentsWithStats(mask, connectivity=8)
+    # Label only the pink pixels' bounding box (the labelling's cost is per pixel). Its corner is
+    # rounded down to even coordinates, so OpenCV's 2x2-block scan meets the blobs in the same
+    # order (equal areas resolve alike); the centroids are put back into frame coordinates from
+    # their exact integer sums, i.e. the very division OpenCV does on the whole frame.
+    bx, by, bw, bh = cv2.boundingRect(mask)
+    x0, y0 = bx & ~1, by & ~1
+    n, _, stats, centroids = cv2.connectedComponentsWithStats(
+        mask[y0 : by + bh, x0 : bx + bw], connectivity=8
+    )
     biggest = 1 + int(np.argmax(stats[1:n, cv2.CC_STAT_AREA]))
-    cx, cy = centroids[biggest]
+    area = int(stats[biggest, cv2.CC_STAT_AREA])
+    cx, cy = (
+        (round(float(c) * area) + origin * area) / area
+        for c, origin in zip(centroids[biggest], (x0, y0), strict=True)
+    )
     # OpenCV's centroid is in pixel indices; pixel i spans [i, i+1), so its centre is i + 0.5.
     return PinkBlob(
         pink_pixels=count,
         frame_pixels=h * w,
-        blob_pixels=int(stats[biggest, cv2.CC_STAT_AREA]),
+        blob_pixels=area,
         x=float(2.0 * (cx + 0.5) / w - 1.0),
         y=float(2.0 * (cy + 0.5) / h - 1.0),
     )
@@ -352,12 +364,13 @@ def _frame_image(frame: CameraFrame) -> tuple[np.ndarray, bool]:
 
 
 def power_spectrum(samples: np.ndarray, rate: float) -> tuple[np.ndarray, np.ndarray]:
-    """Bin frequencies (Hz) and per-bin mean-square power (re full scale) of int16 (N, C) samples.
+    """Bin frequencies (Hz) and per-bin mean-square power (re full scale) of int16 (N, C) samples
+    (or of a stack of such windows, (..., N, C): one FFT call, the same numbers as one each).
 
     Hann-windowed FFT, scaled so that summing the bins of a band gives that band's mean square:
     a sine of amplitude A (full scale 1) reads A**2 / 2 whatever N.
     """
-    n = samples.shape[0]
+    n = samples.shape[-2]
     key = (n, float(rate))
     if key not in _WINDOWS:
         window = np.hanning(n)
@@ -367,7 +380,7 @@ def power_spectrum(samples: np.ndarray, rate: float) -> tuple[np.ndarray, np.nda
         _WINDOWS[key] = (window.astype(np.float32), scale, np.fft.rfftfreq(n, 1.0 / rate))
     window, scale, freqs = _WINDOWS[key]
     x = samples.astype(np.float32) * window[:, None]
-    fx = np.fft.rfft(x, axis=0)
+    fx = np.fft.rfft(x, axis=-2)
     return freqs, (fx.real**2 + fx.imag**2) * (scale / 32768.0**2)
 
 
@@ -456,17 +469,17 @@ class Perception:
         # A Hann window all but ignores the ends of a chunk, where a clap may start or end. So the
         # window straddling the boundary with the previous chunk is analysed too: Hann windows at
         # 50% overlap weigh every sample alike.
-        windows = [samples]
         last = self._last_samples
         if last is not None and chunk.gap == 0 and last.shape == samples.shape:
             half = samples.shape[0] // 2
-            windows.insert(0, np.concatenate([last[half:], samples[:half]]))
+            windows = np.stack([np.concatenate([last[half:], samples[:half]]), samples])
+        else:
+            windows = samples[None]
         self._last_samples = samples
-        raws = []
-        for window in windows:
-            freqs, power = power_spectrum(window, rate)
-            raws.append(np.stack([power[m].sum(axis=0) for m in self._masks(freqs, rate)]))
-        raw = np.mean(raws, axis=0)  # (tone, whistle, broadband) x (L, R) over the chunk
+        # Both windows in one FFT; the band sums add the bins in the same order as one by one.
+        freqs, power = power_spectrum(windows, rate)
+        raws = np.stack([power[:, m].sum(axis=1) for m in self._masks(freqs, rate)], axis=1)
+        raw = raws.mean(axis=0)  # (tone, whistle, broadband) x (L, R) over the chunk
         dt = samples.shape[0] / rate
         if self._levels is None or c.level_time_constant == 0:
             self._levels = raw

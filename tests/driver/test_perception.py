@@ -21,6 +21,8 @@ from aibo_driver.perception import (
     PerceptionConfig,
     PerceptionError,
     band_power,
+    power_spectrum,
+    segment_pink,
 )
 from aibo_driver.types import AudioChunk, CameraFrame, SensorFrame
 from emulator.audio import clap
@@ -204,6 +206,43 @@ def pink_rows(top: int, bottom: int) -> np.ndarray:
     return img
 
 
+def _whole_frame_blob(image: np.ndarray, lower, upper) -> tuple:
+    """The biggest blob labelled on the whole frame: what segment_pink must reproduce."""
+    mask = cv2.inRange(image, np.array(lower, np.uint8), np.array(upper, np.uint8))
+    n, _, stats, centroids = cv2.connectedComponentsWithStats(mask, connectivity=8)
+    if n < 2:
+        return (0,)
+    biggest = 1 + int(np.argmax(stats[1:n, cv2.CC_STAT_AREA]))
+    h, w = mask.shape
+    cx, cy = centroids[biggest]
+    return (int(np.count_nonzero(mask)), int(stats[biggest, cv2.CC_STAT_AREA]),
+            2.0 * (cx + 0.5) / w - 1.0, 2.0 * (cy + 0.5) / h - 1.0)
+
+
+def test_segmenting_the_pink_bounding_box_gives_the_whole_frames_numbers() -> None:
+    # Blobs anywhere (odd corners too), specks and equal-area twins (the tie goes to the blob
+    # OpenCV labels first): bit-identical counts, areas and centroids.
+    rng = np.random.default_rng(11)
+    pink, other = (200, 200, 100), (90, 128, 128)
+    for _ in range(300):
+        image = np.full((160, 208, 3), other, np.uint8)
+        for _ in range(int(rng.integers(0, 6))):
+            x, y = int(rng.integers(0, 208)), int(rng.integers(0, 160))
+            if rng.random() < 0.5:
+                cv2.circle(image, (x, y), int(rng.integers(0, 25)), pink, -1)
+            else:
+                size = int(rng.integers(1, 4))
+                image[y : y + size, x : x + size] = pink
+                image[y + 50 : y + 50 + size, x - 40 : x - 40 + size] = pink  # a twin
+        lower, upper = (150, 180, 60), (255, 220, 140)
+        blob = segment_pink(image, lower, upper)
+        expected = _whole_frame_blob(image, lower, upper)
+        if expected == (0,):
+            assert blob.pink_pixels == 0
+        else:
+            assert (blob.pink_pixels, blob.blob_pixels, blob.x, blob.y) == expected
+
+
 def test_ball_between_forelimbs_needs_the_head_down_and_a_big_low_blob() -> None:
     held = pink_rows(30, 160)  # a ball against the chest fills the frame
     cases = [
@@ -229,6 +268,20 @@ def test_band_power_reads_a_sines_mean_square() -> None:
     p = band_power(x, RATE, (1900, 2100))
     assert p == pytest.approx([(10000 / 32768) ** 2 / 2, (5000 / 32768) ** 2 / 2], rel=0.01)
     assert band_power(x, RATE, (2700, 3700)).max() < 1e-4 * p.max()
+
+
+def test_a_stack_of_windows_has_the_spectra_of_each_window_alone() -> None:
+    # update_audio analyses the boundary window and the chunk in one FFT call: the numbers must
+    # be exactly those of one call per window, or a seeded run would change.
+    rng = np.random.default_rng(7)
+    windows = rng.integers(-32768, 32767, size=(2, N, 2)).astype(np.int16)
+    freqs, stacked = power_spectrum(windows, RATE)
+    for k in range(2):
+        alone_freqs, alone = power_spectrum(windows[k], RATE)
+        assert np.array_equal(alone_freqs, freqs)
+        assert np.array_equal(stacked[k], alone)
+        band = (freqs >= 500) & (freqs <= 3000)
+        assert np.array_equal(stacked[:, band].sum(axis=1)[k], alone[band].sum(axis=0))
 
 
 def test_tone_level_and_direction_follow_the_ears() -> None:
