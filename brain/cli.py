@@ -141,7 +141,7 @@ def print_summary(summary: dict[str, Any]) -> None:
 
 
 def _run_one(which: str, args: argparse.Namespace, out: Path,
-             options_from: Path | None) -> dict[str, Any]:
+             options_from: Path | None, bright_from: Path | None = None) -> dict[str, Any]:
     seeds = list(range(args.seed, args.seed + args.seeds))
     if args.seeds > 1:
         def done(seed: int, result: dict[str, Any]) -> None:
@@ -152,12 +152,12 @@ def _run_one(which: str, args: argparse.Namespace, out: Path,
 
         summary = run_seeds(which, out, seeds, minutes=args.minutes, light=args.light,
                             robot=args.robot, options_from=options_from, jobs=args.jobs,
-                            done=done)
+                            done=done, bright_from=bright_from)
         print_summary(summary)
         return summary
     if which == "lighting":
         result = run_lighting(out, seed=args.seed, minutes=args.minutes, robot=args.robot,
-                              progress=lambda light: ProgressBar(
+                              bright_from=bright_from, progress=lambda light: ProgressBar(
                                   f"lighting ({light}) seed {args.seed}", args.minutes))
     else:
         result = run_experiment(which, out, seed=args.seed, minutes=args.minutes,
@@ -180,8 +180,12 @@ def _run_all(args: argparse.Namespace, out: Path) -> int:
     for which in ("1", "2", "3", "lighting"):
         sub = out / ("lighting" if which == "lighting" else f"exp{which}")
         print(f"== experiment {which} -> {sub}", file=sys.stderr)
+        # Experiment 3 loads experiment 2's options; the lighting study reuses its bright runs
+        # (the same seeds and duration in the same light give the same runs).
         results[which] = _single(
-            _run_one(which, args, sub, out / "exp2" if which == "3" else None), which)
+            _run_one(which, args, sub, out / "exp2" if which == "3" else None,
+                     out / "exp2" if which == "lighting" and args.light == "bright" else None),
+            which)
     print("\nacceptance (medians over seeds):")
     for claim, held, figures in acceptance(results["1"], results["2"], results["3"],
                                            results["lighting"], args.minutes):

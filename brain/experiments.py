@@ -23,6 +23,7 @@ import json
 import logging
 import math
 import os
+import shutil
 import tempfile
 import time
 from collections.abc import Callable, Iterable, Sequence
@@ -236,6 +237,19 @@ def _results(header: dict[str, Any], cfg: AiboConfig, rec: RunRecord, wall: floa
     }
 
 
+def _reusable(run_dir: Path, seed: int, minutes: float, url: str) -> dict[str, Any] | None:
+    """The results of an experiment-2 run in ``run_dir`` made exactly as asked, else None."""
+    try:
+        with open(run_dir / RESULTS, encoding="utf-8") as fh:
+            res = json.load(fh)
+    except (OSError, ValueError):
+        return None
+    same = (res.get("format") == FORMAT and res.get("experiment") == "2"
+            and res.get("seed") == seed and res.get("minutes") == minutes
+            and res.get("light") == "bright" and res.get("robot") == url)
+    return res if same else None
+
+
 def run_lighting(
     out: str | os.PathLike[str],
     *,
@@ -244,15 +258,28 @@ def run_lighting(
     robot: str | None = None,
     config: AiboConfig | None = None,
     progress: Callable[[str], Progress] | None = None,
+    bright_from: str | os.PathLike[str] | None = None,
 ) -> dict[str, Any]:
     """Experiment 2 in bright and in dim light (``out/bright``, ``out/dim``); Fig. 8 data.
 
-    On a real robot (``robot`` given) the experimenter must change the room's lighting between
-    the two runs; the URL is the same for both.
+    ``bright_from``: an experiment-2 run directory; if it holds a run with this seed, duration
+    and robot in bright light (on the emulator, lockstep runs are reproducible), it is copied
+    into ``out/bright`` instead of being run again (``aibo experiment all`` does this). On a
+    real robot (``robot`` given) the experimenter must change the room's lighting between the
+    two runs; the URL is the same for both.
     """
     outdir = Path(out)
     runs = {}
     for light in ("bright", "dim"):
+        url = robot_url(robot, seed, light)
+        done = (_reusable(Path(bright_from), seed, minutes, url)
+                if light == "bright" and bright_from is not None and robot is None
+                and config is None else None)
+        if done is not None:
+            log.info("lighting, seed %d: bright run taken from %s", seed, bright_from)
+            shutil.copytree(bright_from, outdir / light, dirs_exist_ok=True)
+            runs[light] = done
+            continue
         runs[light] = run_experiment("2", outdir / light, seed=seed, minutes=minutes, light=light,
                                      robot=robot, config=config,
                                      progress=progress(light) if progress else None)
@@ -278,9 +305,10 @@ def run_lighting(
 
 def _one(args: tuple) -> dict[str, Any]:
     """One seed of run_seeds (top level, so a process pool can pickle it)."""
-    experiment, out, seed, minutes, light, robot, options_from = args
+    experiment, out, seed, minutes, light, robot, options_from, bright_from = args
     if experiment == "lighting":
-        return run_lighting(out, seed=seed, minutes=minutes, robot=robot)
+        return run_lighting(out, seed=seed, minutes=minutes, robot=robot,
+                            bright_from=bright_from and Path(bright_from) / f"seed_{seed}")
     return run_experiment(experiment, out, seed=seed, minutes=minutes, light=light, robot=robot,
                           options_from=options_from)
 
@@ -296,16 +324,20 @@ def run_seeds(
     options_from: str | os.PathLike[str] | None = None,
     jobs: int = 1,
     done: Callable[[int, dict[str, Any]], None] | None = None,
+    bright_from: str | os.PathLike[str] | None = None,
 ) -> dict[str, Any]:
-    """Run one experiment for every seed into ``out/seed_<S>/``; writes ``out/summary.json``."""
+    """Run one experiment for every seed into ``out/seed_<S>/``; writes ``out/summary.json``.
+
+    ``bright_from`` (lighting study only): a multi-seed experiment-2 directory whose bright runs
+    are reused (:func:`run_lighting`)."""
     if experiment not in EXPERIMENTS:
         raise ExperimentError(f"unknown experiment {experiment!r}; use one of {EXPERIMENTS}")
     outdir = Path(out)
     seeds = list(seeds)
     if not seeds:
         raise ExperimentError("no seeds to run")
-    tasks = [(experiment, outdir / f"seed_{s}", s, minutes, light, robot, options_from)
-             for s in seeds]
+    tasks = [(experiment, outdir / f"seed_{s}", s, minutes, light, robot, options_from,
+              bright_from) for s in seeds]
     results: dict[int, dict[str, Any]] = {}
     if jobs <= 1:
         for task in tasks:

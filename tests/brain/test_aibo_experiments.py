@@ -20,6 +20,7 @@ from brain.experiments import (
     falloff_time,
     options_path,
     run_experiment,
+    run_lighting,
     summarise,
 )
 from brain.hillclimb import HillClimber
@@ -77,6 +78,25 @@ def test_experiment_3_starts_with_the_options_of_experiment_2(
     assert results3["metrics"]["options_created"] == []  # no salient events, no new options
     saved = json.loads((tmp_path / "options.json").read_text())
     assert [o["name"] for o in saved["options"]] == [o.name for o in loaded.options]
+
+
+def test_lighting_study_reuses_the_bright_run_of_experiment_2(
+    exp2: tuple[Path, dict], tmp_path: Path
+) -> None:
+    out2, results2 = exp2
+    study = run_lighting(tmp_path, seed=SEED, minutes=3.0, bright_from=out2)
+    assert (tmp_path / "bright" / "events.jsonl").read_bytes() == (
+        out2 / "events.jsonl").read_bytes()
+    bright = json.loads((tmp_path / "bright" / "results.json").read_text())
+    assert bright["metrics"] == results2["metrics"]
+    assert study["final_ball_threshold"]["bright"] == results2["metrics"]["final_ball_threshold"]
+    dim = json.loads((tmp_path / "dim" / "results.json").read_text())
+    assert dim["light"] == "dim" and dim["robot"].endswith("light=dim")
+    # A run made otherwise (another duration) is not taken for this study's bright run.
+    from brain.experiments import _reusable
+    assert _reusable(out2, SEED, 3.0, bright["robot"]) is not None
+    assert _reusable(out2, SEED, 30.0, bright["robot"]) is None
+    assert _reusable(out2, SEED + 1, 3.0, bright["robot"]) is None
 
 
 def test_experiment_arguments_are_checked(tmp_path: Path) -> None:
