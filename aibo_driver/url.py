@@ -1,9 +1,11 @@
 """Robot URLs: ``urbi://host[:port]`` and ``emulator://[?seed=&light=&speed=&lockstep=]``.
 
 Both may carry ``lockstep=1`` (an ``urbi://`` URL pointing at a stand-alone emulator started with
-lockstep) and driver options ``expiry`` (command expiry, s), ``camera`` (``jpeg``, ``YCbCr`` or
-``off``) with ``resolution`` (0, 1, 2) and ``fps`` (camera frames per second; default: one per
-32 ms work cycle, which an 802.11b link may not carry).
+lockstep), with ``pipeline=1`` (lockstep only: the robot computes the next cycle while the brain
+handles this one, so commands take effect one cycle later; ``emulator://`` then runs the emulator
+in a child process, unless ``process=0``), and driver options ``expiry`` (command expiry, s),
+``camera`` (``jpeg``, ``YCbCr`` or ``off``) with ``resolution`` (0, 1, 2) and ``fps`` (camera
+frames per second; default: one per 32 ms work cycle, which an 802.11b link may not carry).
 """
 
 from __future__ import annotations
@@ -19,16 +21,17 @@ __all__ = ["URBI_PORT", "RobotUrl", "parse_url"]
 
 URBI_PORT = 54000
 _SCHEMES = ("urbi", "emulator")
-_EMULATOR_KEYS = {"seed", "light", "speed", "lockstep", "bandwidth", "small_write_delay"}
+_EMULATOR_KEYS = {"seed", "light", "speed", "lockstep", "bandwidth", "small_write_delay", "process"}
 _DRIVER_KEYS = {"expiry", "camera", "resolution", "fps"}
-_URBI_KEYS = {"lockstep"}
+_URBI_KEYS = {"lockstep", "pipeline"}
 _TRUE = {"1", "true", "yes", "on"}
 _FALSE = {"0", "false", "no", "off", ""}
 
 
 @dataclass(frozen=True, slots=True)
 class RobotUrl:
-    """A parsed robot URL. ``emulator`` holds the keyword arguments for the embedded Emulator."""
+    """A parsed robot URL. ``emulator`` holds the keyword arguments for the embedded Emulator;
+    ``process``: run it as a child process (``python -m emulator.cli``) instead of a thread."""
 
     text: str
     scheme: str
@@ -40,6 +43,8 @@ class RobotUrl:
     resolution: int = 0
     fps: float | None = None  # None: one frame per work cycle
     emulator: dict[str, object] = field(default_factory=dict)
+    pipeline: bool = False  # lockstep: prefetch the next cycle (commands act one cycle later)
+    process: bool = False
 
 
 def _flag(url: str, key: str, value: str) -> bool:
@@ -75,7 +80,7 @@ def parse_url(text: str) -> RobotUrl:
         if key in query:
             raise BadUrl(text, f"{key} given twice")
         query[key] = value
-    allowed = _DRIVER_KEYS | (_EMULATOR_KEYS if scheme == "emulator" else _URBI_KEYS)
+    allowed = _DRIVER_KEYS | _URBI_KEYS | (_EMULATOR_KEYS if scheme == "emulator" else set())
     unknown = sorted(set(query) - allowed)
     if unknown:
         raise BadUrl(text, f"unknown option(s) {', '.join(unknown)}; known: {sorted(allowed)}")
@@ -102,6 +107,10 @@ def parse_url(text: str) -> RobotUrl:
             raise BadUrl(text, "fps must be between 0.1 and 31.25 (one frame per 32 ms cycle)")
         opts["fps"] = float(fps)
     lockstep = _flag(text, "lockstep", query["lockstep"]) if "lockstep" in query else False
+    if "pipeline" in query:
+        opts["pipeline"] = _flag(text, "pipeline", query["pipeline"])
+        if opts["pipeline"] and not lockstep:
+            raise BadUrl(text, "pipeline=1 needs lockstep=1")
 
     if scheme == "urbi":
         if not parts.hostname:
@@ -116,6 +125,9 @@ def parse_url(text: str) -> RobotUrl:
 
     if parts.netloc or parts.path not in ("", "/"):
         raise BadUrl(text, "emulator:// takes no host or path, only ?options")
+    process = opts.get("pipeline", False)
+    if "process" in query:
+        process = _flag(text, "process", query["process"])
     emu: dict[str, object] = {"lockstep": lockstep}
     if "seed" in query:
         emu["seed"] = int(_number(text, "seed", query["seed"], int))
@@ -133,4 +145,6 @@ def parse_url(text: str) -> RobotUrl:
     if "small_write_delay" in query:
         delay = query["small_write_delay"]
         emu["small_write_delay"] = float(_number(text, "small_write_delay", delay, float))
-    return RobotUrl(text, scheme, "127.0.0.1", 0, lockstep, emulator=emu, **opts)
+    return RobotUrl(
+        text, scheme, "127.0.0.1", 0, lockstep, emulator=emu, process=bool(process), **opts
+    )

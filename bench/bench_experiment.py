@@ -5,7 +5,13 @@ socket -> driver -> perception -> brain) for a few robot minutes, several times,
 medians. CPU is the process's (every thread) plus that of any child process it reaped. Each
 run's events log is hashed too: with one seed every repetition must print the same digest.
 
-    python bench/bench_experiment.py [--repeats 3] [--minutes 2] [--seed 1] [--robot URL]
+``--mode`` picks the lockstep emulator: ``base`` (in this process, unpipelined: the default
+robot of brain/experiments.py), ``process`` (a child process, unpipelined) or ``pipeline`` (a
+child process one cycle ahead of the brain); several modes alternate run by run, so that a
+busy machine weighs on each alike.
+
+    python bench/bench_experiment.py [--repeats 3] [--minutes 2] [--seed 1]
+        [--mode base,pipeline | --robot URL]
 """
 
 from __future__ import annotations
@@ -19,6 +25,12 @@ import time
 from pathlib import Path
 
 from brain.experiments import EVENT_LOG, run_experiment
+
+MODES = {
+    "base": "emulator://?lockstep=1&seed={seed}&light=bright",
+    "process": "emulator://?lockstep=1&process=1&seed={seed}&light=bright",
+    "pipeline": "emulator://?lockstep=1&pipeline=1&seed={seed}&light=bright",
+}
 
 
 def _cpu() -> float:
@@ -43,22 +55,39 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--minutes", type=float, default=2.0, help="robot minutes per run")
     parser.add_argument("--seed", type=int, default=1)
-    parser.add_argument("--robot", default=None, help="robot URL (default: embedded lockstep)")
+    parser.add_argument("--mode", default="base",
+                        help=f"comma-separated lockstep modes, alternated: {', '.join(MODES)}")
+    parser.add_argument("--robot", default=None, help="robot URL (instead of --mode)")
     args = parser.parse_args()
-    speeds, cpus, digests = [], [], set()
+    if args.robot is not None:
+        robots = {"robot": args.robot}
+    else:
+        names = [m.strip() for m in args.mode.split(",") if m.strip()]
+        unknown = [m for m in names if m not in MODES]
+        if unknown or not names:
+            parser.error(f"unknown mode(s) {unknown}; use {', '.join(MODES)}")
+        robots = {m: MODES[m].format(seed=args.seed) for m in names}
+    speeds: dict[str, list[float]] = {m: [] for m in robots}
+    cpus: dict[str, list[float]] = {m: [] for m in robots}
+    digests: dict[str, set[str]] = {m: set() for m in robots}
     for i in range(args.repeats):
-        robot_s, wall, cpu, digest = run_once(args.minutes, args.seed, args.robot)
-        speeds.append(robot_s / wall)
-        cpus.append(1000.0 * cpu / robot_s)
-        digests.add(digest)
-        print(f"  run {i + 1}: {robot_s:.1f} robot s in {wall:.2f} wall s "
-              f"({robot_s / wall:.1f}x), CPU {cpus[-1]:.1f} ms per robot s, events {digest}")
-    print(f"experiment 2, seed {args.seed}, {args.minutes:g} robot min x {args.repeats}: "
-          f"robot/wall median {statistics.median(speeds):.1f}x "
-          f"(min {min(speeds):.1f}, max {max(speeds):.1f}); "
-          f"CPU median {statistics.median(cpus):.1f} ms per robot s; "
-          f"30 robot min ~ {1800 / statistics.median(speeds):.0f} wall s; "
-          f"events {'identical' if len(digests) == 1 else 'DIFFER: ' + ', '.join(digests)}")
+        for mode, url in robots.items():
+            robot_s, wall, cpu, digest = run_once(args.minutes, args.seed, url)
+            speeds[mode].append(robot_s / wall)
+            cpus[mode].append(1000.0 * cpu / robot_s)
+            digests[mode].add(digest)
+            print(f"  {mode} run {i + 1}: {robot_s:.1f} robot s in {wall:.2f} wall s "
+                  f"({robot_s / wall:.1f}x), CPU {cpus[mode][-1]:.1f} ms per robot s, "
+                  f"events {digest}", flush=True)
+    for mode in robots:
+        speed = statistics.median(speeds[mode])
+        print(f"{mode}: experiment 2, seed {args.seed}, {args.minutes:g} robot min x "
+              f"{args.repeats}: robot/wall median {speed:.1f}x "
+              f"(min {min(speeds[mode]):.1f}, max {max(speeds[mode]):.1f}); "
+              f"CPU median {statistics.median(cpus[mode]):.1f} ms per robot s; "
+              f"30 robot min ~ {1800 / speed:.0f} wall s; events "
+              f"{'identical' if len(digests[mode]) == 1 else 'DIFFER: ' + ', '.join(digests[mode])}"
+              f" ({', '.join(sorted(digests[mode]))})")
 
 
 if __name__ == "__main__":

@@ -1,5 +1,9 @@
 """``aibo emulator``: run the URBI emulator in the foreground until Ctrl-C.
 
+A parent program can run it as a child: ``--print-port`` writes ``port N`` on stdout once
+clients can connect (``--port 0`` picks a free one), and ``--exit-on-eof`` stops it when its
+stdin closes, which happens by itself when the parent dies, so no orphan keeps running.
+
 The lead wires :func:`add_parser` / :func:`run` into the ``aibo`` entry point; ``python -m
 emulator.cli`` (or :func:`main`) runs it on its own.
 """
@@ -9,6 +13,7 @@ from __future__ import annotations
 import argparse
 import logging
 import signal
+import sys
 import threading
 from collections.abc import Sequence
 
@@ -65,7 +70,19 @@ def _configure(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
         help="extra delay in seconds on writes under 1024 bytes (Nagle-like, "
         "up to 0.2 on a real Aibo)",
     )
-    parser.add_argument("-v", "--verbose", action="store_true", help="log debug messages")
+    parser.add_argument(
+        "--print-port",
+        action="store_true",
+        help="print 'port N' on stdout once listening (for a parent process)",
+    )
+    parser.add_argument(
+        "--exit-on-eof",
+        action="store_true",
+        help="stop when stdin reaches end of file (the parent closed it or died)",
+    )
+    noise = parser.add_mutually_exclusive_group()
+    noise.add_argument("-v", "--verbose", action="store_true", help="log debug messages")
+    noise.add_argument("-q", "--quiet", action="store_true", help="log warnings and errors only")
     parser.set_defaults(func=run)
     return parser
 
@@ -88,8 +105,9 @@ def build_parser() -> argparse.ArgumentParser:
 def run(args: argparse.Namespace) -> int:
     """Start the emulator from parsed arguments and block until SIGINT/SIGTERM."""
     if not logging.getLogger().handlers:
+        quiet = getattr(args, "quiet", False)
         logging.basicConfig(
-            level=logging.DEBUG if args.verbose else logging.INFO,
+            level=logging.DEBUG if args.verbose else logging.WARNING if quiet else logging.INFO,
             format="%(asctime)s %(levelname)s %(name)s: %(message)s",
         )
     try:
@@ -112,6 +130,10 @@ def run(args: argparse.Namespace) -> int:
     previous = {
         sig: signal.signal(sig, lambda *_: stop.set()) for sig in (signal.SIGINT, signal.SIGTERM)
     }
+    if getattr(args, "exit_on_eof", False):
+        threading.Thread(target=_watch_stdin, args=(stop,), name="stdin-eof", daemon=True).start()
+    if getattr(args, "print_port", False):
+        print(f"port {emulator.port}", flush=True)
     try:
         while not stop.wait(0.5):
             pass
@@ -121,6 +143,16 @@ def run(args: argparse.Namespace) -> int:
         for sig, handler in previous.items():
             signal.signal(sig, handler)
     return 0
+
+
+def _watch_stdin(stop: threading.Event) -> None:
+    """Set ``stop`` once stdin is at end of file (whatever is written to it is ignored)."""
+    try:
+        while sys.stdin.buffer.read1(4096):
+            pass
+    except (OSError, ValueError):
+        pass
+    stop.set()
 
 
 def main(argv: Sequence[str] | None = None) -> int:

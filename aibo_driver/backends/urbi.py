@@ -39,7 +39,7 @@ _RECV_BYTES = 1 << 18
 class Pending:
     """A request waiting for the reply that carries its tag."""
 
-    __slots__ = ("command", "done", "message", "received", "sent", "tag")
+    __slots__ = ("command", "done", "events", "message", "ms", "received", "sent", "tag")
 
     def __init__(self, tag: str, command: str) -> None:
         self.tag = tag
@@ -48,6 +48,8 @@ class Pending:
         self.received = 0.0
         self.message: Message | None = None
         self.done = threading.Event()
+        self.ms = 0  # a pipelined advance: its robot ms, and the stream events its cycles sent
+        self.events: list[Event] | None = None
 
 
 class UrbiConnection:
@@ -56,6 +58,10 @@ class UrbiConnection:
     ``on_event(event)`` is called in the reader thread for every stream event (sensor frames,
     camera frames, audio, battery, faults, robot errors, unsolicited messages);
     ``on_down(reason)`` once when the link drops without :meth:`close` being called.
+
+    ``pipeline`` (lockstep only, see :meth:`advance`): once the first advance is sent, stream
+    events are held back and handed to ``on_event`` by :meth:`advance`, in the caller's thread,
+    so that the data of a cycle computed ahead stays unseen until it is asked for.
     """
 
     def __init__(
@@ -84,6 +90,11 @@ class UrbiConnection:
         self.bytes_received = 0
         self.messages = 0
         self.last_rx = 0.0
+        self.pipeline = False
+        # Pipeline: events received since the last advance reply (None: deliver them at once).
+        # Only the reader thread replaces the list once set, so no lock is needed.
+        self._held: list[Event] | None = None
+        self._ahead: Pending | None = None  # the advance computed ahead of the caller
 
     # ---- lifecycle
 
@@ -149,8 +160,12 @@ class UrbiConnection:
         tag, data = self.session.ping()
         return self._submit(tag, data, "ping")
 
-    def _submit(self, tag: str, data: bytes, command: str) -> Pending:
+    def _submit(
+        self, tag: str, data: bytes, command: str, advance_ms: int | None = None
+    ) -> Pending:
         pending = Pending(tag, command)
+        if advance_ms is not None:  # a pipelined advance collects its cycles' events
+            pending.ms, pending.events = advance_ms, []
         with self._pending_lock:
             self._pending[tag] = pending
         pending.sent = time.monotonic()
@@ -219,7 +234,13 @@ class UrbiConnection:
                 return
             pending.message = event.message
             pending.received = now
+            if pending.events is not None:  # a pipelined advance: its cycles' events are in
+                pending.events, self._held = self._held or [], []
             pending.done.set()
+            return
+        held = self._held
+        if held is not None:
+            held.append(event)
             return
         if isinstance(event, BannerDone):
             log.info("connected to %s: kernel id %s", self.url, event.kernel_id or "?")
@@ -290,9 +311,49 @@ class UrbiConnection:
             self.camera_running = True
 
     def advance(self, ms: int, timeout: float) -> float:
-        """Lockstep only: advance the emulator ``ms`` and wait until all its output is in."""
+        """Lockstep only: advance the emulator ``ms`` and wait until all its output is in.
+
+        With :attr:`pipeline` the robot stays one advance ahead: this waits for the advance sent
+        by the previous call (or sends one, the first time), asks for the next one at once, and
+        only then hands the waited cycles' events to ``on_event``. The robot thus computes the
+        next cycle while the caller works on this one, and whatever the caller sends before its
+        next call reaches the kernel behind that next advance's request: it takes effect one
+        advance later, at a boundary the byte stream fixes (the kernel holds statements behind
+        an advance until its cycles have run), never the wall clock. An advance longer than the
+        one computed ahead runs the difference first; a shorter one returns the longer one's
+        time and data.
+        """
+        if not self.pipeline:
+            return self._advanced(self.submit(f"emulator.advance({ms})"), timeout)
+        ahead, self._ahead = self._ahead, None
+        if ahead is None:
+            ahead = self._submit_advance(ms)
+        steps = [ahead]
+        robot_time = self._advanced(ahead, timeout)
+        if ahead.ms < ms:
+            steps.append(self._submit_advance(ms - ahead.ms))
+            robot_time = self._advanced(steps[-1], timeout)
+        self._ahead = self._submit_advance(ms)
+        for step in steps:
+            for event in step.events or ():
+                try:
+                    self._on_event(event)
+                except Exception:
+                    log.exception("stream event handler failed for %r", type(event).__name__)
+        return robot_time
+
+    def _submit_advance(self, ms: int) -> Pending:
+        """Send ``emulator.advance(ms)`` as a pipelined advance (its events are held back)."""
+        if self._held is None:
+            self._held = []  # from now on the reader holds every stream event back
+        expr = f"emulator.advance({ms})"
+        tag, data = self.session.request(expr)
+        return self._submit(tag, data, expr, advance_ms=ms)
+
+    def _advanced(self, pending: Pending, timeout: float) -> float:
+        """Wait for an advance's reply; the robot time (s) it reports."""
         try:
-            msg = self.request(f"emulator.advance({ms})", timeout)
+            msg = self.wait(pending, timeout)
         except CommandRejected:
             raise Unsupported(
                 f"{self.url} is not a lockstep emulator: advance() needs emulator://?lockstep=1"
@@ -357,6 +418,7 @@ class UrbiBackend:
     ) -> UrbiConnection:
         host, port = self.address
         conn = UrbiConnection(self.url.text, host, port, on_event, on_down)
+        conn.pipeline = self.url.pipeline
         try:
             conn.open(timeout)
         except AiboError:
