@@ -380,6 +380,44 @@ def test_advance_reply_follows_all_output_stamped_up_to_it(emu, client) -> None:
     assert [m.time_ms for m in msgs if m.tag == "x"] == [0, 32, 64, 96]
 
 
+def _head_after_advance(*writes: bytes) -> list[tuple[int, float]]:
+    """Send ``writes`` one by one to a fresh lockstep emulator; (time, headPan) per cycle."""
+    with Emulator(seed=3, lockstep=True) as emulator:
+        c = Client(emulator.address)
+        c.until("power")
+        c.send(b"l: loop {p: headPan.val},")
+        for data in writes:
+            c.send(data)
+        msgs = c.until("a2")
+        c.close()
+    return [(m.time_ms, m.value) for m in msgs if m.tag == "p"]
+
+
+def test_a_statement_behind_an_advance_acts_when_its_cycles_end_whenever_it_arrives() -> None:
+    # The pipelined driver relies on this: a command that follows an advance request in the
+    # byte stream takes effect at that advance's end, whether it arrives with the request,
+    # while its cycles run, or after they ran; only the next advance's request moves on.
+    together = _head_after_advance(
+        b"a1: emulator.advance(320); headPan.val = 40; a2: emulator.advance(320);"
+    )
+    split = _head_after_advance(
+        b"a1: emulator.advance(320);", b"headPan.val = 40;", b"a2: emulator.advance(320);"
+    )
+    with Emulator(seed=3, lockstep=True) as emulator:  # the command only after a1's reply
+        c = Client(emulator.address)
+        c.until("power")
+        c.send(b"l: loop {p: headPan.val}, a1: emulator.advance(320);")
+        c.until("a1")
+        c.send(b"headPan.val = 40; a2: emulator.advance(320);")
+        msgs = c.until("a2")
+        c.close()
+    after = [(m.time_ms, m.value) for m in msgs if m.tag == "p"]
+    assert together == split
+    assert after == together[len(together) - len(after) :]
+    moving = [t for (_, before), (t, v) in itertools.pairwise(together) if v != before]
+    assert moving and moving[0] == 320 + 32  # still at rest at 320, moving in the next cycle
+
+
 def test_advance_is_refused_by_a_realtime_server() -> None:
     with Emulator(seed=1) as emulator:
         c = Client(emulator.address)
@@ -489,6 +527,28 @@ def test_cli_runs_in_the_foreground_and_stops_on_ctrl_c() -> None:
         if proc.poll() is None:
             proc.kill()
         proc.stderr.close()
+
+
+def test_cli_as_a_child_reports_its_port_and_ends_when_stdin_closes() -> None:
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "emulator.cli", "--port", "0", "--lockstep", "--print-port",
+         "--exit-on-eof", "--quiet"],
+        stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True,
+    )
+    try:
+        word, port = proc.stdout.readline().split()
+        assert word == "port"
+        c = Client(("127.0.0.1", int(port)))
+        assert any(m.tag == "ident" for m in c.until("power"))
+        assert c.ask("emulator.advance(64)", "adv").text == "advanced 64"
+        c.close()
+        proc.stdin.close()  # what a parent's death does too
+        assert proc.wait(timeout=15) == 0
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+        proc.stdout.close()
 
 
 # ----------------------------------------------------------------------------- fuzz, sans sockets
