@@ -3,7 +3,8 @@
 Runs experiment 2 on the embedded lockstep emulator (the whole pipeline: emulator -> URBI
 socket -> driver -> perception -> brain) for a few robot minutes, several times, and prints
 medians. CPU is the process's (every thread) plus that of any child process it reaped. Each
-run's events log is hashed too: with one seed every repetition must print the same digest.
+run's events log is hashed too, all but its header line (which names the robot URL): with one
+seed every repetition of a mode must print the same digest.
 
 ``--mode`` picks the lockstep emulator: ``base`` (in this process, unpipelined: the default
 robot of brain/experiments.py), ``process`` (a child process, unpipelined) or ``pipeline`` (a
@@ -41,12 +42,13 @@ def _cpu() -> float:
 
 
 def run_once(minutes: float, seed: int, robot: str | None) -> tuple[float, float, float, str]:
-    """One run: (robot s, wall s, CPU s, sha256 of the events log)."""
+    """One run: (robot s, wall s, CPU s, sha256 of the events after the header)."""
     with tempfile.TemporaryDirectory(prefix="bench-exp-") as out:
         cpu0, wall0 = _cpu(), time.perf_counter()
         result = run_experiment("2", out, seed=seed, minutes=minutes, robot=robot)
         wall, cpu = time.perf_counter() - wall0, _cpu() - cpu0
-        digest = hashlib.sha256(Path(out, EVENT_LOG).read_bytes()).hexdigest()[:16]
+        events = Path(out, EVENT_LOG).read_bytes()
+        digest = hashlib.sha256(events.partition(b"\n")[2]).hexdigest()[:16]
     return result["robot_seconds"], wall, cpu, digest
 
 

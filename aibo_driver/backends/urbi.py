@@ -313,27 +313,25 @@ class UrbiConnection:
     def advance(self, ms: int, timeout: float) -> float:
         """Lockstep only: advance the emulator ``ms`` and wait until all its output is in.
 
-        With :attr:`pipeline` the robot stays one advance ahead: this waits for the advance sent
-        by the previous call (or sends one, the first time), asks for the next one at once, and
-        only then hands the waited cycles' events to ``on_event``. The robot thus computes the
-        next cycle while the caller works on this one, and whatever the caller sends before its
-        next call reaches the kernel behind that next advance's request: it takes effect one
-        advance later, at a boundary the byte stream fixes (the kernel holds statements behind
-        an advance until its cycles have run), never the wall clock. An advance longer than the
-        one computed ahead runs the difference first; a shorter one returns the longer one's
-        time and data.
+        With :attr:`pipeline` the robot stays one advance ahead: each call first asks for the
+        *next* advance, then waits for the one the previous call asked for (the first call sends
+        that one too) and hands its cycles' events to ``on_event``. The robot thus computes the
+        next cycle while the caller works on this one, and it never waits for this call to see
+        a reply. Whatever the caller sends between two calls reaches the kernel behind the
+        advance asked for by the first of them, so it takes effect one advance later, at a
+        boundary the byte stream fixes (the kernel holds statements behind an advance until its
+        cycles have run), never the wall clock. An advance longer than the one computed ahead
+        runs the difference first; a shorter one returns the longer one's time and data.
         """
         if not self.pipeline:
             return self._advanced(self.submit(f"emulator.advance({ms})"), timeout)
         ahead, self._ahead = self._ahead, None
-        if ahead is None:
-            ahead = self._submit_advance(ms)
-        steps = [ahead]
-        robot_time = self._advanced(ahead, timeout)
-        if ahead.ms < ms:
-            steps.append(self._submit_advance(ms - ahead.ms))
-            robot_time = self._advanced(steps[-1], timeout)
+        steps = [ahead if ahead is not None else self._submit_advance(ms)]
+        if steps[0].ms < ms:
+            steps.append(self._submit_advance(ms - steps[0].ms))
         self._ahead = self._submit_advance(ms)
+        for step in steps:
+            robot_time = self._advanced(step, timeout)
         for step in steps:
             for event in step.events or ():
                 try:
