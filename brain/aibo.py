@@ -34,6 +34,7 @@ if TYPE_CHECKING:
 
 __all__ = [
     "ACTIONS",
+    "DESTINATION_EXCLUDED",
     "PRIMITIVE_INITIATION",
     "AiboAgent",
     "AiboConfig",
@@ -41,6 +42,7 @@ __all__ = [
     "PlayroomSkills",
     "RunRecord",
     "SoundTuner",
+    "primitive_available",
 ]
 
 log = logging.getLogger(__name__)
@@ -57,15 +59,27 @@ ACTIONS: tuple[str, ...] = (
 
 Sink = Callable[[dict[str, Any]], None]
 
-#: Initiation sets of the primitive options, by ball status (Fig. 1: every option has one). The
-#: skills need a ball to look for, approach or capture; Check Ball and both Approach Sounds start
-#: anywhere (AIBO_DECISIONS.md A2).
+#: Initiation sets of the primitive options (Fig. 1: every option has one), by ball status: the
+#: skills need a ball to look for, approach or capture, and Check Ball one that may be held
+#: (AIBO_DECISIONS.md A2).
 PRIMITIVE_INITIATION: dict[str, frozenset[str]] = {
     "explore": frozenset({"lost"}),
     "approach_ball": frozenset({"visible"}),
     "capture_ball": frozenset({"near"}),
     "check_ball": frozenset({"captured_first_time", "captured", "capture_unsure"}),
 }
+#: ...and by destination: once the ball was taken to the sound the destination no longer tells
+#: whether the robot is near the speaker (S5), so Approach Sound(tone) has nothing to reach.
+DESTINATION_EXCLUDED: dict[str, frozenset[str]] = {
+    "approach_sound:tone": frozenset({"ball_taken_to_sound"}),
+}
+
+
+def primitive_available(action: str, state: tuple[str, str]) -> bool:
+    """Whether a primitive option may start in this Fig. 4 state (A2)."""
+    ball, destination = state
+    return (ball in PRIMITIVE_INITIATION.get(action, (ball,))
+            and destination not in DESTINATION_EXCLUDED.get(action, ()))
 
 
 class PlayroomSkills(SkillKB):
@@ -74,11 +88,10 @@ class PlayroomSkills(SkillKB):
 
     def available(self, s: Any, owner: Any = None) -> list[int]:
         choices = super().available(s, owner)
-        if owner is not None or not isinstance(s, tuple) or not s:
+        if owner is not None or not isinstance(s, tuple) or len(s) != 2:
             return choices
-        n, ball = self.n_actions, s[0]
-        return [c for c in choices
-                if c >= n or ball in PRIMITIVE_INITIATION.get(self.actions[c], (ball,))]
+        n = self.n_actions
+        return [c for c in choices if c >= n or primitive_available(self.actions[c], s)]
 
 
 @dataclass(frozen=True)
@@ -87,7 +100,6 @@ class AiboConfig:
 
     imrl: IMRLParams = field(default_factory=lambda: IMRLParams(
         alpha=0.3, alpha_model=0.5, gamma=0.95, epsilon=0.05, tau=1.0, max_option_steps=10,
-        q_init=0.5,
         salient_events=frozenset(EVENTS)))
     thresholds: NearnessThresholds = field(default_factory=NearnessThresholds)
     check_timeout: float = 10.0  # robot s after a check before "captured" becomes unsure
