@@ -378,6 +378,9 @@ def main() -> None:
     parser.add_argument("--seconds", type=float, default=2.0, help="per measuring window")
     parser.add_argument("--runs", type=int, default=3, help="windows per figure")
     parser.add_argument("--pings", type=int, default=1000, help="round trips of each kind")
+    parser.add_argument(
+        "--only", choices=("camera", "rtt"), help="measure only the camera or the round trips"
+    )
     parser.add_argument("--child", nargs=2, help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.child:
@@ -386,6 +389,18 @@ def main() -> None:
 
     ctx = zmq.Context()
     head = f"{'bare':>9} {'link':>9} {'link/bare':>9} {'bare p90':>9} {'link p90':>9}"
+    if args.only != "rtt":
+        camera_figures(ctx, args, head)
+    if args.only != "camera":
+        print(f"{'command round trip (ms)':<38} {head}")
+        rtt = round_trips(ctx, args.pings)
+        print(row("ping (server I/O thread)", rtt["bare"], rtt["ping"]))
+        print(row("set_led (served robot)", rtt["bare"], rtt["set_led"]))
+    ctx.term()
+
+
+def camera_figures(ctx, args, head: str) -> None:
+    """Camera throughput and age, bare PUB/SUB against serve -> link://."""
     with tempfile.TemporaryDirectory() as tmp:
         payloads = capture_frames(Path(tmp))
         cameras = {
@@ -434,11 +449,6 @@ def main() -> None:
         for bare, link in cameras.values():
             bare.close()
             link.close()
-        print(f"{'command round trip (ms)':<38} {head}")
-        rtt = round_trips(ctx, args.pings)
-        print(row("ping (server I/O thread)", rtt["bare"], rtt["ping"]))
-        print(row("set_led (worker, served robot)", rtt["bare"], rtt["set_led"]))
-    ctx.term()
 
 
 if __name__ == "__main__":
