@@ -1,5 +1,9 @@
 """Robot URLs: ``urbi://host[:port]`` and ``emulator://[?seed=&light=&speed=&lockstep=]``.
 
+(``link://`` and ``replay://`` URLs, whose robots are not URBI connections, are parsed by their
+own modules, :mod:`aibo_driver.link` and :mod:`aibo_driver.replay`; :func:`scheme_of` knows all
+four.)
+
 Both may carry ``lockstep=1`` (an ``urbi://`` URL pointing at a stand-alone emulator started with
 lockstep) and driver options ``expiry`` (command expiry, s), ``camera`` (``jpeg``, ``YCbCr`` or
 ``off``) with ``resolution`` (0, 1, 2) and ``fps`` (camera frames per second; default: one per
@@ -15,10 +19,13 @@ from protocols import ers7
 
 from .errors import BadUrl
 
-__all__ = ["URBI_PORT", "RobotUrl", "parse_url"]
+__all__ = ["SCHEMES", "URBI_PORT", "URBI_SCHEMES", "RobotUrl", "parse_url", "scheme_of"]
 
 URBI_PORT = 54000
-_SCHEMES = ("urbi", "emulator")
+#: Schemes whose robot is an URBI connection (parsed here into a :class:`RobotUrl`).
+URBI_SCHEMES = ("urbi", "emulator")
+#: Every scheme :func:`aibo_driver.connect` opens.
+SCHEMES = (*URBI_SCHEMES, "link", "replay")
 _EMULATOR_KEYS = {"seed", "light", "speed", "lockstep", "bandwidth", "small_write_delay"}
 _DRIVER_KEYS = {"expiry", "camera", "resolution", "fps"}
 _URBI_KEYS = {"lockstep"}
@@ -61,14 +68,26 @@ def _number(url: str, key: str, value: str, kind: type) -> float | int:
     return out
 
 
-def parse_url(text: str) -> RobotUrl:
-    """Parse a robot URL or raise :class:`BadUrl` saying what is wrong."""
+def scheme_of(text: str) -> str:
+    """The scheme of any robot URL :func:`aibo_driver.connect` opens (lower case), or
+    :class:`BadUrl`."""
     if not isinstance(text, str) or not text:
         raise BadUrl(str(text), "empty URL")
+    scheme = urlsplit(text).scheme.lower()
+    if scheme not in SCHEMES:
+        raise BadUrl(text, f"unknown scheme {scheme!r}")
+    return scheme
+
+
+def parse_url(text: str) -> RobotUrl:
+    """Parse an ``urbi://`` or ``emulator://`` URL or raise :class:`BadUrl` saying what is
+    wrong."""
+    scheme = scheme_of(text)
+    if scheme not in URBI_SCHEMES:
+        raise BadUrl(
+            text, f"{scheme}:// is not an URBI robot; aibo_driver.connect() opens it directly"
+        )
     parts = urlsplit(text)
-    scheme = parts.scheme.lower()
-    if scheme not in _SCHEMES:
-        raise BadUrl(text, f"unknown scheme {parts.scheme!r}")
     pairs = parse_qsl(parts.query, keep_blank_values=True)
     query: dict[str, str] = {}
     for key, value in pairs:

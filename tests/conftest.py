@@ -7,8 +7,9 @@ def pytest_addoption(parser):
     parser.addoption(
         "--robot",
         default="emulator://",
-        help="robot URL for tests/conformance: urbi://HOST[:PORT] for a real ERS-7, or "
-        "emulator://[?...] for an embedded emulator (default)",
+        help="robot URL for tests/conformance: urbi://HOST[:PORT] for a real ERS-7, "
+        "emulator://[?...] for an embedded emulator (default), or link://HOST:PORT for a "
+        "robot shared by `aibo serve`",
     )
 
 

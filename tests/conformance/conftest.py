@@ -1,10 +1,16 @@
 """Conformance suite: what a real ERS-7 running URBI for Aibo 1.0 must do for the driver.
 
-Run ``pytest tests/conformance --robot urbi://192.168.1.20`` against a robot, or without
-``--robot`` against an embedded emulator (``emulator://``). The ``--robot`` option itself is
-registered in ``tests/conftest.py`` so that it works from any directory. Tests observe only what
-the URBI server sends; tests marked ``emulator_only`` need to restart the server and are skipped
-for other URLs.
+Run ``pytest tests/conformance --robot urbi://192.168.1.20`` against a robot, without
+``--robot`` against an embedded emulator (``emulator://``), or with ``--robot link://HOST:PORT``
+against a robot shared by ``aibo serve``. The ``--robot`` option itself is registered in
+``tests/conftest.py`` so that it works from any directory.
+
+Most tests use only the Robot API, so they hold for every backend. Two markers say what else a
+test needs; other URLs skip it, saying why:
+
+* ``urbi_only``: the robot's own URBI server (a raw socket to it, ``robot.request``), which
+  ``urbi://`` and ``emulator://`` give and ``link://`` does not (it serves the Robot API);
+* ``emulator_only``: an embedded emulator to restart (``emulator://`` only).
 
 The robot moves during this suite (head, legs, a short walk): put it on the floor with room
 around it, or on a stand.
@@ -18,14 +24,36 @@ from collections.abc import Iterator
 import pytest
 
 import aibo_driver
-from aibo_driver import Robot
-from aibo_driver.url import RobotUrl, parse_url
+from aibo_driver import RobotAPI
+from aibo_driver.url import URBI_SCHEMES, RobotUrl, parse_url, scheme_of
+
+#: marker -> (the URL schemes that give what the test needs, why others skip it)
+NEEDS = {
+    "urbi_only": (
+        URBI_SCHEMES,
+        "talks raw URBI to the robot's own server (a socket, robot.request); {scheme}:// "
+        "offers the Robot API only",
+    ),
+    "emulator_only": (
+        ("emulator",),
+        "restarts the robot's server: needs an embedded emulator (emulator://), not {scheme}://",
+    ),
+}
 
 
 def pytest_configure(config: pytest.Config) -> None:
-    config.addinivalue_line(
-        "markers", "emulator_only: needs an embedded emulator (emulator://); skipped otherwise"
-    )
+    for name, (schemes, _) in NEEDS.items():
+        config.addinivalue_line(
+            "markers", f"{name}: needs a {' or '.join(schemes)} URL; skipped for the others"
+        )
+
+
+def pytest_runtest_setup(item: pytest.Item) -> None:
+    """Skip, before any fixture connects, what the --robot URL cannot give."""
+    scheme = scheme_of(item.config.getoption("--robot"))
+    for name, (schemes, why) in NEEDS.items():
+        if item.get_closest_marker(name) and scheme not in schemes:
+            pytest.skip(why.format(scheme=scheme))
 
 
 @pytest.fixture(scope="session")
@@ -35,17 +63,12 @@ def robot_url(request: pytest.FixtureRequest) -> str:
 
 @pytest.fixture(scope="session")
 def parsed_url(robot_url: str) -> RobotUrl:
+    """The URBI URL (urbi_only tests): host, port and lockstep of the robot's own server."""
     return parse_url(robot_url)
 
 
-@pytest.fixture(autouse=True)
-def _emulator_only(request: pytest.FixtureRequest, parsed_url: RobotUrl) -> None:
-    if request.node.get_closest_marker("emulator_only") and parsed_url.scheme != "emulator":
-        pytest.skip("needs to restart the server: only with an emulator:// URL")
-
-
 @pytest.fixture(scope="module")
-def robot(robot_url: str) -> Iterator[Robot]:
+def robot(robot_url: str) -> Iterator[RobotAPI]:
     """One connection per test module, motors on, e-stop released, walking stopped after."""
     with aibo_driver.connect(robot_url) as r:
         r.motors_on()
@@ -56,15 +79,16 @@ def robot(robot_url: str) -> Iterator[Robot]:
 
 
 @pytest.fixture(scope="module")
-def address(robot: Robot, parsed_url: RobotUrl) -> tuple[str, int]:
-    """Where the URBI server listens (the embedded emulator's port for emulator://)."""
+def address(robot: RobotAPI, parsed_url: RobotUrl) -> tuple[str, int]:
+    """Where the URBI server listens (urbi_only tests; the embedded emulator's port for
+    emulator://)."""
     if robot.emulator is not None:
         return "127.0.0.1", robot.emulator.port
     return parsed_url.host, parsed_url.port
 
 
 @pytest.fixture
-def settle(robot: Robot):
+def settle(robot: RobotAPI):
     """``settle(seconds)``: let robot time pass (advance in lockstep, sleep in real time)."""
 
     def run(seconds: float) -> None:
@@ -82,7 +106,7 @@ def settle(robot: Robot):
 
 
 @pytest.fixture
-def frames_over(robot: Robot):
+def frames_over(robot: RobotAPI):
     """``frames_over(seconds)``: every sensor frame that arrives during that much robot time."""
 
     def run(seconds: float) -> list:

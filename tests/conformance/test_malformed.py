@@ -9,6 +9,8 @@ import pytest
 import aibo_driver
 from tests.conformance.faultpeer import ALL_FAULTS, CorruptingProxy
 
+pytestmark = pytest.mark.urbi_only  # the proxy damages URBI bytes
+
 
 def test_the_driver_survives_malformed_replies(address, parsed_url, caplog):
     with CorruptingProxy(address, start_after=30, every=5) as proxy:

@@ -28,19 +28,32 @@ def test_targets_beyond_the_limits_are_clamped(robot, settle):
     settle(0.5)
 
 
-def test_estop_latches_until_released_and_never_powers_the_motors(robot, settle):
+def test_estop_latches_until_released(robot, settle):
     robot.estop()
     try:
+        assert robot.estop_active
         for command in (lambda: robot.walk(0.05), lambda: robot.head(pan=0.3), robot.motors_on):
             with pytest.raises(EStopActive):
                 command()
+    finally:
+        robot.release_estop()
+    assert not robot.estop_active
+    robot.motors_on()  # motion is accepted again
+    robot.head(pan=0.0, duration=0.2)
+    settle(0.1)
+
+
+@pytest.mark.urbi_only
+def test_estop_cuts_motor_power_until_motors_on(robot, settle):
+    robot.estop()
+    try:
         settle(0.1)
         assert robot.request("headPan.load").value == 0.0
         assert robot.request("legRF2.load").value == 0.0
     finally:
         robot.release_estop()
     settle(0.1)
-    assert robot.request("headPan.load").value == 0.0
+    assert robot.request("headPan.load").value == 0.0  # releasing never powers the motors
     robot.motors_on()
     settle(0.1)
     assert robot.request("headPan.load").value == 1.0

@@ -4,6 +4,8 @@ import re
 import socket
 import time
 
+import pytest
+
 from protocols.urbi import ErrorMessage, NumberMessage, SystemMessage, UrbiDecoder, parse_pong
 
 
@@ -24,6 +26,7 @@ def collect(sock, until, timeout=3.0):
     return messages
 
 
+@pytest.mark.urbi_only
 def test_banner_lines_are_tagged_start_then_an_ident_line(address):
     with socket.create_connection(address, timeout=3.0) as sock:
         messages = collect(sock, lambda ms: any(m.tag == "ident" for m in ms))
@@ -36,6 +39,7 @@ def test_banner_lines_are_tagged_start_then_an_ident_line(address):
     assert re.fullmatch(r"ID: U\d+", banner[-1].text), banner[-1]
 
 
+@pytest.mark.urbi_only
 def test_replies_carry_the_request_tag_and_a_millisecond_clock(address):
     with socket.create_connection(address, timeout=3.0) as sock:
         collect(sock, lambda ms: any(m.tag == "ident" for m in ms))

@@ -3,7 +3,7 @@
 import pytest
 
 from aibo_driver.errors import BadUrl, PersistentError
-from aibo_driver.url import URBI_PORT, parse_url
+from aibo_driver.url import URBI_PORT, parse_url, scheme_of
 
 
 def test_urbi_url_defaults_to_port_54000():
@@ -57,4 +57,31 @@ def test_bad_urls_raise_a_persistent_error_saying_what_to_fix(text, words):
     with pytest.raises(BadUrl) as info:
         parse_url(text)
     assert isinstance(info.value, PersistentError)
-    assert words in str(info.value) and "urbi://HOST" in str(info.value)
+    assert words in str(info.value)
+    for scheme in ("urbi://HOST", "emulator://", "link://HOST", "replay://FILE"):
+        assert scheme in str(info.value)  # the hint names every kind of robot URL
+
+
+@pytest.mark.parametrize(
+    ("text", "scheme"),
+    [
+        ("urbi://h", "urbi"),
+        ("EMULATOR://", "emulator"),
+        ("link://127.0.0.1:5555", "link"),
+        ("replay:///tmp/run.mcap?speed=max", "replay"),
+    ],
+)
+def test_every_backend_scheme_is_known(text, scheme):
+    assert scheme_of(text) == scheme
+
+
+@pytest.mark.parametrize("text", ["", "tcp://host", "http://aibo.local"])
+def test_an_unknown_scheme_is_a_bad_url(text):
+    with pytest.raises(BadUrl):
+        scheme_of(text)
+
+
+@pytest.mark.parametrize("text", ["link://127.0.0.1:5555", "replay://run.mcap"])
+def test_parse_url_sends_link_and_replay_urls_to_connect(text):
+    with pytest.raises(BadUrl, match=r"not an URBI robot; aibo_driver.connect\(\) opens it"):
+        parse_url(text)

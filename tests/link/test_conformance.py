@@ -1,76 +1,101 @@
-"""A representative subset of the conformance suite (tests/conformance), run through link://.
+"""The conformance suite (tests/conformance) passes through ``aibo serve`` -> ``link://``.
 
-The conformance checks are imported as they are and run against a LinkRobot: an embedded
-lockstep emulator served by a LinkServer on an ephemeral loopback port. The checks left out
-talk raw URBI to the robot (banner, tags, malformed replies, ``robot.request``) or restart the
-emulator's server (``emulator_only``); tests/link/test_serve.py covers the Link's own
-reconnects and its real-time streams.
+``aibo serve`` runs as users run it (its own process, the real CLI) on a lockstep emulator, and
+the suite runs in a second pytest process with ``--robot link://...``, exactly the command a
+user types. Tests that need the robot's own URBI server or an emulator to restart must skip,
+saying so; every other test must pass.
 """
 
 from __future__ import annotations
 
+import os
+import subprocess
+import sys
+import xml.etree.ElementTree as ET
 from collections.abc import Iterator
+from pathlib import Path
 
 import pytest
 
-import aibo_driver
-from aibo_driver.link import LinkRobot
-from aibo_driver.serve import LinkServer
-from tests.conformance.conftest import frames_over, settle
-from tests.conformance.test_camera import test_format_and_resolution_decode_to_the_right_size
-from tests.conformance.test_devices import (
-    test_analog_sensor_reads_inside_its_range,
-    test_joint_reads_inside_its_range,
-    test_the_sensor_stream_agrees_with_direct_reads,
-)
-from tests.conformance.test_microphone import (
-    test_microphone_format,
-    test_microphone_is_continuous_over_many_chunks,
-)
-from tests.conformance.test_motion import (
-    test_a_joint_moves_to_its_target_and_reads_back,
-    test_command_expiry_stops_a_walk,
-    test_targets_beyond_the_limits_are_clamped,
-)
-from tests.conformance.test_sensors import (
-    test_distances_and_gravity_are_sane,
-    test_sensor_frames_come_every_work_cycle,
-    test_touch_pads_and_switches_are_sane,
-)
-from tests.conformance.test_session import test_the_driver_keeps_the_kernel_id
+from tests.conformance.conftest import NEEDS
 
-__all__ = [  # what pytest collects from here, with the fixtures below
-    "frames_over",
-    "settle",
-    "test_a_joint_moves_to_its_target_and_reads_back",
-    "test_analog_sensor_reads_inside_its_range",
-    "test_command_expiry_stops_a_walk",
-    "test_distances_and_gravity_are_sane",
-    "test_format_and_resolution_decode_to_the_right_size",
-    "test_joint_reads_inside_its_range",
-    "test_microphone_format",
-    "test_microphone_is_continuous_over_many_chunks",
-    "test_sensor_frames_come_every_work_cycle",
-    "test_targets_beyond_the_limits_are_clamped",
-    "test_the_driver_keeps_the_kernel_id",
-    "test_the_sensor_stream_agrees_with_direct_reads",
-    "test_touch_pads_and_switches_are_sane",
-]
+ROOT = Path(__file__).resolve().parents[2]
+AIBO = "import sys; from aibo_cli import main; sys.exit(main())"
 
 
-@pytest.fixture(scope="module")
-def robot() -> Iterator[LinkRobot]:
-    """The conformance suite's robot through link://, in lockstep (exactly reproducible: the
-    real-time checks of this suite depend on the machine keeping up with real time)."""
-    with (
-        aibo_driver.connect("emulator://?seed=7&lockstep=1") as served,
-        LinkServer(served, "tcp://127.0.0.1:0") as server,
-        aibo_driver.connect(server.url) as link_robot,
+@pytest.fixture
+def served_url() -> Iterator[str]:
+    """``aibo serve emulator://?lockstep=1`` on ephemeral loopback ports; stopped after."""
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-c",
+            AIBO,
+            "serve",
+            "emulator://?lockstep=1&seed=7",
+            "--bind",
+            "tcp://127.0.0.1:0",
+        ],
+        cwd=ROOT,
+        stdout=subprocess.PIPE,
+        text=True,
+        env={**os.environ, "PYTHONPATH": str(ROOT)},
+    )
+    try:
+        line = proc.stdout.readline()
+        assert " on link://127.0.0.1:" in line, f"aibo serve said {line!r}"
+        yield line.split(" on ", 1)[1].split()[0]
+    finally:
+        proc.terminate()
+        try:
+            proc.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+
+
+def test_the_conformance_suite_passes_over_link(served_url, tmp_path):
+    report = tmp_path / "report.xml"
+    run = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "pytest",
+            "tests/conformance",
+            "--robot",
+            served_url,
+            "-q",
+            "-p",
+            "no:cacheprovider",
+            f"--junitxml={report}",
+        ],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=300,
+        env={**os.environ, "PYTHONPATH": str(ROOT)},
+    )
+    assert run.returncode == 0, run.stdout[-4000:] + run.stderr[-2000:]
+    passed, skipped = [], {}
+    for case in ET.parse(report).iter("testcase"):
+        name = case.get("name")
+        skip = case.find("skipped")
+        assert case.find("failure") is None and case.find("error") is None, name
+        if skip is None:
+            passed.append(name)
+        else:
+            skipped[name] = skip.get("message", "")
+    reasons = {why.format(scheme="link") for _, why in NEEDS.values()}
+    assert all(any(r in m for r in reasons) for m in skipped.values()), skipped
+    # What link:// must do like any robot: streams, devices, motion, e-stop, the speaker.
+    for wanted in (
+        "test_estop_latches_until_released",
+        "test_command_expiry_stops_a_walk",
+        "test_microphone_is_continuous_over_many_chunks",
+        "test_sensor_frames_come_every_work_cycle",
+        "test_an_upload_reports_its_duration_at_any_rate",
+        "test_the_driver_keeps_the_kernel_id",
+        "test_format_and_resolution_decode_to_the_right_size[jpeg-0]",
     ):
-        assert isinstance(link_robot, LinkRobot)
-        assert link_robot.lockstep == served.lockstep
-        link_robot.motors_on()
-        yield link_robot
-        if link_robot.connected:
-            link_robot.release_estop()
-            link_robot.stop()
+        assert wanted in passed, f"{wanted} did not pass over link://"
+    assert len(passed) > 3 * len(skipped)
