@@ -6,14 +6,20 @@ Sockets (the wire format is protocols/LINK.md):
 * ``PUB`` on port + 1: sensors, audio (never conflated) and observation vectors.
 * ``PUB`` on port + 2: camera frames only (clients keep the newest: latest wins).
 
-Threads: the I/O thread owns the ROUTER; it answers hellos, heartbeats, pings, lease changes
-and the e-stop at once (an e-stop never waits behind a queued command) and hands every other
-request to one worker thread, which runs them on the robot in arrival order. In real time, one
-pump thread per stream waits on the robot and publishes what arrives (and one more computes
-an observation after each sensor frame); in lockstep the worker
-publishes everything new after each ``advance`` and tells the commander which messages to wait
-for. A PUB socket never blocks: a slow subscriber loses its own messages (and sees the gaps in
-the sequence numbers); it cannot delay the robot or the other subscribers.
+Threads: the I/O thread owns the ROUTER. It answers hellos, heartbeats, pings, lease changes
+and the e-stop at once, and runs every other request on the robot itself when nothing is
+queued (no thread hand-off: a command costs about what a bare ZeroMQ round trip does). While it
+is inside such a call, a stand-in thread watches: if the call lasts longer than
+``STAND_IN_AFTER`` (a robot whose send path is stuck, a long ``advance``), the stand-in takes
+the ROUTER over, keeps answering heartbeats and e-stops, and queues the commands that arrive
+meanwhile for the worker thread, which runs them after the stuck call, in arrival order. The
+e-stop itself is pressed on the robot from a thread of its own, so a robot whose link is
+wedged cannot hold up the answer either. In real time, one pump thread per stream waits on
+the robot and publishes what arrives (and one more computes an observation after each sensor
+frame); in lockstep everything new is published after each ``advance``, whose reply tells the
+commander which messages to wait for. A PUB socket never blocks: a slow subscriber loses its
+own messages (and sees the gaps in the sequence numbers); it cannot delay the robot or the
+other subscribers.
 
 Safety: the served robot clamps and expires commands as it does for a local brain. On top of
 that, one client at a time holds the command lease (taken implicitly when free, or explicitly
@@ -97,6 +103,10 @@ ALLOWED_DIR = "allowed"  # DIR/allowed/*.key: the public keys of the clients let
 _SOFTWARE = f"aibo-imrl serve (Aibo Link {MAJOR}.{MINOR})"
 _MAX_FRAME = HEADER.size + MAX_BODY
 _FAST_OPS = {"ping", "estop", "take_lease", "release_lease", "snapshot"}
+#: A robot call on the I/O thread that lasts longer than this (s) has the stand-in serve the
+#: ROUTER until it returns; the stand-in looks twice per period.
+STAND_IN_AFTER = 0.02
+_ESTOP_WAIT = 0.1  # s the I/O thread waits for the robot's estop() before answering anyway
 _STREAM_NAMES = {s: s.name.lower() for s in Stream if s != Stream.NONE}
 _EVENTS, _POLLIN = int(zmq.EVENTS), int(zmq.POLLIN)  # plain ints: enum flag arithmetic is slow
 
@@ -211,6 +221,13 @@ class LinkServer:
         self._new_sensors = threading.Event()
         self._threads: list[threading.Thread] = []
         self._jobs: queue.SimpleQueue[_Job | Callable[[], None] | None] = queue.SimpleQueue()
+        self._backlog = 0  # jobs queued or running on the worker (only it decrements)
+        self._backlog_lock = threading.Lock()
+        self._router_lock = threading.Lock()  # held by whichever thread serves the ROUTER
+        self._robot_lock = threading.Lock()  # one command at a time on the robot, in order
+        self._inline_since: float | None = None  # when the I/O thread's robot call began
+        self._next_check = 0.0  # when to look for quiet clients next
+        self._estop_thread: threading.Thread | None = None
         self._lock = threading.Lock()  # guards the lease table
         self._leases = LeaseTable(lease_timeout, client_timeout)
         self._pub_lock = threading.Lock()  # the streams PUB socket and the sequence numbers
@@ -250,12 +267,16 @@ class LinkServer:
             self._replies_in.bind(f"inproc://link-replies-{self.session}")
             self._replies_out = ctx.socket(zmq.PAIR)
             self._replies_out.connect(f"inproc://link-replies-{self.session}")
+            self._poller = zmq.Poller()  # of the ROUTER's owner (the I/O thread or the stand-in)
+            self._poller.register(self._router, zmq.POLLIN)
+            self._poller.register(self._replies_in, zmq.POLLIN)
         except BaseException:
             self._close_sockets()
             raise
         if self.lockstep:
             self._flush()  # what the robot has now, before any client can ask for a snapshot
         self._spawn("aibo-link-io", self._serve_io)
+        self._spawn("aibo-link-stand-in", self._stand_in)
         self._spawn("aibo-link-worker", self._work)
         if not self.lockstep:
             self._spawn("aibo-link-sensors", self._pump_sensors)
@@ -281,7 +302,7 @@ class LinkServer:
             if commander is not None:
                 self._leases.release(commander)
         if commander is not None:
-            self._jobs.put(self._stop_walk)
+            self._enqueue(self._stop_walk)
         self._jobs.put(None)
         self._stop.set()
         for thread in self._threads:
@@ -489,30 +510,82 @@ class LinkServer:
     # ------------------------------------------------------------------------ I/O thread
 
     def _serve_io(self) -> None:
-        poller = zmq.Poller()
-        poller.register(self._router, zmq.POLLIN)
-        poller.register(self._replies_in, zmq.POLLIN)
-        next_check = time.monotonic()
+        """The I/O thread: serve the ROUTER; run a command on the robot here when nothing is
+        queued, without the ROUTER (the stand-in serves it if the call takes long)."""
         while not self._stop.is_set():
             try:
-                poller.poll(50)
-                # Drain both sockets; EVENTS says whether a message waits (no exception per poll).
-                while self._replies_in.getsockopt(_EVENTS) & _POLLIN:
-                    self._router.send_multipart(self._replies_in.recv_multipart())
-                while self._router.getsockopt(_EVENTS) & _POLLIN:
-                    parts = self._router.recv_multipart()
-                    if len(parts) == 2:
-                        self._on_frame(parts[0], parts[1])
-                    else:
-                        self.stats.malformed += 1
-                now = time.monotonic()
-                if now >= next_check:
-                    self._check_clients(now)
-                    next_check = now + 0.05
-            except zmq.ContextTerminated:
-                return
+                with self._router_lock:
+                    job = self._serve(stand_in=False)
+                if job is None:
+                    continue
+                try:
+                    with self._robot_lock:
+                        reply = self._execute(job)
+                finally:
+                    self._inline_since = None
+                frame = _frame(reply, job.seq, self._robot_time())
+                with self._router_lock:  # the stand-in hands it back within a poll period
+                    self._router.send_multipart([job.rid, frame])
+            except zmq.ZMQError:
+                if self._stop.is_set():
+                    return
+                log.exception("Link server I/O error")
             except Exception:  # never let the I/O thread die: it carries the e-stop
                 log.exception("Link server I/O error")
+
+    def _stand_in(self) -> None:
+        """Serve the ROUTER while the I/O thread is stuck in a robot call (a wedged URBI send,
+        a long advance), so heartbeats and e-stops are answered and commands queue in order."""
+        while not self._stop.wait(STAND_IN_AFTER / 2):
+            since = self._inline_since
+            if since is None or time.monotonic() - since < STAND_IN_AFTER:
+                continue
+            try:
+                with self._router_lock:
+                    if self._inline_since is None:  # it returned meanwhile
+                        continue
+                    log.debug(
+                        "robot call busy for %.3f s: the stand-in serves", time.monotonic() - since
+                    )
+                    self._serve(stand_in=True)
+            except zmq.ZMQError:
+                if self._stop.is_set():
+                    return
+                log.exception("Link server stand-in error")
+            except Exception:
+                log.exception("Link server stand-in error")
+
+    def _serve(self, stand_in: bool) -> _Job | None:
+        """Serve the ROUTER (holding ``_router_lock``) until a request should run on the robot
+        from this thread (the I/O thread: returns it, with ``_inline_since`` set) or the I/O
+        thread's robot call is over (the stand-in: returns None), or the server stops."""
+        poller = self._poller
+        wait_ms = max(1, int(STAND_IN_AFTER * 250)) if stand_in else 50
+        while not self._stop.is_set():
+            if stand_in and self._inline_since is None:
+                return None
+            poller.poll(wait_ms)
+            # Drain both sockets; EVENTS says whether a message waits (no exception per poll).
+            while self._replies_in.getsockopt(_EVENTS) & _POLLIN:
+                self._router.send_multipart(self._replies_in.recv_multipart())
+            while self._router.getsockopt(_EVENTS) & _POLLIN:
+                parts = self._router.recv_multipart()
+                if len(parts) != 2:
+                    self.stats.malformed += 1
+                    continue
+                job = self._on_frame(parts[0], parts[1])
+                if job is None:
+                    continue
+                if stand_in or self._backlog:  # behind what is queued or running: in order
+                    self._enqueue(job)
+                    continue
+                self._inline_since = job.received
+                return job
+            now = time.monotonic()
+            if now >= self._next_check:
+                self._check_clients(now)
+                self._next_check = now + 0.05
+        return None
 
     def _send(self, rid: bytes, body, *, ref: int = 0, robot_time: float | None = None) -> None:
         """I/O thread: send one control message to one client."""
@@ -526,7 +599,8 @@ class LinkServer:
             return math.nan
         return t if math.isfinite(t) and t >= 0 else math.nan
 
-    def _on_frame(self, rid: bytes, data: bytes) -> None:
+    def _on_frame(self, rid: bytes, data: bytes) -> _Job | None:
+        """Answer what needs no robot call; a request that does is returned, to be run."""
         try:
             envelope, body = unpack(data)
         except VersionMismatch as err:
@@ -540,10 +614,10 @@ class LinkServer:
                     f"{err.peer_major}.x. Use a client and server of the same major version.",
                 ),
             )
-            return
+            return None
         except ProtocolError as err:
             self._malformed(rid, data, err)
-            return
+            return None
         if isinstance(body, Hello):
             self._hello(rid, body)
         elif isinstance(body, Heartbeat):
@@ -552,13 +626,14 @@ class LinkServer:
         elif isinstance(body, Request):
             self.stats.requests += 1
             if self._known(rid, body.client, body.session, envelope.seq):
-                self._request(rid, envelope.seq, body)
+                return self._request(rid, envelope.seq, body)
         elif isinstance(body, Bye):
             if body.session == self.session:
                 self._bye(body.client)
         else:
             self.stats.malformed += 1
             log.debug("ignored a %s message from a client", envelope.type.name)
+        return None
 
     def _malformed(self, rid: bytes, data: bytes, err: ProtocolError) -> None:
         self.stats.malformed += 1
@@ -658,7 +733,7 @@ class LinkServer:
         log.warning(
             "commander %s went quiet for %.1f s: lease dropped, walk stopped", name, silence
         )
-        self._jobs.put(self._stop_walk)
+        self._enqueue(self._stop_walk)
 
     def _bye(self, client: str) -> None:
         with self._lock:
@@ -666,13 +741,13 @@ class LinkServer:
             held = self._leases.forget(client)
         if held:
             self.stats.lease_changes += 1
-            self._jobs.put(self._stop_walk)
+            self._enqueue(self._stop_walk)
         log.info("client %s left%s", name, " (lease released, walk stopped)" if held else "")
 
-    def _request(self, rid: bytes, seq: int, req: Request) -> None:
+    def _request(self, rid: bytes, seq: int, req: Request) -> _Job | None:
+        """Answer a fast op at once; any other request is returned as a job to run."""
         if req.op not in _FAST_OPS:
-            self._jobs.put(_Job(rid, seq, req, time.monotonic()))
-            return
+            return _Job(rid, seq, req, time.monotonic())
         now = self._robot_time()
         try:
             result = self._fast(req, now)
@@ -680,15 +755,15 @@ class LinkServer:
             self._send(rid, Reply(False, error=_error_info(err)), ref=seq, robot_time=now)
         else:
             self._send(rid, Reply(True, result), ref=seq, robot_time=now)
+        return None
 
     def _fast(self, req: Request, now: float) -> dict[str, Any]:
         """I/O thread: the requests that must never wait behind a queued command."""
         if req.op == "ping":
             return {}  # the answer's envelope carries the robot time
         if req.op == "estop":
-            self.robot.estop()
             log.warning("e-stop pressed by client %s", self._name(req.client))
-            return {"estop": True}
+            return {"estop": self._press_estop()}
         if req.op == "snapshot":
             return {"marks": self._republish()}
         with self._lock:
@@ -701,7 +776,7 @@ class LinkServer:
             lease = self._leases.lease_of(req.client)
         if lost:  # the old commander's motion never carries over
             self.stats.lease_changes += 1
-            self._jobs.put(self._stop_walk)
+            self._enqueue(self._stop_walk)
         if req.op == "take_lease":
             log.warning("client %s took the command lease%s", who, f" from {whom}" if lost else "")
         return {"lease": lease}
@@ -710,7 +785,33 @@ class LinkServer:
         with self._lock:
             return self._leases.name(client)
 
+    def _press_estop(self) -> bool:
+        """Press the robot's e-stop from a thread of its own and wait for it at most
+        ``_ESTOP_WAIT`` s: a robot latches its e-stop before it sends anything, so even one
+        whose link is wedged is latched (refusing motion) by then. Whether it is latched."""
+        thread = self._estop_thread
+        if thread is None or not thread.is_alive():  # (a press still being sent covers this one)
+            thread = threading.Thread(target=self._estop_robot, name="aibo-link-estop", daemon=True)
+            self._estop_thread = thread
+            thread.start()
+        thread.join(_ESTOP_WAIT)
+        if thread.is_alive():
+            log.warning("the served robot's link is busy: its e-stop is latched, still sending")
+        return bool(self.robot.estop_active)
+
+    def _estop_robot(self) -> None:
+        try:
+            self.robot.estop()
+        except AiboError as err:
+            log.warning("e-stop on the served robot: %s", err)
+
     # ------------------------------------------------------------------------ worker
+
+    def _enqueue(self, job: _Job | Callable[[], None]) -> None:
+        """Hand a job to the worker: it runs after every command before it, in order."""
+        with self._backlog_lock:
+            self._backlog += 1
+        self._jobs.put(job)
 
     def _work(self) -> None:
         while True:
@@ -718,43 +819,44 @@ class LinkServer:
             if job is None:
                 return
             try:
+                with self._robot_lock:  # after a command still running on the I/O thread
+                    reply = self._execute(job) if isinstance(job, _Job) else job()
                 if isinstance(job, _Job):
-                    self._run(job)
-                else:
-                    job()
-            except zmq.ContextTerminated:
-                return
+                    frame = _frame(reply, job.seq, self._robot_time())
+                    self._replies_out.send_multipart([job.rid, frame])
+            except zmq.ZMQError:
+                if self._stop.is_set():
+                    return
+                log.exception("Link server worker error")
             except Exception:
                 log.exception("Link server worker error")
+            finally:
+                with self._backlog_lock:
+                    self._backlog -= 1
 
     def _stop_walk(self) -> None:
         with contextlib.suppress(AiboError):
             self.robot.stop()
 
-    def _run(self, job: _Job) -> None:
+    def _execute(self, job: _Job) -> Reply:
+        """Run one request on the robot (holding ``_robot_lock``), unless it waited past its
+        timeout: a command is never run late."""
         req = job.request
-        now = time.monotonic()
-        if now - job.received > req.timeout:
+        if time.monotonic() - job.received > req.timeout:
             self.stats.dropped_late += 1
             err: AiboError = Timeout(f"{req.op} (queued on the server)", req.timeout, self.url)
-            self._reply(job, Reply(False, error=_error_info(err)))
-            return
+            return Reply(False, error=_error_info(err))
         try:
             self._check_lease(req, job.received)
             result = _HANDLERS[req.op](self, req.args, req.blob)
         except AiboError as err:
-            reply = Reply(False, error=_error_info(err))
+            return Reply(False, error=_error_info(err))
         except (TypeError, ValueError) as err:  # a peer that is not our client sent odd args
-            reply = Reply(False, error=ErrorInfo("InvalidCommand", f"{req.op}: {err}"))
+            return Reply(False, error=ErrorInfo("InvalidCommand", f"{req.op}: {err}"))
         except Exception as err:
             log.exception("%s failed on the served robot", req.op)
-            reply = Reply(False, error=ErrorInfo("AiboError", f"the server failed: {err!r}"))
-        else:
-            reply = Reply(True, result)
-        self._reply(job, reply)
-
-    def _reply(self, job: _Job, reply: Reply) -> None:
-        self._replies_out.send_multipart([job.rid, _frame(reply, job.seq, self._robot_time())])
+            return Reply(False, error=ErrorInfo("AiboError", f"the server failed: {err!r}"))
+        return Reply(True, result)
 
     def _check_lease(self, req: Request, received: float) -> None:
         if not OPS[req.op].lease:

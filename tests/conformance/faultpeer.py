@@ -7,6 +7,10 @@ the project's URBI codec and re-encoded (byte-exact for URBI 1.0 rev 153). After
 ``every``-th stream message is damaged by the next fault of ``faults`` that fits it. Replies to
 requests are never damaged, nor eaten by a truncated binary (the proxy pads the binary before a
 reply), so a client that resynchronises keeps its link.
+
+:meth:`CorruptingProxy.stall` stops passing the client's bytes on (and reading them), so that
+the client's sends block once the socket buffers are full: a wedged link, as a robot that
+stopped reading leaves it. (``faults=()`` passes the server's bytes untouched.)
 """
 
 from __future__ import annotations
@@ -68,6 +72,7 @@ class CorruptingProxy:
         faults: tuple[Callable[[Message, bytes], bytes], ...] = ALL_FAULTS,
         start_after: int = 20,
         every: int = 7,
+        recv_buffer: int | None = None,
     ) -> None:
         self.upstream = upstream
         self.faults = list(faults)
@@ -76,6 +81,10 @@ class CorruptingProxy:
         self.injected: list[str] = []
         self.last_fault_time_ms = 0
         self._listener = socket.create_server(("127.0.0.1", 0))
+        if recv_buffer is not None:  # small: a stalled client's sends block sooner
+            self._listener.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, recv_buffer)
+        self._flowing = threading.Event()
+        self._flowing.set()
         self.port = self._listener.getsockname()[1]
         self._sockets: list[socket.socket] = []
         self._threads: list[threading.Thread] = []
@@ -89,6 +98,7 @@ class CorruptingProxy:
 
     def stop(self) -> None:
         self._stopping = True
+        self._flowing.set()
         with contextlib.suppress(OSError):
             self._listener.close()
         for sock in self._sockets:
@@ -103,6 +113,13 @@ class CorruptingProxy:
 
     def __exit__(self, *exc: object) -> None:
         self.stop()
+
+    def stall(self) -> None:
+        """Stop reading what the client sends (its sends block when the buffers fill)."""
+        self._flowing.clear()
+
+    def resume(self) -> None:
+        self._flowing.set()
 
     @property
     def done(self) -> bool:
@@ -131,9 +148,9 @@ class CorruptingProxy:
             self._spawn(self._corrupt, server, client)
 
     def _pipe(self, src: socket.socket, dst: socket.socket) -> None:
-        """Client -> server, untouched."""
+        """Client -> server, untouched (unless stalled)."""
         with contextlib.suppress(OSError):
-            while data := src.recv(65536):
+            while self._flowing.wait() and (data := src.recv(65536)):
                 dst.sendall(data)
         with contextlib.suppress(OSError):
             dst.shutdown(socket.SHUT_WR)

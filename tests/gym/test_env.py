@@ -186,6 +186,7 @@ def test_bad_configuration_is_refused():
             AiboEnv(URL, **kwargs)
 
 
+@pytest.mark.realtime
 def test_real_time_steps_keep_a_robot_time_grid():
     period = 0.064
     # camera off: a light emulator keeps real time even on a busy machine

@@ -220,6 +220,7 @@ def test_recorder_advance_records_every_cycle_of_a_long_step(tmp_path):
     assert rec.stats.sensor_frames_missed == 0 and rec.stats.chunks_flushed >= 4  # 0.2 s apart
 
 
+@pytest.mark.realtime
 def test_real_time_recording_keeps_every_stream(tmp_path):
     with connect("emulator://?seed=2") as robot:
         rec = Recorder(robot, tmp_path / "rt.mcap", flush_interval=0.2)
