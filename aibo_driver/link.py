@@ -92,6 +92,7 @@ from .errors import (
     Timeout,
     Unsupported,
 )
+from .observing import ObservationFeeder
 from .robot import Robot
 from .safety import Backoff, clamp_joints, clamp_led
 from .streams import AudioStream, LatestSlot
@@ -276,6 +277,7 @@ class LinkRobot:
         self._audio = AudioStream()
         self._audio_sub = self._audio.subscribe()
         self._observation_ok = True
+        self._feeder = ObservationFeeder(self._sensors, self._camera, self._audio)
         self._rx_cond = threading.Condition()
         self._seqs = StreamSeqs()  # guarded by _rx_cond
         self._endpoints: tuple[str, str] = ("", "")
@@ -323,6 +325,7 @@ class LinkRobot:
             self._hb.close(linger=0)
         self._drain_pool()
         self._audio_sub.close()
+        self._feeder.close()
         self._ctx.term()
         if self._supervising:
             log.info("disconnected from %s", self.url)
@@ -399,17 +402,14 @@ class LinkRobot:
         return self._audio_sub.iterate(timeout)
 
     def observe(self) -> Observation:
-        """The served robot's latest observation (computed there, from the same streams)."""
-        from .perception import Observation, Perception
+        """The served robot's latest observation (computed there, from the same streams). Until
+        the first one arrives, or from a server whose vectors have another layout, it is
+        computed here from the streams received, as a local Robot computes it."""
+        from .perception import Observation
 
         values = self._observation.get()
-        if values is None:
-            return Perception().observation()  # nothing seen yet: every field missing
-        if not self._observation_ok:
-            raise Unsupported(
-                f"{self.url} sends observation vectors of another layout than "
-                f"v{Observation.VERSION}; upgrade the older side"
-            )
+        if values is None or not self._observation_ok:
+            return self._feeder.observe()
         return Observation.from_vector(values)
 
     # ------------------------------------------------------------------------ time
@@ -787,6 +787,13 @@ class LinkRobot:
 
         observation = streams.get("observation")
         self._observation_ok = observation is not None and observation.fields == Observation.FIELDS
+        if not self._observation_ok:
+            log.warning(
+                "%s sends no observation vectors of this client's layout (v%d): computing "
+                "them here from the streams",
+                self.url,
+                Observation.VERSION,
+            )
         new_session = welcome.session != self._session
         self._welcome = welcome
         self._session = welcome.session

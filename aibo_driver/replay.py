@@ -44,7 +44,8 @@ from mcap.stream_reader import breakup_chunk
 from mcap.writer import Writer
 
 from .clock import RobotClock
-from .errors import BadUrl, CorruptFrame, InvalidCommand, Timeout, Unsupported
+from .errors import BadUrl, InvalidCommand, Timeout, Unsupported
+from .observing import ObservationFeeder
 from .record import (
     AUDIO_TOPIC,
     CAMERA_JPEG_TOPIC,
@@ -384,10 +385,7 @@ class ReplayRobot:
         self._audio_sub = self._audio.subscribe()
         self._recorded_obs: np.ndarray | None = None
         self._deliver_lock = threading.Lock()
-        self._perception = None
-        self._perception_audio = None
-        self._perception_seen: tuple[object, object] = (None, None)
-        self._perception_lock = threading.Lock()
+        self._feeder = ObservationFeeder(self._sensors, self._camera, self._audio)
         self._estop = False
         self._closed = False
         self._stop = threading.Event()
@@ -478,6 +476,7 @@ class ReplayRobot:
         if self._player is not None:
             self._player.join(timeout=5.0)
         self._audio_sub.close()
+        self._feeder.close()
         with self._deliver_lock:
             self._reader.close()
 
@@ -543,26 +542,7 @@ class ReplayRobot:
     def observe(self) -> Observation:
         """The observation recomputed from the replayed streams, exactly as a live Robot computes
         it (latest sensors, latest camera, every audio chunk since the previous call)."""
-        from .perception import Perception
-
-        with self._perception_lock:
-            if self._perception is None:
-                self._perception = Perception()
-                self._perception_audio = self._audio.subscribe(maxlen=64, warn=False)
-            seen_sensors, seen_camera = self._perception_seen
-            frame = self._sensors.get()
-            if frame is not None and frame is not seen_sensors:
-                self._perception.update_sensors(frame)
-            image = self._camera.get()
-            if image is not None and image is not seen_camera:
-                try:
-                    self._perception.update_camera(image)
-                except CorruptFrame as err:  # a recorded corrupt frame: keep the previous features
-                    log.warning("camera frame skipped: %s", err)
-            for chunk in self._perception_audio.drain():
-                self._perception.update_audio(chunk)
-            self._perception_seen = (frame, image)
-            return self._perception.observation()
+        return self._feeder.observe()
 
     # ------------------------------------------------------------------------ time
 

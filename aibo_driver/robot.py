@@ -42,6 +42,7 @@ from .backends.urbi_session import (
 )
 from .clock import RobotClock
 from .errors import AiboError, CorruptFrame, InvalidCommand, LinkLost, Timeout, Unsupported
+from .observing import ObservationFeeder
 from .safety import Backoff, MotionAction, Safety, clamp_joints, clamp_led
 from .streams import AudioStream, LatestSlot
 from .types import CameraFrame, LinkStats, SensorFrame
@@ -130,10 +131,9 @@ class Robot:
         self._ping: Pending | None = None
         self._backoff = Backoff()
         self._supervisor: threading.Thread | None = None
-        self._perception = None
-        self._perception_audio = None
-        self._perception_seen: tuple[object, object] = (None, None)
-        self._perception_lock = threading.Lock()
+        self._feeder = ObservationFeeder(
+            self._sensors, self._camera, self._audio, on_corrupt=self._corrupt_frame
+        )
 
     # ------------------------------------------------------------------------ lifecycle
 
@@ -164,6 +164,7 @@ class Robot:
                 conn.stop_streams()
             conn.close()
         self._audio_sub.close()
+        self._feeder.close()
         self._backend.close()
         self._stats.connected = False
         log.info("disconnected from %s", self.url.text)
@@ -248,27 +249,10 @@ class Robot:
 
     def observe(self) -> Observation:
         """Feed the latest streams to the Robot's Perception and return its observation."""
-        from .perception import Perception  # perception is pure; loaded when first used
+        return self._feeder.observe()
 
-        with self._perception_lock:
-            if self._perception is None:
-                self._perception = Perception()
-                self._perception_audio = self._audio.subscribe(maxlen=64, warn=False)
-            seen_sensors, seen_camera = self._perception_seen
-            frame = self._sensors.get()
-            if frame is not None and frame is not seen_sensors:
-                self._perception.update_sensors(frame)
-            image = self._camera.get()
-            if image is not None and image is not seen_camera:
-                try:
-                    self._perception.update_camera(image)
-                except CorruptFrame as err:  # keep the previous camera features
-                    self._stats.protocol_errors += 1
-                    log.warning("camera frame skipped: %s", err)
-            for chunk in self._perception_audio.drain():
-                self._perception.update_audio(chunk)
-            self._perception_seen = (frame, image)
-            return self._perception.observation()
+    def _corrupt_frame(self, err: CorruptFrame) -> None:
+        self._stats.protocol_errors += 1
 
     # ------------------------------------------------------------------------ time
 

@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import os
 import shutil
@@ -402,3 +403,34 @@ def test_curve_lets_in_allowed_keys_only(served, tmp_path):
             aibo_driver.connect(f"{server.url}?keys={intruder}&client=intruder", timeout=3.0)
         with pytest.raises(LinkRefused, match="keys"):
             aibo_driver.connect(server.url, timeout=3.0)  # no keys at all
+
+
+class OtherLayoutServer(LinkServer):
+    """A server whose observation vectors have a layout this client does not know (another
+    perception version)."""
+
+    def _welcome(self):
+        welcome = super()._welcome()
+        streams = tuple(
+            dataclasses.replace(s, fields=(*s.fields, "new_feature"))
+            if s.name == "observation"
+            else s
+            for s in welcome.streams
+        )
+        return dataclasses.replace(welcome, streams=streams)
+
+
+def test_observations_of_an_unknown_layout_are_computed_here_from_the_streams(served):
+    with (
+        OtherLayoutServer(served, "tcp://127.0.0.1:0") as server,
+        aibo_driver.connect(server.url) as robot,
+    ):
+        robot.observe()  # from now on, every chunk of sound counts here as there
+        served.observe()
+        t1 = robot.advance(0.32)
+        here = robot.observe()
+        there = served.observe()
+        assert here.robot_time == pytest.approx(t1)
+        assert np.array_equal(
+            here.to_vector(np.float64), there.to_vector(np.float64), equal_nan=True
+        )

@@ -1,0 +1,77 @@
+"""``observe()`` for every backend: a Perception fed from a robot's own streams.
+
+:class:`~aibo_driver.robot.Robot`, the recording player and, when its server sends no usable
+observation vectors, the Link client all compute the observation the same way: the latest
+sensor frame, the latest camera frame, and every microphone chunk since the previous call.
+Each frame is fed once, however often ``observe()`` is called.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+from collections.abc import Callable
+from typing import TYPE_CHECKING
+
+from .errors import CorruptFrame
+from .streams import AudioStream, LatestSlot
+from .types import CameraFrame, SensorFrame
+
+if TYPE_CHECKING:
+    from .perception import Observation
+
+__all__ = ["ObservationFeeder"]
+
+log = logging.getLogger(__name__)
+
+
+class ObservationFeeder:
+    """Feeds one Perception from a robot's stream slots; thread-safe. ``on_corrupt(err)`` is
+    called for a camera frame that does not decode (the previous camera features are kept)."""
+
+    def __init__(
+        self,
+        sensors: LatestSlot[SensorFrame],
+        camera: LatestSlot[CameraFrame],
+        audio: AudioStream,
+        on_corrupt: Callable[[CorruptFrame], None] | None = None,
+    ) -> None:
+        self._sensors = sensors
+        self._camera = camera
+        self._audio = audio
+        self._on_corrupt = on_corrupt
+        self._perception = None
+        self._audio_sub = None
+        self._seen: tuple[object, object] = (None, None)
+        self._lock = threading.Lock()
+
+    def observe(self) -> Observation:
+        """Feed what is new in the streams and return the observation."""
+        from .perception import Perception  # perception is pure; loaded when first used
+
+        with self._lock:
+            if self._perception is None:
+                self._perception = Perception()
+                self._audio_sub = self._audio.subscribe(maxlen=64, warn=False)
+            seen_sensors, seen_camera = self._seen
+            frame = self._sensors.get()
+            if frame is not None and frame is not seen_sensors:
+                self._perception.update_sensors(frame)
+            image = self._camera.get()
+            if image is not None and image is not seen_camera:
+                try:
+                    self._perception.update_camera(image)
+                except CorruptFrame as err:
+                    log.warning("camera frame skipped: %s", err)
+                    if self._on_corrupt is not None:
+                        self._on_corrupt(err)
+            for chunk in self._audio_sub.drain():
+                self._perception.update_audio(chunk)
+            self._seen = (frame, image)
+            return self._perception.observation()
+
+    def close(self) -> None:
+        """Stop following the audio stream."""
+        with self._lock:
+            if self._audio_sub is not None:
+                self._audio_sub.close()
