@@ -11,18 +11,26 @@ The Robot offers streams (``sensors()``, ``camera()``,
 ``audio()``), commands (``set_joints``, ``head``, ``walk``/``stop``, ``set_led``,
 ``play_sound``, ``motors_on``/``motors_off``), safety (limits, command expiry, latched e-stop,
 rate limit, reconnect that never resumes motion), the robot clock and lockstep ``advance()``.
+``connect()`` also opens ``link://HOST:PORT`` (a robot shared by ``aibo serve``) and
+``replay://FILE.mcap`` (a recording) behind the same API. Every error is an
+:class:`AiboError`, either a :class:`RetryableError` or a :class:`PersistentError`.
 """
 
 from .api import RobotAPI
 from .clock import RobotClock
 from .errors import (
     AiboError,
+    BadRecording,
     BadUrl,
     CommandRejected,
     CorruptFrame,
     EStopActive,
     InvalidCommand,
+    LeaseHeld,
     LinkLost,
+    LinkRefused,
+    LinkServerLost,
+    LinkVersionError,
     PersistentError,
     ProtocolVersionError,
     RetryableError,
@@ -36,14 +44,19 @@ from .types import AudioChunk, CameraFrame, LinkStats, SensorFrame
 __all__ = [
     "AiboError",
     "AudioChunk",
+    "BadRecording",
     "BadUrl",
     "CameraFrame",
     "CommandRejected",
     "CorruptFrame",
     "EStopActive",
     "InvalidCommand",
+    "LeaseHeld",
     "LinkLost",
+    "LinkRefused",
+    "LinkServerLost",
     "LinkStats",
+    "LinkVersionError",
     "PersistentError",
     "ProtocolVersionError",
     "RetryableError",

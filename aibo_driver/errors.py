@@ -14,6 +14,7 @@ from __future__ import annotations
 
 __all__ = [
     "AiboError",
+    "BadRecording",
     "BadUrl",
     "CommandRejected",
     "CorruptFrame",
@@ -99,6 +100,11 @@ class BadUrl(PersistentError):
             "replay://FILE.mcap[?speed=1|max|X]."
         )
         self.url = url
+
+
+class BadRecording(PersistentError):
+    """A recording that cannot be read: not MCAP, corrupt, or a message that breaks its schema
+    (``aibo record`` files, ``replay://``)."""
 
 
 class Unsupported(PersistentError):

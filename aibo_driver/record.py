@@ -43,7 +43,7 @@ from mcap.writer import CompressionType, Writer
 
 from protocols import ers7
 
-from .errors import AiboError, InvalidCommand, PersistentError, Timeout, Unsupported
+from .errors import AiboError, BadRecording, InvalidCommand, Timeout, Unsupported
 from .types import AudioChunk, CameraFrame, SensorFrame
 
 if TYPE_CHECKING:
@@ -93,10 +93,6 @@ _COMPRESSION = {
     "none": CompressionType.NONE,
 }
 _RAW_ENCODING = "8UC3"  # 3 interleaved 8-bit channels: Y, Cb, Cr as the robot sent them
-
-
-class BadRecording(PersistentError):
-    """A recording that cannot be read: not MCAP, corrupt, or a message that breaks its schema."""
 
 
 # ---------------------------------------------------------------------------- schemas
