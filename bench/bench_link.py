@@ -23,7 +23,8 @@ Figures (bare and Link windows interleaved, so that load changes hit both alike)
 
 Goals: Link throughput >= 0.5 x bare, Link round trip <= 2 x bare.
 
-    python bench/bench_link.py [--seconds 2] [--runs 3] [--pings 1000]
+    python bench/bench_link.py [--seconds 2] [--runs 3] [--pings 1000] [--only camera|rtt]
+                               [--robot-nice 10]
 """
 
 from __future__ import annotations
@@ -142,7 +143,11 @@ def child(role: str, payload: str) -> None:
                 sock.send(STAMP.pack(frame.robot_time) + frame.data, copy=False)
         return
     if role == "emulator":  # the robot, in a process of its own as a real robot would be
+        import os
+
         from emulator import Emulator
+
+        os.nice(int(payload or 0))  # see round_trips()
 
         with Emulator(seed=0, lockstep=True) as emu:
             print(emu.port, flush=True)
@@ -305,18 +310,23 @@ class LinkCamera:
         self.child.close()
 
 
-def round_trips(ctx, count: int) -> dict[str, list[float]]:
+def round_trips(ctx, count: int, robot_nice: int = 10) -> dict[str, list[float]]:
     """Round trips, alternating call by call between a bare DEALER/ROUTER echo and the Link
     (so that both see the same machine), to an emulated ERS-7 in a process of its own served
     by a LinkServer in another: ``ping`` (answered by the server's I/O thread) and ``set_led``
     (run by its worker on the robot; robot time advances one work cycle between calls,
-    untimed, which keeps the robot's rate limiter, in robot time, from refusing them)."""
+    untimed, which keeps the robot's rate limiter, in robot time, from refusing them).
+
+    A real robot handles a command on its own CPU; the emulated one shares this machine's cores,
+    and on a busy 2-core machine its handling of the LED command (it wakes as the server sends)
+    competes with the server's reply for a core. So the emulator runs at ``robot_nice`` (10:
+    it yields to the Link's threads; 0: the same priority as everything else)."""
     size = len(pack(Request("0123456789abcdef", "0123456789abcdef", "ping", {}, 2.0)))
     request = b"\0" * size
     out: dict[str, list[float]] = {"bare": [], "ping": [], "set_led": []}
     with (
         Child("bare-echo") as echo,
-        Child("emulator") as emu,
+        Child("emulator", str(robot_nice)) as emu,
         Child("link-urbi", f"urbi://127.0.0.1:{emu.address}?lockstep=1") as server,
         aibo_driver.connect(server.address) as robot,
     ):
@@ -381,6 +391,12 @@ def main() -> None:
     parser.add_argument(
         "--only", choices=("camera", "rtt"), help="measure only the camera or the round trips"
     )
+    parser.add_argument(
+        "--robot-nice",
+        type=int,
+        default=10,
+        help="niceness of the emulated robot's process in the round trips (0: none)",
+    )
     parser.add_argument("--child", nargs=2, help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.child:
@@ -392,8 +408,8 @@ def main() -> None:
     if args.only != "rtt":
         camera_figures(ctx, args, head)
     if args.only != "camera":
-        print(f"{'command round trip (ms)':<38} {head}")
-        rtt = round_trips(ctx, args.pings)
+        print(f"{'command round trip (ms)':<38} {head}   (robot at nice {args.robot_nice})")
+        rtt = round_trips(ctx, args.pings, args.robot_nice)
         print(row("ping (server I/O thread)", rtt["bare"], rtt["ping"]))
         print(row("set_led (served robot)", rtt["bare"], rtt["set_led"]))
     ctx.term()
