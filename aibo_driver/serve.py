@@ -8,18 +8,19 @@ Sockets (the wire format is protocols/LINK.md):
 
 Threads: the I/O thread owns the ROUTER. It answers hellos, heartbeats, pings, lease changes
 and the e-stop at once, and runs every other request on the robot itself when nothing is
-queued (no thread hand-off: a command costs about what a bare ZeroMQ round trip does). While it
+queued (no thread hand-off on the way to the robot and back). While it
 is inside such a call, a stand-in thread watches: if the call lasts longer than
 ``STAND_IN_AFTER`` (a robot whose send path is stuck, a long ``advance``), the stand-in takes
 the ROUTER over, keeps answering heartbeats and e-stops, and queues the commands that arrive
 meanwhile for the worker thread, which runs them after the stuck call, in arrival order. The
 e-stop itself is pressed on the robot from a thread of its own, so a robot whose link is
-wedged cannot hold up the answer either. In real time, one pump thread per stream waits on
-the robot and publishes what arrives (and one more computes an observation after each sensor
-frame); in lockstep everything new is published after each ``advance``, whose reply tells the
-commander which messages to wait for. A PUB socket never blocks: a slow subscriber loses its
-own messages (and sees the gaps in the sequence numbers); it cannot delay the robot or the
-other subscribers.
+wedged cannot hold up the answer either. The streams are published by
+:mod:`aibo_driver.serve_streams` (pump threads in real time; after each ``advance`` in
+lockstep, whose reply tells the commander which messages to wait for).
+
+Modules: this one (sockets, sessions, the order of requests), ``serve_ops`` (what each
+operation does on the robot), ``serve_streams`` (the PUB side), ``serve_keys`` (bind checks
+and CURVE keys; re-exported here).
 
 Safety: the served robot clamps and expires commands as it does for a local brain. On top of
 that, one client at a time holds the command lease (taken implicitly when free, or explicitly
@@ -30,7 +31,6 @@ robot stops walking. Any client may press the e-stop.
 from __future__ import annotations
 
 import contextlib
-import ipaddress
 import logging
 import math
 import queue
@@ -39,13 +39,9 @@ import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any
-from urllib.parse import urlsplit
 
-import numpy as np
 import zmq
-import zmq.auth
 from zmq.auth.thread import ThreadAuthenticator
 
 from protocols import ers7
@@ -56,9 +52,7 @@ from protocols.link import (
     MINOR,
     OPS,
     SENSOR_FIELDS,
-    AudioBlock,
     Bye,
-    CameraImage,
     ErrorInfo,
     Heartbeat,
     Hello,
@@ -66,15 +60,11 @@ from protocols.link import (
     Refused,
     Reply,
     Request,
-    SensorSample,
     Status,
-    Stream,
     StreamInfo,
-    Vector,
     VersionMismatch,
     Welcome,
     pack,
-    stream_of,
     summary,
     unpack,
 )
@@ -83,8 +73,10 @@ from protocols.link.envelope import Envelope, MessageType, decode, encode
 from protocols.link.session import LeaseTable
 
 from .api import RobotAPI
-from .errors import AiboError, InvalidCommand, LeaseHeld, Timeout, Unsupported
-from .types import cycle_seq
+from .errors import AiboError, LeaseHeld, Timeout
+from .serve_keys import ALLOWED_DIR, SERVER_KEY, ServerKeys, check_bind, is_loopback
+from .serve_ops import HANDLERS
+from .serve_streams import STREAM_NAMES, StreamPublisher
 
 __all__ = [
     "ALLOWED_DIR",
@@ -98,67 +90,15 @@ __all__ = [
 
 log = logging.getLogger(__name__)
 
-SERVER_KEY = "server"  # DIR/server.key (public) and DIR/server.key_secret
-ALLOWED_DIR = "allowed"  # DIR/allowed/*.key: the public keys of the clients let in
 _SOFTWARE = f"aibo-imrl serve (Aibo Link {MAJOR}.{MINOR})"
 _MAX_FRAME = HEADER.size + MAX_BODY
 _FAST_OPS = {"ping", "estop", "take_lease", "release_lease", "snapshot"}
+assert set(HANDLERS) | _FAST_OPS == set(OPS), "every op has exactly one handler"
 #: A robot call on the I/O thread that lasts longer than this (s) has the stand-in serve the
 #: ROUTER until it returns; the stand-in looks twice per period.
 STAND_IN_AFTER = 0.02
 _ESTOP_WAIT = 0.1  # s the I/O thread waits for the robot's estop() before answering anyway
-_STREAM_NAMES = {s: s.name.lower() for s in Stream if s != Stream.NONE}
 _EVENTS, _POLLIN = int(zmq.EVENTS), int(zmq.POLLIN)  # plain ints: enum flag arithmetic is slow
-
-
-def is_loopback(host: str) -> bool:
-    """Whether ``host`` (a name or an address) is this machine only."""
-    if host == "localhost":
-        return True
-    try:
-        return ipaddress.ip_address(host.strip("[]")).is_loopback
-    except ValueError:
-        return False
-
-
-def check_bind(bind: str, keys: ServerKeys | None) -> tuple[str, int]:
-    """``(host, port)`` of a ``tcp://HOST:PORT`` bind address; ValueError if it is malformed,
-    or not loopback while ``keys`` is None (anyone on that network could drive the robot)."""
-    parts = urlsplit(bind)
-    if parts.scheme != "tcp" or not parts.hostname:
-        raise ValueError(f"bind must be tcp://HOST:PORT, not {bind!r}")
-    try:
-        port = parts.port or 0
-    except ValueError:
-        raise ValueError(f"bad port in {bind!r}") from None
-    if not is_loopback(parts.hostname) and keys is None:
-        raise ValueError(
-            f"refusing to bind {parts.hostname} without CURVE keys: anyone on that network "
-            "could drive the robot. Make keys with `aibo keys DIR` and pass --keys DIR, or "
-            "bind 127.0.0.1."
-        )
-    return parts.hostname, port
-
-
-@dataclass(frozen=True, slots=True)
-class ServerKeys:
-    """CURVE keys of a server: its keypair and the directory of allowed client public keys."""
-
-    public: bytes
-    secret: bytes
-    allowed: Path
-
-    @classmethod
-    def load(cls, directory: str | Path, allowed: str | Path | None = None) -> ServerKeys:
-        """Read ``DIR/server.key_secret`` and use ``DIR/allowed`` (made by ``aibo keys DIR``)."""
-        base = Path(directory)
-        public, secret = zmq.auth.load_certificate(base / f"{SERVER_KEY}.key_secret")
-        if secret is None:
-            raise ValueError(f"{base / SERVER_KEY}.key_secret holds no secret key")
-        allow = Path(allowed) if allowed is not None else base / ALLOWED_DIR
-        if not allow.is_dir():
-            raise ValueError(f"no allow-list directory {allow} (client public keys, *.key)")
-        return cls(public, secret, allow)
 
 
 @dataclass(slots=True)
@@ -166,7 +106,7 @@ class ServerStats:
     """Counters of a LinkServer (for logs, ``aibo status`` and the tests)."""
 
     published: dict[str, int] = field(
-        default_factory=lambda: dict.fromkeys(_STREAM_NAMES.values(), 0)
+        default_factory=lambda: dict.fromkeys(STREAM_NAMES.values(), 0)
     )
     requests: int = 0
     refused: int = 0
@@ -218,7 +158,6 @@ class LinkServer:
         self._ctx: zmq.Context | None = None
         self._auth: ThreadAuthenticator | None = None
         self._stop = threading.Event()
-        self._new_sensors = threading.Event()
         self._threads: list[threading.Thread] = []
         self._jobs: queue.SimpleQueue[_Job | Callable[[], None] | None] = queue.SimpleQueue()
         self._backlog = 0  # jobs queued or running on the worker (only it decrements)
@@ -230,11 +169,7 @@ class LinkServer:
         self._estop_thread: threading.Thread | None = None
         self._lock = threading.Lock()  # guards the lease table
         self._leases = LeaseTable(lease_timeout, client_timeout)
-        self._pub_lock = threading.Lock()  # the streams PUB socket and the sequence numbers
-        self._cam_lock = threading.Lock()  # the camera PUB socket
-        self._seq = dict.fromkeys(_STREAM_NAMES, 0)
-        self._latest: dict[Stream, bytes] = {}  # the newest frame of each latest-wins stream
-        self._published_items: dict[Stream, object] = {}  # the last robot item published
+        self._streams: StreamPublisher | None = None
 
     # ------------------------------------------------------------------------ lifecycle
 
@@ -267,6 +202,9 @@ class LinkServer:
             self._replies_in.bind(f"inproc://link-replies-{self.session}")
             self._replies_out = ctx.socket(zmq.PAIR)
             self._replies_out.connect(f"inproc://link-replies-{self.session}")
+            self._streams = StreamPublisher(
+                self.robot, self._pub, self._cam, self.stats, self._stop
+            )
             self._poller = zmq.Poller()  # of the ROUTER's owner (the I/O thread or the stand-in)
             self._poller.register(self._router, zmq.POLLIN)
             self._poller.register(self._replies_in, zmq.POLLIN)
@@ -274,15 +212,13 @@ class LinkServer:
             self._close_sockets()
             raise
         if self.lockstep:
-            self._flush()  # what the robot has now, before any client can ask for a snapshot
+            self._streams.flush()  # what the robot has now, before a client asks for a snapshot
         self._spawn("aibo-link-io", self._serve_io)
         self._spawn("aibo-link-stand-in", self._stand_in)
         self._spawn("aibo-link-worker", self._work)
         if not self.lockstep:
-            self._spawn("aibo-link-sensors", self._pump_sensors)
-            self._spawn("aibo-link-camera", self._pump_camera)
-            self._spawn("aibo-link-audio", self._pump_audio)
-            self._spawn("aibo-link-observations", self._pump_observations)
+            for name, pump in self._streams.pumps().items():
+                self._spawn(name, pump)
         log.info(
             "serving %s on %s (streams :%d, camera :%d, %s)",
             _robot_url(self.robot) or "a robot",
@@ -358,154 +294,6 @@ class LinkServer:
         if self._ctx is not None:
             self._ctx.destroy(linger=0)
             self._ctx = None
-
-    # ------------------------------------------------------------------------ streams
-
-    def _publish(self, body: SensorSample | CameraImage | AudioBlock | Vector, t: float) -> None:
-        stream = stream_of(body)
-        robot_time = t if math.isfinite(t) and t >= 0 else math.nan
-        sock, lock = (
-            (self._cam, self._cam_lock)
-            if stream == Stream.CAMERA
-            else (
-                self._pub,
-                self._pub_lock,
-            )
-        )
-        with lock:
-            seq = self._seq[stream] + 1
-            frame = pack(body, seq=seq, robot_time=robot_time, send_time=time.time_ns())
-            self._seq[stream] = seq
-            if stream != Stream.AUDIO:
-                self._latest[stream] = frame
-            if not self._stop.is_set():
-                sock.send(frame)
-            self.stats.published[_STREAM_NAMES[stream]] += 1
-
-    def _publish_sensors(self, frame) -> None:
-        sample = SensorSample(
-            frame.seq,
-            frame.joints,
-            frame.touch,
-            frame.buttons,
-            frame.distances,
-            tuple(frame.accel),
-            frame.battery,
-        )
-        self._publish(sample, frame.robot_time)
-
-    def _publish_camera(self, frame) -> None:
-        self._publish(
-            CameraImage(frame.seq, frame.width, frame.height, frame.format, frame.data),
-            frame.robot_time,
-        )
-
-    def _publish_audio(self, chunk) -> None:
-        samples = np.ascontiguousarray(chunk.samples, dtype="<i2")
-        channels = samples.shape[1] if samples.ndim == 2 else 1
-        block = AudioBlock(chunk.seq, chunk.rate, channels, samples.tobytes())
-        self._publish(block, chunk.robot_time)
-
-    def _publish_observation(self) -> None:
-        obs = self.robot.observe()
-        values = obs.to_vector(np.float64)
-        t = obs.robot_time
-        seq = cycle_seq(t) if math.isfinite(t) and t >= 0 else 0
-        self._publish(Vector(seq, obs.VERSION, tuple(values.tolist())), t)
-
-    def _guarded(self, what: str, publish: Callable[..., None], *item: object) -> None:
-        """Publish, logging (not raising) what the robot handed over that does not encode."""
-        try:
-            publish(*item)
-        except (ValueError, AiboError) as err:
-            self.stats.malformed += 1
-            if self.stats.malformed <= 10 or self.stats.malformed % 1000 == 0:
-                log.warning("could not publish a %s message: %s", what, err)
-
-    def _pump_latest(
-        self,
-        what: str,
-        wait: Callable[[float], object | None],
-        latest: Callable[[], object | None],
-        publish: Callable[[object], None],
-    ) -> None:
-        """Real time: publish every new item of a latest-wins stream as soon as it arrives."""
-        last = None
-        while not self._stop.is_set():
-            try:
-                item = wait(0.2)
-            except AiboError:
-                self._stop.wait(0.1)
-                continue
-            # After publishing, look again: an item that arrived meanwhile goes out at once.
-            while item is not None and item is not last and not self._stop.is_set():
-                self._guarded(what, publish, item)
-                last = item
-                item = latest()
-
-    def _pump_sensors(self) -> None:
-        def publish(frame) -> None:
-            self._publish_sensors(frame)
-            self._new_sensors.set()
-
-        self._pump_latest("sensors", self.robot.wait_sensors, self._latest_sensors, publish)
-
-    def _pump_observations(self) -> None:
-        """One observation after each new sensor frame, in a thread of its own so that
-        perception (milliseconds per camera frame) never delays the sensor stream; when it
-        falls behind, it skips to the newest (latest wins)."""
-        while not self._stop.is_set():
-            if self._new_sensors.wait(0.2):
-                self._new_sensors.clear()
-                self._guarded("observation", self._publish_observation)
-
-    def _pump_camera(self) -> None:
-        self._pump_latest("camera", self.robot.wait_camera, self.robot.camera, self._publish_camera)
-
-    def _pump_audio(self) -> None:
-        while not self._stop.is_set():
-            try:
-                for chunk in self.robot.audio(timeout=0.2):
-                    self._guarded("audio", self._publish_audio, chunk)
-                    if self._stop.is_set():
-                        return
-            except AiboError:
-                self._stop.wait(0.1)
-
-    def _latest_sensors(self):
-        try:
-            return self.robot.sensors(timeout=0.0)
-        except AiboError:
-            return None
-
-    def _flush(self) -> dict[str, int]:
-        """Lockstep: publish what is new since the last flush; the marks (stream name -> seq of
-        its last message) of the streams that published, for the commander to wait for."""
-        before = dict(self._seq)
-        for stream, item, publish in (
-            (Stream.SENSORS, self._latest_sensors(), self._publish_sensors),
-            (Stream.CAMERA, self.robot.camera(), self._publish_camera),
-        ):
-            if item is not None and item is not self._published_items.get(stream):
-                self._guarded(_STREAM_NAMES[stream], publish, item)
-                self._published_items[stream] = item
-        for chunk in self.robot.audio(timeout=0):
-            self._guarded("audio", self._publish_audio, chunk)
-        self._guarded("observation", self._publish_observation)
-        return {_STREAM_NAMES[s]: n for s, n in self._seq.items() if n != before[s]}
-
-    def _republish(self) -> dict[str, int]:
-        """Send the newest message of each latest-wins stream again (same seq: subscribers that
-        have it ignore it); a new subscriber gets the robot's state without waiting."""
-        marks = {}
-        for stream in (Stream.SENSORS, Stream.OBSERVATION, Stream.CAMERA):
-            cam = stream == Stream.CAMERA
-            with self._cam_lock if cam else self._pub_lock:
-                frame = self._latest.get(stream)
-                if frame is not None:
-                    (self._cam if cam else self._pub).send(frame, copy=False)
-                    marks[_STREAM_NAMES[stream]] = self._seq[stream]
-        return marks
 
     # ------------------------------------------------------------------------ I/O thread
 
@@ -765,7 +553,7 @@ class LinkServer:
             log.warning("e-stop pressed by client %s", self._name(req.client))
             return {"estop": self._press_estop()}
         if req.op == "snapshot":
-            return {"marks": self._republish()}
+            return {"marks": self._streams.republish()}
         with self._lock:
             if req.op == "take_lease":
                 previous = self._leases.take(req.client)
@@ -848,7 +636,9 @@ class LinkServer:
             return Reply(False, error=_error_info(err))
         try:
             self._check_lease(req, job.received)
-            result = _HANDLERS[req.op](self, req.args, req.blob)
+            result = HANDLERS[req.op](self.robot, req.args, req.blob)
+            if req.op == "advance":  # what the commander waits for before it returns
+                result["marks"] = self._streams.flush()
         except AiboError as err:
             return Reply(False, error=_error_info(err))
         except (TypeError, ValueError) as err:  # a peer that is not our client sent odd args
@@ -871,111 +661,6 @@ class LinkServer:
             raise LeaseHeld(req.op, verdict.holder)
         elif not verdict.ok:  # queued before its client went quiet and lost the lease
             raise Timeout(f"{req.op} (queued before this client lost the lease)", 0.0, self.url)
-
-
-# ---------------------------------------------------------------------------- operations
-
-
-def _number(args: dict[str, Any], key: str, default: float | None = None) -> float:
-    value = args.get(key, default)
-    if isinstance(value, bool) or not isinstance(value, int | float):
-        raise InvalidCommand(f"{key} must be a number: {value!r}")
-    return float(value)
-
-
-def _text(args: dict[str, Any], key: str) -> str:
-    value = args.get(key)
-    if not isinstance(value, str):
-        raise InvalidCommand(f"{key} must be a string: {value!r}")
-    return value
-
-
-def _optional(robot: RobotAPI, name: str) -> Callable[..., Any]:
-    method = getattr(robot, name, None)
-    if method is None:
-        raise Unsupported(f"the served robot has no {name}()")
-    return method
-
-
-def _set_joints(s: LinkServer, args: dict[str, Any], _: bytes) -> dict[str, Any]:
-    duration = args.get("duration", 0.5)
-    if duration is not None:
-        duration = _number(args, "duration")
-    targets = args["targets"]
-    if not isinstance(targets, dict):
-        raise InvalidCommand(f"targets must be an object name -> rad: {targets!r}")
-    s.robot.set_joints({str(k): v for k, v in targets.items()}, duration)
-    return {}
-
-
-def _walk(s: LinkServer, args: dict[str, Any], _: bytes) -> dict[str, Any]:
-    forward, turn = s.robot.walk(_number(args, "forward", 0.0), _number(args, "turn", 0.0))
-    return {"forward": forward, "turn": turn}
-
-
-def _set_led(s: LinkServer, args: dict[str, Any], _: bytes) -> dict[str, Any]:
-    s.robot.set_led(_text(args, "name"), _number(args, "value"))
-    return {}
-
-
-def _play_sound(s: LinkServer, args: dict[str, Any], blob: bytes) -> dict[str, Any]:
-    rate = args.get("rate", ers7.SPEAKER.rate)
-    if isinstance(rate, bool) or not isinstance(rate, int):
-        raise InvalidCommand(f"rate must be an integer (Hz): {rate!r}")
-    if len(blob) % 2:
-        raise InvalidCommand("play_sound data must be whole int16 samples")
-    samples = np.frombuffer(blob, dtype="<i2").astype(np.int16)
-    return {"duration": s.robot.play_sound(samples, rate)}
-
-
-def _advance(s: LinkServer, args: dict[str, Any], _: bytes) -> dict[str, Any]:
-    robot_time = s.robot.advance(_number(args, "dt"))
-    return {"robot_time": robot_time, "marks": s._flush()}
-
-
-def _set_expiry(s: LinkServer, args: dict[str, Any], _: bytes) -> dict[str, Any]:
-    try:
-        s.robot.command_expiry = _number(args, "seconds")  # type: ignore[misc]
-    except AttributeError:
-        raise Unsupported("the served robot's command expiry cannot be changed") from None
-    return {"expiry": s.robot.command_expiry}
-
-
-def _read(s: LinkServer, args: dict[str, Any], _: bytes) -> dict[str, Any]:
-    return {"value": _optional(s.robot, "read")(_text(args, "device"))}
-
-
-def _configure_camera(s: LinkServer, args: dict[str, Any], _: bytes) -> dict[str, Any]:
-    resolution = args["resolution"]
-    if isinstance(resolution, bool) or not isinstance(resolution, int):
-        raise InvalidCommand(f"resolution must be an integer: {resolution!r}")
-    _optional(s.robot, "configure_camera")(_text(args, "format"), resolution)
-    return {}
-
-
-def _simple(name: str) -> Callable[[LinkServer, dict[str, Any], bytes], dict[str, Any]]:
-    def run(s: LinkServer, args: dict[str, Any], _: bytes) -> dict[str, Any]:
-        getattr(s.robot, name)()
-        return {}
-
-    return run
-
-
-_HANDLERS: dict[str, Callable[[LinkServer, dict[str, Any], bytes], dict[str, Any]]] = {
-    "motors_on": _simple("motors_on"),
-    "motors_off": _simple("motors_off"),
-    "stop": _simple("stop"),
-    "release_estop": _simple("release_estop"),
-    "set_joints": _set_joints,
-    "walk": _walk,
-    "set_led": _set_led,
-    "play_sound": _play_sound,
-    "advance": _advance,
-    "set_expiry": _set_expiry,
-    "read": _read,
-    "configure_camera": _configure_camera,
-}
-assert set(_HANDLERS) | _FAST_OPS == set(OPS), "every op has exactly one handler"
 
 
 # ---------------------------------------------------------------------------- helpers

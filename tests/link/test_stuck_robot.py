@@ -4,6 +4,8 @@ The served Robot reaches a lockstep emulator through a loopback proxy that stops
 the Robot sends, as a robot that stopped reading leaves a TCP link. A big speaker upload then
 blocks in the Robot's send on the server. Meanwhile another client's pings, heartbeats and
 e-stop must still be answered, and a command queued behind the stuck one must never run late.
+(The window is the served Robot's own link timeout, 3 s without a pong; the checks come first
+in it.)
 """
 
 from __future__ import annotations
@@ -65,6 +67,11 @@ def test_a_wedged_robot_link_delays_neither_heartbeats_nor_the_estop(wedged):
         uploader.join(0.5)
         assert uploader.is_alive(), f"the upload did not block: {outcome}"
 
+        # A command behind the stuck one waits its turn and is dropped, not run late.
+        commander.call_timeout = 0.3
+        with pytest.raises(Timeout):
+            commander.set_led("ledF1", 1.0)
+        commander.call_timeout = 2.0
         # The robot's send is stuck on the server; the other clients are still served.
         assert other.ping() > 0
         other.estop()
@@ -77,11 +84,6 @@ def test_a_wedged_robot_link_delays_neither_heartbeats_nor_the_estop(wedged):
         finally:
             peer.close()
         assert isinstance(status, Status) and status.estop and status.lease == "other"
-        # A command behind the stuck one waits its turn and is dropped, not run late.
-        commander.call_timeout = 0.3
-        with pytest.raises(Timeout):
-            commander.set_led("ledF1", 1.0)
-        commander.call_timeout = 2.0
 
         proxy.resume()
         uploader.join(10.0)
