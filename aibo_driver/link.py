@@ -33,10 +33,7 @@ import socket
 import threading
 import time
 from collections.abc import Callable, Iterator
-from dataclasses import dataclass
-from pathlib import Path
 from typing import TYPE_CHECKING, Any
-from urllib.parse import parse_qsl, urlsplit
 
 import numpy as np
 import zmq
@@ -92,6 +89,7 @@ from .errors import (
     Timeout,
     Unsupported,
 )
+from .link_url import CLIENT_KEY, DEFAULT_PORT, ClientKeys, LinkUrl, parse_link_url
 from .observing import ObservationFeeder
 from .robot import Robot
 from .safety import Backoff, clamp_joints, clamp_led
@@ -101,12 +99,18 @@ from .types import CameraFrame, LinkStats, SensorFrame
 if TYPE_CHECKING:
     from .perception import Observation
 
-__all__ = ["CLIENT_KEY", "DEFAULT_PORT", "ClientKeys", "LinkRobot", "LinkUrl", "connect"]
+__all__ = [
+    "CLIENT_KEY",
+    "DEFAULT_PORT",
+    "ClientKeys",
+    "LinkRobot",
+    "LinkUrl",
+    "connect",
+    "parse_link_url",
+]
 
 log = logging.getLogger(__name__)
 
-DEFAULT_PORT = 5555
-CLIENT_KEY = "client"  # DIR/client.key_secret, made by `aibo keys DIR`
 _SOFTWARE = f"aibo-imrl link client (Aibo Link {MAJOR}.{MINOR})"
 _MAX_FRAME = HEADER.size + MAX_BODY
 _CLOCK_SEED_PINGS = 5
@@ -117,72 +121,6 @@ _HANDSHAKE_FAILED = (
     | zmq.EVENT_HANDSHAKE_FAILED_PROTOCOL
     | zmq.EVENT_HANDSHAKE_FAILED_NO_DETAIL
 )
-_URL_KEYS = {"keys", "client", "name"}
-_URL_HELP = "use link://HOST[:PORT][?keys=DIR&client=NAME&name=LABEL] (default port 5555)"
-
-
-# ---------------------------------------------------------------------------- URL and keys
-
-
-@dataclass(frozen=True, slots=True)
-class LinkUrl:
-    """A parsed ``link://`` URL."""
-
-    text: str
-    host: str
-    port: int
-    keys: Path | None = None
-    client: str = CLIENT_KEY
-    name: str = ""
-
-    @property
-    def endpoint(self) -> str:
-        host = f"[{self.host}]" if ":" in self.host else self.host
-        return f"tcp://{host}:{self.port}"
-
-
-def parse_link_url(text: str) -> LinkUrl:
-    """Parse a ``link://`` URL or raise :class:`BadUrl` saying what is wrong."""
-    parts = urlsplit(text) if isinstance(text, str) else None
-    if parts is None or parts.scheme.lower() != "link":
-        raise BadUrl(str(text), f"not a link:// URL; {_URL_HELP}")
-    if not parts.hostname:
-        raise BadUrl(text, f"no host; {_URL_HELP}")
-    try:
-        port = parts.port or DEFAULT_PORT
-    except ValueError:
-        raise BadUrl(text, f"bad port; {_URL_HELP}") from None
-    if parts.path not in ("", "/"):
-        raise BadUrl(text, f"unexpected path {parts.path!r}; {_URL_HELP}")
-    query = dict(parse_qsl(parts.query, keep_blank_values=True))
-    unknown = sorted(set(query) - _URL_KEYS)
-    if unknown:
-        raise BadUrl(text, f"unknown option(s) {', '.join(unknown)}; {_URL_HELP}")
-    keys = Path(query["keys"]).expanduser() if query.get("keys") else None
-    return LinkUrl(
-        text, parts.hostname, port, keys, query.get("client") or CLIENT_KEY, query.get("name", "")
-    )
-
-
-@dataclass(frozen=True, slots=True)
-class ClientKeys:
-    """CURVE keys of a client: its keypair and the server's public key."""
-
-    public: bytes
-    secret: bytes
-    server: bytes
-
-    @classmethod
-    def load(cls, directory: str | Path, client: str = CLIENT_KEY) -> ClientKeys:
-        """Read ``DIR/<client>.key_secret`` and ``DIR/server.key`` (``aibo keys DIR``)."""
-        from .serve import SERVER_KEY  # the key layout is the server's, documented there
-
-        base = Path(directory)
-        public, secret = zmq.auth.load_certificate(base / f"{client}.key_secret")
-        server, _ = zmq.auth.load_certificate(base / f"{SERVER_KEY}.key")
-        if secret is None:
-            raise ValueError(f"{base / client}.key_secret holds no secret key")
-        return cls(public, secret, server)
 
 
 def connect(
