@@ -7,10 +7,11 @@ URL options: ``keys=DIR`` (CURVE: ``DIR/client.key_secret`` and the server's ``D
 as made by ``aibo keys DIR``), ``client=NAME`` (use ``DIR/NAME.key_secret`` instead) and
 ``name=LABEL`` (how the server's log and other clients see this client).
 
-Threads: a receiver thread reads the PUB streams into the same latest-wins slots and audio
-fan-out as :class:`~aibo_driver.robot.Robot` (of the camera frames queued on its socket it
-decodes only the newest); a supervisor thread sends heartbeats (whose answers also feed the
-robot clock), declares the link down when they go unanswered and reconnects with backoff.
+Threads: a receiver thread (:mod:`aibo_driver.link_streams`) reads the PUB streams into the
+same latest-wins slots and audio fan-out as :class:`~aibo_driver.robot.Robot` (of the camera
+frames queued on its socket it decodes only the newest); a supervisor thread sends
+heartbeats (whose answers also feed the robot clock), declares the link down when they go
+unanswered and reconnects with backoff.
 Commands are sent by the caller's thread on a small pool of DEALER sockets, so an e-stop never
 queues behind a long ``advance``; a socket whose call timed out is closed, not reused, so a
 late request can never be delivered after its caller gave up (Lazy Pirate).
@@ -47,9 +48,7 @@ from protocols.link import (
     MINOR,
     OPS,
     SENSOR_FIELDS,
-    AudioBlock,
     Bye,
-    CameraImage,
     Envelope,
     ErrorInfo,
     Heartbeat,
@@ -59,20 +58,16 @@ from protocols.link import (
     Refused,
     Reply,
     Request,
-    SensorSample,
     Status,
-    Stream,
-    Vector,
     VersionMismatch,
     Welcome,
     digest,
     pack,
-    topic,
     unpack,
 )
 from protocols.link.control import encode_control
 from protocols.link.envelope import encode
-from protocols.link.session import Liveness, StreamSeqs
+from protocols.link.session import Liveness
 
 from . import errors
 from .clock import RobotClock
@@ -89,11 +84,11 @@ from .errors import (
     Timeout,
     Unsupported,
 )
+from .link_streams import StreamReceiver
 from .link_url import CLIENT_KEY, DEFAULT_PORT, ClientKeys, LinkUrl, parse_link_url
 from .observing import ObservationFeeder
 from .robot import Robot
 from .safety import Backoff, clamp_joints, clamp_led
-from .streams import AudioStream, LatestSlot
 from .types import CameraFrame, LinkStats, SensorFrame
 
 if TYPE_CHECKING:
@@ -209,21 +204,13 @@ class LinkRobot:
         self._expiry = 0.5
         self._robot_now = 0.0  # lockstep: robot time after the last advance
         # streams
-        self._sensors: LatestSlot[SensorFrame] = LatestSlot()
-        self._camera: LatestSlot[CameraFrame] = LatestSlot()
-        self._observation: LatestSlot[tuple[float, ...]] = LatestSlot()
-        self._audio = AudioStream()
+        self._liveness = Liveness(link_timeout)
+        self._rx = StreamReceiver(self._ctx, self._secure, self._decode, self.clock, self._liveness)
+        self._sensors, self._camera = self._rx.sensors, self._rx.camera
+        self._audio = self._rx.audio
         self._audio_sub = self._audio.subscribe()
         self._observation_ok = True
         self._feeder = ObservationFeeder(self._sensors, self._camera, self._audio)
-        self._rx_cond = threading.Condition()
-        self._seqs = StreamSeqs()  # guarded by _rx_cond
-        self._endpoints: tuple[str, str] = ("", "")
-        self._endpoints_version = 0
-        self._rx_ready = threading.Event()
-        self._bytes = 0
-        self._messages = 0
-        self._liveness = Liveness(link_timeout)
         self._protocol_errors = 0
         self._last_error = ""
         self._threads: list[threading.Thread] = []
@@ -237,8 +224,8 @@ class LinkRobot:
         self._hb, welcome, robot_time = self._handshake(self._connect_timeout)
         self._adopt(welcome, robot_time)
         self._down_reason = None
-        self._spawn("aibo-link-rx", self._receive)
-        self._rx_ready.wait(max(0.1, deadline - time.monotonic()))
+        self._spawn("aibo-link-rx", lambda: self._rx.run(lambda: self._closing))
+        self._rx.ready.wait(max(0.1, deadline - time.monotonic()))
         for _ in range(_CLOCK_SEED_PINGS):
             self.ping(timeout=max(0.1, deadline - time.monotonic()))
         self._sync(max(0.5, deadline - time.monotonic()))
@@ -294,8 +281,8 @@ class LinkRobot:
         return LinkStats(
             connected=self.connected,
             reconnects=self._reconnects,
-            bytes_received=self._bytes,
-            messages=self._messages,
+            bytes_received=self._rx.bytes,
+            messages=self._rx.messages,
             protocol_errors=self._protocol_errors,
             camera_frames=self._camera.version,
             sensor_frames=self._sensors.version,
@@ -345,7 +332,7 @@ class LinkRobot:
         computed here from the streams received, as a local Robot computes it."""
         from .perception import Observation
 
-        values = self._observation.get()
+        values = self._rx.observation.get()
         if values is None or not self._observation_ok:
             return self._feeder.observe()
         return Observation.from_vector(values)
@@ -381,7 +368,7 @@ class LinkRobot:
             raise InvalidCommand(f"advance() needs dt >= 0.001 s: {dt!r}")
         wait = self.call_timeout + 10.0 + 5.0 * max(0.0, dt)  # the served robot's own bound
         result = self._command("advance", {"dt": float(dt)}, timeout=wait, motion=False)
-        if not self._wait_marks(result.get("marks", {}), timeout=2.0):
+        if not self._rx.wait_marks(result.get("marks", {}), timeout=2.0):
             log.warning("advance: some stream messages did not arrive within 2 s")
         self._robot_now = float(result["robot_time"])
         return self._robot_now
@@ -494,9 +481,7 @@ class LinkRobot:
     @property
     def stream_gaps(self) -> dict[str, int]:
         """Link messages each stream lost (or, on the camera, skipped to the newest)."""
-        with self._rx_cond:
-            gaps = dict(self._seqs.gaps)
-        return {s.name.lower(): gaps.get(s, 0) for s in Stream if s}
+        return self._rx.gaps()
 
     @property
     def has_lease(self) -> bool:
@@ -739,8 +724,7 @@ class LinkRobot:
         self._expiry = welcome.expiry
         self._robot_connected = True
         if new_session:  # a restarted server: new numbering, maybe a restarted robot
-            with self._rx_cond:
-                self._seqs.reset()
+            self._rx.reset_numbering()
             self.clock.rate = welcome.clock_rate
             self.clock.reset()
             if math.isfinite(robot_time):
@@ -748,9 +732,7 @@ class LinkRobot:
         # Fresh SUB sockets: the ports may have changed, and old sockets may sit in a long
         # reconnect backoff.
         host = self.link_url.endpoint.rsplit(":", 1)[0]
-        self._rx_ready.clear()
-        self._endpoints = (f"{host}:{welcome.stream_port}", f"{host}:{welcome.camera_port}")
-        self._endpoints_version += 1
+        self._rx.connect(f"{host}:{welcome.stream_port}", f"{host}:{welcome.camera_port}")
 
     def _sync(self, timeout: float) -> None:
         """Ask the server to publish its newest messages again until they arrive here: a new
@@ -758,18 +740,9 @@ class LinkRobot:
         deadline = time.monotonic() + timeout
         while time.monotonic() < deadline:
             marks = self._call("snapshot", timeout=max(0.1, deadline - time.monotonic()))
-            if self._wait_marks(marks.get("marks", {}), timeout=0.1):
+            if self._rx.wait_marks(marks.get("marks", {}), timeout=0.1):
                 return
         log.warning("%s: the streams did not start within %.1f s", self.url, timeout)
-
-    def _wait_marks(self, marks: dict[str, int], timeout: float) -> bool:
-        """Wait until every stream named in ``marks`` has delivered the message numbered so."""
-        wanted = {}
-        for name, seq in marks.items():
-            with contextlib.suppress(KeyError):
-                wanted[Stream[name.upper()]] = int(seq)
-        with self._rx_cond:
-            return self._rx_cond.wait_for(lambda: self._seqs.reached(wanted), timeout)
 
     # ------------------------------------------------------------------------ supervisor
 
@@ -869,7 +842,7 @@ class LinkRobot:
                 with contextlib.suppress(AiboError):
                     self.estop()
             with contextlib.suppress(AiboError):
-                self._rx_ready.wait(self.link_timeout)
+                self._rx.ready.wait(self.link_timeout)
                 self._sync(self.link_timeout)
             self._reconnects += 1
             log.warning(
@@ -886,109 +859,6 @@ class LinkRobot:
                     log.exception("on_reconnect callback failed")
             return sock
         return self._ctx.socket(zmq.DEALER)  # closing: a placeholder the loop closes
-
-    # ------------------------------------------------------------------------ receiver
-
-    def _receive(self) -> None:
-        subs: list[zmq.Socket] = []
-        poller = zmq.Poller()
-        version = -1
-        try:
-            while not self._closing:
-                if version != self._endpoints_version:
-                    for sock in subs:
-                        poller.unregister(sock)
-                        sock.close(linger=0)
-                    version = self._endpoints_version
-                    subs = self._subscribe()
-                    for sock in subs:
-                        poller.register(sock, zmq.POLLIN)
-                    self._rx_ready.set()
-                poller.poll(100)
-                streams, camera = subs
-                # At most _BATCH messages per socket per round, so that a flood on one socket
-                # can neither starve the other nor keep this loop from decoding anything.
-                for _ in range(_BATCH):  # every message, in order
-                    if not streams.getsockopt(_EVENTS) & _POLLIN:
-                        break
-                    self._on_data(streams.recv(copy=False).buffer)
-                newest = None
-                for _ in range(_BATCH):  # latest wins: skip to the newest frame
-                    if not camera.getsockopt(_EVENTS) & _POLLIN:
-                        break
-                    newest = camera.recv(copy=False)
-                    self._bytes += len(newest.buffer)
-                    self._messages += 1
-                if newest is not None:
-                    self._on_data(newest.buffer, counted=True)
-        except zmq.ContextTerminated:
-            pass
-        finally:
-            for sock in subs:
-                sock.close(linger=0)
-
-    def _subscribe(self) -> list[zmq.Socket]:
-        streams_endpoint, camera_endpoint = self._endpoints
-        streams = self._ctx.socket(zmq.SUB)
-        camera = self._ctx.socket(zmq.SUB)
-        # Latest wins by draining to the newest frame (see _receive) behind a short queue.
-        # (ZMQ_CONFLATE would be safe too, every Link message being one frame, but it caps
-        # reception at a few thousand messages per second.)
-        camera.rcvhwm = _BATCH
-        for sock, endpoint, subscribed in (
-            (streams, streams_endpoint, (Stream.SENSORS, Stream.AUDIO, Stream.OBSERVATION)),
-            (camera, camera_endpoint, (Stream.CAMERA,)),
-        ):
-            sock.linger = 0
-            sock.maxmsgsize = _MAX_FRAME
-            sock.reconnect_ivl_max = 2000
-            self._secure(sock)
-            for stream in subscribed:
-                sock.subscribe(topic(stream))
-            sock.connect(endpoint)
-        return [streams, camera]
-
-    def _on_data(self, data: memoryview, counted: bool = False) -> None:
-        received = time.monotonic()
-        self._liveness.received(received)  # (a float store: safe from this thread)
-        if not counted:
-            self._bytes += len(data)
-            self._messages += 1
-        envelope, body = self._decode(data)
-        if body is None:
-            return
-        with self._rx_cond:  # marks (advance, snapshot) are reached only once the data is in
-            if self._seqs.accept(envelope.stream, envelope.seq):  # else: a repeat (snapshot)
-                self._put(envelope.robot_time, body, received)
-                self._rx_cond.notify_all()
-
-    def _put(self, t: float, body: object, received: float) -> None:
-        """Hand one stream message to its slot or fan-out, as the driver's types."""
-        if isinstance(body, SensorSample):
-            if math.isfinite(t):
-                self.clock.observe_stamp(t, received)
-            self._sensors.put(
-                SensorFrame(
-                    t,
-                    body.seq,
-                    body.joints,
-                    body.touch,
-                    body.buttons,
-                    body.distances,
-                    body.accel,
-                    body.battery,
-                    received,
-                )
-            )
-        elif isinstance(body, CameraImage):
-            self._camera.put(
-                CameraFrame(t, body.seq, body.width, body.height, body.format, body.data, received)
-            )
-        elif isinstance(body, AudioBlock):
-            samples = np.frombuffer(body.data, dtype="<i2").reshape(-1, body.channels)
-            self._audio.publish(t, samples, body.rate, received)
-        elif isinstance(body, Vector):
-            self._observation.put(body.values)
 
     def _protocol_error(self, err: ProtocolError) -> None:
         self._protocol_errors += 1
