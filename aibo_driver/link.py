@@ -24,7 +24,6 @@ reads need no lease.
 from __future__ import annotations
 
 import contextlib
-import functools
 import itertools
 import logging
 import math
@@ -49,15 +48,11 @@ from protocols.link import (
     OPS,
     SENSOR_FIELDS,
     Bye,
-    Envelope,
-    ErrorInfo,
     Heartbeat,
     Hello,
-    MessageType,
     ProtocolError,
     Refused,
     Reply,
-    Request,
     Status,
     VersionMismatch,
     Welcome,
@@ -65,11 +60,8 @@ from protocols.link import (
     pack,
     unpack,
 )
-from protocols.link.control import encode_control
-from protocols.link.envelope import encode
 from protocols.link.session import Liveness
 
-from . import errors
 from .clock import RobotClock
 from .errors import (
     AiboError,
@@ -84,6 +76,7 @@ from .errors import (
     Timeout,
     Unsupported,
 )
+from .link_requests import RequestPool, remote_error, request_frame
 from .link_streams import StreamReceiver
 from .link_url import CLIENT_KEY, DEFAULT_PORT, ClientKeys, LinkUrl, parse_link_url
 from .observing import ObservationFeeder
@@ -193,8 +186,7 @@ class LinkRobot:
         self._backoff = Backoff()
         self._reconnects = 0
         # commands
-        self._pool: list[zmq.Socket] = []
-        self._pool_lock = threading.Lock()
+        self._requests = RequestPool(self._ctx, url, keys, self._decode)
         self._hb: zmq.Socket | None = None
         self._lease = "free"
         self._holder = ""
@@ -205,7 +197,9 @@ class LinkRobot:
         self._robot_now = 0.0  # lockstep: robot time after the last advance
         # streams
         self._liveness = Liveness(link_timeout)
-        self._rx = StreamReceiver(self._ctx, self._secure, self._decode, self.clock, self._liveness)
+        self._rx = StreamReceiver(
+            self._ctx, self._requests.secure, self._decode, self.clock, self._liveness
+        )
         self._sensors, self._camera = self._rx.sensors, self._rx.camera
         self._audio = self._rx.audio
         self._audio_sub = self._audio.subscribe()
@@ -241,14 +235,14 @@ class LinkRobot:
         if self._lease == "you" and self._down_reason is None:
             with contextlib.suppress(AiboError):
                 self._call("stop", timeout=1.0)
-        self._closing = True
+        self._closing = self._requests.closing = True
         with self._wake:
             self._wake.notify_all()
         for thread in self._threads:
             thread.join(timeout=5.0)
         if self._hb is not None and not self._supervising:  # open() failed before it started
             self._hb.close(linger=0)
-        self._drain_pool()
+        self._requests.drain()
         self._audio_sub.close()
         self._feeder.close()
         self._ctx.term()
@@ -540,41 +534,11 @@ class LinkRobot:
             raise LinkServerLost(self.url, self._down_reason)
         timeout = self.call_timeout if timeout is None else timeout
         seq = next(self._seq)
-        if args or blob:
-            request = Request(self._id, self._session, op, args or {}, timeout, blob)
-            frame = pack(request, seq=seq, send_time=time.time_ns())
-        else:  # pings, stops, snapshots...: the same body every time
-            body = _plain_request(self._id, self._session, op, timeout)
-            frame = encode(Envelope(MessageType.REQUEST, seq=seq, send_time=time.time_ns()), body)
-        sock = self._pool_get()
-        healthy = False
+        frame = request_frame(self._id, self._session, seq, op, args, blob, timeout)
         try:
-            deadline = time.monotonic() + timeout
-            ms = max(1, int(1000 * timeout))
-            sock.setsockopt(zmq.SNDTIMEO, ms)  # (not sock.sndtimeo = ...: 10x slower)
-            sock.setsockopt(zmq.RCVTIMEO, ms)
-            try:
-                sock.send(frame)
-            except zmq.Again:
-                raise LinkServerLost(self.url, "no connection to the server") from None
-            while True:
-                try:
-                    data = sock.recv()
-                except zmq.Again:
-                    raise Timeout(op, timeout, self.url) from None
-                envelope, body = self._decode(data)
-                if body is not None and envelope.ref == seq:
-                    break
-                # damaged, or the late answer to a call that timed out: wait on, not longer
-                remaining = deadline - time.monotonic()
-                if remaining <= 0:
-                    raise Timeout(op, timeout, self.url)
-                sock.setsockopt(zmq.RCVTIMEO, max(1, int(1000 * remaining)))
-            healthy = True
+            envelope, body = self._requests.exchange(frame, seq, op, timeout)
         except zmq.ContextTerminated:
             raise LinkServerLost(self.url, "closed", reconnecting=False) from None
-        finally:
-            self._pool_put(sock, healthy)
         if isinstance(body, Refused):  # the server restarted under us
             self._link_down(f"the server refused the request: {body.reason}")
             raise LinkServerLost(self.url, body.reason)
@@ -582,7 +546,7 @@ class LinkRobot:
             raise LinkServerLost(self.url, f"unexpected {envelope.type.name} answer")
         if not body.ok:
             assert body.error is not None
-            raise _remote_error(body.error)
+            raise remote_error(body.error)
         return envelope.robot_time, body.result
 
     def _decode(self, data: bytes):
@@ -592,52 +556,12 @@ class LinkRobot:
             self._protocol_error(err)
             return None, None
 
-    def _pool_get(self) -> zmq.Socket:
-        with self._pool_lock:
-            if self._pool:
-                return self._pool.pop()
-        return self._dealer(immediate=True)
-
-    def _drain_pool(self) -> None:
-        with self._pool_lock:
-            for sock in self._pool:
-                sock.close(linger=0)
-            self._pool.clear()
-
-    def _pool_put(self, sock: zmq.Socket, healthy: bool) -> None:
-        if healthy and not self._closing:
-            with self._pool_lock:
-                if len(self._pool) < 8:
-                    self._pool.append(sock)
-                    return
-        sock.close(linger=0)
-
-    def _dealer(self, immediate: bool, connect: bool = True) -> zmq.Socket:
-        sock = self._ctx.socket(zmq.DEALER)
-        sock.linger = 0
-        sock.immediate = immediate  # pool sockets queue nothing while disconnected
-        sock.reconnect_ivl = 100
-        sock.reconnect_ivl_max = 2000
-        sock.maxmsgsize = _MAX_FRAME
-        self._secure(sock)
-        if connect:
-            sock.connect(self.link_url.endpoint)
-        return sock
-
-    def _secure(self, sock: zmq.Socket) -> None:
-        if ":" in self.link_url.host:
-            sock.ipv6 = True
-        if self.keys is not None:
-            sock.curve_secretkey = self.keys.secret
-            sock.curve_publickey = self.keys.public
-            sock.curve_serverkey = self.keys.server
-
     # ------------------------------------------------------------------------ handshake
 
     def _handshake(self, timeout: float) -> tuple[zmq.Socket, Welcome, float]:
         """Hello on a fresh socket; the welcome, or a clear error (another version, a key the
         server does not allow, nobody answering)."""
-        sock = self._dealer(immediate=False, connect=False)
+        sock = self._requests.dealer(immediate=False, connect=False)
         monitor = sock.get_monitor_socket(_HANDSHAKE_FAILED)  # before connecting: no event lost
         try:
             sock.connect(self.link_url.endpoint)
@@ -835,7 +759,7 @@ class LinkRobot:
                 sock.close(linger=0)
                 log.warning("reconnect attempt %d to %s refused: %s", attempt, self.url, err)
                 continue
-            self._drain_pool()  # its sockets may sit in a long reconnect backoff
+            self._requests.drain()  # its sockets may sit in a long reconnect backoff
             self._backoff.reset()
             self._down_reason = None
             if self._estop_pending:
@@ -871,12 +795,6 @@ class LinkRobot:
 # ---------------------------------------------------------------------------- helpers
 
 
-@functools.lru_cache(maxsize=64)
-def _plain_request(client: str, session: str, op: str, timeout: float) -> bytes:
-    """The body of a request without arguments (made once per session, op and timeout)."""
-    return encode_control(Request(client, session, op, {}, timeout))
-
-
 def _handshake_failed(url: str, event: dict[str, Any]) -> None:
     if event["event"] == zmq.EVENT_HANDSHAKE_FAILED_AUTH:
         raise LinkRefused(
@@ -891,16 +809,3 @@ def _handshake_failed(url: str, event: dict[str, Any]) -> None:
         "keys (add ?keys=DIR), or this URL names keys and the server runs without them, or "
         "DIR/server.key is not this server's key",
     )
-
-
-def _remote_error(info: ErrorInfo) -> AiboError:
-    """The error the served robot raised, rebuilt here with its message and attributes."""
-    cls = getattr(errors, info.type, None) if info.type in errors.__all__ else None
-    if not (isinstance(cls, type) and issubclass(cls, AiboError)):
-        cls = errors.PersistentError
-    err = cls.__new__(cls)
-    Exception.__init__(err, info.message)
-    for key, value in info.attrs.items():
-        if key.isidentifier() and not key.startswith("_"):
-            setattr(err, key, value)
-    return err
