@@ -18,9 +18,9 @@
   its bounds (ages to ``MAX_AGE``: a stream that old is stale anyway).
 * **info** (robot time, in ms): ``latency_ms`` (how old the newest data in the observation is
   when the policy gets it), ``frame_age_ms`` (the camera frame's age), ``sensors_age_ms``,
-  ``overrun_ms``, ``rtt_ms`` (link round trip), ``dropped_frames`` (camera frames of the step
-  the policy never saw: latest wins), ``audio_gaps``, ``forward``/``turn`` (the walk the robot
-  realises), ``robot_time`` (s) and ``steps``.
+  ``overrun_ms``, ``rtt_ms`` (link round trip), ``dropped_frames`` (camera frames the robot
+  took in the step that the policy never saw: latest wins), ``audio_gaps``, ``forward``/``turn``
+  (the walk the robot realises), ``robot_time`` (s) and ``steps``.
 * **Reward** 0 unless ``reward_fn(observation, action, info)`` is given (e.g.
   :func:`back_pat_reward`). ``terminated`` and ``truncated`` are always False: the play room
   has no end, so bound episodes with ``gymnasium.make(ENV_ID, max_episode_steps=N)``.
@@ -48,6 +48,7 @@ from .api import RobotAPI
 from .backends.urbi_session import TURN_MAX, WALK_MAX_FORWARD
 from .errors import AiboError, CorruptFrame, InvalidCommand
 from .perception import REFERENCE_PIXELS, Observation, PerceptionConfig
+from .types import CameraFrame
 
 __all__ = [
     "ACTION_FIELDS",
@@ -184,7 +185,8 @@ class AiboEnv(gymnasium.Env[np.ndarray, np.ndarray]):
         self._closed = False
         self._boundary = self.robot.time()
         self._steps = 0
-        self._camera_frames = self._audio_gaps = 0
+        self._camera_seq: int | None = None  # the robot frame number the policy saw last
+        self._audio_gaps = 0
 
     # ------------------------------------------------------------------------ gymnasium API
 
@@ -199,8 +201,9 @@ class AiboEnv(gymnasium.Env[np.ndarray, np.ndarray]):
         robot.motors_on()
         robot.head(pan=0.0, **{self._tilt: 0.0}, duration=self.control_period)
         self._steps = 0
-        stats = robot.stats
-        self._camera_frames, self._audio_gaps = stats.camera_frames, stats.audio_gaps
+        frame = robot.camera()
+        self._camera_seq = None if frame is None else frame.seq
+        self._audio_gaps = robot.stats.audio_gaps
         self._boundary = robot.time()
         overrun = self._wait_period()
         _, vector, info = self._observe(overrun, 0.0, 0.0)
@@ -276,14 +279,23 @@ class AiboEnv(gymnasium.Env[np.ndarray, np.ndarray]):
             "sensors_age_ms": sensors_age * 1000.0,
             "overrun_ms": overrun * 1000.0,
             "rtt_ms": math.nan if rtt is None else rtt * 1000.0,
-            "dropped_frames": max(0, stats.camera_frames - self._camera_frames - 1),
+            "dropped_frames": self._dropped(frame),
             "audio_gaps": stats.audio_gaps - self._audio_gaps,
             "forward": float(forward),
             "turn": float(turn),
             "steps": self._steps,
         }
-        self._camera_frames, self._audio_gaps = stats.camera_frames, stats.audio_gaps
+        if frame is not None:
+            self._camera_seq = frame.seq
+        self._audio_gaps = stats.audio_gaps
         return observation, encode_observation(observation), info
+
+    def _dropped(self, frame: CameraFrame | None) -> int:
+        """Camera frames the robot took since the last one the policy saw, minus this one (by
+        the robot's frame numbers, so a link that skips to the newest frame counts the same)."""
+        if frame is None or self._camera_seq is None:
+            return 0
+        return max(0, frame.seq - self._camera_seq - 1)
 
 
 def register() -> None:

@@ -3,7 +3,8 @@
 :class:`~aibo_driver.robot.Robot`, the recording player and, when its server sends no usable
 observation vectors, the Link client all compute the observation the same way: the latest
 sensor frame, the latest camera frame, and every microphone chunk since the previous call.
-Each frame is fed once, however often ``observe()`` is called.
+Each frame is fed once, however often ``observe()`` is called. The feeder follows the audio
+from its creation (the last 64 chunks, 2 s), so the first observation already hears the room.
 """
 
 from __future__ import annotations
@@ -38,10 +39,9 @@ class ObservationFeeder:
     ) -> None:
         self._sensors = sensors
         self._camera = camera
-        self._audio = audio
         self._on_corrupt = on_corrupt
         self._perception = None
-        self._audio_sub = None
+        self._audio_sub = audio.subscribe(maxlen=64, warn=False)
         self._seen: tuple[object, object] = (None, None)
         self._lock = threading.Lock()
 
@@ -52,7 +52,6 @@ class ObservationFeeder:
         with self._lock:
             if self._perception is None:
                 self._perception = Perception()
-                self._audio_sub = self._audio.subscribe(maxlen=64, warn=False)
             seen_sensors, seen_camera = self._seen
             frame = self._sensors.get()
             if frame is not None and frame is not seen_sensors:
@@ -73,5 +72,4 @@ class ObservationFeeder:
     def close(self) -> None:
         """Stop following the audio stream."""
         with self._lock:
-            if self._audio_sub is not None:
-                self._audio_sub.close()
+            self._audio_sub.close()

@@ -206,3 +206,27 @@ def test_real_time_steps_keep_a_robot_time_grid():
             phase = math.remainder(now - start, period)
             assert -0.015 < phase < 0.05  # woke at a boundary of the grid (plus scheduling)
             previous = now
+
+
+def test_the_env_over_link_steps_exactly_as_over_the_robot_itself():
+    from aibo_driver.serve import LinkServer
+
+    actions = [np.array(a, np.float32) for a in ([1, 0, 0.5, 0], [0.5, 0.3, -0.5, 0.2])] * 3
+    runs = []
+    with (
+        connect(URL) as served,
+        LinkServer(served, "tcp://127.0.0.1:0") as server,
+        AiboEnv(server.url) as over_link,
+        AiboEnv(URL) as direct,  # the same seed: the same room and experimenter
+    ):
+        for env in (over_link, direct):
+            obs, info = env.reset(seed=0)
+            run = [(obs, info["robot_time"], 0.0, info["dropped_frames"])]
+            for action in actions:
+                obs, reward, _, _, info = env.step(action)
+                run.append((obs, info["robot_time"], reward, info["dropped_frames"]))
+            runs.append(run)
+    for link_step, direct_step in zip(*runs, strict=True):
+        assert np.array_equal(link_step[0], direct_step[0])
+        assert link_step[1:] == direct_step[1:]  # time, reward, and the frames the policy missed
+    assert runs[0][-1][3] == 2  # three camera frames per 96 ms period; the policy sees the last
