@@ -18,7 +18,7 @@ Figures (bare and Link windows interleaved, so that load changes hit both alike)
   (Link: ``wait_camera()`` returns; bare: ``recv()`` returns), on the shared monotonic clock,
   for an idle consumer and for one that thinks 50 ms (pure Python) per frame;
 * command round trip: ``LinkRobot.ping()`` (answered by the server's I/O thread) and
-  ``set_led`` (run by the server's worker on a lockstep emulated ERS-7), against a plain
+  ``set_led`` (run on a lockstep emulated ERS-7 by the server's I/O thread), against a plain
   DEALER/ROUTER echo of a request of the same size.
 
 Goals: Link throughput >= 0.5 x bare, Link round trip <= 2 x bare.
@@ -314,7 +314,7 @@ def round_trips(ctx, count: int, robot_nice: int = 10) -> dict[str, list[float]]
     """Round trips, alternating call by call between a bare DEALER/ROUTER echo and the Link
     (so that both see the same machine), to an emulated ERS-7 in a process of its own served
     by a LinkServer in another: ``ping`` (answered by the server's I/O thread) and ``set_led``
-    (run by its worker on the robot; robot time advances one work cycle between calls,
+    (run on the robot by its I/O thread; robot time advances one work cycle between calls,
     untimed, which keeps the robot's rate limiter, in robot time, from refusing them).
 
     A real robot handles a command on its own CPU; the emulated one shares this machine's cores,
