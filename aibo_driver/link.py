@@ -7,10 +7,11 @@ URL options: ``keys=DIR`` (CURVE: ``DIR/client.key_secret`` and the server's ``D
 as made by ``aibo keys DIR``), ``client=NAME`` (use ``DIR/NAME.key_secret`` instead) and
 ``name=LABEL`` (how the server's log and other clients see this client).
 
-Threads: a receiver thread reads the PUB streams into the same latest-wins slots and audio
-fan-out as :class:`~aibo_driver.robot.Robot` (of the camera frames queued on its socket it
-decodes only the newest); a supervisor thread sends heartbeats (whose answers also feed the
-robot clock), declares the link down when they go unanswered and reconnects with backoff.
+Threads: a receiver thread (:mod:`aibo_driver.link_streams`) reads the PUB streams into the
+same latest-wins slots and audio fan-out as :class:`~aibo_driver.robot.Robot` (of the camera
+frames queued on its socket it decodes only the newest); a supervisor thread sends
+heartbeats (whose answers also feed the robot clock), declares the link down when they go
+unanswered and reconnects with backoff.
 Commands are sent by the caller's thread on a small pool of DEALER sockets, so an e-stop never
 queues behind a long ``advance``; a socket whose call timed out is closed, not reused, so a
 late request can never be delivered after its caller gave up (Lazy Pirate).
@@ -23,7 +24,6 @@ reads need no lease.
 from __future__ import annotations
 
 import contextlib
-import functools
 import itertools
 import logging
 import math
@@ -33,10 +33,7 @@ import socket
 import threading
 import time
 from collections.abc import Callable, Iterator
-from dataclasses import dataclass
-from pathlib import Path
 from typing import TYPE_CHECKING, Any
-from urllib.parse import parse_qsl, urlsplit
 
 import numpy as np
 import zmq
@@ -50,34 +47,21 @@ from protocols.link import (
     MINOR,
     OPS,
     SENSOR_FIELDS,
-    AudioBlock,
     Bye,
-    CameraImage,
-    Envelope,
-    ErrorInfo,
     Heartbeat,
     Hello,
-    MessageType,
     ProtocolError,
     Refused,
     Reply,
-    Request,
-    SensorSample,
     Status,
-    Stream,
-    Vector,
     VersionMismatch,
     Welcome,
     digest,
     pack,
-    topic,
     unpack,
 )
-from protocols.link.control import encode_control
-from protocols.link.envelope import encode
-from protocols.link.session import Liveness, StreamSeqs
+from protocols.link.session import Liveness
 
-from . import errors
 from .clock import RobotClock
 from .errors import (
     AiboError,
@@ -92,20 +76,29 @@ from .errors import (
     Timeout,
     Unsupported,
 )
+from .link_requests import RequestPool, remote_error, request_frame
+from .link_streams import StreamReceiver
+from .link_url import CLIENT_KEY, DEFAULT_PORT, ClientKeys, LinkUrl, parse_link_url
+from .observing import ObservationFeeder
 from .robot import Robot
 from .safety import Backoff, clamp_joints, clamp_led
-from .streams import AudioStream, LatestSlot
 from .types import CameraFrame, LinkStats, SensorFrame
 
 if TYPE_CHECKING:
     from .perception import Observation
 
-__all__ = ["CLIENT_KEY", "DEFAULT_PORT", "ClientKeys", "LinkRobot", "LinkUrl", "connect"]
+__all__ = [
+    "CLIENT_KEY",
+    "DEFAULT_PORT",
+    "ClientKeys",
+    "LinkRobot",
+    "LinkUrl",
+    "connect",
+    "parse_link_url",
+]
 
 log = logging.getLogger(__name__)
 
-DEFAULT_PORT = 5555
-CLIENT_KEY = "client"  # DIR/client.key_secret, made by `aibo keys DIR`
 _SOFTWARE = f"aibo-imrl link client (Aibo Link {MAJOR}.{MINOR})"
 _MAX_FRAME = HEADER.size + MAX_BODY
 _CLOCK_SEED_PINGS = 5
@@ -116,72 +109,6 @@ _HANDSHAKE_FAILED = (
     | zmq.EVENT_HANDSHAKE_FAILED_PROTOCOL
     | zmq.EVENT_HANDSHAKE_FAILED_NO_DETAIL
 )
-_URL_KEYS = {"keys", "client", "name"}
-_URL_HELP = "use link://HOST[:PORT][?keys=DIR&client=NAME&name=LABEL] (default port 5555)"
-
-
-# ---------------------------------------------------------------------------- URL and keys
-
-
-@dataclass(frozen=True, slots=True)
-class LinkUrl:
-    """A parsed ``link://`` URL."""
-
-    text: str
-    host: str
-    port: int
-    keys: Path | None = None
-    client: str = CLIENT_KEY
-    name: str = ""
-
-    @property
-    def endpoint(self) -> str:
-        host = f"[{self.host}]" if ":" in self.host else self.host
-        return f"tcp://{host}:{self.port}"
-
-
-def parse_link_url(text: str) -> LinkUrl:
-    """Parse a ``link://`` URL or raise :class:`BadUrl` saying what is wrong."""
-    parts = urlsplit(text) if isinstance(text, str) else None
-    if parts is None or parts.scheme.lower() != "link":
-        raise BadUrl(str(text), f"not a link:// URL; {_URL_HELP}")
-    if not parts.hostname:
-        raise BadUrl(text, f"no host; {_URL_HELP}")
-    try:
-        port = parts.port or DEFAULT_PORT
-    except ValueError:
-        raise BadUrl(text, f"bad port; {_URL_HELP}") from None
-    if parts.path not in ("", "/"):
-        raise BadUrl(text, f"unexpected path {parts.path!r}; {_URL_HELP}")
-    query = dict(parse_qsl(parts.query, keep_blank_values=True))
-    unknown = sorted(set(query) - _URL_KEYS)
-    if unknown:
-        raise BadUrl(text, f"unknown option(s) {', '.join(unknown)}; {_URL_HELP}")
-    keys = Path(query["keys"]).expanduser() if query.get("keys") else None
-    return LinkUrl(
-        text, parts.hostname, port, keys, query.get("client") or CLIENT_KEY, query.get("name", "")
-    )
-
-
-@dataclass(frozen=True, slots=True)
-class ClientKeys:
-    """CURVE keys of a client: its keypair and the server's public key."""
-
-    public: bytes
-    secret: bytes
-    server: bytes
-
-    @classmethod
-    def load(cls, directory: str | Path, client: str = CLIENT_KEY) -> ClientKeys:
-        """Read ``DIR/<client>.key_secret`` and ``DIR/server.key`` (``aibo keys DIR``)."""
-        from .serve import SERVER_KEY  # the key layout is the server's, documented there
-
-        base = Path(directory)
-        public, secret = zmq.auth.load_certificate(base / f"{client}.key_secret")
-        server, _ = zmq.auth.load_certificate(base / f"{SERVER_KEY}.key")
-        if secret is None:
-            raise ValueError(f"{base / client}.key_secret holds no secret key")
-        return cls(public, secret, server)
 
 
 def connect(
@@ -259,8 +186,7 @@ class LinkRobot:
         self._backoff = Backoff()
         self._reconnects = 0
         # commands
-        self._pool: list[zmq.Socket] = []
-        self._pool_lock = threading.Lock()
+        self._requests = RequestPool(self._ctx, url, keys, self._decode)
         self._hb: zmq.Socket | None = None
         self._lease = "free"
         self._holder = ""
@@ -270,20 +196,15 @@ class LinkRobot:
         self._expiry = 0.5
         self._robot_now = 0.0  # lockstep: robot time after the last advance
         # streams
-        self._sensors: LatestSlot[SensorFrame] = LatestSlot()
-        self._camera: LatestSlot[CameraFrame] = LatestSlot()
-        self._observation: LatestSlot[tuple[float, ...]] = LatestSlot()
-        self._audio = AudioStream()
+        self._liveness = Liveness(link_timeout)
+        self._rx = StreamReceiver(
+            self._ctx, self._requests.secure, self._decode, self.clock, self._liveness
+        )
+        self._sensors, self._camera = self._rx.sensors, self._rx.camera
+        self._audio = self._rx.audio
         self._audio_sub = self._audio.subscribe()
         self._observation_ok = True
-        self._rx_cond = threading.Condition()
-        self._seqs = StreamSeqs()  # guarded by _rx_cond
-        self._endpoints: tuple[str, str] = ("", "")
-        self._endpoints_version = 0
-        self._rx_ready = threading.Event()
-        self._bytes = 0
-        self._messages = 0
-        self._liveness = Liveness(link_timeout)
+        self._feeder = ObservationFeeder(self._sensors, self._camera, self._audio)
         self._protocol_errors = 0
         self._last_error = ""
         self._threads: list[threading.Thread] = []
@@ -297,8 +218,8 @@ class LinkRobot:
         self._hb, welcome, robot_time = self._handshake(self._connect_timeout)
         self._adopt(welcome, robot_time)
         self._down_reason = None
-        self._spawn("aibo-link-rx", self._receive)
-        self._rx_ready.wait(max(0.1, deadline - time.monotonic()))
+        self._spawn("aibo-link-rx", lambda: self._rx.run(lambda: self._closing))
+        self._rx.ready.wait(max(0.1, deadline - time.monotonic()))
         for _ in range(_CLOCK_SEED_PINGS):
             self.ping(timeout=max(0.1, deadline - time.monotonic()))
         self._sync(max(0.5, deadline - time.monotonic()))
@@ -314,15 +235,16 @@ class LinkRobot:
         if self._lease == "you" and self._down_reason is None:
             with contextlib.suppress(AiboError):
                 self._call("stop", timeout=1.0)
-        self._closing = True
+        self._closing = self._requests.closing = True
         with self._wake:
             self._wake.notify_all()
         for thread in self._threads:
             thread.join(timeout=5.0)
         if self._hb is not None and not self._supervising:  # open() failed before it started
             self._hb.close(linger=0)
-        self._drain_pool()
+        self._requests.drain()
         self._audio_sub.close()
+        self._feeder.close()
         self._ctx.term()
         if self._supervising:
             log.info("disconnected from %s", self.url)
@@ -353,8 +275,8 @@ class LinkRobot:
         return LinkStats(
             connected=self.connected,
             reconnects=self._reconnects,
-            bytes_received=self._bytes,
-            messages=self._messages,
+            bytes_received=self._rx.bytes,
+            messages=self._rx.messages,
             protocol_errors=self._protocol_errors,
             camera_frames=self._camera.version,
             sensor_frames=self._sensors.version,
@@ -399,17 +321,14 @@ class LinkRobot:
         return self._audio_sub.iterate(timeout)
 
     def observe(self) -> Observation:
-        """The served robot's latest observation (computed there, from the same streams)."""
-        from .perception import Observation, Perception
+        """The served robot's latest observation (computed there, from the same streams). Until
+        the first one arrives, or from a server whose vectors have another layout, it is
+        computed here from the streams received, as a local Robot computes it."""
+        from .perception import Observation
 
-        values = self._observation.get()
-        if values is None:
-            return Perception().observation()  # nothing seen yet: every field missing
-        if not self._observation_ok:
-            raise Unsupported(
-                f"{self.url} sends observation vectors of another layout than "
-                f"v{Observation.VERSION}; upgrade the older side"
-            )
+        values = self._rx.observation.get()
+        if values is None or not self._observation_ok:
+            return self._feeder.observe()
         return Observation.from_vector(values)
 
     # ------------------------------------------------------------------------ time
@@ -443,7 +362,7 @@ class LinkRobot:
             raise InvalidCommand(f"advance() needs dt >= 0.001 s: {dt!r}")
         wait = self.call_timeout + 10.0 + 5.0 * max(0.0, dt)  # the served robot's own bound
         result = self._command("advance", {"dt": float(dt)}, timeout=wait, motion=False)
-        if not self._wait_marks(result.get("marks", {}), timeout=2.0):
+        if not self._rx.wait_marks(result.get("marks", {}), timeout=2.0):
             log.warning("advance: some stream messages did not arrive within 2 s")
         self._robot_now = float(result["robot_time"])
         return self._robot_now
@@ -556,9 +475,7 @@ class LinkRobot:
     @property
     def stream_gaps(self) -> dict[str, int]:
         """Link messages each stream lost (or, on the camera, skipped to the newest)."""
-        with self._rx_cond:
-            gaps = dict(self._seqs.gaps)
-        return {s.name.lower(): gaps.get(s, 0) for s in Stream if s}
+        return self._rx.gaps()
 
     @property
     def has_lease(self) -> bool:
@@ -617,41 +534,11 @@ class LinkRobot:
             raise LinkServerLost(self.url, self._down_reason)
         timeout = self.call_timeout if timeout is None else timeout
         seq = next(self._seq)
-        if args or blob:
-            request = Request(self._id, self._session, op, args or {}, timeout, blob)
-            frame = pack(request, seq=seq, send_time=time.time_ns())
-        else:  # pings, stops, snapshots...: the same body every time
-            body = _plain_request(self._id, self._session, op, timeout)
-            frame = encode(Envelope(MessageType.REQUEST, seq=seq, send_time=time.time_ns()), body)
-        sock = self._pool_get()
-        healthy = False
+        frame = request_frame(self._id, self._session, seq, op, args, blob, timeout)
         try:
-            deadline = time.monotonic() + timeout
-            ms = max(1, int(1000 * timeout))
-            sock.setsockopt(zmq.SNDTIMEO, ms)  # (not sock.sndtimeo = ...: 10x slower)
-            sock.setsockopt(zmq.RCVTIMEO, ms)
-            try:
-                sock.send(frame)
-            except zmq.Again:
-                raise LinkServerLost(self.url, "no connection to the server") from None
-            while True:
-                try:
-                    data = sock.recv()
-                except zmq.Again:
-                    raise Timeout(op, timeout, self.url) from None
-                envelope, body = self._decode(data)
-                if body is not None and envelope.ref == seq:
-                    break
-                # damaged, or the late answer to a call that timed out: wait on, not longer
-                remaining = deadline - time.monotonic()
-                if remaining <= 0:
-                    raise Timeout(op, timeout, self.url)
-                sock.setsockopt(zmq.RCVTIMEO, max(1, int(1000 * remaining)))
-            healthy = True
+            envelope, body = self._requests.exchange(frame, seq, op, timeout)
         except zmq.ContextTerminated:
             raise LinkServerLost(self.url, "closed", reconnecting=False) from None
-        finally:
-            self._pool_put(sock, healthy)
         if isinstance(body, Refused):  # the server restarted under us
             self._link_down(f"the server refused the request: {body.reason}")
             raise LinkServerLost(self.url, body.reason)
@@ -659,7 +546,7 @@ class LinkRobot:
             raise LinkServerLost(self.url, f"unexpected {envelope.type.name} answer")
         if not body.ok:
             assert body.error is not None
-            raise _remote_error(body.error)
+            raise remote_error(body.error)
         return envelope.robot_time, body.result
 
     def _decode(self, data: bytes):
@@ -669,52 +556,12 @@ class LinkRobot:
             self._protocol_error(err)
             return None, None
 
-    def _pool_get(self) -> zmq.Socket:
-        with self._pool_lock:
-            if self._pool:
-                return self._pool.pop()
-        return self._dealer(immediate=True)
-
-    def _drain_pool(self) -> None:
-        with self._pool_lock:
-            for sock in self._pool:
-                sock.close(linger=0)
-            self._pool.clear()
-
-    def _pool_put(self, sock: zmq.Socket, healthy: bool) -> None:
-        if healthy and not self._closing:
-            with self._pool_lock:
-                if len(self._pool) < 8:
-                    self._pool.append(sock)
-                    return
-        sock.close(linger=0)
-
-    def _dealer(self, immediate: bool, connect: bool = True) -> zmq.Socket:
-        sock = self._ctx.socket(zmq.DEALER)
-        sock.linger = 0
-        sock.immediate = immediate  # pool sockets queue nothing while disconnected
-        sock.reconnect_ivl = 100
-        sock.reconnect_ivl_max = 2000
-        sock.maxmsgsize = _MAX_FRAME
-        self._secure(sock)
-        if connect:
-            sock.connect(self.link_url.endpoint)
-        return sock
-
-    def _secure(self, sock: zmq.Socket) -> None:
-        if ":" in self.link_url.host:
-            sock.ipv6 = True
-        if self.keys is not None:
-            sock.curve_secretkey = self.keys.secret
-            sock.curve_publickey = self.keys.public
-            sock.curve_serverkey = self.keys.server
-
     # ------------------------------------------------------------------------ handshake
 
     def _handshake(self, timeout: float) -> tuple[zmq.Socket, Welcome, float]:
         """Hello on a fresh socket; the welcome, or a clear error (another version, a key the
         server does not allow, nobody answering)."""
-        sock = self._dealer(immediate=False, connect=False)
+        sock = self._requests.dealer(immediate=False, connect=False)
         monitor = sock.get_monitor_socket(_HANDSHAKE_FAILED)  # before connecting: no event lost
         try:
             sock.connect(self.link_url.endpoint)
@@ -787,6 +634,13 @@ class LinkRobot:
 
         observation = streams.get("observation")
         self._observation_ok = observation is not None and observation.fields == Observation.FIELDS
+        if not self._observation_ok:
+            log.warning(
+                "%s sends no observation vectors of this client's layout (v%d): computing "
+                "them here from the streams",
+                self.url,
+                Observation.VERSION,
+            )
         new_session = welcome.session != self._session
         self._welcome = welcome
         self._session = welcome.session
@@ -794,8 +648,7 @@ class LinkRobot:
         self._expiry = welcome.expiry
         self._robot_connected = True
         if new_session:  # a restarted server: new numbering, maybe a restarted robot
-            with self._rx_cond:
-                self._seqs.reset()
+            self._rx.reset_numbering()
             self.clock.rate = welcome.clock_rate
             self.clock.reset()
             if math.isfinite(robot_time):
@@ -803,9 +656,7 @@ class LinkRobot:
         # Fresh SUB sockets: the ports may have changed, and old sockets may sit in a long
         # reconnect backoff.
         host = self.link_url.endpoint.rsplit(":", 1)[0]
-        self._rx_ready.clear()
-        self._endpoints = (f"{host}:{welcome.stream_port}", f"{host}:{welcome.camera_port}")
-        self._endpoints_version += 1
+        self._rx.connect(f"{host}:{welcome.stream_port}", f"{host}:{welcome.camera_port}")
 
     def _sync(self, timeout: float) -> None:
         """Ask the server to publish its newest messages again until they arrive here: a new
@@ -813,18 +664,9 @@ class LinkRobot:
         deadline = time.monotonic() + timeout
         while time.monotonic() < deadline:
             marks = self._call("snapshot", timeout=max(0.1, deadline - time.monotonic()))
-            if self._wait_marks(marks.get("marks", {}), timeout=0.1):
+            if self._rx.wait_marks(marks.get("marks", {}), timeout=0.1):
                 return
         log.warning("%s: the streams did not start within %.1f s", self.url, timeout)
-
-    def _wait_marks(self, marks: dict[str, int], timeout: float) -> bool:
-        """Wait until every stream named in ``marks`` has delivered the message numbered so."""
-        wanted = {}
-        for name, seq in marks.items():
-            with contextlib.suppress(KeyError):
-                wanted[Stream[name.upper()]] = int(seq)
-        with self._rx_cond:
-            return self._rx_cond.wait_for(lambda: self._seqs.reached(wanted), timeout)
 
     # ------------------------------------------------------------------------ supervisor
 
@@ -917,14 +759,14 @@ class LinkRobot:
                 sock.close(linger=0)
                 log.warning("reconnect attempt %d to %s refused: %s", attempt, self.url, err)
                 continue
-            self._drain_pool()  # its sockets may sit in a long reconnect backoff
+            self._requests.drain()  # its sockets may sit in a long reconnect backoff
             self._backoff.reset()
             self._down_reason = None
             if self._estop_pending:
                 with contextlib.suppress(AiboError):
                     self.estop()
             with contextlib.suppress(AiboError):
-                self._rx_ready.wait(self.link_timeout)
+                self._rx.ready.wait(self.link_timeout)
                 self._sync(self.link_timeout)
             self._reconnects += 1
             log.warning(
@@ -942,109 +784,6 @@ class LinkRobot:
             return sock
         return self._ctx.socket(zmq.DEALER)  # closing: a placeholder the loop closes
 
-    # ------------------------------------------------------------------------ receiver
-
-    def _receive(self) -> None:
-        subs: list[zmq.Socket] = []
-        poller = zmq.Poller()
-        version = -1
-        try:
-            while not self._closing:
-                if version != self._endpoints_version:
-                    for sock in subs:
-                        poller.unregister(sock)
-                        sock.close(linger=0)
-                    version = self._endpoints_version
-                    subs = self._subscribe()
-                    for sock in subs:
-                        poller.register(sock, zmq.POLLIN)
-                    self._rx_ready.set()
-                poller.poll(100)
-                streams, camera = subs
-                # At most _BATCH messages per socket per round, so that a flood on one socket
-                # can neither starve the other nor keep this loop from decoding anything.
-                for _ in range(_BATCH):  # every message, in order
-                    if not streams.getsockopt(_EVENTS) & _POLLIN:
-                        break
-                    self._on_data(streams.recv(copy=False).buffer)
-                newest = None
-                for _ in range(_BATCH):  # latest wins: skip to the newest frame
-                    if not camera.getsockopt(_EVENTS) & _POLLIN:
-                        break
-                    newest = camera.recv(copy=False)
-                    self._bytes += len(newest.buffer)
-                    self._messages += 1
-                if newest is not None:
-                    self._on_data(newest.buffer, counted=True)
-        except zmq.ContextTerminated:
-            pass
-        finally:
-            for sock in subs:
-                sock.close(linger=0)
-
-    def _subscribe(self) -> list[zmq.Socket]:
-        streams_endpoint, camera_endpoint = self._endpoints
-        streams = self._ctx.socket(zmq.SUB)
-        camera = self._ctx.socket(zmq.SUB)
-        # Latest wins by draining to the newest frame (see _receive) behind a short queue.
-        # (ZMQ_CONFLATE would be safe too, every Link message being one frame, but it caps
-        # reception at a few thousand messages per second.)
-        camera.rcvhwm = _BATCH
-        for sock, endpoint, subscribed in (
-            (streams, streams_endpoint, (Stream.SENSORS, Stream.AUDIO, Stream.OBSERVATION)),
-            (camera, camera_endpoint, (Stream.CAMERA,)),
-        ):
-            sock.linger = 0
-            sock.maxmsgsize = _MAX_FRAME
-            sock.reconnect_ivl_max = 2000
-            self._secure(sock)
-            for stream in subscribed:
-                sock.subscribe(topic(stream))
-            sock.connect(endpoint)
-        return [streams, camera]
-
-    def _on_data(self, data: memoryview, counted: bool = False) -> None:
-        received = time.monotonic()
-        self._liveness.received(received)  # (a float store: safe from this thread)
-        if not counted:
-            self._bytes += len(data)
-            self._messages += 1
-        envelope, body = self._decode(data)
-        if body is None:
-            return
-        with self._rx_cond:  # marks (advance, snapshot) are reached only once the data is in
-            if self._seqs.accept(envelope.stream, envelope.seq):  # else: a repeat (snapshot)
-                self._put(envelope.robot_time, body, received)
-                self._rx_cond.notify_all()
-
-    def _put(self, t: float, body: object, received: float) -> None:
-        """Hand one stream message to its slot or fan-out, as the driver's types."""
-        if isinstance(body, SensorSample):
-            if math.isfinite(t):
-                self.clock.observe_stamp(t, received)
-            self._sensors.put(
-                SensorFrame(
-                    t,
-                    body.seq,
-                    body.joints,
-                    body.touch,
-                    body.buttons,
-                    body.distances,
-                    body.accel,
-                    body.battery,
-                    received,
-                )
-            )
-        elif isinstance(body, CameraImage):
-            self._camera.put(
-                CameraFrame(t, body.seq, body.width, body.height, body.format, body.data, received)
-            )
-        elif isinstance(body, AudioBlock):
-            samples = np.frombuffer(body.data, dtype="<i2").reshape(-1, body.channels)
-            self._audio.publish(t, samples, body.rate, received)
-        elif isinstance(body, Vector):
-            self._observation.put(body.values)
-
     def _protocol_error(self, err: ProtocolError) -> None:
         self._protocol_errors += 1
         self._last_error = str(err)
@@ -1054,12 +793,6 @@ class LinkRobot:
 
 
 # ---------------------------------------------------------------------------- helpers
-
-
-@functools.lru_cache(maxsize=64)
-def _plain_request(client: str, session: str, op: str, timeout: float) -> bytes:
-    """The body of a request without arguments (made once per session, op and timeout)."""
-    return encode_control(Request(client, session, op, {}, timeout))
 
 
 def _handshake_failed(url: str, event: dict[str, Any]) -> None:
@@ -1076,16 +809,3 @@ def _handshake_failed(url: str, event: dict[str, Any]) -> None:
         "keys (add ?keys=DIR), or this URL names keys and the server runs without them, or "
         "DIR/server.key is not this server's key",
     )
-
-
-def _remote_error(info: ErrorInfo) -> AiboError:
-    """The error the served robot raised, rebuilt here with its message and attributes."""
-    cls = getattr(errors, info.type, None) if info.type in errors.__all__ else None
-    if not (isinstance(cls, type) and issubclass(cls, AiboError)):
-        cls = errors.PersistentError
-    err = cls.__new__(cls)
-    Exception.__init__(err, info.message)
-    for key, value in info.attrs.items():
-        if key.isidentifier() and not key.startswith("_"):
-            setattr(err, key, value)
-    return err
