@@ -65,6 +65,9 @@ _KNOWN_HELD = frozenset({CAPTURED_FIRST_TIME, CAPTURED})  # ...and checked recen
 _AT_SOUND = frozenset({SOUND_FIRST_TIME, NEAR_SOUND, BALL_TO_SOUND})
 
 
+#: dB below the Approach Sound threshold at which a robot near the sound stops being near (S6).
+SOUND_HYSTERESIS = 3.0
+
 #: With the head pitched up to here or higher (neck + headTilt, rad), a ball held between the
 #: fore limbs is below the camera's view (its lower edge is then ~62 degrees below horizontal).
 HEAD_UP_PITCH = -0.7
@@ -133,6 +136,7 @@ class StateTracker:
     destination: str = NO_DESTINATION
     last_check: float = -math.inf  # robot time the ball was last seen between the fore limbs
     sound_done: bool = False  # the ball was taken to the sound since the last reset (S5)
+    _near_sound: bool = field(default=False, repr=False)  # the last update found it near (S6)
 
     def __post_init__(self) -> None:
         if not self.check_timeout > 0:
@@ -148,6 +152,7 @@ class StateTracker:
         self.destination = NO_DESTINATION
         self.last_check = -math.inf
         self.sound_done = False
+        self._near_sound = False
         return Transition(self.state, frozenset(), float(obs.robot_time))
 
     def update(
@@ -200,7 +205,10 @@ class StateTracker:
         t = self.thresholds
         if at_experimenter or sound_level_db(obs.whistle) >= t.experimenter_db:
             return NEAR_EXPERIMENTER
-        near_sound = sound_level_db(obs.tone) >= t.sound_db
+        # Near once the level reaches the threshold; still near until it falls SOUND_HYSTERESIS
+        # below it (turning in place changes the louder ear's level by a few dB): S6.
+        margin = SOUND_HYSTERESIS if self._near_sound else 0.0
+        near_sound = self._near_sound = sound_level_db(obs.tone) >= t.sound_db - margin
         if near_sound and self.ball in _KNOWN_HELD:
             self.sound_done = True
         # The sound leg, once done, is remembered until the experimenter resets the room (they

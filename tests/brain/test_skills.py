@@ -14,6 +14,7 @@ import pytest
 import aibo_driver
 from brain.skills import (
     ApproachBall,
+    ApproachExperimenter,
     ApproachSound,
     CaptureBall,
     CheckBall,
@@ -139,6 +140,24 @@ def test_approach_sound_walks_to_the_speaker_until_the_threshold(robot, ticker) 
     assert result.outcome == "done"
     assert sound_level_db(result.observation.tone) >= -27.0
     assert math.dist(truth(robot)["pose"][:2], speaker) < before - 0.1
+
+
+def test_approach_experimenter_turns_toward_the_claps_and_walks_to_them(robot, ticker) -> None:
+    # Facing north, away from the experimenter (outside the east wall at y = 0.30), who is
+    # calling the robot: each leg turns toward the claps (a quarter turn resolves front/back).
+    scene(robot, (0.50, 1.07, math.pi), captured=True)  # the ball brought to the speaker
+    ticker.wait(0.2)
+    scene(robot, (0.45, 0.55, math.pi / 2), captured=True)
+    skill = ApproachExperimenter(NearnessThresholds(), timeout=40.0)
+    spot = (1.22, 0.30)
+    before = math.dist(truth(robot)["pose"][:2], spot)
+    result = skill.run(ticker)
+    after = truth(robot)["pose"]
+    assert result.detail["claps"] >= 3
+    assert math.dist(after[:2], spot) < before - 0.2
+    if result.outcome == "done":  # arrived: the east wall is right ahead
+        assert result.arrived and result.detail["obstacle"] <= 0.13
+        assert abs(math.atan2(spot[1] - after[1], spot[0] - after[0]) - after[2]) < 0.8
 
 
 def test_every_skill_times_out_in_robot_time(robot, ticker) -> None:

@@ -11,6 +11,7 @@ from aibo_driver.perception import BallObservation, Observation, SoundLevel
 from brain.models import decode_state, encode_state
 from brain.state import (
     ALL_STATES,
+    ARRIVE_AT_SOUND,
     BALL_STATUSES,
     DESTINATIONS,
     EVENTS,
@@ -120,6 +121,22 @@ def test_near_sound_first_time_marks_the_arrival_only(tracker: StateTracker) -> 
     assert stay.state == ("lost", "near_sound") and not stay.events
     assert tracker.update(obs(3.0, tone_db=-40.0)).state[1] == "near_no_destination"
     assert tracker.update(obs(4.0, tone_db=-24.0)).events == {"arrive_at_sound"}
+
+
+def test_near_sound_holds_until_the_level_falls_well_below_the_threshold(
+    tracker: StateTracker,
+) -> None:
+    # Turning in place near the speaker moves the louder ear's level by a few dB: that is no
+    # new arrival (threshold -25 dB, hysteresis 3 dB).
+    tracker.reset(obs(0.0))
+    assert ARRIVE_AT_SOUND in tracker.update(obs(1.0, tone_db=-24.0)).events
+    for t, level in ((2.0, -26.5), (3.0, -24.5), (4.0, -27.9)):
+        tr = tracker.update(obs(t, tone_db=level))
+        assert tr.state[1] == "near_sound" and not tr.events
+    assert tracker.update(obs(5.0, tone_db=-28.5)).state[1] == "near_no_destination"
+    # Away from it, the full threshold applies again.
+    assert tracker.update(obs(6.0, tone_db=-26.0)).state[1] == "near_no_destination"
+    assert ARRIVE_AT_SOUND in tracker.update(obs(7.0, tone_db=-25.0)).events
 
 
 def test_taking_the_ball_to_sound_is_remembered_until_the_reset(tracker: StateTracker) -> None:
