@@ -63,6 +63,7 @@ __all__ = [
     "Unary",
     "Unsupported",
     "While",
+    "drain",
     "parse_script",
 ]
 
@@ -852,10 +853,8 @@ class ScriptParser:
         cache[key] = value
 
 
-def parse_script(data: bytes) -> list[Statement | ScriptError]:
-    """Parse a complete script in one go: statements and errors in stream order."""
-    parser = ScriptParser()
-    parser.feed(data)
+def drain(parser: ScriptParser) -> list[Statement | ScriptError]:
+    """Every complete statement the parser holds, and the errors among them, in stream order."""
     out: list[Statement | ScriptError] = []
     while True:
         try:
@@ -866,3 +865,10 @@ def parse_script(data: bytes) -> list[Statement | ScriptError]:
         if stmt is None:
             return out
         out.append(stmt)
+
+
+def parse_script(data: bytes) -> list[Statement | ScriptError]:
+    """Parse a complete script in one go: statements and errors in stream order."""
+    parser = ScriptParser()
+    parser.feed(data)
+    return drain(parser)

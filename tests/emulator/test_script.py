@@ -30,6 +30,7 @@ from protocols.urbi_script import (
     String,
     Tagged,
     Unsupported,
+    drain,
     parse_script,
 )
 
@@ -49,15 +50,7 @@ def parse_in_pieces(data: bytes, cuts: list[int], **caps: int) -> list:
     bounds = [0, *sorted(set(c % (len(data) + 1) for c in cuts)), len(data)]
     for a, b in itertools.pairwise(bounds):
         parser.feed(data[a:b])
-        while True:
-            try:
-                stmt = parser.next_statement()
-            except ScriptError as err:
-                out.append(err)
-                continue
-            if stmt is None:
-                break
-            out.append(stmt)
+        out.extend(drain(parser))
     return out
 
 
@@ -287,16 +280,7 @@ class _Uncached(ScriptParser):
 
 def _all(parser: ScriptParser, data: bytes) -> list:
     parser.feed(data)
-    out: list = []
-    while True:
-        try:
-            stmt = parser.next_statement()
-        except ScriptError as err:
-            out.append(err)
-            continue
-        if stmt is None:
-            return out
-        out.append(stmt)
+    return drain(parser)
 
 
 _TAGS = [b"drvR1", b"drvR2", b"t", b"_x9", b"loop", b"T" * 64, b"T" * 65]
