@@ -19,7 +19,8 @@
 * **info** (robot time, in ms): ``latency_ms`` (how old the newest data in the observation is
   when the policy gets it), ``frame_age_ms`` (the camera frame's age), ``sensors_age_ms``,
   ``overrun_ms``, ``rtt_ms`` (link round trip), ``dropped_frames`` (camera frames the robot
-  took in the step that the policy never saw: latest wins), ``audio_gaps``, ``forward``/``turn``
+  took in the step that the policy never saw: latest wins; for a URL with ``fps``, at that
+  rate), ``audio_gaps``, ``forward``/``turn``
   (the walk the robot realises), ``robot_time`` (s) and ``steps``.
 * **Reward** 0 unless ``reward_fn(observation, action, info)`` is given (e.g.
   :func:`back_pat_reward`). ``terminated`` and ``truncated`` are always False: the play room
@@ -186,6 +187,10 @@ class AiboEnv(gymnasium.Env[np.ndarray, np.ndarray]):
         self._boundary = self.robot.time()
         self._steps = 0
         self._camera_seq: int | None = None  # the robot frame number the policy saw last
+        # Frame numbers count 32 ms work cycles; a camera loop at ``fps`` takes one frame every
+        # this many of them (a robot URL without ``fps``: every cycle).
+        fps = getattr(getattr(self.robot, "url", None), "fps", None)
+        self._cycles_per_frame = 1.0 if not fps else max(1.0, 1.0 / (fps * ers7.TIMING.cycle))
         self._audio_gaps = 0
 
     # ------------------------------------------------------------------------ gymnasium API
@@ -295,7 +300,7 @@ class AiboEnv(gymnasium.Env[np.ndarray, np.ndarray]):
         the robot's frame numbers, so a link that skips to the newest frame counts the same)."""
         if frame is None or self._camera_seq is None:
             return 0
-        return max(0, frame.seq - self._camera_seq - 1)
+        return max(0, round((frame.seq - self._camera_seq) / self._cycles_per_frame) - 1)
 
 
 def register() -> None:

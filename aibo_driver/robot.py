@@ -46,7 +46,7 @@ from .observing import ObservationFeeder
 from .safety import Backoff, MotionAction, Safety, clamp_joints, clamp_led
 from .streams import AudioStream, LatestSlot
 from .types import CameraFrame, LinkStats, SensorFrame
-from .url import RobotUrl, parse_url
+from .url import RobotUrl, parse_url, scheme_of
 
 if TYPE_CHECKING:
     from .perception import Observation
@@ -74,7 +74,7 @@ def connect(
     ``expiry`` overrides the command expiry (s; default 0.5 or the URL's ``expiry=``);
     ``on_reconnect(count)`` is called after every automatic reconnect.
     """
-    scheme = url.partition("://")[0].lower() if isinstance(url, str) else ""
+    scheme = scheme_of(url)  # BadUrl for an unknown scheme, naming the ones there are
     if scheme in _OTHER_BACKENDS:
         module = importlib.import_module(_OTHER_BACKENDS[scheme], __package__)
         return module.connect(url, expiry=expiry, on_reconnect=on_reconnect, timeout=timeout)

@@ -93,7 +93,8 @@ log = logging.getLogger(__name__)
 _SOFTWARE = f"aibo-imrl serve (Aibo Link {MAJOR}.{MINOR})"
 _MAX_FRAME = HEADER.size + MAX_BODY
 _FAST_OPS = {"ping", "estop", "take_lease", "release_lease", "snapshot"}
-assert set(HANDLERS) | _FAST_OPS == set(OPS), "every op has exactly one handler"
+assert not set(HANDLERS) & _FAST_OPS and set(HANDLERS) | _FAST_OPS == set(OPS), (
+    "every op has exactly one handler")
 #: A robot call on the I/O thread that lasts longer than this (s) has the stand-in serve the
 #: ROUTER until it returns; the stand-in looks twice per period.
 STAND_IN_AFTER = 0.02
@@ -230,17 +231,17 @@ class LinkServer:
         return self
 
     def stop(self) -> None:
-        """Stop serving (idempotent); commanders' walks are stopped first."""
+        """Stop serving (idempotent): no request is taken from here on, what is queued runs,
+        and the robot's walk is stopped last."""
         if self._stop.is_set():
             return
+        self._stop.set()
         with self._lock:
             commander = self._leases.holder
             if commander is not None:
                 self._leases.release(commander)
-        if commander is not None:
-            self._enqueue(self._stop_walk)
+        self._enqueue(self._stop_walk)
         self._jobs.put(None)
-        self._stop.set()
         for thread in self._threads:
             thread.join(timeout=5.0)
         self._close_sockets()
@@ -304,12 +305,19 @@ class LinkServer:
             try:
                 with self._router_lock:
                     job = self._serve(stand_in=False)
+                    # Take the robot before letting the ROUTER go, so that a command the
+                    # stand-in queues next cannot overtake this one. Nothing runs on the worker
+                    # (``_serve`` saw no backlog), so the lock is free; if not, queue it.
+                    if job is not None and not self._robot_lock.acquire(blocking=False):
+                        self._inline_since = None
+                        self._enqueue(job)
+                        job = None
                 if job is None:
                     continue
                 try:
-                    with self._robot_lock:
-                        reply = self._execute(job)
+                    reply = self._execute(job)
                 finally:
+                    self._robot_lock.release()
                     self._inline_since = None
                 frame = _frame(reply, job.seq, self._robot_time())
                 with self._router_lock:  # the stand-in hands it back within a poll period
@@ -376,7 +384,8 @@ class LinkServer:
         return None
 
     def _send(self, rid: bytes, body, *, ref: int = 0, robot_time: float | None = None) -> None:
-        """I/O thread: send one control message to one client."""
+        """Send one control message to one client (holding ``_router_lock``: the I/O thread or
+        the stand-in)."""
         t = self._robot_time() if robot_time is None else robot_time
         self._router.send_multipart([rid, _frame(body, ref, t)])
 
@@ -578,11 +587,13 @@ class LinkServer:
         ``_ESTOP_WAIT`` s: a robot latches its e-stop before it sends anything, so even one
         whose link is wedged is latched (refusing motion) by then. Whether it is latched."""
         thread = self._estop_thread
-        if thread is None or not thread.is_alive():  # (a press still being sent covers this one)
+        if thread is None or not thread.is_alive():
             thread = threading.Thread(target=self._estop_robot, name="aibo-link-estop", daemon=True)
             self._estop_thread = thread
             thread.start()
-        thread.join(_ESTOP_WAIT)
+            thread.join(_ESTOP_WAIT)
+        # else a press still being sent covers this one: answer at once, without waiting on it
+        # again on the thread that serves the ROUTER
         if thread.is_alive():
             log.warning("the served robot's link is busy: its e-stop is latched, still sending")
         return bool(self.robot.estop_active)

@@ -27,7 +27,20 @@ from brain.hillclimb import HillClimber
 from brain.imrl import IMRLAgent, IMRLParams, OptionCreated, SalientEvent
 from brain.options import SkillKB
 from brain.skills import BLOCKED, DONE, INTERRUPTED, Skill, SkillResult, Ticker, make_skills
-from brain.state import ARRIVE_WITH_BALL, EVENTS, NearnessThresholds, StateTracker, Transition
+from brain.state import (
+    ARRIVE_WITH_BALL,
+    BALL_TO_SOUND,
+    CAPTURE_UNSURE,
+    CAPTURED,
+    CAPTURED_FIRST_TIME,
+    EVENTS,
+    LOST,
+    NEAR,
+    VISIBLE,
+    NearnessThresholds,
+    StateTracker,
+    Transition,
+)
 
 if TYPE_CHECKING:
     from aibo_driver import Robot
@@ -63,15 +76,15 @@ Sink = Callable[[dict[str, Any]], None]
 #: skills need a ball to look for, approach or capture, and Check Ball one that may be held
 #: (AIBO_DECISIONS.md A2).
 PRIMITIVE_INITIATION: dict[str, frozenset[str]] = {
-    "explore": frozenset({"lost"}),
-    "approach_ball": frozenset({"visible"}),
-    "capture_ball": frozenset({"near"}),
-    "check_ball": frozenset({"captured_first_time", "captured", "capture_unsure"}),
+    "explore": frozenset({LOST}),
+    "approach_ball": frozenset({VISIBLE}),
+    "capture_ball": frozenset({NEAR}),
+    "check_ball": frozenset({CAPTURED_FIRST_TIME, CAPTURED, CAPTURE_UNSURE}),
 }
 #: ...and by destination: once the ball was taken to the sound the destination no longer tells
 #: whether the robot is near the speaker (S5), so Approach Sound(tone) has nothing to reach.
 DESTINATION_EXCLUDED: dict[str, frozenset[str]] = {
-    "approach_sound:tone": frozenset({"ball_taken_to_sound"}),
+    "approach_sound:tone": frozenset({BALL_TO_SOUND}),
 }
 
 
@@ -197,7 +210,7 @@ class SoundTuner:
     def before(self, action: str, state: tuple[str, str], now: float) -> None:
         ball, dest = state
         if (self._trip_start is None and action == "approach_sound:tone"
-                and ball in ("captured", "captured_first_time") and dest != "ball_taken_to_sound"):
+                and ball in (CAPTURED, CAPTURED_FIRST_TIME) and dest != BALL_TO_SOUND):
             self.thresholds.sound_db = self.climber.propose()
             self._trip_start = now
 

@@ -244,7 +244,8 @@ def _reusable(run_dir: Path, seed: int, minutes: float, url: str) -> dict[str, A
             res = json.load(fh)
     except (OSError, ValueError):
         return None
-    same = (res.get("format") == FORMAT and res.get("experiment") == "2"
+    same = (res.get("format") == FORMAT and res.get("version") == VERSION
+            and res.get("experiment") == "2"
             and res.get("seed") == seed and res.get("minutes") == minutes
             and res.get("light") == "bright" and res.get("robot") == url)
     return res if same else None

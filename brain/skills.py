@@ -562,12 +562,12 @@ class ApproachExperimenter(ApproachSound):
         timeout: float = 12.0,
     ) -> None:
         super().__init__(thresholds, speed=speed, timeout=timeout)
-        self.burst = burst  # s after a clap during which more claps are the same burst
         self.turn_rate = turn_rate
         self.listen = listen
         self.leg = leg
         self.heard_db = heard_db
-        self.ahead = ahead  # |ILD| below which a cue is straight ahead (or straight behind)
+        self.ahead = ahead  # |ILD| below which a clap is straight ahead (or straight behind)
+        self.burst = burst  # s after a clap during which more claps are the same burst
         self.obstacle = obstacle
 
     def _threshold(self) -> float:
@@ -575,10 +575,10 @@ class ApproachExperimenter(ApproachSound):
 
     def begin(self, robot: Robot, obs: Observation) -> None:
         super().begin(robot, obs)
-        self._turn_left = 0.0  # rad still to turn toward the last cue
+        self._turn_left = 0.0  # rad still to turn toward the last clap
         self._walk_left = 0.0  # s still to walk toward it
         self._quiet = 0.0  # s listened without hearing anything
-        self._hearing = False  # a cue is sounding now (act on its onset only)
+        self._hearing = False  # a clap is held now (act on its onset only)
         self._probed = False  # the last turn was the quarter turn that resolves front/back
         self._last_cue = 0.0
         self._last_onset = -math.inf

@@ -131,7 +131,7 @@ class RoomConfig:
     speed_of_sound: float = 343.0
 
     # --- the experimenter's script
-    clap_interval: float = 30.0  # mean s between claps (Poisson); math.inf disables
+    clap_interval: float = 30.0  # mean s between random claps (Poisson); math.inf: none
     whistle_interval: float = 45.0
     # Once the ball has been to the sound the experimenter calls the robot over, clapping at
     # this mean interval instead of clap_interval until the pat (math.inf: no calling).

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from aibo_driver.perception import Observation
-from brain import cli
+from brain import cli, experiments
 from brain.aibo import ACTIONS, BallTuner, PlayroomSkills
 from brain.experiments import (
     ExperimentError,
@@ -81,10 +81,18 @@ def test_experiment_3_starts_with_the_options_of_experiment_2(
 
 
 def test_lighting_study_reuses_the_bright_run_of_experiment_2(
-    exp2: tuple[Path, dict], tmp_path: Path
+    exp2: tuple[Path, dict], tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     out2, results2 = exp2
+    lights: list[str] = []
+
+    def recording(*args, **kwargs):
+        lights.append(kwargs["light"])
+        return run_experiment(*args, **kwargs)
+
+    monkeypatch.setattr(experiments, "run_experiment", recording)
     study = run_lighting(tmp_path, seed=SEED, minutes=3.0, bright_from=out2)
+    assert lights == ["dim"]  # only the dim run was made
     assert (tmp_path / "bright" / "events.jsonl").read_bytes() == (
         out2 / "events.jsonl").read_bytes()
     bright = json.loads((tmp_path / "bright" / "results.json").read_text())

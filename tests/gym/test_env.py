@@ -73,6 +73,17 @@ def test_each_step_is_one_control_period_of_robot_time(env):
     assert info["audio_gaps"] == 0 and info["steps"] == 5
 
 
+def test_dropped_frames_counts_frames_at_the_cameras_own_rate():
+    # 10.4 frames/s: one frame every 3 cycles = one per 96 ms control period, none dropped.
+    env = AiboEnv(URL + "&fps=10.4")
+    try:
+        env.reset(seed=0)
+        dropped = [env.step(np.zeros(4, np.float32))[4]["dropped_frames"] for _ in range(6)]
+    finally:
+        env.close()
+    assert dropped == [0] * 6
+
+
 def test_observations_follow_the_documented_nan_rule():
     missing = Perception().observation()  # nothing received yet: NaN wherever data is missing
     assert np.isnan(missing.to_vector()).sum() > 30

@@ -54,6 +54,7 @@ def served_url() -> Iterator[str]:
             proc.wait()
 
 
+@pytest.mark.timeout(330)  # the subprocess's own 300 s, plus starting the server
 def test_the_conformance_suite_passes_over_link(served_url, tmp_path):
     report = tmp_path / "report.xml"
     run = subprocess.run(
