@@ -288,7 +288,8 @@ class AiboAgent:
             raise TypeError("load preloaded options with PlayroomSkills.load(path, ACTIONS)")
         self.agent = IMRLAgent(ACTIONS, agent_rng, cfg.imrl, skills=skills)
         self.agent.add_listener(self._on_learner_record)
-        self.tracker = StateTracker(self.thresholds, check_timeout=cfg.check_timeout)
+        self.tracker = StateTracker(self.thresholds, check_timeout=cfg.check_timeout,
+                                    trip_timeout=cfg.trip_limit)
         t = self.thresholds
         self.ball_tuner = BallTuner(
             HillClimber(t.ball_pixels, cfg.ball_step, lower=cfg.ball_bounds[0],

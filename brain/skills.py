@@ -613,6 +613,8 @@ class ApproachExperimenter(ApproachSound):
             _, realised = robot.walk(0.0, math.copysign(self.turn_rate, self._turn_left))
             left = self._turn_left - realised * CONTROL_PERIOD
             self._turn_left = 0.0 if left * self._turn_left <= 0.0 else left
+            if self._turn_left == 0.0 and not self._probed:
+                self._last_cue = 0.0  # turned toward it: the clap is ahead now
             return None
         if self._walk_left > 0.0:
             ahead = obs.distances.get("distanceNear", math.nan)

@@ -132,15 +132,19 @@ class StateTracker:
 
     thresholds: NearnessThresholds = field(default_factory=NearnessThresholds)
     check_timeout: float = 10.0  # robot s without a check after which "captured" is unsure
+    trip_timeout: float = 180.0  # robot s after the sound leg without a pat: the trip failed (S5)
     ball: str = LOST
     destination: str = NO_DESTINATION
     last_check: float = -math.inf  # robot time the ball was last seen between the fore limbs
     sound_done: bool = False  # the ball was taken to the sound since the last reset (S5)
+    sound_done_at: float = -math.inf  # robot time it was
     _near_sound: bool = field(default=False, repr=False)  # the last update found it near (S6)
 
     def __post_init__(self) -> None:
         if not self.check_timeout > 0:
             raise ValueError(f"check_timeout must be > 0 s, got {self.check_timeout}")
+        if not self.trip_timeout > 0:
+            raise ValueError(f"trip_timeout must be > 0 s, got {self.trip_timeout}")
 
     @property
     def state(self) -> State:
@@ -152,6 +156,7 @@ class StateTracker:
         self.destination = NO_DESTINATION
         self.last_check = -math.inf
         self.sound_done = False
+        self.sound_done_at = -math.inf
         self._near_sound = False
         return Transition(self.state, frozenset(), float(obs.robot_time))
 
@@ -160,9 +165,13 @@ class StateTracker:
     ) -> Transition:
         """Advance the abstraction with the observation at the end of a skill (S1-S7)."""
         now = float(obs.robot_time)
+        if self.sound_done and now - self.sound_done_at > self.trip_timeout:
+            # No pat long after the sound leg: the experimenter did not see it done (or the trip
+            # failed); start the task over rather than wait for a pat that cannot come (S5).
+            self.sound_done = False
         was_done = self.sound_done
         self.ball = self._ball_status(obs, check, now)
-        self.destination = self._destination(obs, bool(at_experimenter))
+        self.destination = self._destination(obs, bool(at_experimenter), now)
         events = set()
         if self.ball == CAPTURED_FIRST_TIME:
             events.add(ACQUIRE_BALL)
@@ -201,16 +210,18 @@ class StateTracker:
             return self._vision(obs)
         return CAPTURED if now - self.last_check <= self.check_timeout else CAPTURE_UNSURE
 
-    def _destination(self, obs: Observation, at_experimenter: bool) -> str:
+    def _destination(self, obs: Observation, at_experimenter: bool, now: float) -> str:
         t = self.thresholds
         if at_experimenter or sound_level_db(obs.whistle) >= t.experimenter_db:
             return NEAR_EXPERIMENTER
         # Near once the level reaches the threshold; still near until it falls SOUND_HYSTERESIS
         # below it (turning in place changes the louder ear's level by a few dB): S6.
+        level = sound_level_db(obs.tone)
         margin = SOUND_HYSTERESIS if self._near_sound else 0.0
-        near_sound = self._near_sound = sound_level_db(obs.tone) >= t.sound_db - margin
-        if near_sound and self.ball in _KNOWN_HELD:
-            self.sound_done = True
+        near_sound = self._near_sound = level >= t.sound_db - margin
+        # The sound leg needs the threshold itself: the margin only keeps "near" from flickering.
+        if level >= t.sound_db and self.ball in _KNOWN_HELD and not self.sound_done:
+            self.sound_done, self.sound_done_at = True, now
         # The sound leg, once done, is remembered until the experimenter resets the room (they
         # do not undo it when the ball is lost on the way), so the last leg has states of its
         # own: S5.

@@ -160,6 +160,28 @@ def test_taking_the_ball_to_sound_is_remembered_until_the_reset(tracker: StateTr
     assert not tracker.sound_done
 
 
+def test_a_trip_without_a_pat_is_forgotten_after_the_trip_timeout() -> None:
+    th = NearnessThresholds(ball_pixels=2000.0, sound_db=-25.0, experimenter_db=-20.0)
+    tracker = StateTracker(th, check_timeout=5.0, trip_timeout=30.0)
+    tracker.reset(obs(0.0))
+    tracker.update(obs(1.0, pitch=-1.25), check=True)
+    assert tracker.update(obs(2.0, tone_db=-24.0)).state[1] == "ball_taken_to_sound"
+    assert tracker.update(obs(31.0)).state[1] == "ball_taken_to_sound"
+    # No pat 30 s after the sound leg: the experimenter did not count it; start over.
+    assert tracker.update(obs(33.0)).state[1] == "near_no_destination"
+    assert not tracker.sound_done
+
+
+def test_the_sound_leg_needs_the_threshold_not_the_hysteresis_margin(
+    tracker: StateTracker,
+) -> None:
+    tracker.reset(obs(0.0))
+    assert tracker.update(obs(1.0, tone_db=-24.0)).state[1] == "near_sound_first_time"
+    tracker.update(obs(2.0, pitch=-1.25, tone_db=-26.5), check=True)  # still near, by margin
+    assert tracker.state == ("captured_first_time", "near_sound") and not tracker.sound_done
+    assert tracker.update(obs(3.0, tone_db=-24.9)).state[1] == "ball_taken_to_sound"
+
+
 def test_arriving_unsure_then_checking_counts_as_arriving_with_the_ball(
     tracker: StateTracker,
 ) -> None:
