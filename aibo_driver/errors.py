@@ -14,6 +14,7 @@ from __future__ import annotations
 
 __all__ = [
     "AiboError",
+    "BadRecording",
     "BadUrl",
     "CommandRejected",
     "CorruptFrame",
@@ -93,10 +94,17 @@ class BadUrl(PersistentError):
 
     def __init__(self, url: str, detail: str) -> None:
         super().__init__(
-            f"bad robot URL {url!r}: {detail}. Use urbi://HOST[:PORT] (default port 54000) or "
-            "emulator://[?seed=N&light=bright|dim&speed=X&lockstep=0|1]."
+            f"bad robot URL {url!r}: {detail}. Use urbi://HOST[:PORT] (default port 54000), "
+            "emulator://[?seed=N&light=bright|dim&speed=X&lockstep=0|1], "
+            "link://HOST[:PORT] (a robot shared by `aibo serve`, default port 5555) or "
+            "replay://FILE.mcap[?speed=1|max|X]."
         )
         self.url = url
+
+
+class BadRecording(PersistentError):
+    """A recording that cannot be read: not MCAP, corrupt, or a message that breaks its schema
+    (``aibo record`` files, ``replay://``)."""
 
 
 class Unsupported(PersistentError):

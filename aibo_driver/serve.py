@@ -6,14 +6,21 @@ Sockets (the wire format is protocols/LINK.md):
 * ``PUB`` on port + 1: sensors, audio (never conflated) and observation vectors.
 * ``PUB`` on port + 2: camera frames only (clients keep the newest: latest wins).
 
-Threads: the I/O thread owns the ROUTER; it answers hellos, heartbeats, pings, lease changes
-and the e-stop at once (an e-stop never waits behind a queued command) and hands every other
-request to one worker thread, which runs them on the robot in arrival order. In real time, one
-pump thread per stream waits on the robot and publishes what arrives (and one more computes
-an observation after each sensor frame); in lockstep the worker
-publishes everything new after each ``advance`` and tells the commander which messages to wait
-for. A PUB socket never blocks: a slow subscriber loses its own messages (and sees the gaps in
-the sequence numbers); it cannot delay the robot or the other subscribers.
+Threads: the I/O thread owns the ROUTER. It answers hellos, heartbeats, pings, lease changes
+and the e-stop at once, and runs every other request on the robot itself when nothing is
+queued (no thread hand-off on the way to the robot and back). While it
+is inside such a call, a stand-in thread watches: if the call lasts longer than
+``STAND_IN_AFTER`` (a robot whose send path is stuck, a long ``advance``), the stand-in takes
+the ROUTER over, keeps answering heartbeats and e-stops, and queues the commands that arrive
+meanwhile for the worker thread, which runs them after the stuck call, in arrival order. The
+e-stop itself is pressed on the robot from a thread of its own, so a robot whose link is
+wedged cannot hold up the answer either. The streams are published by
+:mod:`aibo_driver.serve_streams` (pump threads in real time; after each ``advance`` in
+lockstep, whose reply tells the commander which messages to wait for).
+
+Modules: this one (sockets, sessions, the order of requests), ``serve_ops`` (what each
+operation does on the robot), ``serve_streams`` (the PUB side), ``serve_keys`` (bind checks
+and CURVE keys; re-exported here).
 
 Safety: the served robot clamps and expires commands as it does for a local brain. On top of
 that, one client at a time holds the command lease (taken implicitly when free, or explicitly
@@ -24,7 +31,6 @@ robot stops walking. Any client may press the e-stop.
 from __future__ import annotations
 
 import contextlib
-import ipaddress
 import logging
 import math
 import queue
@@ -33,13 +39,9 @@ import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any
-from urllib.parse import urlsplit
 
-import numpy as np
 import zmq
-import zmq.auth
 from zmq.auth.thread import ThreadAuthenticator
 
 from protocols import ers7
@@ -50,9 +52,7 @@ from protocols.link import (
     MINOR,
     OPS,
     SENSOR_FIELDS,
-    AudioBlock,
     Bye,
-    CameraImage,
     ErrorInfo,
     Heartbeat,
     Hello,
@@ -60,15 +60,11 @@ from protocols.link import (
     Refused,
     Reply,
     Request,
-    SensorSample,
     Status,
-    Stream,
     StreamInfo,
-    Vector,
     VersionMismatch,
     Welcome,
     pack,
-    stream_of,
     summary,
     unpack,
 )
@@ -77,8 +73,10 @@ from protocols.link.envelope import Envelope, MessageType, decode, encode
 from protocols.link.session import LeaseTable
 
 from .api import RobotAPI
-from .errors import AiboError, InvalidCommand, LeaseHeld, Timeout, Unsupported
-from .types import cycle_seq
+from .errors import AiboError, LeaseHeld, Timeout
+from .serve_keys import ALLOWED_DIR, SERVER_KEY, ServerKeys, check_bind, is_loopback
+from .serve_ops import HANDLERS
+from .serve_streams import STREAM_NAMES, StreamPublisher
 
 __all__ = [
     "ALLOWED_DIR",
@@ -92,63 +90,16 @@ __all__ = [
 
 log = logging.getLogger(__name__)
 
-SERVER_KEY = "server"  # DIR/server.key (public) and DIR/server.key_secret
-ALLOWED_DIR = "allowed"  # DIR/allowed/*.key: the public keys of the clients let in
 _SOFTWARE = f"aibo-imrl serve (Aibo Link {MAJOR}.{MINOR})"
 _MAX_FRAME = HEADER.size + MAX_BODY
 _FAST_OPS = {"ping", "estop", "take_lease", "release_lease", "snapshot"}
-_STREAM_NAMES = {s: s.name.lower() for s in Stream if s != Stream.NONE}
+assert not set(HANDLERS) & _FAST_OPS and set(HANDLERS) | _FAST_OPS == set(OPS), (
+    "every op has exactly one handler")
+#: A robot call on the I/O thread that lasts longer than this (s) has the stand-in serve the
+#: ROUTER until it returns; the stand-in looks twice per period.
+STAND_IN_AFTER = 0.02
+_ESTOP_WAIT = 0.1  # s the I/O thread waits for the robot's estop() before answering anyway
 _EVENTS, _POLLIN = int(zmq.EVENTS), int(zmq.POLLIN)  # plain ints: enum flag arithmetic is slow
-
-
-def is_loopback(host: str) -> bool:
-    """Whether ``host`` (a name or an address) is this machine only."""
-    if host == "localhost":
-        return True
-    try:
-        return ipaddress.ip_address(host.strip("[]")).is_loopback
-    except ValueError:
-        return False
-
-
-def check_bind(bind: str, keys: ServerKeys | None) -> tuple[str, int]:
-    """``(host, port)`` of a ``tcp://HOST:PORT`` bind address; ValueError if it is malformed,
-    or not loopback while ``keys`` is None (anyone on that network could drive the robot)."""
-    parts = urlsplit(bind)
-    if parts.scheme != "tcp" or not parts.hostname:
-        raise ValueError(f"bind must be tcp://HOST:PORT, not {bind!r}")
-    try:
-        port = parts.port or 0
-    except ValueError:
-        raise ValueError(f"bad port in {bind!r}") from None
-    if not is_loopback(parts.hostname) and keys is None:
-        raise ValueError(
-            f"refusing to bind {parts.hostname} without CURVE keys: anyone on that network "
-            "could drive the robot. Make keys with `aibo keys DIR` and pass --keys DIR, or "
-            "bind 127.0.0.1."
-        )
-    return parts.hostname, port
-
-
-@dataclass(frozen=True, slots=True)
-class ServerKeys:
-    """CURVE keys of a server: its keypair and the directory of allowed client public keys."""
-
-    public: bytes
-    secret: bytes
-    allowed: Path
-
-    @classmethod
-    def load(cls, directory: str | Path, allowed: str | Path | None = None) -> ServerKeys:
-        """Read ``DIR/server.key_secret`` and use ``DIR/allowed`` (made by ``aibo keys DIR``)."""
-        base = Path(directory)
-        public, secret = zmq.auth.load_certificate(base / f"{SERVER_KEY}.key_secret")
-        if secret is None:
-            raise ValueError(f"{base / SERVER_KEY}.key_secret holds no secret key")
-        allow = Path(allowed) if allowed is not None else base / ALLOWED_DIR
-        if not allow.is_dir():
-            raise ValueError(f"no allow-list directory {allow} (client public keys, *.key)")
-        return cls(public, secret, allow)
 
 
 @dataclass(slots=True)
@@ -156,7 +107,7 @@ class ServerStats:
     """Counters of a LinkServer (for logs, ``aibo status`` and the tests)."""
 
     published: dict[str, int] = field(
-        default_factory=lambda: dict.fromkeys(_STREAM_NAMES.values(), 0)
+        default_factory=lambda: dict.fromkeys(STREAM_NAMES.values(), 0)
     )
     requests: int = 0
     refused: int = 0
@@ -208,16 +159,18 @@ class LinkServer:
         self._ctx: zmq.Context | None = None
         self._auth: ThreadAuthenticator | None = None
         self._stop = threading.Event()
-        self._new_sensors = threading.Event()
         self._threads: list[threading.Thread] = []
         self._jobs: queue.SimpleQueue[_Job | Callable[[], None] | None] = queue.SimpleQueue()
+        self._backlog = 0  # jobs queued or running on the worker (only it decrements)
+        self._backlog_lock = threading.Lock()
+        self._router_lock = threading.Lock()  # held by whichever thread serves the ROUTER
+        self._robot_lock = threading.Lock()  # one command at a time on the robot, in order
+        self._inline_since: float | None = None  # when the I/O thread's robot call began
+        self._next_check = 0.0  # when to look for quiet clients next
+        self._estop_thread: threading.Thread | None = None
         self._lock = threading.Lock()  # guards the lease table
         self._leases = LeaseTable(lease_timeout, client_timeout)
-        self._pub_lock = threading.Lock()  # the streams PUB socket and the sequence numbers
-        self._cam_lock = threading.Lock()  # the camera PUB socket
-        self._seq = dict.fromkeys(_STREAM_NAMES, 0)
-        self._latest: dict[Stream, bytes] = {}  # the newest frame of each latest-wins stream
-        self._published_items: dict[Stream, object] = {}  # the last robot item published
+        self._streams: StreamPublisher | None = None
 
     # ------------------------------------------------------------------------ lifecycle
 
@@ -250,18 +203,23 @@ class LinkServer:
             self._replies_in.bind(f"inproc://link-replies-{self.session}")
             self._replies_out = ctx.socket(zmq.PAIR)
             self._replies_out.connect(f"inproc://link-replies-{self.session}")
+            self._streams = StreamPublisher(
+                self.robot, self._pub, self._cam, self.stats, self._stop
+            )
+            self._poller = zmq.Poller()  # of the ROUTER's owner (the I/O thread or the stand-in)
+            self._poller.register(self._router, zmq.POLLIN)
+            self._poller.register(self._replies_in, zmq.POLLIN)
         except BaseException:
             self._close_sockets()
             raise
         if self.lockstep:
-            self._flush()  # what the robot has now, before any client can ask for a snapshot
+            self._streams.flush()  # what the robot has now, before a client asks for a snapshot
         self._spawn("aibo-link-io", self._serve_io)
+        self._spawn("aibo-link-stand-in", self._stand_in)
         self._spawn("aibo-link-worker", self._work)
         if not self.lockstep:
-            self._spawn("aibo-link-sensors", self._pump_sensors)
-            self._spawn("aibo-link-camera", self._pump_camera)
-            self._spawn("aibo-link-audio", self._pump_audio)
-            self._spawn("aibo-link-observations", self._pump_observations)
+            for name, pump in self._streams.pumps().items():
+                self._spawn(name, pump)
         log.info(
             "serving %s on %s (streams :%d, camera :%d, %s)",
             _robot_url(self.robot) or "a robot",
@@ -273,17 +231,17 @@ class LinkServer:
         return self
 
     def stop(self) -> None:
-        """Stop serving (idempotent); commanders' walks are stopped first."""
+        """Stop serving (idempotent): no request is taken from here on, what is queued runs,
+        and the robot's walk is stopped last."""
         if self._stop.is_set():
             return
+        self._stop.set()
         with self._lock:
             commander = self._leases.holder
             if commander is not None:
                 self._leases.release(commander)
-        if commander is not None:
-            self._jobs.put(self._stop_walk)
+        self._enqueue(self._stop_walk)
         self._jobs.put(None)
-        self._stop.set()
         for thread in self._threads:
             thread.join(timeout=5.0)
         self._close_sockets()
@@ -338,184 +296,96 @@ class LinkServer:
             self._ctx.destroy(linger=0)
             self._ctx = None
 
-    # ------------------------------------------------------------------------ streams
-
-    def _publish(self, body: SensorSample | CameraImage | AudioBlock | Vector, t: float) -> None:
-        stream = stream_of(body)
-        robot_time = t if math.isfinite(t) and t >= 0 else math.nan
-        sock, lock = (
-            (self._cam, self._cam_lock)
-            if stream == Stream.CAMERA
-            else (
-                self._pub,
-                self._pub_lock,
-            )
-        )
-        with lock:
-            seq = self._seq[stream] + 1
-            frame = pack(body, seq=seq, robot_time=robot_time, send_time=time.time_ns())
-            self._seq[stream] = seq
-            if stream != Stream.AUDIO:
-                self._latest[stream] = frame
-            if not self._stop.is_set():
-                sock.send(frame)
-            self.stats.published[_STREAM_NAMES[stream]] += 1
-
-    def _publish_sensors(self, frame) -> None:
-        sample = SensorSample(
-            frame.seq,
-            frame.joints,
-            frame.touch,
-            frame.buttons,
-            frame.distances,
-            tuple(frame.accel),
-            frame.battery,
-        )
-        self._publish(sample, frame.robot_time)
-
-    def _publish_camera(self, frame) -> None:
-        self._publish(
-            CameraImage(frame.seq, frame.width, frame.height, frame.format, frame.data),
-            frame.robot_time,
-        )
-
-    def _publish_audio(self, chunk) -> None:
-        samples = np.ascontiguousarray(chunk.samples, dtype="<i2")
-        channels = samples.shape[1] if samples.ndim == 2 else 1
-        block = AudioBlock(chunk.seq, chunk.rate, channels, samples.tobytes())
-        self._publish(block, chunk.robot_time)
-
-    def _publish_observation(self) -> None:
-        obs = self.robot.observe()
-        values = obs.to_vector(np.float64)
-        t = obs.robot_time
-        seq = cycle_seq(t) if math.isfinite(t) and t >= 0 else 0
-        self._publish(Vector(seq, obs.VERSION, tuple(values.tolist())), t)
-
-    def _guarded(self, what: str, publish: Callable[..., None], *item: object) -> None:
-        """Publish, logging (not raising) what the robot handed over that does not encode."""
-        try:
-            publish(*item)
-        except (ValueError, AiboError) as err:
-            self.stats.malformed += 1
-            if self.stats.malformed <= 10 or self.stats.malformed % 1000 == 0:
-                log.warning("could not publish a %s message: %s", what, err)
-
-    def _pump_latest(
-        self,
-        what: str,
-        wait: Callable[[float], object | None],
-        latest: Callable[[], object | None],
-        publish: Callable[[object], None],
-    ) -> None:
-        """Real time: publish every new item of a latest-wins stream as soon as it arrives."""
-        last = None
-        while not self._stop.is_set():
-            try:
-                item = wait(0.2)
-            except AiboError:
-                self._stop.wait(0.1)
-                continue
-            # After publishing, look again: an item that arrived meanwhile goes out at once.
-            while item is not None and item is not last and not self._stop.is_set():
-                self._guarded(what, publish, item)
-                last = item
-                item = latest()
-
-    def _pump_sensors(self) -> None:
-        def publish(frame) -> None:
-            self._publish_sensors(frame)
-            self._new_sensors.set()
-
-        self._pump_latest("sensors", self.robot.wait_sensors, self._latest_sensors, publish)
-
-    def _pump_observations(self) -> None:
-        """One observation after each new sensor frame, in a thread of its own so that
-        perception (milliseconds per camera frame) never delays the sensor stream; when it
-        falls behind, it skips to the newest (latest wins)."""
-        while not self._stop.is_set():
-            if self._new_sensors.wait(0.2):
-                self._new_sensors.clear()
-                self._guarded("observation", self._publish_observation)
-
-    def _pump_camera(self) -> None:
-        self._pump_latest("camera", self.robot.wait_camera, self.robot.camera, self._publish_camera)
-
-    def _pump_audio(self) -> None:
-        while not self._stop.is_set():
-            try:
-                for chunk in self.robot.audio(timeout=0.2):
-                    self._guarded("audio", self._publish_audio, chunk)
-                    if self._stop.is_set():
-                        return
-            except AiboError:
-                self._stop.wait(0.1)
-
-    def _latest_sensors(self):
-        try:
-            return self.robot.sensors(timeout=0.0)
-        except AiboError:
-            return None
-
-    def _flush(self) -> dict[str, int]:
-        """Lockstep: publish what is new since the last flush; the marks (stream name -> seq of
-        its last message) of the streams that published, for the commander to wait for."""
-        before = dict(self._seq)
-        for stream, item, publish in (
-            (Stream.SENSORS, self._latest_sensors(), self._publish_sensors),
-            (Stream.CAMERA, self.robot.camera(), self._publish_camera),
-        ):
-            if item is not None and item is not self._published_items.get(stream):
-                self._guarded(_STREAM_NAMES[stream], publish, item)
-                self._published_items[stream] = item
-        for chunk in self.robot.audio(timeout=0):
-            self._guarded("audio", self._publish_audio, chunk)
-        self._guarded("observation", self._publish_observation)
-        return {_STREAM_NAMES[s]: n for s, n in self._seq.items() if n != before[s]}
-
-    def _republish(self) -> dict[str, int]:
-        """Send the newest message of each latest-wins stream again (same seq: subscribers that
-        have it ignore it); a new subscriber gets the robot's state without waiting."""
-        marks = {}
-        for stream in (Stream.SENSORS, Stream.OBSERVATION, Stream.CAMERA):
-            cam = stream == Stream.CAMERA
-            with self._cam_lock if cam else self._pub_lock:
-                frame = self._latest.get(stream)
-                if frame is not None:
-                    (self._cam if cam else self._pub).send(frame, copy=False)
-                    marks[_STREAM_NAMES[stream]] = self._seq[stream]
-        return marks
-
     # ------------------------------------------------------------------------ I/O thread
 
     def _serve_io(self) -> None:
-        poller = zmq.Poller()
-        poller.register(self._router, zmq.POLLIN)
-        poller.register(self._replies_in, zmq.POLLIN)
-        next_check = time.monotonic()
+        """The I/O thread: serve the ROUTER; run a command on the robot here when nothing is
+        queued, without the ROUTER (the stand-in serves it if the call takes long)."""
         while not self._stop.is_set():
             try:
-                poller.poll(50)
-                # Drain both sockets; EVENTS says whether a message waits (no exception per poll).
-                while self._replies_in.getsockopt(_EVENTS) & _POLLIN:
-                    self._router.send_multipart(self._replies_in.recv_multipart())
-                while self._router.getsockopt(_EVENTS) & _POLLIN:
-                    parts = self._router.recv_multipart()
-                    if len(parts) == 2:
-                        self._on_frame(parts[0], parts[1])
-                    else:
-                        self.stats.malformed += 1
-                now = time.monotonic()
-                if now >= next_check:
-                    self._check_clients(now)
-                    next_check = now + 0.05
-            except zmq.ContextTerminated:
-                return
+                with self._router_lock:
+                    job = self._serve(stand_in=False)
+                    # Take the robot before letting the ROUTER go, so that a command the
+                    # stand-in queues next cannot overtake this one. Nothing runs on the worker
+                    # (``_serve`` saw no backlog), so the lock is free; if not, queue it.
+                    if job is not None and not self._robot_lock.acquire(blocking=False):
+                        self._inline_since = None
+                        self._enqueue(job)
+                        job = None
+                if job is None:
+                    continue
+                try:
+                    reply = self._execute(job)
+                finally:
+                    self._robot_lock.release()
+                    self._inline_since = None
+                frame = _frame(reply, job.seq, self._robot_time())
+                with self._router_lock:  # the stand-in hands it back within a poll period
+                    self._router.send_multipart([job.rid, frame])
+            except zmq.ZMQError:
+                if self._stop.is_set():
+                    return
+                log.exception("Link server I/O error")
             except Exception:  # never let the I/O thread die: it carries the e-stop
                 log.exception("Link server I/O error")
 
+    def _stand_in(self) -> None:
+        """Serve the ROUTER while the I/O thread is stuck in a robot call (a wedged URBI send,
+        a long advance), so heartbeats and e-stops are answered and commands queue in order."""
+        while not self._stop.wait(STAND_IN_AFTER / 2):
+            since = self._inline_since
+            if since is None or time.monotonic() - since < STAND_IN_AFTER:
+                continue
+            try:
+                with self._router_lock:
+                    if self._inline_since is None:  # it returned meanwhile
+                        continue
+                    log.debug(
+                        "robot call busy for %.3f s: the stand-in serves", time.monotonic() - since
+                    )
+                    self._serve(stand_in=True)
+            except zmq.ZMQError:
+                if self._stop.is_set():
+                    return
+                log.exception("Link server stand-in error")
+            except Exception:
+                log.exception("Link server stand-in error")
+
+    def _serve(self, stand_in: bool) -> _Job | None:
+        """Serve the ROUTER (holding ``_router_lock``) until a request should run on the robot
+        from this thread (the I/O thread: returns it, with ``_inline_since`` set) or the I/O
+        thread's robot call is over (the stand-in: returns None), or the server stops."""
+        poller = self._poller
+        wait_ms = max(1, int(STAND_IN_AFTER * 250)) if stand_in else 50
+        while not self._stop.is_set():
+            if stand_in and self._inline_since is None:
+                return None
+            poller.poll(wait_ms)
+            # Drain both sockets; EVENTS says whether a message waits (no exception per poll).
+            while self._replies_in.getsockopt(_EVENTS) & _POLLIN:
+                self._router.send_multipart(self._replies_in.recv_multipart())
+            while self._router.getsockopt(_EVENTS) & _POLLIN:
+                parts = self._router.recv_multipart()
+                if len(parts) != 2:
+                    self.stats.malformed += 1
+                    continue
+                job = self._on_frame(parts[0], parts[1])
+                if job is None:
+                    continue
+                if stand_in or self._backlog:  # behind what is queued or running: in order
+                    self._enqueue(job)
+                    continue
+                self._inline_since = job.received
+                return job
+            now = time.monotonic()
+            if now >= self._next_check:
+                self._check_clients(now)
+                self._next_check = now + 0.05
+        return None
+
     def _send(self, rid: bytes, body, *, ref: int = 0, robot_time: float | None = None) -> None:
-        """I/O thread: send one control message to one client."""
+        """Send one control message to one client (holding ``_router_lock``: the I/O thread or
+        the stand-in)."""
         t = self._robot_time() if robot_time is None else robot_time
         self._router.send_multipart([rid, _frame(body, ref, t)])
 
@@ -526,7 +396,8 @@ class LinkServer:
             return math.nan
         return t if math.isfinite(t) and t >= 0 else math.nan
 
-    def _on_frame(self, rid: bytes, data: bytes) -> None:
+    def _on_frame(self, rid: bytes, data: bytes) -> _Job | None:
+        """Answer what needs no robot call; a request that does is returned, to be run."""
         try:
             envelope, body = unpack(data)
         except VersionMismatch as err:
@@ -540,10 +411,10 @@ class LinkServer:
                     f"{err.peer_major}.x. Use a client and server of the same major version.",
                 ),
             )
-            return
+            return None
         except ProtocolError as err:
             self._malformed(rid, data, err)
-            return
+            return None
         if isinstance(body, Hello):
             self._hello(rid, body)
         elif isinstance(body, Heartbeat):
@@ -552,13 +423,14 @@ class LinkServer:
         elif isinstance(body, Request):
             self.stats.requests += 1
             if self._known(rid, body.client, body.session, envelope.seq):
-                self._request(rid, envelope.seq, body)
+                return self._request(rid, envelope.seq, body)
         elif isinstance(body, Bye):
             if body.session == self.session:
                 self._bye(body.client)
         else:
             self.stats.malformed += 1
             log.debug("ignored a %s message from a client", envelope.type.name)
+        return None
 
     def _malformed(self, rid: bytes, data: bytes, err: ProtocolError) -> None:
         self.stats.malformed += 1
@@ -658,7 +530,7 @@ class LinkServer:
         log.warning(
             "commander %s went quiet for %.1f s: lease dropped, walk stopped", name, silence
         )
-        self._jobs.put(self._stop_walk)
+        self._enqueue(self._stop_walk)
 
     def _bye(self, client: str) -> None:
         with self._lock:
@@ -666,13 +538,13 @@ class LinkServer:
             held = self._leases.forget(client)
         if held:
             self.stats.lease_changes += 1
-            self._jobs.put(self._stop_walk)
+            self._enqueue(self._stop_walk)
         log.info("client %s left%s", name, " (lease released, walk stopped)" if held else "")
 
-    def _request(self, rid: bytes, seq: int, req: Request) -> None:
+    def _request(self, rid: bytes, seq: int, req: Request) -> _Job | None:
+        """Answer a fast op at once; any other request is returned as a job to run."""
         if req.op not in _FAST_OPS:
-            self._jobs.put(_Job(rid, seq, req, time.monotonic()))
-            return
+            return _Job(rid, seq, req, time.monotonic())
         now = self._robot_time()
         try:
             result = self._fast(req, now)
@@ -680,17 +552,17 @@ class LinkServer:
             self._send(rid, Reply(False, error=_error_info(err)), ref=seq, robot_time=now)
         else:
             self._send(rid, Reply(True, result), ref=seq, robot_time=now)
+        return None
 
     def _fast(self, req: Request, now: float) -> dict[str, Any]:
         """I/O thread: the requests that must never wait behind a queued command."""
         if req.op == "ping":
             return {}  # the answer's envelope carries the robot time
         if req.op == "estop":
-            self.robot.estop()
             log.warning("e-stop pressed by client %s", self._name(req.client))
-            return {"estop": True}
+            return {"estop": self._press_estop()}
         if req.op == "snapshot":
-            return {"marks": self._republish()}
+            return {"marks": self._streams.republish()}
         with self._lock:
             if req.op == "take_lease":
                 previous = self._leases.take(req.client)
@@ -701,7 +573,7 @@ class LinkServer:
             lease = self._leases.lease_of(req.client)
         if lost:  # the old commander's motion never carries over
             self.stats.lease_changes += 1
-            self._jobs.put(self._stop_walk)
+            self._enqueue(self._stop_walk)
         if req.op == "take_lease":
             log.warning("client %s took the command lease%s", who, f" from {whom}" if lost else "")
         return {"lease": lease}
@@ -710,7 +582,35 @@ class LinkServer:
         with self._lock:
             return self._leases.name(client)
 
+    def _press_estop(self) -> bool:
+        """Press the robot's e-stop from a thread of its own and wait for it at most
+        ``_ESTOP_WAIT`` s: a robot latches its e-stop before it sends anything, so even one
+        whose link is wedged is latched (refusing motion) by then. Whether it is latched."""
+        thread = self._estop_thread
+        if thread is None or not thread.is_alive():
+            thread = threading.Thread(target=self._estop_robot, name="aibo-link-estop", daemon=True)
+            self._estop_thread = thread
+            thread.start()
+            thread.join(_ESTOP_WAIT)
+        # else a press still being sent covers this one: answer at once, without waiting on it
+        # again on the thread that serves the ROUTER
+        if thread.is_alive():
+            log.warning("the served robot's link is busy: its e-stop is latched, still sending")
+        return bool(self.robot.estop_active)
+
+    def _estop_robot(self) -> None:
+        try:
+            self.robot.estop()
+        except AiboError as err:
+            log.warning("e-stop on the served robot: %s", err)
+
     # ------------------------------------------------------------------------ worker
+
+    def _enqueue(self, job: _Job | Callable[[], None]) -> None:
+        """Hand a job to the worker: it runs after every command before it, in order."""
+        with self._backlog_lock:
+            self._backlog += 1
+        self._jobs.put(job)
 
     def _work(self) -> None:
         while True:
@@ -718,43 +618,46 @@ class LinkServer:
             if job is None:
                 return
             try:
+                with self._robot_lock:  # after a command still running on the I/O thread
+                    reply = self._execute(job) if isinstance(job, _Job) else job()
                 if isinstance(job, _Job):
-                    self._run(job)
-                else:
-                    job()
-            except zmq.ContextTerminated:
-                return
+                    frame = _frame(reply, job.seq, self._robot_time())
+                    self._replies_out.send_multipart([job.rid, frame])
+            except zmq.ZMQError:
+                if self._stop.is_set():
+                    return
+                log.exception("Link server worker error")
             except Exception:
                 log.exception("Link server worker error")
+            finally:
+                with self._backlog_lock:
+                    self._backlog -= 1
 
     def _stop_walk(self) -> None:
         with contextlib.suppress(AiboError):
             self.robot.stop()
 
-    def _run(self, job: _Job) -> None:
+    def _execute(self, job: _Job) -> Reply:
+        """Run one request on the robot (holding ``_robot_lock``), unless it waited past its
+        timeout: a command is never run late."""
         req = job.request
-        now = time.monotonic()
-        if now - job.received > req.timeout:
+        if time.monotonic() - job.received > req.timeout:
             self.stats.dropped_late += 1
             err: AiboError = Timeout(f"{req.op} (queued on the server)", req.timeout, self.url)
-            self._reply(job, Reply(False, error=_error_info(err)))
-            return
+            return Reply(False, error=_error_info(err))
         try:
             self._check_lease(req, job.received)
-            result = _HANDLERS[req.op](self, req.args, req.blob)
+            result = HANDLERS[req.op](self.robot, req.args, req.blob)
+            if req.op == "advance":  # what the commander waits for before it returns
+                result["marks"] = self._streams.flush()
         except AiboError as err:
-            reply = Reply(False, error=_error_info(err))
+            return Reply(False, error=_error_info(err))
         except (TypeError, ValueError) as err:  # a peer that is not our client sent odd args
-            reply = Reply(False, error=ErrorInfo("InvalidCommand", f"{req.op}: {err}"))
+            return Reply(False, error=ErrorInfo("InvalidCommand", f"{req.op}: {err}"))
         except Exception as err:
             log.exception("%s failed on the served robot", req.op)
-            reply = Reply(False, error=ErrorInfo("AiboError", f"the server failed: {err!r}"))
-        else:
-            reply = Reply(True, result)
-        self._reply(job, reply)
-
-    def _reply(self, job: _Job, reply: Reply) -> None:
-        self._replies_out.send_multipart([job.rid, _frame(reply, job.seq, self._robot_time())])
+            return Reply(False, error=ErrorInfo("AiboError", f"the server failed: {err!r}"))
+        return Reply(True, result)
 
     def _check_lease(self, req: Request, received: float) -> None:
         if not OPS[req.op].lease:
@@ -769,111 +672,6 @@ class LinkServer:
             raise LeaseHeld(req.op, verdict.holder)
         elif not verdict.ok:  # queued before its client went quiet and lost the lease
             raise Timeout(f"{req.op} (queued before this client lost the lease)", 0.0, self.url)
-
-
-# ---------------------------------------------------------------------------- operations
-
-
-def _number(args: dict[str, Any], key: str, default: float | None = None) -> float:
-    value = args.get(key, default)
-    if isinstance(value, bool) or not isinstance(value, int | float):
-        raise InvalidCommand(f"{key} must be a number: {value!r}")
-    return float(value)
-
-
-def _text(args: dict[str, Any], key: str) -> str:
-    value = args.get(key)
-    if not isinstance(value, str):
-        raise InvalidCommand(f"{key} must be a string: {value!r}")
-    return value
-
-
-def _optional(robot: RobotAPI, name: str) -> Callable[..., Any]:
-    method = getattr(robot, name, None)
-    if method is None:
-        raise Unsupported(f"the served robot has no {name}()")
-    return method
-
-
-def _set_joints(s: LinkServer, args: dict[str, Any], _: bytes) -> dict[str, Any]:
-    duration = args.get("duration", 0.5)
-    if duration is not None:
-        duration = _number(args, "duration")
-    targets = args["targets"]
-    if not isinstance(targets, dict):
-        raise InvalidCommand(f"targets must be an object name -> rad: {targets!r}")
-    s.robot.set_joints({str(k): v for k, v in targets.items()}, duration)
-    return {}
-
-
-def _walk(s: LinkServer, args: dict[str, Any], _: bytes) -> dict[str, Any]:
-    forward, turn = s.robot.walk(_number(args, "forward", 0.0), _number(args, "turn", 0.0))
-    return {"forward": forward, "turn": turn}
-
-
-def _set_led(s: LinkServer, args: dict[str, Any], _: bytes) -> dict[str, Any]:
-    s.robot.set_led(_text(args, "name"), _number(args, "value"))
-    return {}
-
-
-def _play_sound(s: LinkServer, args: dict[str, Any], blob: bytes) -> dict[str, Any]:
-    rate = args.get("rate", ers7.SPEAKER.rate)
-    if isinstance(rate, bool) or not isinstance(rate, int):
-        raise InvalidCommand(f"rate must be an integer (Hz): {rate!r}")
-    if len(blob) % 2:
-        raise InvalidCommand("play_sound data must be whole int16 samples")
-    samples = np.frombuffer(blob, dtype="<i2").astype(np.int16)
-    return {"duration": s.robot.play_sound(samples, rate)}
-
-
-def _advance(s: LinkServer, args: dict[str, Any], _: bytes) -> dict[str, Any]:
-    robot_time = s.robot.advance(_number(args, "dt"))
-    return {"robot_time": robot_time, "marks": s._flush()}
-
-
-def _set_expiry(s: LinkServer, args: dict[str, Any], _: bytes) -> dict[str, Any]:
-    try:
-        s.robot.command_expiry = _number(args, "seconds")  # type: ignore[misc]
-    except AttributeError:
-        raise Unsupported("the served robot's command expiry cannot be changed") from None
-    return {"expiry": s.robot.command_expiry}
-
-
-def _read(s: LinkServer, args: dict[str, Any], _: bytes) -> dict[str, Any]:
-    return {"value": _optional(s.robot, "read")(_text(args, "device"))}
-
-
-def _configure_camera(s: LinkServer, args: dict[str, Any], _: bytes) -> dict[str, Any]:
-    resolution = args["resolution"]
-    if isinstance(resolution, bool) or not isinstance(resolution, int):
-        raise InvalidCommand(f"resolution must be an integer: {resolution!r}")
-    _optional(s.robot, "configure_camera")(_text(args, "format"), resolution)
-    return {}
-
-
-def _simple(name: str) -> Callable[[LinkServer, dict[str, Any], bytes], dict[str, Any]]:
-    def run(s: LinkServer, args: dict[str, Any], _: bytes) -> dict[str, Any]:
-        getattr(s.robot, name)()
-        return {}
-
-    return run
-
-
-_HANDLERS: dict[str, Callable[[LinkServer, dict[str, Any], bytes], dict[str, Any]]] = {
-    "motors_on": _simple("motors_on"),
-    "motors_off": _simple("motors_off"),
-    "stop": _simple("stop"),
-    "release_estop": _simple("release_estop"),
-    "set_joints": _set_joints,
-    "walk": _walk,
-    "set_led": _set_led,
-    "play_sound": _play_sound,
-    "advance": _advance,
-    "set_expiry": _set_expiry,
-    "read": _read,
-    "configure_camera": _configure_camera,
-}
-assert set(_HANDLERS) | _FAST_OPS == set(OPS), "every op has exactly one handler"
 
 
 # ---------------------------------------------------------------------------- helpers

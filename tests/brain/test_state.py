@@ -11,6 +11,7 @@ from aibo_driver.perception import BallObservation, Observation, SoundLevel
 from brain.models import decode_state, encode_state
 from brain.state import (
     ALL_STATES,
+    ARRIVE_AT_SOUND,
     BALL_STATUSES,
     DESTINATIONS,
     EVENTS,
@@ -122,6 +123,22 @@ def test_near_sound_first_time_marks_the_arrival_only(tracker: StateTracker) -> 
     assert tracker.update(obs(4.0, tone_db=-24.0)).events == {"arrive_at_sound"}
 
 
+def test_near_sound_holds_until_the_level_falls_well_below_the_threshold(
+    tracker: StateTracker,
+) -> None:
+    # Turning in place near the speaker moves the louder ear's level by a few dB: that is no
+    # new arrival (threshold -25 dB, hysteresis 3 dB).
+    tracker.reset(obs(0.0))
+    assert ARRIVE_AT_SOUND in tracker.update(obs(1.0, tone_db=-24.0)).events
+    for t, level in ((2.0, -26.5), (3.0, -24.5), (4.0, -27.9)):
+        tr = tracker.update(obs(t, tone_db=level))
+        assert tr.state[1] == "near_sound" and not tr.events
+    assert tracker.update(obs(5.0, tone_db=-28.5)).state[1] == "near_no_destination"
+    # Away from it, the full threshold applies again.
+    assert tracker.update(obs(6.0, tone_db=-26.0)).state[1] == "near_no_destination"
+    assert ARRIVE_AT_SOUND in tracker.update(obs(7.0, tone_db=-25.0)).events
+
+
 def test_taking_the_ball_to_sound_is_remembered_until_the_reset(tracker: StateTracker) -> None:
     tracker.reset(obs(0.0))
     tracker.update(obs(1.0, pitch=-1.25), check=True)
@@ -141,6 +158,28 @@ def test_taking_the_ball_to_sound_is_remembered_until_the_reset(tracker: StateTr
     assert tracker.update(obs(8.0)).state[1] == "ball_taken_to_sound"
     assert tracker.reset(obs(9.0)).state == ("lost", "near_no_destination")
     assert not tracker.sound_done
+
+
+def test_a_trip_without_a_pat_is_forgotten_after_the_trip_timeout() -> None:
+    th = NearnessThresholds(ball_pixels=2000.0, sound_db=-25.0, experimenter_db=-20.0)
+    tracker = StateTracker(th, check_timeout=5.0, trip_timeout=30.0)
+    tracker.reset(obs(0.0))
+    tracker.update(obs(1.0, pitch=-1.25), check=True)
+    assert tracker.update(obs(2.0, tone_db=-24.0)).state[1] == "ball_taken_to_sound"
+    assert tracker.update(obs(31.0)).state[1] == "ball_taken_to_sound"
+    # No pat 30 s after the sound leg: the experimenter did not count it; start over.
+    assert tracker.update(obs(33.0)).state[1] == "near_no_destination"
+    assert not tracker.sound_done
+
+
+def test_the_sound_leg_needs_the_threshold_not_the_hysteresis_margin(
+    tracker: StateTracker,
+) -> None:
+    tracker.reset(obs(0.0))
+    assert tracker.update(obs(1.0, tone_db=-24.0)).state[1] == "near_sound_first_time"
+    tracker.update(obs(2.0, pitch=-1.25, tone_db=-26.5), check=True)  # still near, by margin
+    assert tracker.state == ("captured_first_time", "near_sound") and not tracker.sound_done
+    assert tracker.update(obs(3.0, tone_db=-24.9)).state[1] == "ball_taken_to_sound"
 
 
 def test_arriving_unsure_then_checking_counts_as_arriving_with_the_ball(
