@@ -87,7 +87,8 @@ def main() -> None:
               f"{args.repeats}: robot/wall median {speed:.1f}x "
               f"(min {min(speeds[mode]):.1f}, max {max(speeds[mode]):.1f}); "
               f"CPU median {statistics.median(cpus[mode]):.1f} ms per robot s; "
-              f"30 robot min ~ {1800 / speed:.0f} wall s; events "
+              f"30 robot min ~ {1800 / speed:.0f} wall s, a robot hour ~ "
+              f"{60 / speed:.1f} wall min; events "
               f"{'identical' if len(digests[mode]) == 1 else 'DIFFER: ' + ', '.join(digests[mode])}"
               f" ({', '.join(sorted(digests[mode]))})")
 
