@@ -232,7 +232,7 @@ class LinkServer:
 
     def stop(self) -> None:
         """Stop serving (idempotent): no request is taken from here on, what is queued runs,
-        and the robot's walk is stopped last."""
+        and then a commander's walk is stopped."""
         if self._stop.is_set():
             return
         self._stop.set()
@@ -240,7 +240,8 @@ class LinkServer:
             commander = self._leases.holder
             if commander is not None:
                 self._leases.release(commander)
-        self._enqueue(self._stop_walk)
+        if commander is not None:
+            self._enqueue(self._stop_walk)
         self._jobs.put(None)
         for thread in self._threads:
             thread.join(timeout=5.0)
