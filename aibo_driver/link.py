@@ -81,7 +81,7 @@ from .link_streams import StreamReceiver
 from .link_url import CLIENT_KEY, DEFAULT_PORT, ClientKeys, LinkUrl, parse_link_url
 from .observing import ObservationFeeder
 from .robot import Robot
-from .safety import Backoff, clamp_joints, clamp_led
+from .safety import Backoff, check_sound, clamp_joints, clamp_led
 from .types import CameraFrame, LinkStats, SensorFrame
 
 if TYPE_CHECKING:
@@ -407,13 +407,7 @@ class LinkRobot:
 
     def play_sound(self, samples: np.ndarray, rate: int = 16000) -> float:
         """Queue mono int16 samples on the robot's speaker; returns the duration (s)."""
-        if not isinstance(samples, np.ndarray) or samples.dtype != np.int16:
-            raise InvalidCommand("play_sound needs a numpy int16 array")
-        mono = samples.reshape(-1) if samples.ndim == 2 and samples.shape[1] == 1 else samples
-        if mono.ndim != 1 or mono.size == 0:
-            raise InvalidCommand(f"play_sound needs a non-empty mono array, got {samples.shape}")
-        if not isinstance(rate, int) or rate <= 0:
-            raise InvalidCommand(f"rate must be a positive int (Hz): {rate!r}")
+        mono = check_sound(samples, rate)
         blob = np.ascontiguousarray(mono, dtype="<i2").tobytes()
         if len(blob) > MAX_BODY - 4096:
             seconds = (MAX_BODY - 4096) // 2 / rate

@@ -43,7 +43,7 @@ from .backends.urbi_session import (
 from .clock import RobotClock
 from .errors import AiboError, CorruptFrame, InvalidCommand, LinkLost, Timeout, Unsupported
 from .observing import ObservationFeeder
-from .safety import Backoff, MotionAction, Safety, clamp_joints, clamp_led
+from .safety import Backoff, MotionAction, Safety, check_sound, clamp_joints, clamp_led
 from .streams import AudioStream, LatestSlot
 from .types import CameraFrame, LinkStats, SensorFrame
 from .url import RobotUrl, parse_url, scheme_of
@@ -378,13 +378,7 @@ class Robot:
 
     def play_sound(self, samples: np.ndarray, rate: int = 16000) -> float:
         """Queue mono int16 samples on the robot's speaker; returns the duration (s)."""
-        if not isinstance(samples, np.ndarray) or samples.dtype != np.int16:
-            raise InvalidCommand("play_sound needs a numpy int16 array")
-        mono = samples.reshape(-1) if samples.ndim == 2 and samples.shape[1] == 1 else samples
-        if mono.ndim != 1 or mono.size == 0:
-            raise InvalidCommand(f"play_sound needs a non-empty mono array, got {samples.shape}")
-        if not isinstance(rate, int) or rate <= 0:
-            raise InvalidCommand(f"rate must be a positive int (Hz): {rate!r}")
+        mono = check_sound(samples, rate)
         target = ers7.SPEAKER.rate
         if rate != target:  # the ERS-7 speaker plays 16 kHz
             from .audio import to_robot_speaker  # band-limited resampling, loaded when needed

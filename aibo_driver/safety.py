@@ -22,6 +22,8 @@ import threading
 from dataclasses import dataclass
 from typing import Literal
 
+import numpy as np
+
 from protocols import ers7
 
 from .errors import EStopActive, InvalidCommand, RobotBusy
@@ -33,6 +35,7 @@ __all__ = [
     "RateLimiter",
     "Safety",
     "WalkDeadman",
+    "check_sound",
     "clamp_joints",
     "clamp_led",
 ]
@@ -69,6 +72,19 @@ def clamp_led(name: str, value: float) -> float:
         raise InvalidCommand(f"{name!r} is not an LED")
     value = min(max(_finite(value, name), 0.0), 1.0)
     return float(round(value)) if led.kind == "biled" else value
+
+
+def check_sound(samples: np.ndarray, rate: int) -> np.ndarray:
+    """The mono int16 samples ``play_sound`` was given, as a 1-D array; :class:`InvalidCommand`
+    for anything else (a (n, 1) array counts as mono)."""
+    if not isinstance(samples, np.ndarray) or samples.dtype != np.int16:
+        raise InvalidCommand("play_sound needs a numpy int16 array")
+    mono = samples.reshape(-1) if samples.ndim == 2 and samples.shape[1] == 1 else samples
+    if mono.ndim != 1 or mono.size == 0:
+        raise InvalidCommand(f"play_sound needs a non-empty mono array, got {samples.shape}")
+    if not isinstance(rate, int) or rate <= 0:
+        raise InvalidCommand(f"rate must be a positive int (Hz): {rate!r}")
+    return mono
 
 
 def _finite(value: float, name: str) -> float:

@@ -2,6 +2,7 @@
 
 import math
 
+import numpy as np
 import pytest
 
 from aibo_driver.errors import EStopActive, InvalidCommand, RetryableError, RobotBusy
@@ -10,6 +11,7 @@ from aibo_driver.safety import (
     RateLimiter,
     Safety,
     WalkDeadman,
+    check_sound,
     clamp_joints,
     clamp_led,
 )
@@ -143,3 +145,14 @@ def test_backoff_doubles_to_a_cap_and_resets():
     assert all(d <= 1.1 for d in delays) and delays[-1] >= 0.9
     backoff.reset()
     assert backoff.next_delay() == pytest.approx(0.1, rel=0.11)
+
+
+def test_play_sound_input_is_checked_before_anything_is_sent() -> None:
+    tone = np.zeros(160, np.int16)
+    assert check_sound(tone, 16000) is tone
+    assert check_sound(tone.reshape(-1, 1), 16000).shape == (160,)  # (n, 1) is mono
+    for bad, rate in ((tone.astype(np.float32), 16000), ([0, 1], 16000),
+                      (np.zeros((160, 2), np.int16), 16000), (np.zeros(0, np.int16), 16000),
+                      (tone, 0), (tone, 16000.0)):
+        with pytest.raises(InvalidCommand):
+            check_sound(bad, rate)
