@@ -41,7 +41,6 @@ import zmq.auth
 from zmq.utils.monitor import recv_monitor_message
 
 from protocols.link import (
-    HEADER,
     MAJOR,
     MAX_BODY,
     MINOR,
@@ -100,7 +99,6 @@ __all__ = [
 log = logging.getLogger(__name__)
 
 _SOFTWARE = f"aibo-imrl link client (Aibo Link {MAJOR}.{MINOR})"
-_MAX_FRAME = HEADER.size + MAX_BODY
 _CLOCK_SEED_PINGS = 5
 _EVENTS, _POLLIN = int(zmq.EVENTS), int(zmq.POLLIN)  # plain ints: enum flag arithmetic is slow
 _BATCH = 64  # messages read from one socket before looking at the other (= camera RCVHWM)

@@ -16,7 +16,7 @@ from typing import Any
 
 import zmq
 
-from protocols.link import HEADER, MAX_BODY, Envelope, ErrorInfo, MessageType, Request, pack
+from protocols.link import MAX_FRAME, Envelope, ErrorInfo, MessageType, Request, pack
 from protocols.link.control import encode_control
 from protocols.link.envelope import encode
 
@@ -26,7 +26,6 @@ from .link_url import ClientKeys, LinkUrl
 
 __all__ = ["RequestPool", "remote_error", "request_frame"]
 
-_MAX_FRAME = HEADER.size + MAX_BODY
 _POOL_SIZE = 8
 
 
@@ -94,7 +93,7 @@ class RequestPool:
         sock.immediate = immediate
         sock.reconnect_ivl = 100
         sock.reconnect_ivl_max = 2000
-        sock.maxmsgsize = _MAX_FRAME
+        sock.maxmsgsize = MAX_FRAME
         self.secure(sock)
         if connect:
             sock.connect(self._url.endpoint)

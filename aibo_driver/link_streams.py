@@ -20,8 +20,7 @@ import numpy as np
 import zmq
 
 from protocols.link import (
-    HEADER,
-    MAX_BODY,
+    MAX_FRAME,
     AudioBlock,
     CameraImage,
     SensorSample,
@@ -37,7 +36,6 @@ from .types import CameraFrame, SensorFrame
 
 __all__ = ["StreamReceiver"]
 
-_MAX_FRAME = HEADER.size + MAX_BODY
 _EVENTS, _POLLIN = int(zmq.EVENTS), int(zmq.POLLIN)  # plain ints: enum flag arithmetic is slow
 _BATCH = 64  # messages read from one socket before looking at the other (= camera RCVHWM)
 
@@ -151,7 +149,7 @@ class StreamReceiver:
             (camera, camera_endpoint, (Stream.CAMERA,)),
         ):
             sock.linger = 0
-            sock.maxmsgsize = _MAX_FRAME
+            sock.maxmsgsize = MAX_FRAME
             sock.reconnect_ivl_max = 2000
             self._secure(sock)
             for stream in subscribed:

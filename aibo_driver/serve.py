@@ -46,9 +46,8 @@ from zmq.auth.thread import ThreadAuthenticator
 
 from protocols import ers7
 from protocols.link import (
-    HEADER,
     MAJOR,
-    MAX_BODY,
+    MAX_FRAME,
     MINOR,
     OPS,
     SENSOR_FIELDS,
@@ -91,7 +90,6 @@ __all__ = [
 log = logging.getLogger(__name__)
 
 _SOFTWARE = f"aibo-imrl serve (Aibo Link {MAJOR}.{MINOR})"
-_MAX_FRAME = HEADER.size + MAX_BODY
 _FAST_OPS = {"ping", "estop", "take_lease", "release_lease", "snapshot"}
 assert not set(HANDLERS) & _FAST_OPS and set(HANDLERS) | _FAST_OPS == set(OPS), (
     "every op has exactly one handler")
@@ -187,7 +185,7 @@ class LinkServer:
                 self._auth.start()
                 self._auth.configure_curve(domain="*", location=str(self.keys.allowed))
             self._router = self._socket(zmq.ROUTER)
-            self._router.maxmsgsize = _MAX_FRAME
+            self._router.maxmsgsize = MAX_FRAME
             self._pub = self._socket(zmq.PUB)
             self._pub.sndhwm = 2000  # ~20 s of sensors, audio and observations per subscriber
             self._cam = self._socket(zmq.PUB)

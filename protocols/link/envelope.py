@@ -20,6 +20,7 @@ __all__ = [
     "MAGIC",
     "MAJOR",
     "MAX_BODY",
+    "MAX_FRAME",
     "MINOR",
     "Envelope",
     "Frame",
@@ -38,6 +39,7 @@ MINOR = 0  # additions a major-compatible peer may ignore
 #: Ordered so that magic + major + type + stream is a SUB topic prefix for one stream.
 HEADER = struct.Struct("<4sBBBBQQdqI")
 MAX_BODY = 2 * 1024 * 1024  # 2 MiB: a 30 s speaker upload is under 1 MiB, a raw frame 100 KB
+MAX_FRAME = HEADER.size + MAX_BODY  # the largest message frame (a socket's maxmsgsize)
 _U64 = 2**64
 
 
