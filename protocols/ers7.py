@@ -39,6 +39,7 @@ __all__ = [
     "Sensor",
     "device",
     "joint",
+    "si_per_wire",
     "to_si",
     "to_wire",
 ]
@@ -376,6 +377,12 @@ def joint(name: str) -> Joint:
 
 def _unit(dev: str | Joint | Led | Sensor | Button) -> str:
     return (device(dev) if isinstance(dev, str) else dev).unit
+
+
+def si_per_wire(dev: str | Joint | Led | Sensor | Button) -> float:
+    """SI units per wire unit of ``dev``: ``to_si(dev, v) == v * si_per_wire(dev)``, for code
+    that converts the same devices many times a second (look the factor up once)."""
+    return _SI_PER_WIRE[_unit(dev)]
 
 
 def to_si(dev: str | Joint | Led | Sensor | Button, wire_value: float) -> float:

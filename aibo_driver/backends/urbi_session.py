@@ -98,6 +98,24 @@ DISTANCES = ("distanceNear", "distance", "distanceChest")
 ACCEL = ("accelX", "accelY", "accelZ")
 #: The devices of one sensor frame, in the order the sensor loop reads them.
 SENSOR_ORDER: tuple[str, ...] = (*ers7.URBI_JOINT_ORDER, *TOUCH, *BUTTONS, *DISTANCES, *ACCEL)
+# A frame's groups of SENSOR_ORDER: each one's slice of the values and its devices' (name,
+# SI factor), looked up once, so that a frame (31 a second) costs one multiplication a device.
+_Group = tuple[slice, tuple[tuple[str, float], ...]]
+
+
+def _groups(*names: tuple[str, ...]) -> list[_Group]:
+    out, start = [], 0
+    for group in names:
+        factors = tuple((n, ers7.si_per_wire(n)) for n in group)
+        out.append((slice(start, start + len(group)), factors))
+        start += len(group)
+    return out
+
+
+_JOINTS, _TOUCH, _BUTTONS, _DISTANCES, _ACCEL = _groups(
+    ers7.URBI_JOINT_ORDER, TOUCH, BUTTONS, DISTANCES, ACCEL
+)
+_FLOAT_ONLY = {float}
 
 _BATTERY_RE = re.compile(r"Battery at ([0-9.]+) ?%")
 _VERSION_RE = re.compile(r"URBI Kernel version (\d+)\.(\d+)")
@@ -287,7 +305,7 @@ class UrbiSession:
     def _sensors(self, msg: Message, received: float) -> SensorFrame:
         if not isinstance(msg, ListMessage) or len(msg.items) != len(SENSOR_ORDER):
             raise _BadPayload(f"expected a list of {len(SENSOR_ORDER)} numbers: {_describe(msg)}")
-        if not all(isinstance(v, float) for v in msg.items):
+        if set(map(type, msg.items)) != _FLOAT_ONLY:  # the list parser gives float, str, tuple
             raise _BadPayload("sensor list holds a non-number")
         return self._frame(msg.time_ms / 1000.0, msg.items, received)
 
@@ -310,15 +328,17 @@ class UrbiSession:
         return self._frame(self._partial_time, [values[k] for k in range(len(values))], received)
 
     def _frame(self, t: float, values, received: float) -> SensorFrame:
-        by_name = dict(zip(SENSOR_ORDER, values, strict=True))
+        """A frame from the SENSOR_ORDER values (wire units): each as ``ers7.to_si`` gives it."""
+        if len(values) != len(SENSOR_ORDER):
+            raise ValueError(f"{len(values)} sensor values, expected {len(SENSOR_ORDER)}")
         return SensorFrame(
             robot_time=t,
             seq=cycle_seq(t),
-            joints={n: ers7.to_si(n, by_name[n]) for n in ers7.URBI_JOINT_ORDER},
-            touch={n: ers7.to_si(n, by_name[n]) for n in TOUCH},
-            buttons={n: by_name[n] >= 0.5 for n in BUTTONS},
-            distances={n: ers7.to_si(n, by_name[n]) for n in DISTANCES},
-            accel=tuple(ers7.to_si(n, by_name[n]) for n in ACCEL),
+            joints=_si_dict(_JOINTS, values),
+            touch=_si_dict(_TOUCH, values),
+            buttons={n: v >= 0.5 for n, v in zip(BUTTONS, values[_BUTTONS[0]], strict=True)},
+            distances=_si_dict(_DISTANCES, values),
+            accel=tuple(v * f for (_, f), v in zip(_ACCEL[1], values[_ACCEL[0]], strict=True)),
             battery=self.battery,
             received=received,
         )
@@ -501,6 +521,12 @@ def walk_plan(forward: float, turn: float) -> WalkPlan:
 
 class _BadPayload(Exception):
     pass
+
+
+def _si_dict(group: _Group, values) -> dict[str, float]:
+    """{name: SI value} of one group of a frame's wire values."""
+    where, devices = group
+    return {n: v * f for (n, f), v in zip(devices, values[where], strict=True)}
 
 
 def _describe(msg: Message) -> str:

@@ -15,6 +15,7 @@ from protocols.urbi.decoder import NUMBER_RE
 from protocols.urbi.messages import SAMPLE_SIGNED, SAMPLE_UNSIGNED, Message, SystemMessage
 
 IDENTIFIER_RE = re.compile(r"[A-Za-z_][A-Za-z0-9_]*")
+_CONTROL_RE = re.compile(r"[\x00-\x08\x0a-\x1f]")  # control characters but tab
 MAX_TAG_LENGTH = 64  # URBI_MAX_TAG_LENGTH; liburbi 1.x reads tags with %64[...]
 TERMINATORS = (";", ",", "|", "&")  # sequence, background, strict sequence, together
 # Words of the kernel 1.0 lexer (utoken.l): a tag or device with one of these names would not
@@ -217,7 +218,7 @@ def _device(device: str) -> str:
 def _code(text: str, what: str) -> str:
     if not isinstance(text, str) or not text.strip():
         raise CommandError(f"{what} must be a non-empty str: {text!r}")
-    if not text.isascii() or any(ord(c) < 0x20 and c != "\t" for c in text):
+    if not text.isascii() or _CONTROL_RE.search(text):
         raise CommandError(f"{what} must be one line of ASCII: {text!r}")
     return text.strip()
 

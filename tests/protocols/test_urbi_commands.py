@@ -166,3 +166,15 @@ def test_ping_round_trip_through_the_codec():
     decoder.feed(encode(SystemMessage(4321, "uping", "pong time=4321.000000")))
     reply = decoder.next_message()
     assert reply.tag == "uping" and parse_pong(reply) == 4321.0
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.text(alphabet=st.characters(max_codepoint=0x7F), min_size=1, max_size=40))
+def test_statement_text_is_one_line_of_ascii_tabs_allowed(text):
+    control = any(ord(c) < 0x20 and c != "\t" for c in text)
+    ends = text.strip().endswith(commands.TERMINATORS)
+    if control or not text.strip() or ends:
+        with pytest.raises(CommandError):
+            commands.statement(text)
+    else:
+        assert commands.statement(text) == f"{text.strip()};\n".encode()
