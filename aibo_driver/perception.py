@@ -377,11 +377,14 @@ def power_spectrum(samples: np.ndarray, rate: float) -> tuple[np.ndarray, np.nda
         # One-sided spectrum: 2x for the negative frequencies; Parseval divides by N; the window's
         # energy sum(w^2) is divided out so the result is the signal's own mean square.
         scale = 2.0 / (n * float(np.sum(window**2)))
-        _WINDOWS[key] = (window.astype(np.float32), scale, np.fft.rfftfreq(n, 1.0 / rate))
+        column = window.astype(np.float32)[:, None]  # one weight per frame, for every channel
+        _WINDOWS[key] = (column, scale / 32768.0**2, np.fft.rfftfreq(n, 1.0 / rate))
     window, scale, freqs = _WINDOWS[key]
-    x = samples.astype(np.float32) * window[:, None]
-    fx = np.fft.rfft(x, axis=-2)
-    return freqs, (fx.real**2 + fx.imag**2) * (scale / 32768.0**2)
+    fx = np.fft.rfft(np.multiply(samples, window, dtype=np.float32), axis=-2)
+    power = np.square(fx.real)  # re^2 + im^2, scaled: in place, in float32 as ever
+    power += np.square(fx.imag)
+    power *= scale
+    return freqs, power
 
 
 _WINDOWS: dict[tuple[int, float], tuple[np.ndarray, float, np.ndarray]] = {}
@@ -423,7 +426,7 @@ class Perception:
         self._floor_power = 10.0 ** (c.level_floor_db / 10.0)
         tone = (c.tone_hz - c.tone_halfwidth_hz, c.tone_hz + c.tone_halfwidth_hz)
         self._bands = (tone, c.whistle_band_hz, c.broadband_hz)
-        self._mask_cache: dict[tuple[int, float], tuple[np.ndarray, ...]] = {}
+        self._band_cache: dict[tuple[int, float], tuple[np.ndarray, tuple[slice, ...]]] = {}
         # latest times per stream
         self._camera_time = _NAN
         self._audio_time = _NAN
@@ -472,14 +475,20 @@ class Perception:
         last = self._last_samples
         if last is not None and chunk.gap == 0 and last.shape == samples.shape:
             half = samples.shape[0] // 2
-            windows = np.stack([np.concatenate([last[half:], samples[:half]]), samples])
+            # Two windows from one copy: [last[half:], samples[:half]] and [samples].
+            windows = np.concatenate((last[half:], samples[:half], samples)).reshape(2, -1, 2)
         else:
             windows = samples[None]
         self._last_samples = samples
         # Both windows in one FFT; the band sums add the bins in the same order as one by one.
         freqs, power = power_spectrum(windows, rate)
-        raws = np.stack([power[:, m].sum(axis=1) for m in self._masks(freqs, rate)], axis=1)
-        raw = raws.mean(axis=0)  # (tone, whistle, broadband) x (L, R) over the chunk
+        bins, bands = self._bands_of(freqs, rate)
+        picked = power.take(bins, axis=1)  # the bands' bins side by side, each band a slice
+        raws = np.empty((len(windows), len(bands), 2), power.dtype)
+        for j, where in enumerate(bands):  # as power[:, mask].sum(axis=1), without the masking
+            np.add.reduce(picked[:, where], axis=1, out=raws[:, j])
+        # (tone, whistle, broadband) x (L, R) over the chunk: the windows' mean
+        raw = raws[0] if len(raws) == 1 else (raws[0] + raws[1]) / 2
         dt = samples.shape[0] / rate
         if self._levels is None or c.level_time_constant == 0:
             self._levels = raw
@@ -487,26 +496,35 @@ class Perception:
             self._levels = self._levels + (1.0 - math.exp(-dt / c.level_time_constant)) * (
                 raw - self._levels
             )
-        loudest = max(raws, key=lambda r: float(r[2].mean()))
-        self._detect_clap(loudest[2], dt, float(chunk.robot_time))
+        # The window with the loudest broadband (its mean over both ears, ties: the first).
+        loudness = ((raws[:, 2, 0] + raws[:, 2, 1]) / 2).tolist()
+        loudest = max(range(len(loudness)), key=loudness.__getitem__)
+        left, right = raws[loudest, 2]  # float32, as _ild always compared them
+        self._detect_clap(loudness[loudest], left, right, dt, float(chunk.robot_time))
         self._audio_time = float(chunk.robot_time)
 
-    def _masks(self, freqs: np.ndarray, rate: float) -> tuple[np.ndarray, ...]:
-        """Tone, whistle and broadband bins; claps are broadband, so the broadband band leaves
-        out the narrow tone and whistle bands."""
+    def _bands_of(self, freqs: np.ndarray, rate: float) -> tuple[np.ndarray, tuple[slice, ...]]:
+        """The bins of the tone, whistle and broadband bands one after the other, and each
+        band's slice of them; claps are broadband, so the broadband band leaves out the narrow
+        tone and whistle bands."""
         key = (len(freqs), rate)
-        if key not in self._mask_cache:
+        if key not in self._band_cache:
             tone, whistle, broad = self._bands
-            self._mask_cache[key] = (
+            masks = (
                 band_mask(freqs, tone),
                 band_mask(freqs, whistle),
                 band_mask(freqs, broad, exclude=(tone, whistle)),
             )
-        return self._mask_cache[key]
+            bins = [np.flatnonzero(m) for m in masks]
+            ends = np.cumsum([len(b) for b in bins]).tolist()
+            slices = tuple(slice(e - len(b), e) for b, e in zip(bins, ends, strict=True))
+            self._band_cache[key] = (np.concatenate(bins), slices)
+        return self._band_cache[key]
 
-    def _detect_clap(self, broad: np.ndarray, dt: float, t: float) -> None:
+    def _detect_clap(self, power: float, left, right, dt: float, t: float) -> None:
+        """``power``: a window's broadband mean square over both ears; ``left``, ``right``: at
+        each ear."""
         c = self.config
-        power = float(broad.mean())
         if self._clap_background is None:
             self._clap_background = max(power, self._floor_power)
         background = self._clap_background
@@ -514,7 +532,7 @@ class Perception:
         loud_db = 10.0 * math.log10(max(power, self._floor_power))
         if rise_db >= c.clap_rise_db and loud_db >= c.clap_min_db:
             self._clap_time = t
-            self._clap_direction = _ild(broad[0], broad[1], self._floor_power)
+            self._clap_direction = _ild(left, right, self._floor_power)
         else:  # only quiet chunks teach the background, so a clap does not raise its own bar
             tau = c.clap_background_time_constant
             alpha = 1.0 if tau == 0 else 1.0 - math.exp(-dt / tau)
@@ -604,15 +622,14 @@ class Perception:
         if self._levels is None:
             return SoundLevel(), SoundLevel(), SoundLevel()
         floor = self._floor_power
-        out = []
-        for left, right in self._levels:
-            out.append(
-                SoundLevel(
-                    left_db=10.0 * math.log10(max(float(left), floor)),
-                    right_db=10.0 * math.log10(max(float(right), floor)),
-                    direction=_ild(float(left), float(right), floor),
-                )
+        out = [
+            SoundLevel(
+                left_db=10.0 * math.log10(floor if floor > left else left),  # max()
+                right_db=10.0 * math.log10(floor if floor > right else right),
+                direction=_ild(left, right, floor),
             )
+            for left, right in self._levels.tolist()  # Python floats
+        ]
         return out[0], out[1], out[2]
 
 
