@@ -302,14 +302,21 @@ class PinkBlob:
 _NO_BLOB = PinkBlob(0, REFERENCE_PIXELS, 0, _NAN, _NAN)
 
 
-def segment_pink(image: np.ndarray, lower: Sequence[int], upper: Sequence[int]) -> PinkBlob:
+def segment_pink(
+    image: np.ndarray,
+    lower: Sequence[int],
+    upper: Sequence[int],
+    mask: np.ndarray | None = None,
+) -> PinkBlob:
     """Threshold a 3-channel uint8 image into pink with an inclusive box and find the biggest blob.
 
     ``lower``/``upper`` are in the image's own channel order (YCrCb for decoded JPEGs, YCbCr for
     the robot's raw frames), so a raw frame is segmented without any colour conversion.
+    ``mask``: an (H, W) uint8 array to threshold into (a caller's reused buffer), else a new one.
     """
     h, w = image.shape[:2]
-    mask = cv2.inRange(image, np.array(lower, np.uint8), np.array(upper, np.uint8))
+    lo, hi = np.asarray(lower, np.uint8), np.asarray(upper, np.uint8)
+    mask = cv2.inRange(image, lo, hi, dst=mask)
     count = cv2.countNonZero(mask)
     if count == 0:
         return PinkBlob(0, h * w, 0, _NAN, _NAN)
@@ -338,8 +345,9 @@ def segment_pink(image: np.ndarray, lower: Sequence[int], upper: Sequence[int]) 
     )
 
 
-def _frame_image(frame: CameraFrame) -> tuple[np.ndarray, bool]:
-    """The frame as an (H, W, 3) uint8 image and whether its channels are YCbCr (else YCrCb)."""
+def _frame_image(frame: CameraFrame, out: np.ndarray | None = None) -> tuple[np.ndarray, bool]:
+    """The frame as an (H, W, 3) uint8 image and whether its channels are YCbCr (else YCrCb).
+    ``out``: where to put a decoded JPEG's YCrCb pixels (a reused buffer), else a new array."""
     width, height, data = int(frame.width), int(frame.height), frame.data
     if width <= 0 or height <= 0:
         raise PerceptionError(f"camera frame {frame.seq} has no pixels: {width}x{height}")
@@ -357,7 +365,7 @@ def _frame_image(frame: CameraFrame) -> tuple[np.ndarray, bool]:
         bgr = frame.bgr()
     except CorruptFrame as err:
         raise PerceptionError(str(err)) from err
-    return cv2.cvtColor(bgr, cv2.COLOR_BGR2YCrCb), False
+    return cv2.cvtColor(bgr, cv2.COLOR_BGR2YCrCb, dst=out), False
 
 
 # ---------------------------------------------------------------------------- audio
@@ -431,7 +439,10 @@ class Perception:
         self._camera_time = _NAN
         self._audio_time = _NAN
         self._sensors_time = _NAN
-        # camera
+        # camera: the pink box for YCrCb (decoded JPEG) and for YCbCr (raw) frames
+        lower, upper = np.array(c.pink_lower, np.uint8), np.array(c.pink_upper, np.uint8)
+        self._pink = {False: (lower, upper), True: (lower[[0, 2, 1]], upper[[0, 2, 1]])}
+        self._camera_buffers: dict[tuple[int, int], tuple[np.ndarray, np.ndarray]] = {}
         self._blob = _NO_BLOB
         # audio: smoothed mean-square levels (tone, whistle, broadband) x (L, R)
         self._levels: np.ndarray | None = None
@@ -450,11 +461,14 @@ class Perception:
     # -- camera
     def update_camera(self, frame: CameraFrame) -> None:
         """Segment the pink ball in a JPEG or raw YCbCr frame (208x160, 104x80 or 52x40)."""
-        image, is_ycbcr = _frame_image(frame)
-        lower, upper = self.config.pink_lower, self.config.pink_upper
-        if is_ycbcr:  # the bounds are Y, Cr, Cb: swap to the frame's Y, Cb, Cr
-            lower, upper = (lower[0], lower[2], lower[1]), (upper[0], upper[2], upper[1])
-        self._blob = segment_pink(image, lower, upper)
+        size = (int(frame.height), int(frame.width))
+        buffers = self._camera_buffers.get(size)
+        if buffers is None:  # reused frame after frame: no fresh 100 kB arrays 30 times a second
+            buffers = np.empty((*size, 3), np.uint8), np.empty(size, np.uint8)
+            self._camera_buffers = {size: buffers}
+        image, is_ycbcr = _frame_image(frame, out=buffers[0])
+        lower, upper = self._pink[is_ycbcr]
+        self._blob = segment_pink(image, lower, upper, mask=buffers[1])
         self._camera_time = float(frame.robot_time)
 
     # -- audio
