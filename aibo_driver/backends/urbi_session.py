@@ -16,6 +16,7 @@ Time: robot time in seconds is the message prefix (milliseconds) / 1000.
 
 from __future__ import annotations
 
+import functools
 import itertools
 import logging
 import re
@@ -60,6 +61,7 @@ log = logging.getLogger(__name__)
 
 _REQUEST_PREFIX = "drvR"  # requests: drvR1, drvR2... (replies go to the asking connection)
 _PER_DEVICE_PREFIX = "drvs"  # fallback sensor tags drvs0..drvsN when lists are unsupported
+_WALK_CACHE_MAX = 256
 
 
 @dataclass(frozen=True, slots=True)
@@ -200,6 +202,7 @@ class UrbiSession:
         self._partial_time = 0.0
         self.battery: float | None = None
         self.kernel_version: tuple[int, int] | None = None
+        self._walks: dict[tuple[WalkPlan, int, str], bytes] = {}  # walk_commands' results
 
     def check_version(self, url: str) -> None:
         """:class:`ProtocolVersionError` unless the banner names an URBI 1.x kernel (or none)."""
@@ -404,8 +407,12 @@ class UrbiSession:
         motion.u's incremental walk keeps its phase across calls, so stopping and restarting
         does not jerk; a running walk is always stopped first so at most one walk is alive.
         """
-        out = [self.stop_walk_commands()]
         ms = max(1, round(duration * 1000))
+        key = (plan, ms, self.tags.walk)  # a brain renews the same walk many times a second
+        cached = self._walks.get(key)
+        if cached is not None:
+            return cached
+        out = [self.stop_walk_commands()]
         tag = self.tags.walk
         if plan.walk_dir:
             out.append(commands.assign("robot.walkspeed", round(plan.walk_period * 1000)))
@@ -413,7 +420,10 @@ class UrbiSession:
         if plan.turn_dir:
             out.append(commands.assign("robot.turnspeed", round(plan.turn_period * 1000)))
             out.append(commands.call("robot.turn", plan.turn_dir * ms, tag=tag, terminator=","))
-        return b"".join(out)
+        if len(self._walks) >= _WALK_CACHE_MAX:
+            self._walks.clear()
+        self._walks[key] = data = b"".join(out)
+        return data
 
     @staticmethod
     def stop_walk_commands() -> bytes:
@@ -512,6 +522,7 @@ def _period(speed: float, vmax: float) -> tuple[int, float]:
     return (1 if speed > 0 else -1), max(period, MIN_PERIOD)
 
 
+@functools.lru_cache(maxsize=256)  # pure; a brain asks for the same few speeds again and again
 def walk_plan(forward: float, turn: float) -> WalkPlan:
     """The speed model: forward (m/s, + ahead) and turn (rad/s, + counter-clockwise) -> plan."""
     walk_dir, walk_period = _period(forward, WALK_MAX_FORWARD if forward > 0 else WALK_MAX_BACKWARD)

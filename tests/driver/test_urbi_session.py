@@ -277,6 +277,10 @@ def test_walk_commands_bound_the_walk_on_the_robot():
     assert b"robot.walkspeed = %d;" % round(plan.walk_period * 1000) in data
     back = s.walk_commands(us.walk_plan(-0.08, 1.0), 0.25)
     assert b"robot.walk(-250)," in back and b"robot.turn(250)," in back
+    assert s.walk_commands(plan, 0.5) == data  # renewed walks reuse the bytes built once...
+    feed(s, BANNER)
+    tagged = s.walk_commands(plan, 0.5)  # ...made with the connection's own tags
+    assert tagged == data.replace(b"drvW:", b"drvW_U597766392:")
 
 
 @pytest.mark.parametrize(
