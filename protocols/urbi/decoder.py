@@ -84,8 +84,7 @@ def parse_payload(payload: bytes, time_ms: int, tag: str | None) -> Message:
     The first bytes decide the kind; a payload of a decided kind that does not parse is an
     error, a payload of no kind at all is an UnknownMessage.
     """
-    if NUMBER_RE.fullmatch(payload):
-        return NumberMessage(time_ms, tag, float(payload))
+    # A number starts with none of `"`, `[`, `*`, `!`: those kinds are told apart first.
     first = payload[:1]
     if first == b'"':
         return StringMessage(time_ms, tag, _parse_string(payload))
@@ -95,6 +94,8 @@ def parse_payload(payload: bytes, time_ms: int, tag: str | None) -> Message:
         return SystemMessage(time_ms, tag, _after_marker(payload))
     if payload.startswith(b"!!!"):
         return ErrorMessage(time_ms, tag, _after_marker(payload))
+    if NUMBER_RE.fullmatch(payload):
+        return NumberMessage(time_ms, tag, float(payload))
     return UnknownMessage(time_ms, tag, payload.decode("latin-1"))
 
 
