@@ -52,6 +52,10 @@ SWITCHES: tuple[str, ...] = tuple(b.name for b in ers7.BUTTONS if b.kind == "swi
 DISTANCES: tuple[str, ...] = tuple(s.name for s in ers7.SENSORS if s.unit == "cm")
 ACCEL: tuple[str, ...] = tuple(s.name for s in ers7.SENSORS if s.unit == "m/s2")
 JOINTS: tuple[str, ...] = ers7.URBI_JOINT_ORDER
+# Sony's touch hysteresis per pad: (off below, on at or above).
+_TOUCH_THRESHOLDS = {
+    n: (ers7.device(n).off_threshold, ers7.device(n).on_threshold) for n in TOUCH_PADS
+}
 
 _NAN = math.nan
 
@@ -565,10 +569,9 @@ class Perception:
         t = float(frame.robot_time)
         for name, value in frame.touch.items():
             if name in self._touch and math.isfinite(value):
-                pad = ers7.device(name)
-                threshold = pad.off_threshold if self._touch[name] else pad.on_threshold
+                off, on = _TOUCH_THRESHOLDS[name]
                 # on at >= on_threshold, off again below off_threshold
-                self._touch[name] = value >= threshold
+                self._touch[name] = value >= (off if self._touch[name] else on)
         if any(self._touch[n] for n in BACK_PADS):
             self._back_touch_time = t
         for name, pressed in frame.buttons.items():
@@ -648,6 +651,9 @@ class Perception:
 
 
 def _merge(into: dict[str, float], values: Mapping[str, float]) -> None:
+    if values.keys() == into.keys():  # a full frame: every device at once
+        into.update(zip(values, map(float, values.values()), strict=True))
+        return
     for name, value in values.items():
         if name in into:
             into[name] = float(value)
