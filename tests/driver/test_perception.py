@@ -20,6 +20,7 @@ from aibo_driver.perception import (
     Perception,
     PerceptionConfig,
     PerceptionError,
+    band_mask,
     band_power,
     power_spectrum,
     segment_pink,
@@ -282,6 +283,36 @@ def test_a_stack_of_windows_has_the_spectra_of_each_window_alone() -> None:
         assert np.array_equal(stacked[k], alone)
         band = (freqs >= 500) & (freqs <= 3000)
         assert np.array_equal(stacked[:, band].sum(axis=1)[k], alone[band].sum(axis=0))
+
+
+def test_levels_are_the_masked_band_sums_exactly() -> None:
+    # update_audio sums each band over a slice of its gathered bins; the levels must be, to the
+    # bit, the sums over each band's mask (the definition), or a seeded run would change.
+    p = Perception(PerceptionConfig(level_time_constant=0.0))
+    c = p.config
+    tone = (c.tone_hz - c.tone_halfwidth_hz, c.tone_hz + c.tone_halfwidth_hz)
+    floor = 10.0 ** (c.level_floor_db / 10.0)
+    rng = np.random.default_rng(3)
+    previous = None
+    for k in range(20):
+        current = rng.normal(0, 10.0 ** rng.uniform(1, 4), (N, 2)).clip(-32768, 32767)
+        current = current.astype(np.int16)
+        p.update_audio(AudioChunk(k * 0.032, k, RATE, current))
+        windows = current[None] if previous is None else np.stack(
+            [np.concatenate([previous[N // 2 :], current[: N // 2]]), current]
+        )
+        previous = current
+        freqs, power = power_spectrum(windows, RATE)
+        masks = (
+            band_mask(freqs, tone),
+            band_mask(freqs, c.whistle_band_hz),
+            band_mask(freqs, c.broadband_hz, exclude=(tone, c.whistle_band_hz)),
+        )
+        sums = np.stack([power[:, m].sum(axis=1) for m in masks], axis=1).mean(axis=0)
+        o = p.observation()
+        for level, (left, right) in zip((o.tone, o.whistle, o.broadband), sums, strict=True):
+            assert level.left_db == 10.0 * math.log10(max(float(left), floor))
+            assert level.right_db == 10.0 * math.log10(max(float(right), floor))
 
 
 def test_tone_level_and_direction_follow_the_ears() -> None:
