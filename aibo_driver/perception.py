@@ -651,9 +651,6 @@ class Perception:
 
 
 def _merge(into: dict[str, float], values: Mapping[str, float]) -> None:
-    if values.keys() == into.keys():  # a full frame: every device at once
-        into.update(zip(values, map(float, values.values()), strict=True))
-        return
     for name, value in values.items():
         if name in into:
             into[name] = float(value)
