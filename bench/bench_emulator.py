@@ -10,16 +10,32 @@ robot second (steadier than wall time on a machine shared with other work).
 
 ``--profile`` also runs the same script on the kernel without sockets under cProfile and prints
 the top functions (the server's hot path, apart from rendering).
+
+The experiment's own traffic can be replayed too, without sockets or the brain, so that the
+emulator's side of a lockstep experiment is timed (and profiled) alone and reproducibly:
+
+    python bench/bench_emulator.py --record TRACE [--minutes 2] [--seed 1]
+    python bench/bench_emulator.py --replay TRACE [--repeats 3] [--profile]
+
+``--record`` runs experiment 2 on the embedded lockstep emulator and writes what the kernel was
+given, in order (connections, the driver's bytes, work cycles, finished advances), with a digest
+of every byte it sent. ``--replay`` feeds that to a fresh kernel and prints the CPU per robot
+second and the digest of what it sent, which must match the recording's: changes to the
+emulator that keep its output identical keep the digest.
 """
 
 from __future__ import annotations
 
 import argparse
 import cProfile
+import hashlib
+import pickle
 import pstats
 import socket
 import statistics
+import tempfile
 import time
+from typing import Any
 
 from emulator.kernel import Kernel
 from emulator.server import Emulator
@@ -116,12 +132,139 @@ def profile(seconds: int, seed: int) -> None:
     pstats.Stats(prof).sort_stats("tottime").print_stats(18)
 
 
+class _DigestLink(_NullLink):
+    """A null link that hashes what it is sent."""
+
+    def __init__(self, digest: Any) -> None:
+        super().__init__()
+        self.digest = digest
+
+    def send(self, data: bytes) -> bool:
+        self.digest.update(data)
+        return super().send(data)
+
+
+def record(path: str, minutes: float, seed: int) -> None:
+    """Run experiment 2 on the embedded lockstep emulator, logging what its kernel is given."""
+    from brain.experiments import run_experiment  # only the recording needs the brain
+
+    log: list[tuple[Any, ...]] = []
+    digest = hashlib.sha256()
+    kernel_init, connect, receive = Kernel.__init__, Kernel.connect, Kernel.receive
+    cycle, request_advance = Kernel.cycle, Kernel.request_advance
+
+    def init_(self: Kernel, world: World, **options: Any) -> None:
+        log.append(("kernel", world.light, options))
+        kernel_init(self, world, **options)
+
+    def connect_(self: Kernel, link: Any) -> Any:
+        send = link.send
+        link.send = lambda data: (digest.update(data), send(data))[1]
+        session = connect(self, link)
+        log.append(("connect", session.number))
+        return session
+
+    def receive_(self: Kernel, session: Any, data: bytes) -> None:
+        log.append(("rx", session.number, bytes(data)))
+        receive(self, session, data)
+
+    def cycle_(self: Kernel) -> None:
+        log.append(("cycle",))
+        cycle(self)
+
+    def request_advance_(self: Kernel, ms: float, done: Any) -> None:
+        def done_() -> None:
+            log.append(("done",))
+            done()
+
+        request_advance(self, ms, done_)
+
+    patches = {"__init__": init_, "connect": connect_, "receive": receive_, "cycle": cycle_,
+               "request_advance": request_advance_}
+    for name, fn in patches.items():
+        setattr(Kernel, name, fn)
+    try:
+        with tempfile.TemporaryDirectory(prefix="bench-emu-") as out:
+            url = f"emulator://?lockstep=1&seed={seed}&light=bright"
+            run_experiment("2", out, seed=seed, minutes=minutes, robot=url)
+    finally:
+        for name, fn in (("__init__", kernel_init), ("connect", connect), ("receive", receive),
+                         ("cycle", cycle), ("request_advance", request_advance)):
+            setattr(Kernel, name, fn)
+    kernels = [e for e in log if e[0] == "kernel"]
+    if len(kernels) != 1:
+        raise SystemExit(f"expected one emulator kernel in the run, saw {len(kernels)}")
+    with open(path, "wb") as f:
+        pickle.dump({"seed": seed, "log": log, "digest": digest.hexdigest()}, f)
+    cycles = sum(1 for e in log if e[0] == "cycle")
+    print(f"recorded {cycles} cycles ({cycles * 0.032:.1f} robot s) to {path}; "
+          f"output {digest.hexdigest()[:16]}")
+
+
+def replay(trace: dict[str, Any], prof: cProfile.Profile | None = None) -> tuple[float, str]:
+    """Feed a recording to a fresh kernel: (CPU s, sha256 of everything it sent)."""
+    log = trace["log"]
+    _, light, options = log[0]
+    kernel = Kernel(World(seed=trace["seed"], light=light), **options)
+    digest = hashlib.sha256()
+    sessions = {}
+    c0 = time.process_time()
+    if prof is not None:
+        prof.enable()
+    for event in log[1:]:
+        kind = event[0]
+        if kind == "cycle":
+            kernel.cycle()
+        elif kind == "rx":
+            kernel.receive(sessions[event[1]], event[2])
+        elif kind == "done":
+            kernel.advances.popleft()[1]()
+        elif kind == "connect":
+            sessions[event[1]] = kernel.connect(_DigestLink(digest))  # type: ignore[arg-type]
+    if prof is not None:
+        prof.disable()
+    return time.process_time() - c0, digest.hexdigest()
+
+
+def replay_main(path: str, repeats: int, profile_it: bool) -> None:
+    with open(path, "rb") as f:
+        trace = pickle.load(f)  # our own recording
+    robot_s = sum(1 for e in trace["log"] if e[0] == "cycle") * 0.032
+    cpus, digests = [], set()
+    for _ in range(repeats):
+        cpu, digest = replay(trace)
+        cpus.append(cpu)
+        digests.add(digest)
+    same = digests == {trace["digest"]}
+    verdict = "same as recorded" if same else "DIFFERS from the recording " + trace["digest"][:16]
+    print(f"replay of {path}: {robot_s:.1f} robot s x {repeats}: CPU median "
+          f"{1000 * statistics.median(cpus) / robot_s:.1f} ms per robot s "
+          f"(min {1000 * min(cpus) / robot_s:.1f}); output "
+          f"{', '.join(d[:16] for d in sorted(digests))} "
+          f"({verdict})")
+    if profile_it:
+        prof = cProfile.Profile()
+        replay(trace, prof)
+        pstats.Stats(prof).sort_stats("tottime").print_stats(30)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seconds", type=int, default=12, help="robot seconds (default 12)")
-    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--seed", type=int, default=None, help="world seed (0; 1 to --record)")
     parser.add_argument("--profile", action="store_true", help="also profile the kernel")
+    parser.add_argument("--record", metavar="TRACE", help="record experiment 2's emulator input")
+    parser.add_argument("--minutes", type=float, default=2.0, help="robot minutes to --record")
+    parser.add_argument("--replay", metavar="TRACE", help="replay a --record'ed trace")
+    parser.add_argument("--repeats", type=int, default=3, help="replays (default 3)")
     args = parser.parse_args()
+    if args.record:
+        record(args.record, args.minutes, 1 if args.seed is None else args.seed)
+        return
+    if args.replay:
+        replay_main(args.replay, args.repeats, args.profile)
+        return
+    args.seed = args.seed or 0
     walls, cpus, sizes, sounds, decoding = stream(args.seconds, args.seed)
     rates = [1.0 / w for w in walls]
     print(f"robot seconds: {args.seconds}, camera frames: {len(sizes)}, micro buffers: {sounds}")

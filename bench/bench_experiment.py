@@ -2,7 +2,8 @@
 
 Runs experiment 2 on the embedded lockstep emulator (the whole pipeline: emulator -> URBI
 socket -> driver -> perception -> brain) for a few robot minutes, several times, and prints
-medians. CPU is the process's (every thread) plus that of any child process it reaped. Each
+medians. CPU is the process's (every thread) plus that of any child process it reaped (the
+child-process modes' emulator, reported on its own too, as "emulator" CPU). Each
 run's events log is hashed too, all but its header line (which names the robot URL): with one
 seed every repetition of a mode must print the same digest.
 
@@ -34,22 +35,27 @@ MODES = {
 }
 
 
-def _cpu() -> float:
-    """CPU seconds of this process and of its reaped children (user + system)."""
+def _cpu() -> tuple[float, float]:
+    """CPU seconds (user + system) of this process and of its reaped children (the emulator
+    child of the process modes, once the run has stopped it)."""
     own = resource.getrusage(resource.RUSAGE_SELF)
     kids = resource.getrusage(resource.RUSAGE_CHILDREN)
-    return own.ru_utime + own.ru_stime + kids.ru_utime + kids.ru_stime
+    return own.ru_utime + own.ru_stime, kids.ru_utime + kids.ru_stime
 
 
-def run_once(minutes: float, seed: int, robot: str | None) -> tuple[float, float, float, str]:
-    """One run: (robot s, wall s, CPU s, sha256 of the events after the header)."""
+def run_once(
+    minutes: float, seed: int, robot: str | None
+) -> tuple[float, float, float, float, str]:
+    """One run: (robot s, wall s, CPU s, of which children's, sha256 of the events after the
+    header)."""
     with tempfile.TemporaryDirectory(prefix="bench-exp-") as out:
-        cpu0, wall0 = _cpu(), time.perf_counter()
+        (own0, kids0), wall0 = _cpu(), time.perf_counter()
         result = run_experiment("2", out, seed=seed, minutes=minutes, robot=robot)
-        wall, cpu = time.perf_counter() - wall0, _cpu() - cpu0
+        wall, (own1, kids1) = time.perf_counter() - wall0, _cpu()
         events = Path(out, EVENT_LOG).read_bytes()
         digest = hashlib.sha256(events.partition(b"\n")[2]).hexdigest()[:16]
-    return result["robot_seconds"], wall, cpu, digest
+    kids = kids1 - kids0
+    return result["robot_seconds"], wall, own1 - own0 + kids, kids, digest
 
 
 def main() -> None:
@@ -71,22 +77,25 @@ def main() -> None:
         robots = {m: MODES[m].format(seed=args.seed) for m in names}
     speeds: dict[str, list[float]] = {m: [] for m in robots}
     cpus: dict[str, list[float]] = {m: [] for m in robots}
+    child_cpus: dict[str, list[float]] = {m: [] for m in robots}
     digests: dict[str, set[str]] = {m: set() for m in robots}
     for i in range(args.repeats):
         for mode, url in robots.items():
-            robot_s, wall, cpu, digest = run_once(args.minutes, args.seed, url)
+            robot_s, wall, cpu, child, digest = run_once(args.minutes, args.seed, url)
             speeds[mode].append(robot_s / wall)
             cpus[mode].append(1000.0 * cpu / robot_s)
+            child_cpus[mode].append(1000.0 * child / robot_s)
             digests[mode].add(digest)
             print(f"  {mode} run {i + 1}: {robot_s:.1f} robot s in {wall:.2f} wall s "
-                  f"({robot_s / wall:.1f}x), CPU {cpus[mode][-1]:.1f} ms per robot s, "
-                  f"events {digest}", flush=True)
+                  f"({robot_s / wall:.1f}x), CPU {cpus[mode][-1]:.1f} ms per robot s "
+                  f"(emulator child {child_cpus[mode][-1]:.1f}), events {digest}", flush=True)
     for mode in robots:
         speed = statistics.median(speeds[mode])
         print(f"{mode}: experiment 2, seed {args.seed}, {args.minutes:g} robot min x "
               f"{args.repeats}: robot/wall median {speed:.1f}x "
               f"(min {min(speeds[mode]):.1f}, max {max(speeds[mode]):.1f}); "
-              f"CPU median {statistics.median(cpus[mode]):.1f} ms per robot s; "
+              f"CPU median {statistics.median(cpus[mode]):.1f} ms per robot s "
+              f"(emulator child {statistics.median(child_cpus[mode]):.1f}); "
               f"30 robot min ~ {1800 / speed:.0f} wall s, a robot hour ~ "
               f"{60 / speed:.1f} wall min; events "
               f"{'identical' if len(digests[mode]) == 1 else 'DIFFER: ' + ', '.join(digests[mode])}"
