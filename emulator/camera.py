@@ -7,7 +7,8 @@ lookup. The bare room (walls, carpet tiles, the lab beyond) is classified in pla
 rows that can see more than a wall; the objects (speaker, experimenter, ball) are ray cast only
 inside their image footprints. Every pixel comes out as a full :func:`emulator.room.cast` of the
 frame would make it (``tests/emulator/test_fast_paths.py`` checks). Sensor noise comes from a
-pre-drawn bank read at a random offset each frame.
+pre-drawn bank read at a random offset each frame. A robot standing still sees the same scene
+frame after frame, so the last noise-free frame is kept and only its noise is drawn anew.
 
 Dim light lowers brightness and saturation and raises noise, so a fixed colour segmentation finds
 fewer pink pixels on the same ball at the same distance (the effect behind the paper's Fig. 8).
@@ -89,6 +90,17 @@ def _shift(rect: Rect, region: Rect) -> Rect:
     return slice(rect[0].start - r, rect[0].stop - r), slice(rect[1].start - c, rect[1].stop - c)
 
 
+def _scene_key(
+    origin: np.ndarray, rotation: np.ndarray, ball: Vec3, light: str, width: int, height: int
+) -> tuple:
+    """Everything a noise-free frame depends on, compared exactly: the pose's values as bytes
+    (a pose that differs in the last bit renders anew) and the ball's repr (its numbers' types
+    matter too: the ball's hit test computes with them)."""
+    o = np.ascontiguousarray(origin, dtype=np.float64)
+    r = np.ascontiguousarray(rotation, dtype=np.float64)
+    return (o.tobytes(), r.tobytes(), repr(ball), light, width, height)
+
+
 def _may_see(bounds: tuple[Vec3, Vec3], origin: Vec3, axes: list[list[float]]) -> bool:
     """False if a box is surely out of view: its bounding sphere lies behind the near plane or
     beyond a side of the view (a cheap test that spares most boxes :meth:`Camera._footprint`)."""
@@ -148,6 +160,8 @@ class Camera:
         self._rays: dict[tuple[int, int], _Rays] = {}
         self._tables: dict[str, np.ndarray] = {}
         self._noise: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+        # The last frame before noise, and what it was rendered from (see _scene_key).
+        self._last: tuple[tuple, np.ndarray] | None = None
 
     def render(
         self,
@@ -161,6 +175,23 @@ class Camera:
         """One (height, width, 3) uint8 BGR frame seen from ``origin`` looking along
         ``rotation[:, 0]`` (``rotation[:, 2]`` is the image's up)."""
         table = self._table(light)  # validates the light name first
+        key = _scene_key(origin, rotation, ball, light, width, height)
+        if self._last is not None and self._last[0] == key:
+            return self._add_noise(self._last[1], light)
+        bgr = self._render_scene(table, origin, rotation, ball, width, height)
+        self._last = (key, bgr)  # never handed out: _add_noise returns a new array
+        return self._add_noise(bgr, light)
+
+    def _render_scene(
+        self,
+        table: np.ndarray,
+        origin: np.ndarray,
+        rotation: np.ndarray,
+        ball: Vec3,
+        width: int,
+        height: int,
+    ) -> np.ndarray:
+        """The frame before sensor noise (a new array)."""
         rays, o = self._view(origin, width, height)
         axes = rotation.tolist()
         objects = self._objects(ball)
@@ -183,8 +214,7 @@ class Camera:
             t, surface = self._trace(rays, region, o, rd, objects, local)
             self._object_levels(level[region], rays, region, t, surface, local, shadow, o, rd, ball)
         np.take(table, level, out=rays.bgra, mode="clip")  # every level is in range
-        bgr = cv2.cvtColor(rays.bgra.view(np.uint8).reshape(height, width, 4), cv2.COLOR_BGRA2BGR)
-        return self._add_noise(bgr, light)
+        return cv2.cvtColor(rays.bgra.view(np.uint8).reshape(height, width, 4), cv2.COLOR_BGRA2BGR)
 
     def trace(
         self, origin: np.ndarray, rotation: np.ndarray, ball: Vec3, width: int, height: int

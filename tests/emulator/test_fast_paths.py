@@ -99,6 +99,40 @@ def test_frames_are_the_full_cast_pixel_for_pixel(walls: float) -> None:
     assert seen == set(Surface)  # the poses showed every kind of surface
 
 
+def test_a_repeated_scene_renders_as_a_fresh_one_with_fresh_noise() -> None:
+    """The camera keeps its last noise-free frame for a robot standing still: every frame is
+    still the one a camera without that memory renders, whatever changes between frames (pose,
+    ball, light, size) and whatever does not."""
+    w = World(seed=0)
+    w.place_robot(0.3, 0.6, 0.0)
+    w.place_ball(0.55, 0.6)
+    w.set_joint("neck", -0.4)
+    w.step(1600)
+    origin, rotation = w.camera_pose
+    ball = w._ball_xyz()
+    _, surface = Camera(w.config, np.random.default_rng(0)).trace(origin, rotation, ball, 208, 160)
+    assert (surface == Surface.BALL).any()  # so moving the ball changes the frame
+    moved = origin + np.array([0.0, 0.0, 1e-12])
+    shots = [
+        (origin, rotation, ball, "bright", 208, 160),
+        (origin, rotation, ball, "bright", 208, 160),
+        (origin, rotation, (ball[0] + 0.01, ball[1], ball[2]), "bright", 208, 160),
+        (origin, rotation, ball, "dim", 208, 160),
+        (origin, rotation, ball, "dim", 104, 80),
+        (moved, rotation, ball, "dim", 104, 80),
+        (origin, rotation, ball, "dim", 104, 80),
+    ]
+    cached = Camera(w.config, np.random.default_rng(9))
+    fresh = Camera(w.config, np.random.default_rng(9))
+    frames = []
+    for shot in shots:
+        frames.append(cached.render(*shot))
+        fresh._last = None  # forget: render every frame from scratch
+        assert np.array_equal(frames[-1], fresh.render(*shot))
+    assert not np.array_equal(frames[0], frames[1])  # the same scene, new noise
+    assert frames[0].mean() != frames[3].mean()  # the light changed the frame
+
+
 def test_ir_cast_culling_changes_nothing() -> None:
     """cast() skips objects a few rays cannot reach before the room; the result is the same as
     testing every object, for unit, float32 and axis-aligned rays."""
