@@ -73,6 +73,7 @@ _ALIASES = {"distanceFar": "distance"}  # compat.u
 # Device.read's cache: a path as written -> (the path resolved, its device name, its attribute).
 _RESOLVED: dict[tuple[str, ...], tuple[tuple[str, ...], str, str]] = {}
 _RESOLVED_MAX = 4096  # names; a client inventing names must not grow it without bound
+_UNKNOWN = object()  # Devices._quick: a path not looked at yet
 
 
 def _groups() -> dict[str, tuple[str, ...]]:
@@ -130,6 +131,8 @@ class Devices:
         self.variables: dict[tuple[str, ...], Value] = {}
         self._camera_cache: tuple[tuple[int, int, int, int], ImageValue] | None = None
         self._micro_cache: tuple[int, SoundValue] | None = None
+        # Paths as written -> their shortcut reader or None (see quick_reader).
+        self._quick: dict[tuple[str, ...], Callable[[], float] | None] = {}
 
     # ------------------------------------------------------------------------- names
 
@@ -144,18 +147,13 @@ class Devices:
     # ------------------------------------------------------------------------- reads
 
     def read(self, path: tuple[str, ...]) -> Value:
-        resolved = _RESOLVED.get(path)
-        if resolved is None:  # scripts read the same few names every cycle: resolve each once
-            full = self.resolve(path)
-            resolved = (full, full[0], ".".join(full[1:]))
-            if len(_RESOLVED) < _RESOLVED_MAX:
-                _RESOLVED[path] = resolved
-        path, name, attr = resolved
+        quick = self.quick_reader(path)
+        if quick is not None:
+            return quick()
+        path, name, attr = self._resolved(path)
         w = self.world
-        if name in _JOINTS:
+        if name in _JOINTS:  # (each joint's and sensor's val has a quick reader)
             joint = _JOINTS[name]
-            if attr == "val":
-                return ers7.to_wire(joint, w.joint(name))
             if attr == "valn":
                 lo, hi = joint.range_deg
                 return (ers7.to_wire(joint, w.joint(name)) - lo) / (hi - lo)
@@ -163,8 +161,6 @@ class Devices:
                 return 1.0 if w.load(name) else 0.0
         elif name in _LEDS and attr == "val":
             return float(w.led(name))
-        elif name in _READ_ONLY and attr == "val":
-            return ers7.to_wire(_READ_ONLY[name], w.sensor(name))
         elif name == "camera":
             return self._read_camera(attr)
         elif name == "micro" and attr == "val":
@@ -179,6 +175,43 @@ class Devices:
         elif name not in _SOFT_OBJECTS and path in self.variables:
             return self.variables[path]
         raise DeviceError(f"Unknown identifier: {'.'.join(path)}")
+
+    @staticmethod
+    def _resolved(path: tuple[str, ...]) -> tuple[tuple[str, ...], str, str]:
+        """(the path resolved, its device name, its attribute), cached: scripts read the same
+        few names every cycle."""
+        resolved = _RESOLVED.get(path)
+        if resolved is None:
+            full = Devices.resolve(path)
+            resolved = (full, full[0], ".".join(full[1:]))
+            if len(_RESOLVED) < _RESOLVED_MAX:
+                _RESOLVED[path] = resolved
+        return resolved
+
+    def quick_reader(self, path: tuple[str, ...]) -> Callable[[], float] | None:
+        """For the reads a driver repeats every cycle (34 of them: each joint's and sensor's
+        ``val``), a function giving what :meth:`read` gives, without its lookups; None for
+        other paths. Those names always mean the same device: no variable can shadow them."""
+        quick = self._quick.get(path, _UNKNOWN)
+        if quick is _UNKNOWN:
+            quick = self._make_quick(*self._resolved(path)[1:])
+            if len(self._quick) < _RESOLVED_MAX:
+                self._quick[path] = quick
+        return quick  # type: ignore[return-value]
+
+    def _make_quick(self, name: str, attr: str) -> Callable[[], float] | None:
+        """A joint's or sensor's ``val`` reader, in wire units: the world's SI value divided by
+        the SI per wire unit, as ``ers7.to_wire`` divides (so the very same float)."""
+        if attr != "val" or (name not in _JOINTS and name not in _READ_ONLY):
+            return None
+        w = self.world
+        value = w.joint if name in _JOINTS else w.sensor
+        per_wire = ers7.to_si(_JOINTS.get(name) or _READ_ONLY[name], 1.0)  # 1.0 * the factor
+
+        def quick() -> float:
+            return value(name) / per_wire
+
+        return quick
 
     def _read_camera(self, attr: str) -> Value:
         if attr == "val":

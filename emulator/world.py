@@ -315,6 +315,9 @@ class World:
 
     def joint(self, name: str) -> float:
         """Current angle (rad); 0/1 for the ears."""
+        i = _INDEX.get(name)  # a motor: the usual case, without the lookups below
+        if i is not None:
+            return float(self._angle[i])
         joint = ers7.joint(name)
         if joint.kind == "bimotor":
             return self._ears[name]

@@ -133,6 +133,33 @@ def test_a_repeated_scene_renders_as_a_fresh_one_with_fresh_noise() -> None:
     assert frames[0].mean() != frames[3].mean()  # the light changed the frame
 
 
+def test_a_sensor_list_reads_what_each_device_reads() -> None:
+    """The driver's sensor loop list is read through the devices' quick readers: every item is
+    exactly the device's SI value in wire units, and a list mixing in other names (a constant,
+    a variable) still reads each of them."""
+    from emulator.kernel import Kernel
+    from protocols import ers7
+    from protocols.urbi_script import ScriptParser
+
+    names = [j.name for j in ers7.JOINTS] + [d.name for d in (*ers7.SENSORS, *ers7.BUTTONS)]
+    kernel = Kernel(World(seed=4), lockstep=True)
+    w = kernel.world
+    w.walk(10.0)
+    w.set_joint("headPan", 0.7)
+    kernel.devices.assign(("gain",), 2.0, {})
+    parser = ScriptParser()
+    parser.feed(("[" + ", ".join(f"{n}.val" for n in names) + "];[pi, gain, headPan];").encode())
+    plain, mixed = (parser.next_statement().body.expr for _ in range(2))
+    for _ in range(3):
+        w.step(96)
+        expected = [
+            ers7.to_wire(n, w.joint(n) if isinstance(ers7.device(n), ers7.Joint) else w.sensor(n))
+            for n in names
+        ]
+        assert kernel._eval(plain) == tuple(expected)
+        assert kernel._eval(mixed) == (math.pi, 2.0, ers7.to_wire("headPan", w.joint("headPan")))
+
+
 def test_ir_cast_culling_changes_nothing() -> None:
     """cast() skips objects a few rays cannot reach before the room; the result is the same as
     testing every object, for unit, float32 and axis-aligned rays."""
