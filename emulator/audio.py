@@ -66,6 +66,7 @@ class Soundscape:
         self._buf = np.zeros((FRAMES, 2))
         self._recorded_to: int | None = None
         self._tone_phasor: np.ndarray | None = None
+        self._tone_at_ears: tuple[bytes, np.ndarray] | None = None  # see _tone
         self._noise_bank: np.ndarray | None = None
         sx, sy = cfg.speaker_position
         self._tone_at = np.array([sx, sy, 0.8 * cfg.speaker_size[2]])
@@ -136,9 +137,7 @@ class Soundscape:
         n = s1 - s0
         # The tone: one phasor per ear, interpolated from the last buffer's. The carrier at sample
         # k is exp(i w k) = exp(i w s0) * _CARRIER[k - s0]; the phase of s0 is taken modulo 2 pi.
-        gain, delay = self._paths(self._tone_at, ear, self._tone_images)
-        phasor = np.add.reduce(gain * np.exp(-1j * self._omega * delay * RATE), axis=1)
-        phasor *= cfg.tone_level
+        phasor = self._tone(ear)
         old = phasor if fresh or self._tone_phasor is None else self._tone_phasor
         self._tone_phasor = phasor
         start = cmath.exp(1j * ((self._omega * s0) % (2.0 * math.pi)))
@@ -164,6 +163,18 @@ class Soundscape:
         if sigma > 0.0:
             out += sigma * self._noise(s0, s1)
         return out
+
+    def _tone(self, ear: Listener) -> np.ndarray:
+        """The tone's phasor at each ear, summed over its paths; worked out anew only when the
+        ears moved (a robot standing still keeps it)."""
+        key = ear.ears.tobytes() + ear.axes.tobytes()
+        if self._tone_at_ears is None or self._tone_at_ears[0] != key:
+            gain, delay = self._paths(self._tone_at, ear, self._tone_images)
+            phasor = np.add.reduce(gain * np.exp(-1j * self._omega * delay * RATE), axis=1)
+            phasor *= self._cfg.tone_level
+            phasor.setflags(write=False)  # kept from buffer to buffer
+            self._tone_at_ears = (key, phasor)
+        return self._tone_at_ears[1]
 
     def _noise(self, s0: int, s1: int) -> np.ndarray:
         """Unit Gaussian noise for samples [s0, s1), a function of the absolute sample index (so the

@@ -37,6 +37,7 @@ from __future__ import annotations
 
 import logging
 import math
+import struct
 
 import numpy as np
 
@@ -100,6 +101,8 @@ _READABLE = {
 # measurements they hold their value.
 _IR_PERIOD_MS = 48
 _Frame = tuple[np.ndarray, np.ndarray]  # origin, rotation (columns = the frame's axes)
+_POSE = struct.Struct("8d")  # World._pose: the floats the frames are made of
+_BALL = struct.Struct("3d")
 
 
 class World:
@@ -145,7 +148,8 @@ class World:
         self._presses: dict[str, tuple[float, float]] = {}  # name -> (until s, value)
         self._snapshot: tuple[int, dict[str, float]] | None = None
         self._ir_cache: tuple[int, dict[str, float]] | None = None  # (measured at ms, values)
-        self._pose_cache: tuple[int, _Frame, _Frame] | None = None
+        self._pose_cache: tuple[_Frame, _Frame, _Frame, bytes] | None = None  # see _pose
+        self._ir_rays: tuple[bytes, np.ndarray] | None = None  # see _ir
         left = np.asarray(cfg.ear_offset)
         # The ears (head frame; the right one mirrored) and the loudspeaker (body frame).
         self._ears_and_speaker = (
@@ -446,21 +450,16 @@ class World:
         return self._snapshot[1]
 
     def _read_sensors(self) -> dict[str, float]:
-        body, head = self._frames()
+        body = self._frames()[0]
         rng = self._sensor_rng
         if self._ir_cache is None or self._time_ms - self._ir_cache[0] >= _IR_PERIOD_MS:
-            self._ir_cache = (self._time_ms, self._ir(body, head, rng))
+            self._ir_cache = (self._time_ms, self._ir(rng))
         return {**self._ir_cache[1], **self._accelerometer(body, rng), **self._buttons(rng)}
 
-    def _ir(self, body: _Frame, head: _Frame, rng: np.random.Generator) -> dict[str, float]:
-        """Near and far IR from the nose along the camera axis, and the chest IR (forward, down)."""
-        cfg = self.config
-        (p_body, r_body), (nose, r_head) = body, self._camera_frame(head)
-        chest = p_body + r_body @ np.asarray(cfg.chest_ir_offset)
-        chest_dir = r_body @ rot_pitch(cfg.chest_ir_pitch)[:, 0]
-        origins = np.array([nose, nose, chest]).T  # rows x, y, z; one column per sensor
-        dirs = np.array([r_head[:, 0], r_head[:, 0], chest_dir]).T
-        dist, _ = cast(cfg, self._ball_xyz(), tuple(origins), tuple(dirs))
+    def _ir(self, rng: np.random.Generator) -> dict[str, float]:
+        """Near and far IR from the nose along the camera axis, and the chest IR (forward, down),
+        with noise."""
+        dist = self._ir_distances()
         scale, offset = rng.normal(size=(2, 3)).tolist()
         out = {}
         for name, d, n0, n1 in zip(_IR, dist.tolist(), scale, offset, strict=True):
@@ -468,6 +467,20 @@ class World:
             d = d * (1.0 + 0.01 * n0) + 0.002 * n1
             out[name] = min(max(d, lo), hi)  # nothing in range reads the maximum
         return out
+
+    def _ir_distances(self) -> np.ndarray:
+        """What the three IR rays meet first, cast anew only when the pose or the ball moved."""
+        (p_body, r_body), _, (nose, r_head), pose = self._pose()
+        key = pose + _BALL.pack(*self._ball_xyz())
+        if self._ir_rays is None or self._ir_rays[0] != key:
+            cfg = self.config
+            chest = p_body + r_body @ np.asarray(cfg.chest_ir_offset)
+            chest_dir = r_body @ rot_pitch(cfg.chest_ir_pitch)[:, 0]
+            origins = np.array([nose, nose, chest]).T  # rows x, y, z; one column per sensor
+            dirs = np.array([r_head[:, 0], r_head[:, 0], chest_dir]).T
+            dist, _ = cast(cfg, self._ball_xyz(), tuple(origins), tuple(dirs))
+            self._ir_rays = (key, dist)
+        return self._ir_rays[1]
 
     def _accelerometer(self, body: _Frame, rng: np.random.Generator) -> dict[str, float]:
         """Gravity minus the trunk's own acceleration, in body axes, with noise."""
@@ -512,7 +525,7 @@ class World:
         for v in (width, height):
             if isinstance(v, bool) or not isinstance(v, int | np.integer):
                 raise ValueError(f"camera size must be integers, got {width!r}x{height!r}")
-        origin, rotation = self._camera_frame(self._frames()[1])
+        origin, rotation = self._pose()[2]
         return self._camera.render(
             origin, rotation, self._ball_xyz(), self._light, int(width), int(height)
         )
@@ -549,7 +562,7 @@ class World:
     @property
     def camera_pose(self) -> tuple[np.ndarray, np.ndarray]:
         """The camera's position and rotation (columns: view direction, image left, image up)."""
-        return self._camera_frame(self._frames()[1])
+        return self._pose()[2]
 
     @property
     def ball_position(self) -> tuple[float, float]:
@@ -576,27 +589,30 @@ class World:
 
     # --- pose
 
-    def _head(self, body: _Frame) -> _Frame:
-        a, i = self._angle, _INDEX
-        return head_frame(self.config, body, a[i["neck"]], a[i["headPan"]], a[i["headTilt"]])
-
     def _frames(self) -> tuple[_Frame, _Frame]:
-        """Trunk and head frames, computed once per robot time (camera, mic and sensors share)."""
-        if self._pose_cache is None or self._pose_cache[0] != self._time_ms:
-            body = self._trunk()
-            self._pose_cache = (self._time_ms, body, self._head(body))
-        return self._pose_cache[1], self._pose_cache[2]
+        """Trunk and head frames (camera, microphones and sensors share them)."""
+        return self._pose()[:2]
 
-    def _trunk(self) -> _Frame:
-        """The trunk: lowered and pitched nose-up by sitting, bobbing twice per step walking."""
-        cfg = self.config
+    def _pose(self) -> tuple[_Frame, _Frame, _Frame, bytes]:
+        """Trunk, head and camera frames and the exact pose they come from (packed floats),
+        computed anew only when the pose changes: a robot standing still keeps them."""
+        cfg, a, i = self.config, self._angle, _INDEX
         blend = self._posture_blend()
         height = cfg.stand_height + (cfg.sit_height - cfg.stand_height) * blend
         bob = max(abs(self._drive[0]), abs(self._drive[1])) * math.sin(4.0 * math.pi * self._phase)
-        height += cfg.walk_bob * bob
-        return body_frame(
-            self.room.x, self.room.y, self.room.heading, height, cfg.sit_pitch * blend
-        )
+        height += cfg.walk_bob * bob  # the trunk bobs twice per step walking
+        room, pitch = self.room, cfg.sit_pitch * blend  # sitting lowers it, nose up
+        joints = (a[i["neck"]], a[i["headPan"]], a[i["headTilt"]])
+        key = _POSE.pack(room.x, room.y, room.heading, height, pitch, *joints)
+        if self._pose_cache is None or self._pose_cache[3] != key:
+            body = body_frame(room.x, room.y, room.heading, height, pitch)
+            head = head_frame(cfg, body, *joints)
+            frames = (body, head, self._camera_frame(head))
+            for frame in frames:  # kept for many cycles: nobody may change them in place
+                for array in frame:
+                    array.setflags(write=False)
+            self._pose_cache = (*frames, key)
+        return self._pose_cache
 
     def _camera_frame(self, head: _Frame) -> _Frame:
         """The camera in the nose (also where the head IR sensors are), looking along the head."""
