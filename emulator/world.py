@@ -149,6 +149,7 @@ class World:
         self._snapshot: tuple[int, dict[str, float]] | None = None
         self._ir_cache: tuple[int, dict[str, float]] | None = None  # (measured at ms, values)
         self._pose_cache: tuple[_Frame, _Frame, _Frame, bytes] | None = None  # see _pose
+        self._pose_time = -1  # the robot time _pose_cache was last checked at
         self._ir_rays: tuple[bytes, np.ndarray] | None = None  # see _ir
         left = np.asarray(cfg.ear_offset)
         # The ears (head frame; the right one mirrored) and the loudspeaker (body frame).
@@ -596,6 +597,9 @@ class World:
     def _pose(self) -> tuple[_Frame, _Frame, _Frame, bytes]:
         """Trunk, head and camera frames and the exact pose they come from (packed floats),
         computed anew only when the pose changes: a robot standing still keeps them."""
+        if self._pose_time == self._time_ms and self._pose_cache is not None:
+            return self._pose_cache  # only stepping moves the robot (placing it clears this)
+        self._pose_time = self._time_ms
         cfg, a, i = self.config, self._angle, _INDEX
         blend = self._posture_blend()
         height = cfg.stand_height + (cfg.sit_height - cfg.stand_height) * blend
