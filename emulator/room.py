@@ -356,7 +356,9 @@ class Sphere:
         disc = b * b - dir_sq * (ox * ox + oy * oy + oz * oz - self.radius**2)
         root = np.sqrt(np.maximum(disc, 0.0))
         t = (-b - root) / dir_sq
-        np.copyto(t, (root - b) / dir_sq, where=t <= 0.0)
+        inside = t <= 0.0
+        if inside.any():  # the far side, for rays from inside the ball (rare: skip the sums)
+            np.copyto(t, (root - b) / dir_sq, where=inside)
         np.copyto(t, np.inf, where=(disc <= 0.0) | (t <= 0.0))
         return t
 
