@@ -1,9 +1,10 @@
 """Cost of the emulated world per OPEN-R frame, camera frame, microphone buffer and URBI cycle.
 
 The URBI server steps the world 4 x 8 ms per 32 ms cycle, reads the sensors and the microphones
-once per cycle and renders about 30 camera frames a second. This prints medians of each part, the
-JPEG size, and how many robot seconds a cycle mix (4 steps + sensors + mic + camera + JPEG) runs per
-wall second. Run: ``python bench/bench_world.py [--cycles N] [--size 208x160] [--light dim]``.
+once per cycle and renders about 30 camera frames a second. This prints medians of each part (and
+of a still robot's frame, which only gets new noise), the JPEG size, and how many robot seconds a
+cycle mix (4 steps + sensors + mic + camera + JPEG) runs per wall second.
+Run: ``python bench/bench_world.py [--cycles N] [--size 208x160] [--light dim]``.
 """
 
 from __future__ import annotations
@@ -70,6 +71,9 @@ def main() -> None:
     sensors_us -= median_us(next_cycle, n) / 2
     mic_us = median_us(w.microphone, n, next_cycle)
     camera_us = median_us(lambda: w.camera(width, height), n, next_cycle)
+    # A robot standing still sees the same scene: only the noise is new (a third of the frames
+    # of experiment 2).
+    still_us = median_us(lambda: idle.camera(width, height), n, lambda: idle.step(frame_ms * steps))
     frame = w.camera(width, height)
     jpeg_us = median_us(lambda: encode_jpeg(frame, args.quality), n)
     jpeg_size = statistics.median(
@@ -94,7 +98,7 @@ def main() -> None:
     print(f"  step (8 ms frame), walking      {step_us:8.1f} us  (idle {idle_us:.1f} us)")
     print(f"  sensors snapshot (all of them)  {sensors_us:8.1f} us")
     print(f"  microphone (512 frames)         {mic_us:8.1f} us")
-    print(f"  camera render                   {camera_us:8.1f} us")
+    print(f"  camera render                   {camera_us:8.1f} us  (still robot {still_us:.1f} us)")
     print(f"  JPEG encode                     {jpeg_us:8.1f} us  (median {jpeg_size:.0f} bytes)")
     print(f"  cycle, 4 steps + sensors + mic + camera + JPEG: median {cycle_us:.0f} us")
     print(
