@@ -92,6 +92,8 @@ _IR = ("distanceNear", "distance", "distanceChest")
 _ACCEL = ("accelX", "accelY", "accelZ")
 _RANGE = {name: ers7.device(name).range for name in (*_IR, *_ACCEL)}
 _PADS = tuple(b for b in ers7.BUTTONS if b.kind == "touch")
+_PAWS = tuple(f"paw{leg}" for leg in _LEGS)
+_HIND = tuple(leg[1] == "H" for leg in _LEGS)
 # Names World.sensor reads (sensors and buttons, and their aliases) -> the device's own name.
 _READABLE = {
     name: ers7.device(name).name
@@ -263,7 +265,8 @@ class World:
 
     def _posture_blend(self) -> float:
         """0 standing .. 1 sitting, from the hind knees."""
-        knee = 0.5 * (self._angle[_HIND_KNEES[0]] + self._angle[_HIND_KNEES[1]])
+        # (Python floats: the same sums as numpy's scalars, at a fraction of their cost.)
+        knee = 0.5 * (float(self._angle[_HIND_KNEES[0]]) + float(self._angle[_HIND_KNEES[1]]))
         return min(max((knee - STAND["legLH3"]) / (SIT["legLH3"] - STAND["legLH3"]), 0.0), 1.0)
 
     def _log(self, name: str, detail: str) -> None:
@@ -498,13 +501,13 @@ class World:
         t = self._time_ms / 1000.0
         sitting = self._posture_blend() >= 0.5
         out = {
-            f"paw{leg}": float(not self._swing[k] and not (sitting and leg[1] == "H"))
-            for k, leg in enumerate(_LEGS)
+            paw: float(not swing and not (sitting and hind))
+            for paw, hind, swing in zip(_PAWS, _HIND, self._swing.tolist(), strict=True)
         }
         patting = self.experimenter.patting(t)
-        idle = np.abs(rng.normal(0.0, 1.0, len(_PADS)))
+        idle = np.abs(rng.normal(0.0, 1.0, len(_PADS))).tolist()
         for k, pad in enumerate(_PADS):
-            out[pad.name] = float(idle[k])
+            out[pad.name] = idle[k]
             if patting and pad.name.startswith("back"):
                 stroke = 6.0 * math.sin(2.0 * math.pi * 3.0 * t + k)  # three strokes a second
                 out[pad.name] = min(pad.on_threshold + 12.0 + stroke, pad.wire_range[1])
