@@ -194,6 +194,23 @@ def test_sensors_at_rest_and_sitting() -> None:
         w.sensor("noSuchSensor")
 
 
+def test_a_still_robot_sees_a_rolling_ball_come_and_go() -> None:
+    """The pose frames and IR rays are kept while the robot stands still, but not past a ball
+    that moves: the chest IR (forward and down) reads the floor, the ball, the floor again."""
+    w = World(seed=0)
+    w.place_robot(0.4, 0.61, 0.0)
+    w.place_ball(0.70, 0.31, 0.0, 0.5)  # rolling north, across the chest IR's ray
+    pose = w.camera_pose
+    readings = []
+    for _ in range(60):
+        w.step(32)
+        readings.append(w.sensor("distanceChest"))
+    assert w.camera_pose[0] is pose[0]  # the robot never moved: its frames were kept
+    floor, ball = min(readings[:5]), min(readings)
+    assert floor > 0.24 and ball < 0.2  # the ball, under 20 cm ahead, hides the floor...
+    assert min(readings[-10:]) > 0.24  # ...until it has rolled past
+
+
 def test_walking_lifts_paws_and_shakes_the_accelerometer() -> None:
     w = World(seed=0)
     w.place_robot(0.3, 0.61, 0.0)
