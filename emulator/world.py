@@ -152,7 +152,7 @@ class World:
         self._ir_cache: tuple[int, dict[str, float]] | None = None  # (measured at ms, values)
         self._pose_cache: tuple[_Frame, _Frame, _Frame, bytes] | None = None  # see _pose
         self._pose_time = -1  # the robot time _pose_cache was last checked at
-        self._ir_rays: tuple[bytes, np.ndarray] | None = None  # see _ir
+        self._ir_rays: tuple[bytes, np.ndarray] | None = None  # see _ir_distances
         left = np.asarray(cfg.ear_offset)
         # The ears (head frame; the right one mirrored) and the loudspeaker (body frame).
         self._ears_and_speaker = (
