@@ -113,7 +113,7 @@ class AiboConfig:
 
     imrl: IMRLParams = field(default_factory=lambda: IMRLParams(
         alpha=0.3, alpha_model=0.5, gamma=0.95, epsilon=0.05, tau=1.0, max_option_steps=10,
-        normalise_prediction=True,
+        normalise_prediction=True, option_reward="total",
         salient_events=frozenset(EVENTS)))
     thresholds: NearnessThresholds = field(default_factory=NearnessThresholds)
     check_timeout: float = 10.0  # robot s after a check before "captured" becomes unsure

@@ -62,6 +62,7 @@ LOOK_DOWN = -0.95  # the floor right around the fore limbs
 PITCH_MIN = -1.45  # tracking a ball right in front of the chest
 CHECK_NECK, CHECK_TILT = -1.0, -0.25  # the fore limbs fill the view, in bright and dim light
 SETTLE_TIMEOUT = 0.6  # robot s a skill waits at most for its head pose
+PROBE_PAN = 1.5  # head turned left (rad): the ears then tell a clap ahead from one behind (K8)
 
 
 @dataclass(frozen=True)
@@ -100,6 +101,7 @@ class Ticker:
         self.steps = 0
         self.pats = 0
         self._patting = False
+        self.last_clap = -math.inf  # robot time of the last clap heard (any skill running)
         self.last: Observation = robot.observe()
         self._note_pat(self.last)
 
@@ -140,6 +142,8 @@ class Ticker:
         if obs.back_pat and not self._patting:
             self.pats += 1
         self._patting = bool(obs.back_pat)
+        if obs.clap:
+            self.last_clap = float(obs.robot_time)
 
 
 class Skill:
@@ -538,12 +542,14 @@ class ApproachExperimenter(ApproachSound):
     seconds) once the ball has been to the sound. The robot goes in legs: listen standing still
     (a still robot loses no carried ball), turn toward each clap (a right angle for one fully to
     one side), walk toward it for ``leg`` s, listen again. A clap straight ahead or straight
-    behind reads the same level at both ears; a quarter turn to the left tells which it was (the
-    next clap is then on the right or on the left). It stops, arrived, when the whistle's level
+    behind reads the same level at both ears; the robot then turns its head to the left (the
+    ears turn with it) and hears the next clap: louder on the left ear it came from behind, and
+    the robot turns around; otherwise it was ahead. It stops, arrived, when the whistle's level
     reaches the nearness threshold or the nose IR sees an obstacle close ahead with the last clap
     ahead (the wall the experimenter stands behind; a wall with the clap to one side is turned
-    away from). It gives up (``timeout``) when nothing is heard for ``listen`` s or after
-    ``timeout`` s.
+    away from). It gives up (``timeout``) when nothing is heard for ``listen`` s, or for only
+    ``first_listen`` s when no clap was heard in the ``recall`` s before it began (nobody is
+    calling: a sound that is not there cannot be approached), or after ``timeout`` s.
     """
 
     band = "whistle"
@@ -557,43 +563,77 @@ class ApproachExperimenter(ApproachSound):
         leg: float = 8.0,
         heard_db: float = -50.0,
         ahead: float = 0.12,
+        behind: float = 0.2,
         burst: float = 1.5,
         obstacle: float = 0.13,
         timeout: float = 12.0,
+        recall: float = 10.0,
+        first_listen: float = 1.0,
+        slide: float = 4.0,
     ) -> None:
         super().__init__(thresholds, speed=speed, timeout=timeout)
         self.turn_rate = turn_rate
         self.listen = listen
+        self.recall = recall
+        self.first_listen = first_listen
+        self.slide = slide  # s walked along the wall toward the clap's side
+        self._called = True  # a clap was heard lately (set by run() from the Ticker)
         self.leg = leg
         self.heard_db = heard_db
         self.ahead = ahead  # |ILD| below which a clap is straight ahead (or straight behind)
+        self.behind = behind  # ILD above which a clap heard with the head turned left is behind
         self.burst = burst  # s after a clap during which more claps are the same burst
         self.obstacle = obstacle
 
     def _threshold(self) -> float:
         return self.thresholds.experimenter_db
 
+    def run(self, ticker: Ticker) -> SkillResult:
+        self._called = ticker.now - ticker.last_clap <= self.recall
+        return super().run(ticker)
+
     def begin(self, robot: Robot, obs: Observation) -> None:
         super().begin(robot, obs)
+        self._listen = self.listen if self._called else self.first_listen
         self._turn_left = 0.0  # rad still to turn toward the last clap
         self._walk_left = 0.0  # s still to walk toward it
         self._quiet = 0.0  # s listened without hearing anything
         self._hearing = False  # a clap is held now (act on its onset only)
-        self._probed = False  # the last turn was the quarter turn that resolves front/back
+        self._probing = False  # the head is turned left to tell ahead from behind
+        self._at_wall = False  # stopped at the wall with the clap ahead, no pat yet
+        self._sliding = False  # walking along that wall toward the clap's side
         self._last_cue = 0.0
         self._last_onset = -math.inf
 
-    def _on_cue(self, cue: float) -> None:
+    def _on_cue(self, robot: Robot, obs: Observation, cue: float) -> None:
         self.detail["claps"] = self.detail.get("claps", 0.0) + 1.0
         self._quiet = 0.0
+        self._listen = self.listen  # heard: listen for the next one as long as usual
+        if self._probing:
+            if obs.joints.get("headPan", 0.0) < PROBE_PAN - 0.2:
+                return  # the head is still on its way: this clap says nothing yet
+            self._probing = False
+            self.look(robot, LOOK_AHEAD)
+            if cue >= self.behind:  # louder on the ear that now faces back: turn around
+                self.detail["behind"] = self.detail.get("behind", 0.0) + 1.0
+                self._turn_left, self._walk_left, self._last_cue = math.pi, self.leg, 0.0
+            else:
+                self._walk_left, self._last_cue = self.leg, 0.0
+            return
+        if self._at_wall:  # at the wall, not patted: slide along it to the side the clap is on
+            self._at_wall, self._sliding = False, True
+            self._turn_left = math.copysign(math.pi / 2, cue)
+            self._walk_left, self._last_cue = self.slide, 0.0
+            return
         self._last_cue = cue
         if abs(cue) >= self.ahead:  # to one side: turn toward it, then walk
             self._turn_left = math.copysign(min(abs(cue) / 0.35, 1.0) * math.pi / 2, cue)
-            self._walk_left, self._probed = self.leg, False
-        elif self._walk_left > 0.0 or self._probed:
+            self._walk_left = self.leg
+        elif self._walk_left > 0.0:
             self._walk_left = self.leg  # ahead: (still) walking toward it
-        else:  # ahead or behind: turn a quarter to the left and hear the next cue
-            self._turn_left, self._walk_left, self._probed = math.pi / 2, 0.0, True
+        else:  # ahead or behind: turn the head (and the ears) left and hear the next clap
+            self._probing = True
+            robot.head(pan=PROBE_PAN, duration=None)
 
     def control(self, robot: Robot, obs: Observation, elapsed: float) -> str | None:
         db = sound_level_db(obs.whistle)
@@ -607,22 +647,27 @@ class ApproachExperimenter(ApproachSound):
         # level difference between the ears depend on where the robot stands (K8).
         if obs.clap and not self._hearing and elapsed - self._last_onset >= self.burst:
             self._last_onset = elapsed  # one turn per burst of claps
-            self._on_cue(obs.clap_direction)
+            self._on_cue(robot, obs, obs.clap_direction)
         self._hearing = bool(obs.clap)
         if abs(self._turn_left) >= 0.05:
             _, realised = robot.walk(0.0, math.copysign(self.turn_rate, self._turn_left))
             left = self._turn_left - realised * CONTROL_PERIOD
             self._turn_left = 0.0 if left * self._turn_left <= 0.0 else left
-            if self._turn_left == 0.0 and not self._probed:
+            if self._turn_left == 0.0:
                 self._last_cue = 0.0  # turned toward it: the clap is ahead now
             return None
         if self._walk_left > 0.0:
             ahead = obs.distances.get("distanceNear", math.nan)
             if math.isfinite(ahead) and ahead <= self.obstacle:
-                if abs(self._last_cue) < self.ahead:
+                self.detail["obstacle"] = ahead
+                if self._sliding:  # along the wall into a corner: as near as it gets
                     self._arrived = True
-                    self.detail["obstacle"] = ahead
                     return DONE
+                if abs(self._last_cue) < self.ahead:
+                    # The wall they stand behind. A pat comes at once if the robot is near
+                    # enough; if not, the next clap says which way along the wall they are.
+                    self._at_wall, self._walk_left, self._quiet = True, 0.0, 0.0
+                    return None
                 # A wall, with the experimenter off to one side: turn along it toward them.
                 self._turn_left = math.copysign(math.pi / 2, self._last_cue)
                 self._last_cue = 0.0
@@ -630,9 +675,15 @@ class ApproachExperimenter(ApproachSound):
             self._walk_left -= CONTROL_PERIOD
             self.detail["walked"] = self.detail.get("walked", 0.0) + CONTROL_PERIOD
             robot.walk(self.speed, 0.0)
+            if self._walk_left <= 0.0 and self._sliding:
+                self._arrived = True
+                return DONE
             return None
         self._quiet += CONTROL_PERIOD
-        if self._quiet >= self.listen:
+        if self._quiet >= self._listen:
+            if self._at_wall:
+                self._arrived = True
+                return DONE
             return TIMEOUT
         robot.walk(0.0, 0.0)  # listen
         return None

@@ -144,20 +144,82 @@ def test_approach_sound_walks_to_the_speaker_until_the_threshold(robot, ticker) 
 
 def test_approach_experimenter_turns_toward_the_claps_and_walks_to_them(robot, ticker) -> None:
     # Facing north, away from the experimenter (outside the east wall at y = 0.30), who is
-    # calling the robot: each leg turns toward the claps (a quarter turn resolves front/back).
-    scene(robot, (0.50, 1.07, math.pi), captured=True)  # the ball brought to the speaker
-    ticker.wait(0.2)
+    # calling the robot: each leg turns toward the claps. The calls come at random (a gap may
+    # outlast the skill's listening), so the skill runs again, as the learner would run it.
+    _calling(robot, ticker)
     scene(robot, (0.45, 0.55, math.pi / 2), captured=True)
     skill = ApproachExperimenter(NearnessThresholds(), timeout=40.0)
     spot = (1.22, 0.30)
     before = math.dist(truth(robot)["pose"][:2], spot)
-    result = skill.run(ticker)
-    after = truth(robot)["pose"]
-    assert result.detail["claps"] >= 3
-    assert math.dist(after[:2], spot) < before - 0.2
+    results = _runs(skill, ticker, lambda rs: sum(r.detail.get("claps", 0) for r in rs) >= 3)
+    result, after = results[-1], truth(robot)["pose"]
+    assert sum(r.detail.get("claps", 0) for r in results) >= 3
+    assert math.dist(after[:2], spot) < before - 0.2 or result.patted
     if result.outcome == "done":  # arrived: the east wall is right ahead
         assert result.arrived and result.detail["obstacle"] <= 0.13
         assert abs(math.atan2(spot[1] - after[1], spot[0] - after[0]) - after[2]) < 0.8
+
+
+def _runs(skill, ticker: Ticker, enough, limit: float = 60.0) -> list:
+    """Run ``skill`` again and again (as the learner would) until ``enough(results)`` or
+    ``limit`` robot seconds: the experimenter's calls come at random, and a gap between two
+    may outlast the skill's listening."""
+    start, results = ticker.now, []
+    while not (results and enough(results)) and ticker.now - start < limit:
+        results.append(skill.run(ticker))
+        if results[-1].patted:
+            break
+    return results
+
+
+def _calling(robot: aibo_driver.Robot, ticker: Ticker) -> None:
+    """Bring the ball to the speaker, so that the experimenter calls the robot over, and wait
+    for the first clap (Approach Sound(experimenter) gives up at once if nobody called lately)."""
+    scene(robot, (0.50, 1.07, math.pi), captured=True)
+    start = ticker.now
+    while ticker.last_clap < start and ticker.now - start < 15.0:
+        ticker.step()
+    assert ticker.last_clap >= start, "the experimenter did not call"
+    ticker.wait(1.0)  # the clap is over (its direction was heard from here)
+
+
+def test_approach_experimenter_turns_its_head_to_tell_a_clap_behind(robot, ticker) -> None:
+    # The experimenter (outside the east wall at y = 0.30) straight behind the robot: the level
+    # difference reads ~0 as if ahead; with the head turned left the clap is louder on the left
+    # ear, which now faces back, so the robot turns around rather than walking away.
+    _calling(robot, ticker)
+    scene(robot, (0.40, 0.90, 2.63), captured=True)
+    spot = (1.22, 0.30)
+    before = math.dist(truth(robot)["pose"][:2], spot)
+    skill = ApproachExperimenter(NearnessThresholds())
+    results = _runs(skill, ticker, lambda rs: sum(r.detail.get("walked", 0) for r in rs) > 8)
+    assert sum(r.detail.get("behind", 0) for r in results) >= 1
+    assert math.dist(truth(robot)["pose"][:2], spot) < before - 0.05 or results[-1].patted
+
+
+def test_approach_experimenter_gives_up_at_once_when_nobody_is_calling() -> None:
+    # A room of its own: in the shared one the experimenter is still calling.
+    with aibo_driver.connect("emulator://?lockstep=1&seed=12") as bot:
+        bot.motors_on()
+        fresh = Ticker(bot)  # has heard no clap
+        result = ApproachExperimenter(NearnessThresholds()).run(fresh)
+    assert result.outcome == "timeout"
+    # The head's settling (at most 0.6 s) and then 1 s of listening, unless a clap came.
+    assert result.duration < 2.0 or result.detail.get("claps", 0) >= 1
+
+
+def test_approach_experimenter_slides_along_the_wall_toward_the_claps(robot, ticker) -> None:
+    # At the east wall but 0.27 m north of the experimenter's spot, facing the wall: no pat
+    # comes, so the next clap's side says which way along the wall to go.
+    _calling(robot, ticker)
+    scene(robot, (0.97, 0.57, -0.34), captured=True)
+    skill = ApproachExperimenter(NearnessThresholds(), timeout=30.0)
+
+    def near(results) -> bool:
+        return robot.emulator.with_world(lambda w: w.room.near_experimenter())
+
+    results = _runs(skill, ticker, near)
+    assert results[-1].patted or near(results)
 
 
 def test_every_skill_times_out_in_robot_time(robot, ticker) -> None:
