@@ -109,11 +109,11 @@ class PlayroomSkills(SkillKB):
 
 @dataclass(frozen=True)
 class AiboConfig:
-    """Everything that shapes one run besides the robot and the seed (AIBO_DECISIONS.md A1-A9)."""
+    """Everything that shapes one run besides the robot and the seed (AIBO_DECISIONS.md A1-A10)."""
 
     imrl: IMRLParams = field(default_factory=lambda: IMRLParams(
         alpha=0.3, alpha_model=0.5, gamma=0.95, epsilon=0.05, tau=1.0, max_option_steps=10,
-        normalise_prediction=True, option_reward="total",
+        normalise_prediction=True, option_reward="total",  # A5, A10
         salient_events=frozenset(EVENTS)))
     thresholds: NearnessThresholds = field(default_factory=NearnessThresholds)
     check_timeout: float = 10.0  # robot s after a check before "captured" becomes unsure

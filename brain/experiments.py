@@ -396,6 +396,10 @@ def summarise(experiment: str, runs: Sequence[dict[str, Any]]) -> dict[str, Any]
             "metrics": {k: _stats(v) for k, v in rows.items()}, "per_seed": rows}
 
 
+#: "Early" for experiment 3's salient events: within this fraction of the run (E4).
+EARLY = 0.1
+
+
 def acceptance(
     exp1: dict[str, Any], exp2: dict[str, Any], exp3: dict[str, Any], lighting: dict[str, Any],
     minutes: float,
@@ -433,8 +437,9 @@ def acceptance(
         ("exp 2 reaches >= 70% of exp 1's external successes", s2 >= 0.7 * s1,
          f"median successes {s2:.1f} vs {s1:.1f} ({(s2 / s1 * 100) if s1 else math.inf:.0f}%)"),
         ("exp 3 gets its first external reward earlier than exp 1, and the three salient "
-         "events early", first3 < first1 and all(ev3[e] <= ev1[e] for e in EVENTS),
-         f"median first reward {first3:.0f} s vs {first1:.0f} s; first events "
+         "events early (E4: each within the run's first tenth)",
+         first3 < first1 and all(ev3[e] <= EARLY * end for e in EVENTS),
+         f"median first reward {first3:.0f} s vs {first1:.0f} s; first events (exp 3 vs exp 1) "
          + ", ".join(f"{e} {ev3[e]:.0f} vs {ev1[e]:.0f} s" for e in EVENTS)),
         ("lighting: the hill-climbed Approach Ball threshold ends lower in dim light than in "
          "bright", dim < bright, f"median final threshold dim {dim:.0f} vs bright {bright:.0f} px"),

@@ -198,6 +198,10 @@ def test_summary_and_acceptance_from_results() -> None:
     # A run that never succeeds counts as succeeding at the end, not as missing.
     never = summarise("3", [run([], {}, [], 2000.0)] * 3)
     assert not acceptance(exp1, exp2, never, light, minutes=30.0)[3][1]
+    # An early reward with the events late in the run (after its first tenth) is not "early".
+    late = {e: [(t + 1000.0, r) for t, r in v] for e, v in ev.items()}
+    slow = summarise("3", [run([200.0, 400.0], late, [], 2000.0)] * 2)
+    assert not acceptance(exp1, exp2, slow, light, minutes=30.0)[3][1]
     assert summarise("1", [])["metrics"] == {}
 
 
