@@ -21,7 +21,6 @@ Numbers the paper does not give (speeds, gains, poses, time-outs) are AIBO_DECIS
 from __future__ import annotations
 
 import math
-from collections import deque
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
@@ -63,10 +62,6 @@ LOOK_DOWN = -0.95  # the floor right around the fore limbs
 PITCH_MIN = -1.45  # tracking a ball right in front of the chest
 CHECK_NECK, CHECK_TILT = -1.0, -0.25  # the fore limbs fill the view, in bright and dim light
 SETTLE_TIMEOUT = 0.6  # robot s a skill waits at most for its head pose
-CLAP_BURST = 1.5  # s: clap onsets closer than this are one burst (one cue)
-# The experimenter calls the robot over by clapping every few seconds; random claps are ~30 s
-# apart. So this many bursts within this many seconds is a call (S9).
-CALL_BURSTS, CALL_WINDOW = 3, 10.0
 PROBE_PAN = 1.5  # head turned left (rad): the ears then tell a clap ahead from one behind (K8)
 
 
@@ -107,11 +102,8 @@ class Ticker:
         self.pats = 0
         self._patting = False
         self.last_clap = -math.inf  # robot time of the last clap heard (any skill running)
-        self.last_call = -math.inf  # robot time the experimenter was last heard calling (S9)
-        self._bursts: deque[float] = deque(maxlen=CALL_BURSTS)  # onsets of the latest bursts
-        self._clapping = False
         self.last: Observation = robot.observe()
-        self._note(self.last)
+        self._note_pat(self.last)
 
     @property
     def now(self) -> float:
@@ -131,7 +123,7 @@ class Ticker:
         obs = robot.observe()
         self.last = obs
         self.steps += 1
-        self._note(obs)
+        self._note_pat(obs)
         return obs
 
     def wait(self, seconds: float) -> Observation:
@@ -146,21 +138,12 @@ class Ticker:
     def patting(self) -> bool:
         return self._patting
 
-    def _note(self, obs: Observation) -> None:
-        """Count pats; keep the times of the latest claps and calls."""
+    def _note_pat(self, obs: Observation) -> None:
         if obs.back_pat and not self._patting:
             self.pats += 1
-            self._bursts.clear()  # the task starts over: earlier claps were a finished call
         self._patting = bool(obs.back_pat)
-        now = float(obs.robot_time)
-        onset = obs.clap and not self._clapping
-        if onset and (not self._bursts or now - self._bursts[-1] >= CLAP_BURST):
-            self._bursts.append(now)
-            if len(self._bursts) == CALL_BURSTS and now - self._bursts[0] <= CALL_WINDOW:
-                self.last_call = now
         if obs.clap:
-            self.last_clap = now
-        self._clapping = bool(obs.clap)
+            self.last_clap = float(obs.robot_time)
 
 
 class Skill:
@@ -581,7 +564,7 @@ class ApproachExperimenter(ApproachSound):
         heard_db: float = -50.0,
         ahead: float = 0.12,
         behind: float = 0.2,
-        burst: float = CLAP_BURST,
+        burst: float = 1.5,
         obstacle: float = 0.13,
         timeout: float = 12.0,
         recall: float = 10.0,

@@ -12,7 +12,7 @@ events (bold in Fig. 4) of that transition:
 The tracker has memory, because the paper's statuses do: "captured" holds only while the robot
 checked the ball recently (after ``check_timeout`` robot seconds without a check it decays to
 ``capture_unsure``), and the "first time" values mark transitions. Decisions the paper leaves open
-are listed in AIBO_DECISIONS.md (S1-S9).
+are listed in AIBO_DECISIONS.md (S1-S8).
 """
 
 from __future__ import annotations
@@ -133,15 +133,11 @@ class StateTracker:
     thresholds: NearnessThresholds = field(default_factory=NearnessThresholds)
     check_timeout: float = 10.0  # robot s without a check after which "captured" is unsure
     trip_timeout: float = 180.0  # robot s after the sound leg without a pat: the trip failed (S5)
-    # The experimenter's calls (S9): robot s without one after which the sound leg is forgotten;
-    # None: the experimenter does not call, and trip_timeout applies instead.
-    call_timeout: float | None = None
     ball: str = LOST
     destination: str = NO_DESTINATION
     last_check: float = -math.inf  # robot time the ball was last seen between the fore limbs
     sound_done: bool = False  # the ball was taken to the sound since the last reset (S5)
     sound_done_at: float = -math.inf  # robot time it was
-    _since: float = field(default=-math.inf, repr=False)  # last reset or forgotten leg (S9)
     _near_sound: bool = field(default=False, repr=False)  # the last update found it near (S6)
 
     def __post_init__(self) -> None:
@@ -149,8 +145,6 @@ class StateTracker:
             raise ValueError(f"check_timeout must be > 0 s, got {self.check_timeout}")
         if not self.trip_timeout > 0:
             raise ValueError(f"trip_timeout must be > 0 s, got {self.trip_timeout}")
-        if self.call_timeout is not None and not self.call_timeout > 0:
-            raise ValueError(f"call_timeout must be > 0 s or None, got {self.call_timeout}")
 
     @property
     def state(self) -> State:
@@ -163,34 +157,19 @@ class StateTracker:
         self.last_check = -math.inf
         self.sound_done = False
         self.sound_done_at = -math.inf
-        self._since = float(obs.robot_time)
         self._near_sound = False
         return Transition(self.state, frozenset(), float(obs.robot_time))
 
     def update(
-        self, obs: Observation, check: bool | None = None, at_experimenter: bool | None = None,
-        last_call: float = -math.inf,
+        self, obs: Observation, check: bool | None = None, at_experimenter: bool | None = None
     ) -> Transition:
-        """Advance the abstraction with the observation at the end of a skill (S1-S9).
-
-        ``last_call``: robot time the experimenter was last heard calling the robot over
-        (:attr:`brain.skills.Ticker.last_call`); used when ``call_timeout`` is set.
-        """
+        """Advance the abstraction with the observation at the end of a skill (S1-S7)."""
         now = float(obs.robot_time)
-        calls = self.call_timeout is not None
-        if self.sound_done:
-            # No pat long after the sound leg (S5), or no call long after it or after the last
-            # call (S9): the experimenter did not see it done, or no longer counts it; start the
-            # task over rather than wait for a pat that cannot come.
-            since = max(self.sound_done_at, last_call) if calls else self.sound_done_at
-            if now - since > (self.call_timeout if calls else self.trip_timeout):
-                self.sound_done, self._since = False, now
+        if self.sound_done and now - self.sound_done_at > self.trip_timeout:
+            # No pat long after the sound leg: the experimenter did not see it done (or the trip
+            # failed); start the task over rather than wait for a pat that cannot come (S5).
+            self.sound_done = False
         was_done = self.sound_done
-        # They call only once they saw the ball at the sound: the leg is done even if the robot
-        # did not see itself get there (S9). No salient event: the robot did not perceive one.
-        told = calls and not self.sound_done and last_call > self._since
-        if told:
-            self.sound_done, self.sound_done_at = True, now
         self.ball = self._ball_status(obs, check, now)
         self.destination = self._destination(obs, bool(at_experimenter), now)
         events = set()
@@ -198,7 +177,7 @@ class StateTracker:
             events.add(ACQUIRE_BALL)
         if self.destination == SOUND_FIRST_TIME:
             events.add(ARRIVE_AT_SOUND)
-        if self.sound_done and not was_done and not told:
+        if self.sound_done and not was_done:
             events.add(ARRIVE_WITH_BALL)
         return Transition(self.state, frozenset(events), now)
 

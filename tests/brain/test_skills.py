@@ -197,22 +197,12 @@ def test_approach_experimenter_turns_its_head_to_tell_a_clap_behind(robot, ticke
     assert math.dist(truth(robot)["pose"][:2], spot) < before - 0.05 or results[-1].patted
 
 
-def test_the_ticker_recognises_the_experimenters_call(robot, ticker) -> None:
-    # Claps every ~3 s once the ball was at the sound; random claps are ~30 s apart.
-    start = ticker.now
-    _calling(robot, ticker)
-    while ticker.last_call < start and ticker.now - start < 60.0:
-        ticker.step()
-    assert ticker.last_call >= start and ticker.last_clap >= ticker.last_call
-
-
 def test_approach_experimenter_gives_up_at_once_when_nobody_is_calling() -> None:
     # A room of its own: in the shared one the experimenter is still calling.
     with aibo_driver.connect("emulator://?lockstep=1&seed=12") as bot:
         bot.motors_on()
         fresh = Ticker(bot)  # has heard no clap
         result = ApproachExperimenter(NearnessThresholds()).run(fresh)
-    assert fresh.last_call == -math.inf
     assert result.outcome == "timeout"
     # The head's settling (at most 0.6 s) and then 1 s of listening, unless a clap came.
     assert result.duration < 2.0 or result.detail.get("claps", 0) >= 1

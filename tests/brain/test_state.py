@@ -172,34 +172,6 @@ def test_a_trip_without_a_pat_is_forgotten_after_the_trip_timeout() -> None:
     assert not tracker.sound_done
 
 
-def _calls_tracker() -> StateTracker:
-    th = NearnessThresholds(ball_pixels=2000.0, sound_db=-25.0, experimenter_db=-20.0)
-    return StateTracker(th, check_timeout=5.0, trip_timeout=60.0, call_timeout=20.0)
-
-
-def test_the_experimenters_call_says_the_sound_leg_is_done() -> None:
-    # The robot never saw itself at the sound, but the experimenter calls it over: they did.
-    tracker = _calls_tracker()
-    tracker.reset(obs(10.0))
-    assert tracker.update(obs(11.0), last_call=9.0).state[1] == "near_no_destination"  # before
-    told = tracker.update(obs(12.0, pitch=-1.25), check=True, last_call=11.5)
-    assert told.state == ("captured_first_time", "ball_taken_to_sound")
-    assert told.events == {"acquire_ball"}  # no arrival event: the robot perceived none
-
-
-def test_without_calls_the_sound_leg_is_forgotten_after_the_call_timeout() -> None:
-    tracker = _calls_tracker()
-    tracker.reset(obs(0.0))
-    tracker.update(obs(1.0, pitch=-1.25), check=True)
-    assert tracker.update(obs(2.0, tone_db=-24.0)).events == {"arrive_at_sound_with_ball"}
-    # Calls keep the leg, beyond trip_timeout (60 s) too; 20 s after the last one it is gone.
-    assert tracker.update(obs(70.0), last_call=55.0).state[1] == "ball_taken_to_sound"
-    assert tracker.update(obs(74.0), last_call=55.0).state[1] == "ball_taken_to_sound"
-    assert tracker.update(obs(76.0), last_call=55.0).state[1] == "near_no_destination"
-    # A new call afterwards tells it again.
-    assert tracker.update(obs(80.0), last_call=79.0).state[1] == "ball_taken_to_sound"
-
-
 def test_the_sound_leg_needs_the_threshold_not_the_hysteresis_margin(
     tracker: StateTracker,
 ) -> None:
