@@ -6,7 +6,9 @@ for it arriving near them (the spot by the east wall closest to where they stand
 captured. Losing and re-capturing the ball in between does not undo the first step; after it they
 call the robot over, clapping every few seconds (``call_interval``). On success they
 pat the robot's back for :attr:`RoomConfig.pat_duration` seconds, holding it still, then put robot
-and ball back near their start positions (with some noise) and the sequence starts over.
+and ball back near their start positions (with some noise) and the sequence starts over. A ball
+wedged out of the robot's reach for :attr:`RoomConfig.free_ball_after` seconds they put back
+into the room.
 """
 
 from __future__ import annotations
@@ -37,6 +39,7 @@ class Experimenter:
         self._near_sound = False
         self._near_me = False
         self._pat_until: float | None = None
+        self._wedged_since: float | None = None
 
     def patting(self, t: float) -> bool:
         """True while the experimenter's hand is on the robot's back (and holds it still)."""
@@ -62,6 +65,7 @@ class Experimenter:
                 )
             return events
 
+        self._free_ball(t, room, events)
         ball = "ball" if room.captured else "no ball"
         near_sound, near_me = room.near_speaker(), room.near_experimenter()
         if near_sound and not self._near_sound:
@@ -79,6 +83,25 @@ class Experimenter:
             self._pat_until = t + self._cfg.pat_duration
             events.append(("pat", f"{self._cfg.pat_duration:.1f} s"))
         return events
+
+    def _free_ball(self, t: float, room: Room, events: list[tuple[str, str]]) -> None:
+        """Move a ball that has lain wedged out of reach too long toward the middle."""
+        still = math.hypot(room.ball_vx, room.ball_vy) < 0.01
+        if not (still and room.ball_wedged()):
+            self._wedged_since = None
+            return
+        if self._wedged_since is None:
+            self._wedged_since = t
+        if t - self._wedged_since < self._cfg.free_ball_after:
+            return
+        self._wedged_since = None
+        middle = 0.5 * self._cfg.size
+        dx, dy = middle - room.ball_x, middle - room.ball_y
+        d = math.hypot(dx, dy)
+        step = min(self._cfg.free_ball_distance, d)
+        was = f"({room.ball_x:.2f}, {room.ball_y:.2f})"
+        room.place_ball(room.ball_x + step * dx / d, room.ball_y + step * dy / d)
+        events.append(("ball_freed", f"from {was} to ({room.ball_x:.2f}, {room.ball_y:.2f})"))
 
     def _make_noises(self, t: float, events: list[tuple[str, str]]) -> None:
         cfg, rng = self._cfg, self._rng

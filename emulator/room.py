@@ -137,6 +137,12 @@ class RoomConfig:
     # this mean interval instead of clap_interval until the pat (math.inf: no calling).
     call_interval: float = 3.0
     pat_duration: float = 1.0
+    # A ball lying still this long wedged where the robot cannot reach it (a corner, or between
+    # the speaker box and a wall) the experimenter picks up and puts down this far toward the
+    # middle of the room (math.inf: never). A lab protocol, like the reset after a pat; it
+    # changes no physics.
+    free_ball_after: float = 30.0
+    free_ball_distance: float = 0.3
 
     # --- battery (fraction per second)
     battery_start: float = 1.0
@@ -506,6 +512,20 @@ class Room:
         self.speed = self.turn_rate = 0.0
 
     # --- queries
+
+    def ball_wedged(self, margin: float = 0.02) -> bool:
+        """The free ball touches two obstacles (walls, the speaker box) at once: out of reach."""
+        if self.captured:
+            return False
+        cfg = self.cfg
+        reach = cfg.ball_radius + margin
+        x, y, size = self.ball_x, self.ball_y, cfg.size
+        touching = (x < reach) + (x > size - reach) + (y < reach) + (y > size - reach)
+        sx, sy = cfg.speaker_position
+        hx, hy = 0.5 * cfg.speaker_size[0], 0.5 * cfg.speaker_size[1]
+        if math.hypot(max(abs(x - sx) - hx, 0.0), max(abs(y - sy) - hy, 0.0)) < reach:
+            touching += 1
+        return touching >= 2
 
     def to_body(self, x: float, y: float) -> tuple[float, float]:
         c, s = math.cos(self.heading), math.sin(self.heading)

@@ -288,6 +288,29 @@ def test_experimenter_calls_the_robot_once_the_ball_was_at_the_sound() -> None:
     assert after >= 60.0 / cfg.call_interval / 2
 
 
+def test_experimenter_frees_a_ball_wedged_out_of_reach() -> None:
+    """A ball lying between the speaker box and the west wall is put back into the room after
+    free_ball_after seconds; one lying still in the open is left where it is."""
+    w = World(seed=2)
+    cfg = w.config
+    w.place_robot(0.7, 0.3, 0.0)
+    w.place_ball(0.6, 0.6)
+    run(w, cfg.free_ball_after + 2.0)
+    assert w.ball_position == pytest.approx((0.6, 0.6))
+    sy = cfg.speaker_position[1]
+    w.place_ball(cfg.ball_radius, sy)  # against the wall, touching the box
+    assert w.room.ball_wedged()
+    run(w, cfg.free_ball_after - 1.0)
+    assert w.ball_position == pytest.approx((cfg.ball_radius, sy))
+    run(w, 3.0)
+    assert any(e[1] == "ball_freed" for e in w.events)
+    assert not w.room.ball_wedged()
+    bx, by = w.ball_position
+    middle = (cfg.size / 2, cfg.size / 2)
+    assert math.dist((bx, by), middle) == pytest.approx(
+        math.dist((cfg.ball_radius, sy), middle) - cfg.free_ball_distance)
+
+
 def _script(w: World) -> list:
     out = []
     w.set_joint("neck", -0.5, duration=0.5)
