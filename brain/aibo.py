@@ -113,7 +113,7 @@ class AiboConfig:
 
     imrl: IMRLParams = field(default_factory=lambda: IMRLParams(
         alpha=0.3, alpha_model=0.5, gamma=0.95, epsilon=0.05, tau=1.0, max_option_steps=10,
-        normalise_prediction=True, option_reward="total",  # A5, A10
+        normalise_prediction=True, option_reward="model",  # A5, A10
         salient_events=frozenset(EVENTS)))
     thresholds: NearnessThresholds = field(default_factory=NearnessThresholds)
     check_timeout: float = 10.0  # robot s after a check before "captured" becomes unsure
@@ -128,6 +128,9 @@ class AiboConfig:
     sound_step: float = 2.0  # dB
     sound_bounds: tuple[float, float] = (-40.0, -12.0)
     trip_limit: float = 180.0  # robot s a ball-to-sound-to-experimenter trip may take
+    # Robot s after the sound leg without a clap heard, after which it is forgotten: the
+    # experimenter calls the robot over (K8) only once they saw it done (S9). None: they do not.
+    quiet_limit: float | None = 20.0
     ball_trials: int = 1  # hill-climbing trials per candidate threshold (H1: acquisitions are few)
     sound_trials: int = 2
     pat_wait: float = 3.0  # robot s to wait for the experimenter to finish patting
@@ -289,7 +292,7 @@ class AiboAgent:
         self.agent = IMRLAgent(ACTIONS, agent_rng, cfg.imrl, skills=skills)
         self.agent.add_listener(self._on_learner_record)
         self.tracker = StateTracker(self.thresholds, check_timeout=cfg.check_timeout,
-                                    trip_timeout=cfg.trip_limit)
+                                    trip_timeout=cfg.trip_limit, quiet_timeout=cfg.quiet_limit)
         t = self.thresholds
         self.ball_tuner = BallTuner(
             HillClimber(t.ball_pixels, cfg.ball_step, lower=cfg.ball_bounds[0],
@@ -340,7 +343,8 @@ class AiboAgent:
                 action = self.agent.start(tr.state)
             else:
                 tr = self.tracker.update(result.observation, check=result.check,
-                                         at_experimenter=result.arrived)
+                                         at_experimenter=result.arrived,
+                                         last_clap=ticker.last_clap)
                 self._tune_sound(ticker.now, patted=False)
                 action = self.agent.step(cost, tr.state, tr.events, time=self._rel(result.end))
             self._log_decision(state, option, result, tr)

@@ -46,7 +46,9 @@ class IMRLParams:
     intrinsic: bool = True  # False: experiment 1/3, no option is created, no intrinsic reward
     salient_events: frozenset[str] | None = None  # events that count as salient; None: all (D16)
     learn_options: bool = True  # False freezes every option's I, model and Q^o (D16)
-    option_reward: str = "extrinsic"  # reward the options learn from: "extrinsic"|"total" (D3)
+    # Reward the options learn from (D3): "extrinsic" (models and Q^o, the paper), "total"
+    # (r_e + r_i for both), "model" (r_e + r_i for the models R^o, r_e for Q^o).
+    option_reward: str = "extrinsic"
     normalise_prediction: bool = False  # r_i = tau (1 - P/gamma) instead of tau (1 - P) (D2)
     max_option_steps: int | None = 50  # an executing option is interrupted after this many (D8)
     q_init: float = 0.0  # initial behaviour Q (optimism drives exploration, D11)
@@ -64,8 +66,8 @@ class IMRLParams:
             raise ValueError(f"epsilon must be in [0, 1], got {self.epsilon}")
         if self.tau < 0.0:
             raise ValueError(f"tau must be >= 0, got {self.tau}")
-        if self.option_reward not in ("extrinsic", "total"):
-            raise ValueError(f"option_reward must be 'extrinsic' or 'total', got "
+        if self.option_reward not in ("extrinsic", "total", "model"):
+            raise ValueError(f"option_reward must be 'extrinsic', 'total' or 'model', got "
                              f"{self.option_reward!r}")
         if self.max_option_steps is not None and self.max_option_steps < 1:
             raise ValueError(f"max_option_steps must be >= 1 or None, got {self.max_option_steps}")
@@ -214,13 +216,15 @@ class IMRLAgent:
         self.t += 1
         r_int = self._salient_events(s, next_state, events, terminated, time) if events else 0.0
         self.last_intrinsic_reward = r_int
-        r_opt = reward + r_int if p.option_reward == "total" else reward  # D3
+        # D3: what the models' R^o and the options' own Q^o learn from.
+        r_model = reward if p.option_reward == "extrinsic" else reward + r_int
+        r_opt = reward + r_int if p.option_reward == "total" else reward
         options = kb.options
         learn = p.learn_options and options
         if learn:
             if kb.grow_initiation(s, next_state):
                 self._v.pop(s, None)
-            kb.update_models(s, a, r_opt, next_state, p.alpha_model, terminated)
+            kb.update_models(s, a, r_model, next_state, p.alpha_model, terminated)
 
         # Behaviour: Q-learning for the primitive, then SMDP planning for options (D9, D10).
         row = self._row(s)

@@ -76,6 +76,25 @@ def test_intrinsic_reward_is_computed_from_the_model_before_its_update():
     assert rewards[-1] < 0.5
 
 
+@pytest.mark.parametrize(("mode", "model_sees", "q_sees"), [
+    ("extrinsic", False, False), ("model", True, False), ("total", True, True)])
+def test_option_reward_picks_what_the_models_and_option_values_learn_from(
+        mode, model_sees, q_sees):
+    # s0 -go-> s1 is the event "hit", with no extrinsic reward. The first time creates the
+    # option; the second, now consistent with it, teaches its model and Q^o (alpha 1: exactly).
+    agent = agent_for(["go"], option_reward=mode, alpha=1.0, alpha_model=1.0, gamma=0.5)
+    agent.start("s0")
+    agent.step(0.0, "s1", {"hit"})
+    agent.start("s0")
+    agent.step(0.0, "s1", {"hit"})  # consistent with the option now: its model learns
+    o = agent.skills["hit"]
+    r_int = agent.last_intrinsic_reward
+    assert r_int > 0.0
+    assert o.model.r("s0") == pytest.approx(r_int if model_sees else 0.0)
+    # Q^o(s0, go): the reward (with r_i or not) plus gamma times the terminal value 1.
+    assert o.q["s0"][0] == pytest.approx((r_int if q_sees else 0.0) + 0.5 * 1.0)
+
+
 @pytest.mark.parametrize(
     ("q", "normalise", "expected"),
     [
