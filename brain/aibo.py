@@ -128,9 +128,6 @@ class AiboConfig:
     sound_step: float = 2.0  # dB
     sound_bounds: tuple[float, float] = (-40.0, -12.0)
     trip_limit: float = 180.0  # robot s a ball-to-sound-to-experimenter trip may take
-    # Robot s after the sound leg without a clap heard, after which it is forgotten: the
-    # experimenter calls the robot over (K8) only once they saw it done (S9). None: they do not.
-    quiet_limit: float | None = 20.0
     ball_trials: int = 1  # hill-climbing trials per candidate threshold (H1: acquisitions are few)
     sound_trials: int = 2
     pat_wait: float = 3.0  # robot s to wait for the experimenter to finish patting
@@ -292,7 +289,7 @@ class AiboAgent:
         self.agent = IMRLAgent(ACTIONS, agent_rng, cfg.imrl, skills=skills)
         self.agent.add_listener(self._on_learner_record)
         self.tracker = StateTracker(self.thresholds, check_timeout=cfg.check_timeout,
-                                    trip_timeout=cfg.trip_limit, quiet_timeout=cfg.quiet_limit)
+                                    trip_timeout=cfg.trip_limit)
         t = self.thresholds
         self.ball_tuner = BallTuner(
             HillClimber(t.ball_pixels, cfg.ball_step, lower=cfg.ball_bounds[0],
@@ -343,8 +340,7 @@ class AiboAgent:
                 action = self.agent.start(tr.state)
             else:
                 tr = self.tracker.update(result.observation, check=result.check,
-                                         at_experimenter=result.arrived,
-                                         last_clap=ticker.last_clap)
+                                         at_experimenter=result.arrived)
                 self._tune_sound(ticker.now, patted=False)
                 action = self.agent.step(cost, tr.state, tr.events, time=self._rel(result.end))
             self._log_decision(state, option, result, tr)

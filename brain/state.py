@@ -12,7 +12,7 @@ events (bold in Fig. 4) of that transition:
 The tracker has memory, because the paper's statuses do: "captured" holds only while the robot
 checked the ball recently (after ``check_timeout`` robot seconds without a check it decays to
 ``capture_unsure``), and the "first time" values mark transitions. Decisions the paper leaves open
-are listed in AIBO_DECISIONS.md (S1-S9).
+are listed in AIBO_DECISIONS.md (S1-S8).
 """
 
 from __future__ import annotations
@@ -133,9 +133,6 @@ class StateTracker:
     thresholds: NearnessThresholds = field(default_factory=NearnessThresholds)
     check_timeout: float = 10.0  # robot s without a check after which "captured" is unsure
     trip_timeout: float = 180.0  # robot s after the sound leg without a pat: the trip failed (S5)
-    # Robot s after the sound leg without hearing a clap: the experimenter, who calls the robot
-    # over once they saw the leg done, did not (S9). None: they do not call.
-    quiet_timeout: float | None = None
     ball: str = LOST
     destination: str = NO_DESTINATION
     last_check: float = -math.inf  # robot time the ball was last seen between the fore limbs
@@ -148,8 +145,6 @@ class StateTracker:
             raise ValueError(f"check_timeout must be > 0 s, got {self.check_timeout}")
         if not self.trip_timeout > 0:
             raise ValueError(f"trip_timeout must be > 0 s, got {self.trip_timeout}")
-        if self.quiet_timeout is not None and not self.quiet_timeout > 0:
-            raise ValueError(f"quiet_timeout must be > 0 s or None, got {self.quiet_timeout}")
 
     @property
     def state(self) -> State:
@@ -166,22 +161,14 @@ class StateTracker:
         return Transition(self.state, frozenset(), float(obs.robot_time))
 
     def update(
-        self, obs: Observation, check: bool | None = None, at_experimenter: bool | None = None,
-        last_clap: float = -math.inf,
+        self, obs: Observation, check: bool | None = None, at_experimenter: bool | None = None
     ) -> Transition:
-        """Advance the abstraction with the observation at the end of a skill (S1-S9).
-
-        ``last_clap``: robot time a clap was last heard (:attr:`brain.skills.Ticker.last_clap`).
-        """
+        """Advance the abstraction with the observation at the end of a skill (S1-S7)."""
         now = float(obs.robot_time)
-        if self.sound_done:
-            # No pat long after the sound leg (S5), or no call since it (S9): the experimenter
-            # did not see it done (or the trip failed); start the task over rather than wait
-            # for a pat that cannot come.
-            quiet = self.quiet_timeout is not None and (
-                now - max(self.sound_done_at, last_clap) > self.quiet_timeout)
-            if quiet or now - self.sound_done_at > self.trip_timeout:
-                self.sound_done = False
+        if self.sound_done and now - self.sound_done_at > self.trip_timeout:
+            # No pat long after the sound leg: the experimenter did not see it done (or the trip
+            # failed); start the task over rather than wait for a pat that cannot come (S5).
+            self.sound_done = False
         was_done = self.sound_done
         self.ball = self._ball_status(obs, check, now)
         self.destination = self._destination(obs, bool(at_experimenter), now)

@@ -172,24 +172,6 @@ def test_a_trip_without_a_pat_is_forgotten_after_the_trip_timeout() -> None:
     assert not tracker.sound_done
 
 
-def test_a_sound_leg_nobody_calls_about_is_forgotten_after_the_quiet_timeout() -> None:
-    th = NearnessThresholds(ball_pixels=2000.0, sound_db=-25.0, experimenter_db=-20.0)
-    tracker = StateTracker(th, check_timeout=5.0, trip_timeout=100.0, quiet_timeout=20.0)
-    tracker.reset(obs(0.0))
-    tracker.update(obs(1.0, pitch=-1.25), check=True)
-    assert tracker.update(obs(2.0, tone_db=-24.0)).state[1] == "ball_taken_to_sound"
-    # The experimenter calls (claps every few seconds): the leg stands, to the trip timeout.
-    assert tracker.update(obs(50.0), last_clap=48.0).state[1] == "ball_taken_to_sound"
-    assert tracker.update(obs(99.0), last_clap=97.0).state[1] == "ball_taken_to_sound"
-    assert tracker.update(obs(103.0), last_clap=101.0).state[1] == "near_no_destination"
-    # A leg nobody calls about (a clap from before it does not count) goes after 20 s of quiet.
-    tracker.reset(obs(110.0))
-    tracker.update(obs(111.0, pitch=-1.25), check=True)
-    assert tracker.update(obs(112.0, tone_db=-24.0)).state[1] == "ball_taken_to_sound"
-    assert tracker.update(obs(131.0), last_clap=105.0).state[1] == "ball_taken_to_sound"
-    assert tracker.update(obs(133.0), last_clap=105.0).state[1] == "near_no_destination"
-
-
 def test_the_sound_leg_needs_the_threshold_not_the_hysteresis_margin(
     tracker: StateTracker,
 ) -> None:
