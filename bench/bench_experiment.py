@@ -8,10 +8,10 @@ child-process modes' emulator), and each of the two on its own: "this process" (
 run's events log is hashed too, all but its header line (which names the robot URL): with one
 seed every repetition of a mode must print the same digest.
 
-``--mode`` picks the lockstep emulator: ``base`` (in this process, unpipelined: the default
-robot of brain/experiments.py), ``process`` (a child process, unpipelined) or ``pipeline`` (a
-child process one cycle ahead of the brain); several modes alternate run by run, so that a
-busy machine weighs on each alike.
+``--mode`` picks the lockstep emulator: ``base`` (in this process, unpipelined), ``process`` (a
+child process, unpipelined) or ``pipeline`` (a child process one cycle ahead of the brain: the
+default robot of brain/experiments.py); several modes alternate run by run, so that a busy
+machine weighs on each alike (default: base and pipeline).
 
     python bench/bench_experiment.py [--repeats 3] [--minutes 2] [--seed 1]
         [--mode base,pipeline | --robot URL]
@@ -64,7 +64,7 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--minutes", type=float, default=2.0, help="robot minutes per run")
     parser.add_argument("--seed", type=int, default=1)
-    parser.add_argument("--mode", default="base",
+    parser.add_argument("--mode", default="base,pipeline",
                         help=f"comma-separated lockstep modes, alternated: {', '.join(MODES)}")
     parser.add_argument("--robot", default=None, help="robot URL (instead of --mode)")
     args = parser.parse_args()

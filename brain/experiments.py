@@ -13,8 +13,10 @@ Each run writes into its output directory ``results.json`` (summary, see EXPERIM
 ``events.jsonl`` (one record per decision, salient event, option creation, pat and
 hill-climbing trial) and ``options.json`` (the learned options, :mod:`brain.options` format).
 :func:`run_seeds` repeats a run over seeds (``seed_<S>/`` subdirectories) and writes
-``summary.json`` with medians and spreads. Default robot: the embedded lockstep emulator,
-``emulator://?lockstep=1&seed=S&light=L``.
+``summary.json`` with medians and spreads. Default robot: the embedded lockstep emulator in a
+child process, pipelined (one cycle ahead of the brain, so commands act 32 ms later, as over a
+real link; about 1.6 times as fast as in-process lockstep and as reproducible),
+``emulator://?lockstep=1&pipeline=1&seed=S&light=L``.
 """
 
 from __future__ import annotations
@@ -55,7 +57,7 @@ __all__ = [
 
 log = logging.getLogger(__name__)
 
-DEFAULT_ROBOT = "emulator://?lockstep=1&seed={seed}&light={light}"
+DEFAULT_ROBOT = "emulator://?lockstep=1&pipeline=1&seed={seed}&light={light}"
 EXPERIMENTS = ("1", "2", "3", "lighting")
 RESULTS, EVENT_LOG, OPTIONS = "results.json", "events.jsonl", "options.json"
 FORMAT, VERSION = "aibo-imrl-results", 1
