@@ -1,9 +1,10 @@
 """``aibo demo``: a short experiment 2 on the embedded emulator, end to end, with its figures.
 
-The whole stack runs: the emulator serves URBI on a loopback socket, the driver connects to it
-(``emulator://?lockstep=1``), perception turns its camera, microphone and sensor streams into
-observations, and the IMRL brain learns from them in robot time. About a minute of wall time
-for the default 8 robot minutes; the results and Figs. 5, 6 and 8 land in ``results/demo/``.
+The whole stack runs: the emulator serves URBI on a loopback socket (in a child process, one
+cycle ahead: ``emulator://?lockstep=1&pipeline=1``), the driver connects to it, perception
+turns its camera, microphone and sensor streams into observations, and the IMRL brain learns
+from them in robot time. Well under a minute of wall time for the default 8 robot minutes; the
+results and Figs. 5, 6 and 8 land in ``results/demo/``.
 """
 
 from __future__ import annotations

@@ -15,8 +15,8 @@ hill-climbing trial) and ``options.json`` (the learned options, :mod:`brain.opti
 :func:`run_seeds` repeats a run over seeds (``seed_<S>/`` subdirectories) and writes
 ``summary.json`` with medians and spreads. Default robot: the embedded lockstep emulator in a
 child process, pipelined (one cycle ahead of the brain, so commands act 32 ms later, as over a
-real link; about 1.6 times as fast as in-process lockstep and as reproducible),
-``emulator://?lockstep=1&pipeline=1&seed=S&light=L``.
+real link; faster than in-process lockstep, see ``bench/bench_experiment.py``, and as
+reproducible), ``emulator://?lockstep=1&pipeline=1&seed=S&light=L``.
 """
 
 from __future__ import annotations

@@ -89,7 +89,8 @@ class Ticker:
 
     In lockstep it advances the emulator by ``period`` (the runner's ``robot.advance(0.032)``);
     on a real-time robot it waits for the next sensor frame. It also counts the experimenter's
-    pats (rising edges of ``back_pat``), so no skill can miss one.
+    pats (rising edges of ``back_pat``), so no skill can miss one, and keeps the robot time of the
+    last clap heard (``last_clap``), whatever skill ran then.
     """
 
     def __init__(self, robot: Robot, period: float = CONTROL_PERIOD) -> None:
@@ -198,8 +199,9 @@ class Skill:
         """Set the head and per-run state; :meth:`look` to wait for the head's pose."""
 
     def look(self, robot: Robot, pitch: float) -> None:
-        """Point the head straight ahead at ``pitch`` (rad) and hold off control until it is
-        there (at most SETTLE_TIMEOUT)."""
+        """Point the head straight ahead at ``pitch`` (rad). Called from :meth:`begin`, it also
+        holds off control until the head is there (at most SETTLE_TIMEOUT); later it only moves
+        the head."""
         neck = max(pitch, CHECK_NECK)
         robot.head(pan=0.0, neck=neck, tilt=pitch - neck, duration=None)
         self._settle = pitch
@@ -544,12 +546,16 @@ class ApproachExperimenter(ApproachSound):
     one side), walk toward it for ``leg`` s, listen again. A clap straight ahead or straight
     behind reads the same level at both ears; the robot then turns its head to the left (the
     ears turn with it) and hears the next clap: louder on the left ear it came from behind, and
-    the robot turns around; otherwise it was ahead. It stops, arrived, when the whistle's level
-    reaches the nearness threshold or the nose IR sees an obstacle close ahead with the last clap
-    ahead (the wall the experimenter stands behind; a wall with the clap to one side is turned
-    away from). It gives up (``timeout``) when nothing is heard for ``listen`` s, or for only
+    the robot turns around; otherwise it was ahead. The nose IR seeing an obstacle close ahead
+    with the last clap ahead is the wall the experimenter stands behind (a wall with the clap to
+    one side is turned away from): a pat comes at once if the robot is near enough; if not, the
+    next clap's side (a guess when it reads straight ahead) says which way to slide along the
+    wall for ``slide`` s. It stops, arrived, when that slide ends, when nothing is heard for
+    ``listen`` s at the wall, or when the whistle's level reaches the nearness threshold. It gives
+    up (``timeout``) when nothing is heard for ``listen`` s elsewhere, or for only
     ``first_listen`` s when no clap was heard in the ``recall`` s before it began (nobody is
-    calling: a sound that is not there cannot be approached), or after ``timeout`` s.
+    calling: a sound that is not there cannot be approached), or after ``timeout`` s. A turn
+    around or a slide can outlast one run; the next run starts afresh from the next clap.
     """
 
     band = "whistle"
@@ -589,6 +595,8 @@ class ApproachExperimenter(ApproachSound):
         return self.thresholds.experimenter_db
 
     def run(self, ticker: Ticker) -> SkillResult:
+        # begin() sees only the robot and an observation; whether anyone called lately is the
+        # Ticker's to know.
         self._called = ticker.now - ticker.last_clap <= self.recall
         return super().run(ticker)
 
@@ -610,8 +618,8 @@ class ApproachExperimenter(ApproachSound):
         self._quiet = 0.0
         self._listen = self.listen  # heard: listen for the next one as long as usual
         if self._probing:
-            if obs.joints.get("headPan", 0.0) < PROBE_PAN - 0.2:
-                return  # the head is still on its way: this clap says nothing yet
+            if not obs.joints.get("headPan", math.nan) >= PROBE_PAN - 0.2:
+                return  # the head is still on its way (or unreported): this clap says nothing
             self._probing = False
             self.look(robot, LOOK_AHEAD)
             if cue >= self.behind:  # louder on the ear that now faces back: turn around
@@ -621,6 +629,7 @@ class ApproachExperimenter(ApproachSound):
                 self._walk_left, self._last_cue = self.leg, 0.0
             return
         if self._at_wall:  # at the wall, not patted: slide along it to the side the clap is on
+            self.detail["slides"] = self.detail.get("slides", 0.0) + 1.0
             self._at_wall, self._sliding = False, True
             self._turn_left = math.copysign(math.pi / 2, cue)
             self._walk_left, self._last_cue = self.slide, 0.0
@@ -657,7 +666,10 @@ class ApproachExperimenter(ApproachSound):
                 self._last_cue = 0.0  # turned toward it: the clap is ahead now
             return None
         if self._walk_left > 0.0:
-            ahead = obs.distances.get("distanceNear", math.nan)
+            # The nose IR turns with the head: only with the head (back) straight ahead does it
+            # see what the robot walks into.
+            facing = abs(obs.joints.get("headPan", 0.0)) <= 0.2
+            ahead = obs.distances.get("distanceNear", math.nan) if facing else math.nan
             if math.isfinite(ahead) and ahead <= self.obstacle:
                 self.detail["obstacle"] = ahead
                 if self._sliding:  # along the wall into a corner: as near as it gets

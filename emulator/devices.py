@@ -206,7 +206,7 @@ class Devices:
             return None
         w = self.world
         value = w.joint if name in _JOINTS else w.sensor
-        per_wire = ers7.to_si(_JOINTS.get(name) or _READ_ONLY[name], 1.0)  # 1.0 * the factor
+        per_wire = ers7.si_per_wire(_JOINTS.get(name) or _READ_ONLY[name])
 
         def quick() -> float:
             return value(name) / per_wire

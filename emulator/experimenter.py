@@ -92,15 +92,19 @@ class Experimenter:
             return
         if self._wedged_since is None:
             self._wedged_since = t
-        if t - self._wedged_since < self._cfg.free_ball_after:
+        cfg = self._cfg
+        if t - self._wedged_since < cfg.free_ball_after:
             return
-        self._wedged_since = None
-        middle = 0.5 * self._cfg.size
+        middle = 0.5 * cfg.size
         dx, dy = middle - room.ball_x, middle - room.ball_y
         d = math.hypot(dx, dy)
-        step = min(self._cfg.free_ball_distance, d)
+        step = min(cfg.free_ball_distance, d)
+        x, y = room.ball_x + step * dx / d, room.ball_y + step * dy / d
+        if math.hypot(x - room.x, y - room.y) < cfg.nose_reach + cfg.ball_radius:
+            return  # not onto the robot (nor into its mouth): wait until it is out of the way
+        self._wedged_since = None
         was = f"({room.ball_x:.2f}, {room.ball_y:.2f})"
-        room.place_ball(room.ball_x + step * dx / d, room.ball_y + step * dy / d)
+        room.place_ball(x, y)
         events.append(("ball_freed", f"from {was} to ({room.ball_x:.2f}, {room.ball_y:.2f})"))
 
     def _make_noises(self, t: float, events: list[tuple[str, str]]) -> None:

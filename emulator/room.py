@@ -168,6 +168,9 @@ class RoomConfig:
             raise ValueError(f"tone_hz {self.tone_hz} must be within the 16 kHz mic's band")
         if not self.lights:
             raise ValueError("at least one lighting preset is needed")
+        if not (self.free_ball_after > 0.0 and self.free_ball_distance > 0.0):
+            raise ValueError(f"free_ball_after ({self.free_ball_after} s) and free_ball_distance "
+                             f"({self.free_ball_distance} m) must be > 0")
 
     @property
     def capture_offset(self) -> float:

@@ -213,13 +213,15 @@ def test_approach_experimenter_slides_along_the_wall_toward_the_claps(robot, tic
     # comes, so the next clap's side says which way along the wall to go.
     _calling(robot, ticker)
     scene(robot, (0.97, 0.57, -0.34), captured=True)
-    skill = ApproachExperimenter(NearnessThresholds(), timeout=30.0)
+    skill = ApproachExperimenter(NearnessThresholds())  # the learner's 12 s time-out
 
     def near(results) -> bool:
         return robot.emulator.with_world(lambda w: w.room.near_experimenter())
 
+    assert not near([])
     results = _runs(skill, ticker, near)
     assert results[-1].patted or near(results)
+    assert sum(r.detail.get("slides", 0) for r in results) >= 1
 
 
 def test_every_skill_times_out_in_robot_time(robot, ticker) -> None:

@@ -328,6 +328,23 @@ def test_experimenter_frees_a_ball_wedged_out_of_reach() -> None:
         math.dist((cfg.ball_radius, sy), middle) - cfg.free_ball_distance)
 
 
+def test_experimenter_does_not_put_the_freed_ball_onto_the_robot() -> None:
+    w = World(seed=2)
+    cfg = w.config
+    sy = cfg.speaker_position[1]
+    w.place_ball(cfg.ball_radius, sy)
+    # The robot stands where the ball would go (0.3 m toward the middle), facing it.
+    w.place_robot(0.30, 0.90, math.pi - 0.7)
+    run(w, cfg.free_ball_after + 3.0)
+    assert w.ball_position == pytest.approx((cfg.ball_radius, sy))
+    assert not any(e[1] == "ball_freed" for e in w.events)
+    w.place_robot(0.8, 0.3, 0.0)  # out of the way: the ball is freed at once
+    run(w, 0.1)
+    assert any(e[1] == "ball_freed" for e in w.events)
+    with pytest.raises(ValueError, match="free_ball_after"):
+        RoomConfig(free_ball_after=0.0)
+
+
 def _script(w: World) -> list:
     out = []
     w.set_joint("neck", -0.5, duration=0.5)
