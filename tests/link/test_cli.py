@@ -3,25 +3,13 @@
 from __future__ import annotations
 
 import argparse
-import os
 import signal
-import subprocess
-import sys
-from pathlib import Path
 
 import zmq.auth
 
 import aibo_driver
 from aibo_driver import link_cli
-
-ROOT = Path(__file__).resolve().parents[2]
-SERVE = """
-import argparse, sys
-from aibo_driver import link_cli
-parser = argparse.ArgumentParser()
-link_cli.add_serve_parser(parser.add_subparsers())
-sys.exit(link_cli.run_serve(parser.parse_args(sys.argv[1:])))
-"""
+from tests.link.serving import aibo_serve
 
 
 def run(command: str, *argv: str) -> int:
@@ -62,31 +50,9 @@ def test_serve_refuses_a_lan_address_without_keys(capsys):
 
 
 def test_serve_runs_until_sigterm():
-    proc = subprocess.Popen(
-        [
-            sys.executable,
-            "-c",
-            SERVE,
-            "serve",
-            "emulator://?lockstep=1",
-            "--bind",
-            "tcp://127.0.0.1:0",
-        ],
-        cwd=ROOT,
-        stdout=subprocess.PIPE,
-        text=True,
-        env={**os.environ, "PYTHONPATH": str(ROOT)},
-    )
-    try:
-        line = proc.stdout.readline()
-        assert line.startswith("serving emulator://?lockstep=1 on link://127.0.0.1:"), line
-        url = line.split(" on ", 1)[1].split()[0]
+    with aibo_serve("emulator://?lockstep=1") as (proc, url):
         with aibo_driver.connect(url) as robot:
             robot.motors_on()
             assert robot.advance(0.064) > 0 and robot.sensors() is not None
         proc.send_signal(signal.SIGTERM)
         assert proc.wait(timeout=10) == 0
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()

@@ -13,45 +13,18 @@ import subprocess
 import sys
 import xml.etree.ElementTree as ET
 from collections.abc import Iterator
-from pathlib import Path
 
 import pytest
 
 from tests.conformance.conftest import NEEDS
-
-ROOT = Path(__file__).resolve().parents[2]
-AIBO = "import sys; from aibo_cli import main; sys.exit(main())"
+from tests.link.serving import ROOT, aibo_serve
 
 
 @pytest.fixture
 def served_url() -> Iterator[str]:
     """``aibo serve emulator://?lockstep=1`` on ephemeral loopback ports; stopped after."""
-    proc = subprocess.Popen(
-        [
-            sys.executable,
-            "-c",
-            AIBO,
-            "serve",
-            "emulator://?lockstep=1&seed=7",
-            "--bind",
-            "tcp://127.0.0.1:0",
-        ],
-        cwd=ROOT,
-        stdout=subprocess.PIPE,
-        text=True,
-        env={**os.environ, "PYTHONPATH": str(ROOT)},
-    )
-    try:
-        line = proc.stdout.readline()
-        assert " on link://127.0.0.1:" in line, f"aibo serve said {line!r}"
-        yield line.split(" on ", 1)[1].split()[0]
-    finally:
-        proc.terminate()
-        try:
-            proc.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
+    with aibo_serve("emulator://?lockstep=1&seed=7") as (_, url):
+        yield url
 
 
 @pytest.mark.timeout(330)  # the subprocess's own 300 s, plus starting the server
