@@ -526,9 +526,7 @@ class Room:
         reach = cfg.ball_radius + margin
         x, y, size = self.ball_x, self.ball_y, cfg.size
         touching = (x < reach) + (x > size - reach) + (y < reach) + (y > size - reach)
-        sx, sy = cfg.speaker_position
-        hx, hy = 0.5 * cfg.speaker_size[0], 0.5 * cfg.speaker_size[1]
-        if math.hypot(max(abs(x - sx) - hx, 0.0), max(abs(y - sy) - hy, 0.0)) < reach:
+        if self.speaker_distance(x, y) < reach:
             touching += 1
         return touching >= 2
 
@@ -545,12 +543,14 @@ class Room:
         """Where a captured ball sits: the robot's 'front' for nearness."""
         return self.to_world(self.cfg.capture_offset, 0.0)
 
-    def near_speaker(self) -> bool:
-        fx, fy = self.front()
+    def speaker_distance(self, x: float, y: float) -> float:
+        """How far the floor point (x, y) is from the speaker box's outline (0 inside it)."""
         sx, sy = self.cfg.speaker_position
         hx, hy = 0.5 * self.cfg.speaker_size[0], 0.5 * self.cfg.speaker_size[1]
-        dx, dy = max(abs(fx - sx) - hx, 0.0), max(abs(fy - sy) - hy, 0.0)
-        return math.hypot(dx, dy) < self.cfg.near_distance
+        return math.hypot(max(abs(x - sx) - hx, 0.0), max(abs(y - sy) - hy, 0.0))
+
+    def near_speaker(self) -> bool:
+        return self.speaker_distance(*self.front()) < self.cfg.near_distance
 
     def experimenter_spot(self) -> tuple[float, float]:
         """The point in the room closest to the experimenter: where the robot brings the ball."""
