@@ -59,6 +59,7 @@ INTERRUPTED = "interrupted"  # the experimenter's pat (they hold the robot and r
 # Head pitch (neck + headTilt, radians, negative down) for each job (K1).
 LOOK_AHEAD = -0.45  # the floor from ~0.2 m ahead of the nose to the far wall
 LOOK_DOWN = -0.95  # the floor right around the fore limbs
+BOTTOM_EDGE = 0.8  # a ball centred below this image y (+1 bottom) is cut off by the frame
 PITCH_MIN = -1.45  # tracking a ball right in front of the chest
 CHECK_NECK, CHECK_TILT = -1.0, -0.25  # the fore limbs fill the view, in bright and dim light
 SETTLE_TIMEOUT = 0.6  # robot s a skill waits at most for its head pose
@@ -339,6 +340,8 @@ class ApproachBall(Skill):
         lost_after: float = 0.5,
         stall: float = 3.0,
         timeout: float = 15.0,
+        back: float = 2.0,
+        back_speed: float = 0.08,
     ) -> None:
         self.thresholds = thresholds
         self.speed = speed
@@ -346,8 +349,16 @@ class ApproachBall(Skill):
         self.lost_after = lost_after
         self.stall = stall
         self.timeout = timeout
+        self.back = back
+        self.back_speed = back_speed
 
     def begin(self, robot: Robot, obs: Observation) -> None:
+        # Seen with the head lower than the look-ahead pose (Explore's second turn, a Capture
+        # Ball that lost it), the ball may be too close for the look-ahead view: back off until
+        # it is in view above the bottom edge, turning toward where it was (K3).
+        low = obs.ball.visible and _pitch(obs) < LOOK_AHEAD - 0.1
+        self._backing = self.back if low else 0.0
+        self._back_turn = _clip(-self.turn_gain * obs.ball.x, -0.5, 0.5) if low else 0.0
         self.look(robot, LOOK_AHEAD)
         self._unseen = 0.0
         self._progress = _Progress(self.stall)
@@ -360,6 +371,12 @@ class ApproachBall(Skill):
         self.detail["max_pixels"] = max(self.detail["max_pixels"], pixels)
         if pixels >= self.thresholds.ball_pixels:
             return DONE
+        if self._backing > 0.0 and not (obs.ball.visible and obs.ball.y < BOTTOM_EDGE):
+            self._backing -= CONTROL_PERIOD
+            self.detail["backed"] = self.detail.get("backed", 0.0) + CONTROL_PERIOD
+            robot.walk(-self.back_speed, self._back_turn)
+            return None
+        self._backing = 0.0  # in view: approach as usual from here
         if self._progress.stalled(pixels):
             return BLOCKED  # walking, but the ball grows no bigger: a wall or the speaker box
         if not obs.ball.visible:

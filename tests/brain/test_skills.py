@@ -13,6 +13,7 @@ import pytest
 
 import aibo_driver
 from brain.skills import (
+    LOOK_DOWN,
     ApproachBall,
     ApproachExperimenter,
     ApproachSound,
@@ -103,6 +104,20 @@ def test_approach_ball_reports_a_ball_out_of_sight_as_lost(robot, ticker) -> Non
     scene(robot, (0.8, 0.6, 0.0), ball=(0.3, 0.6))  # behind
     result = ApproachBall(NearnessThresholds()).run(ticker)
     assert result.outcome == "lost" and result.duration < 1.5
+
+
+def test_approach_ball_backs_off_a_ball_seen_only_looking_down(robot, ticker) -> None:
+    # 0.18 m ahead (centres): in view with the head down (as Explore's second turn leaves it),
+    # below the look-ahead view. Walking on would lose it; it backs off until it is in view.
+    scene(robot, (0.4, 0.6, 0.0), ball=(0.58, 0.62))
+    robot.head(pan=0.0, neck=LOOK_DOWN, tilt=0.0, duration=None)
+    ticker.wait(0.8)
+    assert ticker.last.ball.visible
+    result = ApproachBall(NearnessThresholds(ball_pixels=3000.0)).run(ticker)
+    assert result.outcome == "done" and result.detail["backed"] > 0.3
+    after = truth(robot)
+    assert after["pose"][0] < 0.38  # it walked backwards
+    assert after["ball"] == pytest.approx((0.58, 0.62), abs=0.01)  # untouched
 
 
 def test_approach_ball_gives_up_on_a_ball_it_cannot_reach(robot, ticker) -> None:
