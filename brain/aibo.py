@@ -241,6 +241,8 @@ class RunRecord:
     options_created: dict[str, float] = field(default_factory=dict)
     option_decisions: Counter[str] = field(default_factory=Counter)  # decisions under an option
     option_starts: Counter[str] = field(default_factory=Counter)  # executions begun
+    # Decisions a learned option's policy made for another option that called it (D6).
+    option_calls: Counter[str] = field(default_factory=Counter)
     skill_outcomes: Counter[str] = field(default_factory=Counter)  # "skill:outcome"
     ball_threshold: list[tuple[int, float]] = field(default_factory=list)
     sound_threshold: list[tuple[float, float]] = field(default_factory=list)
@@ -255,6 +257,7 @@ class RunRecord:
             "options_created": self.options_created,
             "option_decisions": dict(self.option_decisions),
             "option_starts": dict(self.option_starts),
+            "option_calls": dict(self.option_calls),
             "skill_outcomes": dict(self.skill_outcomes),
             "ball_threshold": [list(x) for x in self.ball_threshold],
             "sound_threshold": [list(x) for x in self.sound_threshold],
@@ -396,12 +399,16 @@ class AiboAgent:
                 self._emit("tune", now, **trial)
 
     def _note_option(self) -> str | None:
-        """Count decisions taken by learned options, and the executions they begin."""
-        name = self.agent.current_option
+        """Count decisions taken by learned options, the executions they begin, and the
+        decisions sub-options make for the option that called them."""
+        path = self.agent.option_path
+        name = path[0] if path else None
+        rec = self.record
         if name is not None:
-            self.record.option_decisions[name] += 1
+            rec.option_decisions[name] += 1
             if name != self._last_option:
-                self.record.option_starts[name] += 1
+                rec.option_starts[name] += 1
+            rec.option_calls.update(path[1:])
         self._last_option = name
         return name
 

@@ -230,7 +230,10 @@ def _results(header: dict[str, Any], cfg: AiboConfig, rec: RunRecord, wall: floa
             "falloff": {e: (falloff_time(rec.events.get(e, []), tau) if cfg.imrl.intrinsic
                             else None) for e in EVENTS},
             "options_created": sorted(rec.options_created),
-            "options_used": sorted(k for k, v in rec.option_starts.items() if v > 0),
+            # Used: chosen by the behaviour, or called by another option's policy (E5).
+            "options_chosen": sorted(k for k, v in rec.option_starts.items() if v > 0),
+            "options_used": sorted(k for k in rec.options_created
+                                   if rec.option_starts[k] or rec.option_calls[k]),
             "final_ball_threshold": rec.final_thresholds.get("ball_pixels"),
             "final_sound_threshold": rec.final_thresholds.get("sound_db"),
             "captures": agent.ball_tuner.captures if agent.ball_tuner else None,
@@ -392,6 +395,7 @@ def summarise(experiment: str, runs: Sequence[dict[str, Any]]) -> dict[str, Any]
             put(f"falloff.{e}", m["falloff"][e])
         put("options_created", len(m["options_created"]))
         put("options_used", len(m["options_used"]))
+        put("options_chosen", len(m.get("options_chosen", m["options_used"])))
         put("final_ball_threshold", m["final_ball_threshold"])
         put("final_sound_threshold", m["final_sound_threshold"])
     return {"format": FORMAT, "version": VERSION, "experiment": experiment, "runs": len(runs),
@@ -423,6 +427,8 @@ def acceptance(
     f_ball = med(exp2, f"falloff.{ARRIVE_WITH_BALL}", missing=end)
     created = min(exp2["per_seed"]["options_created"], default=0)
     used = min(exp2["per_seed"]["options_used"], default=0)
+    chosen = exp2["per_seed"].get("options_chosen", [])
+    all_chosen = sum(n == len(EVENTS) for n in chosen)
     s1, s2 = med(exp1, "successes"), med(exp2, "successes")
     first1, first3 = med(exp1, "first_success", end), med(exp3, "first_success", end)
     ev3 = {e: med(exp3, f"first_event.{e}", end) for e in EVENTS}
@@ -433,9 +439,11 @@ def acceptance(
         ("exp 2: intrinsic reward for arriving at sound falls off before the one for arriving "
          "at sound with the ball", f_sound < f_ball,
          f"median fall-off {f_sound:.0f} s vs {f_ball:.0f} s"),
-        ("exp 2: all three salient-event options are created and used (every seed)",
+        ("exp 2: all three salient-event options are created and used (every seed; E5: chosen "
+         "by the behaviour or called by another option)",
          created == len(EVENTS) and used == len(EVENTS),
-         f"fewest created {created}, fewest used {used} of {len(EVENTS)}"),
+         f"fewest created {created}, fewest used {used} of {len(EVENTS)}; all three chosen by "
+         f"the behaviour itself in {all_chosen} of {len(chosen)} seeds"),
         ("exp 2 reaches >= 70% of exp 1's external successes", s2 >= 0.7 * s1,
          f"median successes {s2:.1f} vs {s1:.1f} ({(s2 / s1 * 100) if s1 else math.inf:.0f}%)"),
         ("exp 3 gets its first external reward earlier than exp 1, and the three salient "

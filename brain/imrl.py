@@ -47,7 +47,8 @@ class IMRLParams:
     salient_events: frozenset[str] | None = None  # events that count as salient; None: all (D16)
     learn_options: bool = True  # False freezes every option's I, model and Q^o (D16)
     # Reward the options learn from (D3): "extrinsic" (models and Q^o, the paper), "total"
-    # (r_e + r_i for both), "model" (r_e + r_i for the models R^o, r_e for Q^o).
+    # (r_e + r_i for both), "model" (r_e for both, and the models learn r_i in a table of its
+    # own that only the behaviour's planning adds).
     option_reward: str = "extrinsic"
     normalise_prediction: bool = False  # r_i = tau (1 - P/gamma) instead of tau (1 - P) (D2)
     max_option_steps: int | None = 50  # an executing option is interrupted after this many (D8)
@@ -106,6 +107,7 @@ LogRecord = SalientEvent | OptionCreated
 class _Execution:
     option: Option
     steps: int = 0  # primitive actions taken so far
+    path: tuple[Option, ...] = ()  # option, then the sub-options that chose the last action
 
 
 class IMRLAgent:
@@ -156,6 +158,12 @@ class IMRLAgent:
     def current_option(self) -> str | None:
         """Name of the option now executing (it chose the last returned action), else None."""
         return self._exec.option.name if self._exec else None
+
+    @property
+    def option_path(self) -> tuple[str, ...]:
+        """The executing option and the sub-options its policy went through to the last
+        returned action (the last one chose it); empty when no option executes."""
+        return tuple(o.name for o in self._exec.path) if self._exec else ()
 
     @property
     def option_steps(self) -> int:
@@ -216,15 +224,18 @@ class IMRLAgent:
         self.t += 1
         r_int = self._salient_events(s, next_state, events, terminated, time) if events else 0.0
         self.last_intrinsic_reward = r_int
-        # D3: what the models' R^o and the options' own Q^o learn from.
-        r_model = reward if p.option_reward == "extrinsic" else reward + r_int
-        r_opt = reward + r_int if p.option_reward == "total" else reward
+        # D3: what the models' R^o (and intrinsic tables) and the options' own Q^o learn from.
+        r_model = reward + r_int if p.option_reward == "total" else reward
+        # "model": the models learn r_i apart, for the behaviour's planning only, and only
+        # while the agent has intrinsic reward: it plans with the rewards it learns from.
+        plan_intrinsic = p.option_reward == "model" and p.intrinsic
+        i_model = r_int if plan_intrinsic else None
         options = kb.options
         learn = p.learn_options and options
         if learn:
             if kb.grow_initiation(s, next_state):
                 self._v.pop(s, None)
-            kb.update_models(s, a, r_model, next_state, p.alpha_model, terminated)
+            kb.update_models(s, a, r_model, next_state, p.alpha_model, terminated, i_model)
 
         # Behaviour: Q-learning for the primitive, then SMDP planning for options (D9, D10).
         row = self._row(s)
@@ -239,11 +250,11 @@ class IMRLAgent:
             for j, o in enumerate(options):
                 if o.initiation is not None and s not in o.initiation:
                     continue
-                plan = o.model.backup(s, self._value)  # R + sum P V: no extra gamma
+                plan = o.model.backup(s, self._value, plan_intrinsic)  # no extra gamma
                 row[n + j] += alpha_plan * (plan - row[n + j])
                 self._v.pop(s, None)
         if learn:
-            kb.update_option_values(s, a, r_opt, next_state, p.alpha, terminated)
+            kb.update_option_values(s, a, r_model, next_state, p.alpha, terminated)
 
         if terminated or truncated:
             self._s = self._a = None
@@ -335,7 +346,7 @@ class IMRLAgent:
                 self._s, self._a = s, c
                 return kb.actions[c]
             ex = self._exec = _Execution(kb.options[c - kb.n_actions])
-        a = kb.flat_action(ex.option, s)
+        a, ex.path = kb.flat_path(ex.option, s)
         ex.steps += 1
         self._s, self._a = s, a
         return kb.actions[a]

@@ -89,17 +89,27 @@ def decode_state(value: Any) -> State:
 
 
 class OptionModel:
-    """R^o(s) and discounted P^o(x|s) of one option, learned from experience."""
+    """R^o(s) and discounted P^o(x|s) of one option, learned from experience.
 
-    __slots__ = ("reward", "transition")
+    ``intrinsic`` is a second reward table learned like R^o from the intrinsic reward alone,
+    when the learner asks for one (DECISIONS D3): the behaviour plans with R^o plus it, while
+    the options' own Q^o, backing up through this model, see R^o only.
+    """
+
+    __slots__ = ("intrinsic", "reward", "transition")
 
     def __init__(self) -> None:
         self.reward: dict[State, float] = {}
+        self.intrinsic: dict[State, float] = {}
         self.transition: dict[State, dict[State, float]] = {}
 
     def r(self, s: State) -> float:
         """Expected discounted reward R^o(s) (0 where unknown)."""
         return self.reward.get(s, 0.0)
+
+    def r_intrinsic(self, s: State) -> float:
+        """Expected discounted intrinsic reward (0 where unknown or not learned)."""
+        return self.intrinsic.get(s, 0.0)
 
     def p(self, x: State, s: State) -> float:
         """Discounted probability P^o(x|s) of terminating in x when started in s."""
@@ -111,17 +121,19 @@ class OptionModel:
         return self.transition.get(s, {})
 
     def intra_option_update(
-        self, s: State, reward: float, s_next: State, beta_next: float, alpha: float, gamma: float
+        self, s: State, reward: float, s_next: State, beta_next: float, alpha: float,
+        gamma: float, intrinsic: float | None = None,
     ) -> None:
         """One-step intra-option model learning, SPS-98 eqs. (17)-(18), for one consistent step.
 
         The target is built from the ROW of ``s_next`` (pitfall 4), read before ``s``'s row is
-        touched, so a self-loop (s_next == s) uses the old estimate.
+        touched, so a self-loop (s_next == s) uses the old estimate. ``intrinsic``, if given,
+        is learned into the intrinsic table by the same rule as ``reward`` into R^o.
         """
         cont = gamma * (1.0 - beta_next)
-        r_old = self.reward.get(s, 0.0)
-        r_next = self.reward.get(s_next, 0.0) if cont else 0.0
-        self.reward[s] = r_old + alpha * (reward + cont * r_next - r_old)
+        _learn_reward(self.reward, s, reward, s_next, cont, alpha)
+        if intrinsic is not None:
+            _learn_reward(self.intrinsic, s, intrinsic, s_next, cont, alpha)
 
         next_row = self.transition.get(s_next) if cont else None
         target = [(x, cont * px) for x, px in next_row.items()] if next_row else []
@@ -156,12 +168,17 @@ class OptionModel:
             row[x] *= keep
         row[s_end] = row.get(s_end, 0.0) + alpha * gamma**k
 
-    def backup(self, s: State, value: Callable[[State], float]) -> float:
+    def backup(
+        self, s: State, value: Callable[[State], float], intrinsic: bool = False
+    ) -> float:
         """R^o(s) + sum_x P^o(x|s) value(x); no extra gamma, P is already discounted.
 
-        ``value`` must give 0 for TERMINAL (the episode has ended there).
+        ``value`` must give 0 for TERMINAL (the episode has ended there). ``intrinsic`` adds
+        the intrinsic reward table to R^o.
         """
         total = self.reward.get(s, 0.0)
+        if intrinsic:
+            total += self.intrinsic.get(s, 0.0)
         row = self.transition.get(s)
         if row:
             for x, px in row.items():
@@ -171,6 +188,7 @@ class OptionModel:
     def to_json(self) -> dict[str, Any]:
         return {
             "reward": [[encode_state(s), v] for s, v in self.reward.items()],
+            "intrinsic": [[encode_state(s), v] for s, v in self.intrinsic.items()],
             "transition": [
                 [encode_state(s), [[encode_state(x), px] for x, px in row.items()]]
                 for s, row in self.transition.items()
@@ -183,11 +201,23 @@ class OptionModel:
         try:
             for s, v in data["reward"]:
                 model.reward[decode_state(s)] = float(v)
+            for s, v in data["intrinsic"]:
+                model.intrinsic[decode_state(s)] = float(v)
             for s, row in data["transition"]:
                 model.transition[decode_state(s)] = {decode_state(x): float(px) for x, px in row}
         except (KeyError, TypeError, ValueError, OverflowError) as exc:
             raise ValueError(f"malformed option model: {exc}") from exc
         return model
+
+
+def _learn_reward(
+    table: dict[State, float], s: State, reward: float, s_next: State, cont: float, alpha: float
+) -> None:
+    """R(s) += alpha (r + gamma (1 - beta(s')) R(s') - R(s)), eq. (17); ``cont`` is the
+    gamma (1 - beta(s')) factor."""
+    r_old = table.get(s, 0.0)
+    r_next = table.get(s_next, 0.0) if cont else 0.0
+    table[s] = r_old + alpha * (reward + cont * r_next - r_old)
 
 
 # ---------------------------------------------------------------------------------------------

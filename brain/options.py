@@ -29,7 +29,7 @@ State = Hashable
 Action = Hashable
 
 FORMAT = "imrl-skills"
-VERSION = 1
+VERSION = 2  # 2: option models keep the intrinsic reward apart (D3)
 
 
 class Option:
@@ -245,12 +245,19 @@ class SkillKB:
         sub-option: DECISIONS D6). A sub-option whose own choice is one of its callers is of no
         use here, so its caller falls back to its next-best choice.
         """
-        a = self._resolve(o, s, (o,))
-        if a is None:  # impossible: o's ranked choices include every primitive
-            raise RuntimeError(f"option {o.name!r} has no primitive to take in {s!r}")
-        return a
+        return self.flat_path(o, s)[0]
 
-    def _resolve(self, o: Option, s: State, path: tuple[Option, ...]) -> int | None:
+    def flat_path(self, o: Option, s: State) -> tuple[int, tuple[Option, ...]]:
+        """:meth:`flat_action`, and the options it went through: o first, the one whose own
+        choice is the primitive last."""
+        resolved = self._resolve(o, s, (o,))
+        if resolved is None:  # impossible: o's ranked choices include every primitive
+            raise RuntimeError(f"option {o.name!r} has no primitive to take in {s!r}")
+        return resolved
+
+    def _resolve(
+        self, o: Option, s: State, path: tuple[Option, ...]
+    ) -> tuple[int, tuple[Option, ...]] | None:
         n = self.n_actions
         c = self.greedy_choice(o, s)
         ranked = None
@@ -258,13 +265,13 @@ class SkillKB:
             sub = self.options[c - n]
             if sub in path:
                 return None
-            a = self._resolve(sub, s, (*path, sub))
-            if a is not None:
-                return a
+            resolved = self._resolve(sub, s, (*path, sub))
+            if resolved is not None:
+                return resolved
             if ranked is None:
                 ranked = iter(self.ranked_choices(o, s)[1:])  # [0] is c
             c = next(ranked)
-        return c
+        return c, path
 
     def consistent(self, o: Option, s: State, a: int) -> bool:
         """Would o, in s, take primitive a? (the test of intra-option learning, pitfall 2)"""
@@ -315,17 +322,18 @@ class SkillKB:
 
     def update_models(
         self, s: State, a: int, reward: float, s_next: State, alpha: float,
-        terminated: bool = False,
+        terminated: bool = False, intrinsic: float | None = None,
     ) -> list[Option]:
         """Intra-option model learning for every option consistent with (s, a); returns them.
 
         On an episode end (``terminated``) the next state is TERMINAL: every option stops there.
+        ``intrinsic``: also learn the models' intrinsic reward tables (D3).
         """
         updated = [o for o in self.options if self.consistent(o, s, a)]
         key = TERMINAL if terminated else s_next
         gamma = self.gamma
         for o in updated:
-            o.model.intra_option_update(s, reward, key, o.beta(key), alpha, gamma)
+            o.model.intra_option_update(s, reward, key, o.beta(key), alpha, gamma, intrinsic)
         return updated
 
     def update_option_values(

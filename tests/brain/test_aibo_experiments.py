@@ -48,6 +48,12 @@ def test_experiment_2_writes_results_log_and_options(exp2: tuple[Path, dict]) ->
     m = on_disk["metrics"]
     assert m["decisions"] > 10
     assert set(m["options_created"]) <= set(EVENTS) and m["options_created"]
+    # Used: chosen by the behaviour or called by another option (E5); both counts are kept.
+    run = on_disk["run"]
+    assert set(m["options_chosen"]) == {k for k, v in run["option_starts"].items() if v}
+    assert set(m["options_used"]) == set(m["options_chosen"]) | {
+        k for k, v in run["option_calls"].items() if v}
+    assert set(m["options_used"]) <= set(m["options_created"])
     # each created option appeared with its event, the first time the event happened
     for event in m["options_created"]:
         assert on_disk["run"]["options_created"][event] == pytest.approx(
@@ -180,7 +186,7 @@ def test_summary_and_acceptance_from_results() -> None:
             "decisions": 100,
             "first_event": {e: (events[e][0][0] if events.get(e) else None) for e in EVENTS},
             "falloff": {e: falloff_time(events.get(e, []), 1.0) for e in EVENTS},
-            "options_created": created, "options_used": created,
+            "options_created": created, "options_used": created, "options_chosen": created[:2],
             "final_ball_threshold": ball, "final_sound_threshold": -25.0}}
 
     ev = {"acquire_ball": [(10.0, 1.0), (50.0, 0.3)], "arrive_at_sound": [(20.0, 1.0),
@@ -195,6 +201,7 @@ def test_summary_and_acceptance_from_results() -> None:
     assert exp1["metrics"]["first_success"]["min"] == 500.0
     verdicts = acceptance(exp1, exp2, exp3, light, minutes=30.0)
     assert [held for _, held, _ in verdicts] == [True] * 5
+    assert "chosen by the behaviour itself in 0 of 2 seeds" in verdicts[1][2]
     # A run that never succeeds counts as succeeding at the end, not as missing.
     never = summarise("3", [run([], {}, [], 2000.0)] * 3)
     assert not acceptance(exp1, exp2, never, light, minutes=30.0)[3][1]

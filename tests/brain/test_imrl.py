@@ -76,10 +76,11 @@ def test_intrinsic_reward_is_computed_from_the_model_before_its_update():
     assert rewards[-1] < 0.5
 
 
-@pytest.mark.parametrize(("mode", "model_sees", "q_sees"), [
-    ("extrinsic", False, False), ("model", True, False), ("total", True, True)])
+@pytest.mark.parametrize(("mode", "model_sees", "table_sees", "q_sees"), [
+    ("extrinsic", False, False, False), ("model", False, True, False),
+    ("total", True, False, True)])
 def test_option_reward_picks_what_the_models_and_option_values_learn_from(
-        mode, model_sees, q_sees):
+        mode, model_sees, table_sees, q_sees):
     # s0 -go-> s1 is the event "hit", with no extrinsic reward. The first time creates the
     # option; the second, now consistent with it, teaches its model and Q^o (alpha 1: exactly).
     agent = agent_for(["go"], option_reward=mode, alpha=1.0, alpha_model=1.0, gamma=0.5)
@@ -91,8 +92,39 @@ def test_option_reward_picks_what_the_models_and_option_values_learn_from(
     r_int = agent.last_intrinsic_reward
     assert r_int > 0.0
     assert o.model.r("s0") == pytest.approx(r_int if model_sees else 0.0)
+    assert o.model.r_intrinsic("s0") == pytest.approx(r_int if table_sees else 0.0)
     # Q^o(s0, go): the reward (with r_i or not) plus gamma times the terminal value 1.
     assert o.q["s0"][0] == pytest.approx((r_int if q_sees else 0.0) + 0.5 * 1.0)
+
+
+@pytest.mark.parametrize("intrinsic", [True, False])
+def test_the_behaviour_plans_with_the_intrinsic_table_only_while_it_has_intrinsic_reward(
+        intrinsic):
+    # A preloaded option (experiment 3 loads experiment 2's) whose model learned intrinsic
+    # reward: an agent without intrinsic reward must not value the option by it.
+    kb = SkillKB(["go"], 0.5)
+    o = Option("hit", initiation=["s0"], termination=["s1"], event="hit")
+    o.model.reward["s0"], o.model.intrinsic["s0"] = 0.25, 0.5
+    kb.add(o)
+    agent = agent_for(["go"], skills=kb, option_reward="model", intrinsic=intrinsic,
+                      learn_options=False, alpha=1.0, gamma=0.5)  # the model stays as set
+    agent.start("s0")
+    agent.step(0.0, "s2")
+    assert agent.q_values("s0")[o] == pytest.approx(0.25 + (0.5 if intrinsic else 0.0))
+
+
+def test_option_values_back_up_through_other_options_without_their_intrinsic_reward():
+    # o1's Q^o for calling o2 is o2's R^o plus what follows; o2's intrinsic table is the
+    # behaviour's alone (else o1 would chase o2's salient event: D3).
+    kb = SkillKB(["a"], 0.5)
+    o1 = Option("o1", initiation=["s"], termination=["g"])
+    o2 = Option("o2", initiation=["s"], termination=["t"])
+    kb.add(o1)
+    kb.add(o2)
+    o2.model.reward["s"], o2.model.intrinsic["s"] = 0.25, 0.5
+    kb.update_option_values("s", 0, 0.0, "x", alpha=1.0)
+    assert o1.q["s"][2] == pytest.approx(0.25)  # no transition learned yet: R^o2 alone
+    assert o2.model.backup("s", lambda x: 0.0, intrinsic=True) == pytest.approx(0.75)
 
 
 @pytest.mark.parametrize(

@@ -332,6 +332,21 @@ def test_sub_option_that_calls_back_its_caller_is_skipped():
     assert kb.flat_action(o2, "s") == kb.action_index("a")
 
 
+def test_flat_path_names_the_sub_options_the_action_came_through():
+    kb = SkillKB(["a", "b"], GAMMA)
+    o1 = Option("o1", initiation=["s"], termination=["t"])
+    o2 = Option("o2", initiation=["s"], termination=["u"])
+    kb.add(o1)
+    kb.add(o2)
+    o1.q["s"] = [0.1, 0.3, 0.0, 0.9]  # o1 calls o2 ...
+    o2.q["s"] = [0.2, 0.7, 0.0, 0.0]  # ... which takes b
+    assert kb.flat_path(o1, "s") == (kb.action_index("b"), (o1, o2))
+    assert kb.flat_path(o2, "s") == (kb.action_index("b"), (o2,))
+    o2.q["s"] = [0.2, 0.0, 0.8, 0.0]  # o2 now calls back o1: o1 takes b itself
+    kb.forget_cached("s")
+    assert kb.flat_path(o1, "s") == (kb.action_index("b"), (o1,))
+
+
 def test_initiation_grows_backwards_and_invalidates_cached_choices():
     kb = SkillKB(["a", "b"], GAMMA)
     o = Option("o", initiation=["s1"], termination=["g"])
@@ -398,6 +413,7 @@ def learned_kb(actions=("explore", "approach", "capture")) -> SkillKB:
     o.q[STATES[0]] = [0.1, 0.2, 0.3, 0.0, 0.4]
     o.q[STATES[1]] = [0.5, 0.6, 0.7]  # a short row, made before p existed
     o.model.reward[STATES[0]] = -0.25
+    o.model.intrinsic[STATES[1]] = 0.375
     o.model.transition[STATES[0]] = {STATES[3]: 0.5, TERMINAL: 0.125}
     p.model.transition[STATES[2]] = {STATES[0]: 0.75}
     return kb
@@ -414,6 +430,7 @@ def test_json_round_trip_keeps_sets_values_and_models(tmp_path):
         assert a.initiation == b.initiation and a.termination == b.termination
         assert a.event == b.event and a.terminal_value == b.terminal_value
         assert a.model.reward == b.model.reward and a.model.transition == b.model.transition
+        assert a.model.intrinsic == b.model.intrinsic
     assert back["acquire"].q[STATES[0]] == [0.1, 0.2, 0.3, 0.0, 0.4]
     assert back["acquire"].q[STATES[1]] == [0.5, 0.6, 0.7, 0.0, 0.0]
     assert back["acquire"].model.p(TERMINAL, STATES[0]) == 0.125
