@@ -74,13 +74,12 @@ _TAN_HALF_FOV = (math.tan(ers7.CAMERA.fov[0] / 2), math.tan(ers7.CAMERA.fov[1] /
 Rect = tuple[slice, slice]  # rows, columns
 
 
-def _bounding(rects: Iterable[Rect], *, meet: bool = False) -> Rect:
-    """The smallest rectangle holding all of ``rects`` (``meet``: the largest in all of them)."""
+def _bounding(rects: Iterable[Rect]) -> Rect:
+    """The smallest rectangle holding all of ``rects``."""
     rows, cols = zip(*rects, strict=True)
-    lo, hi = (max, min) if meet else (min, max)
     return (
-        slice(lo(r.start for r in rows), hi(r.stop for r in rows)),
-        slice(lo(c.start for c in cols), hi(c.stop for c in cols)),
+        slice(min(r.start for r in rows), max(r.stop for r in rows)),
+        slice(min(c.start for c in cols), max(c.stop for c in cols)),
     )
 
 
@@ -116,6 +115,20 @@ def _may_see(bounds: tuple[Vec3, Vec3], origin: Vec3, axes: list[list[float]]) -
         and abs(left) - tx * fwd <= radius * math.sqrt(1.0 + tx * tx)
         and abs(up) - ty * fwd <= radius * math.sqrt(1.0 + ty * ty)
     )
+
+
+def _pixel_rect(points: list[Vec3], width: int, height: int) -> Rect | None:
+    """The pixels (rows, columns) around camera-frame points in front of the camera, with a pixel
+    to spare each side (rounding never loses one); None if that is outside the frame."""
+    su = width / 2 / _TAN_HALF_FOV[0]
+    sv = height / 2 / _TAN_HALF_FOV[1]
+    cols = [width / 2 - su * py / px for px, py, _ in points]
+    rows = [height / 2 - sv * pz / px for px, _, pz in points]
+    c0, c1 = max(math.floor(min(cols)) - 1, 0), min(math.ceil(max(cols)) + 1, width)
+    r0, r1 = max(math.floor(min(rows)) - 1, 0), min(math.ceil(max(rows)) + 1, height)
+    if c0 >= c1 or r0 >= r1:
+        return None
+    return (slice(r0, r1), slice(c0, c1))
 
 
 class _Rays:
@@ -196,20 +209,20 @@ class Camera:
         axes = rotation.tolist()
         objects = self._objects(ball)
         rects = self._footprints(objects, o, axes, width, height)
-        # Where objects may show, the smallest rectangle holding every footprint (they may
-        # overlap) is traced exactly, from the rays and room distances _room_levels leaves there.
-        region = _bounding(rects.values()) if rects else None
+        r = 0.9 * self._cfg.ball_radius  # the ball's shadow on the carpet (maybe without it)
+        disc = ((ball[0] - r, ball[1] - r, 0.0), (ball[0] + r, ball[1] + r, 0.0))
+        shadow = self._footprint(disc, o, axes, width, height) if _may_see(disc, o, axes) else None
+        # Where objects (or the shadow) may show, the smallest rectangle holding every footprint
+        # (they may overlap) is traced exactly, from the rays and room distances _room_levels
+        # leaves there.
+        shown = [*rects.values(), *([shadow] if shadow is not None else [])]
+        region = _bounding(shown) if shown else None
         level = self._room_levels(rays, o, rotation, axes, region)
         d = rays.d.reshape(3, height, width)
         if region is not None:
             local = {s: _shift(r, region) for s, r in rects.items()}
-            shadow = None
-            if Surface.BALL in rects:  # the shadow's footprint lies inside the ball's
-                r = 0.9 * self._cfg.ball_radius
-                disc = ((ball[0] - r, ball[1] - r, 0.0), (ball[0] + r, ball[1] + r, 0.0))
-                shadow = self._footprint(disc, o, axes, width, height)
-                if shadow is not None:
-                    shadow = _shift(_bounding((shadow, rects[Surface.BALL]), meet=True), region)
+            if shadow is not None:
+                shadow = _shift(shadow, region)
             rd = d[(slice(None), *region)]
             t, surface = self._trace(rays, region, o, rd, objects, local)
             self._object_levels(level[region], rays, region, t, surface, local, shadow, o, rd, ball)
@@ -400,7 +413,10 @@ class Camera:
         for solid in objects:
             if not _may_see(solid.bounds, o, axes):
                 continue
-            rect = self._footprint(solid.bounds, o, axes, width, height)
+            if type(solid) is Sphere:  # the ball: the box around it would double its pixels
+                rect = self._sphere_footprint(solid.centre, solid.radius, o, axes, width, height)
+            else:
+                rect = self._footprint(solid.bounds, o, axes, width, height)
             if rect is not None:
                 rects[solid.surface] = rect
         return rects
@@ -449,15 +465,29 @@ class Camera:
                 for bx_, by_, bz_ in behind:
                     k = (fx - _NEAR) / (fx - bx_)
                     points.append((_NEAR, fy + k * (by_ - fy), fz + k * (bz_ - fz)))
-        su = width / 2 / _TAN_HALF_FOV[0]
-        sv = height / 2 / _TAN_HALF_FOV[1]
-        cols = [width / 2 - su * py / px for px, py, _ in points]
-        rows = [height / 2 - sv * pz / px for px, _, pz in points]
-        c0, c1 = max(math.floor(min(cols)) - 1, 0), min(math.ceil(max(cols)) + 1, width)
-        r0, r1 = max(math.floor(min(rows)) - 1, 0), min(math.ceil(max(rows)) + 1, height)
-        if c0 >= c1 or r0 >= r1:
-            return None
-        return (slice(r0, r1), slice(c0, c1))
+        return _pixel_rect(points, width, height)
+
+    @staticmethod
+    def _sphere_footprint(
+        centre: Vec3, radius: float, origin: Vec3, axes: list[list[float]], width: int, height: int
+    ) -> Rect | None:
+        """The pixel rectangle that can see a sphere: the extent of its image (an ellipse), from
+        the planes through the camera that touch it, rather than its bounding box's (twice the
+        pixels). A sphere reaching near the camera gets its bounding box's footprint."""
+        px, py, pz = (c - o for c, o in zip(centre, origin, strict=True))
+        fwd, left, up = (a * px + b * py + c * pz for a, b, c in zip(*axes, strict=True))
+        r = radius
+        if fwd - r <= 2.0 * _NEAR:
+            box = (tuple(c - r for c in centre), tuple(c + r for c in centre))
+            return Camera._footprint(box, origin, axes, width, height)  # type: ignore[arg-type]
+        # The plane side = k * fwd touches the sphere where |side - k * fwd| = r * sqrt(1 + k^2).
+        f2r2 = fwd * fwd - r * r
+        ks = []
+        for side in (left, up):
+            root = r * math.sqrt(f2r2 + side * side)
+            ks.append(((fwd * side - root) / f2r2, (fwd * side + root) / f2r2))
+        (l0, l1), (u0, u1) = ks
+        return _pixel_rect([(1.0, l0, u0), (1.0, l1, u1)], width, height)
 
     def _rays_for(self, width: int, height: int) -> _Rays:
         """Pinhole rays through pixel centres, x = 1 forward (so t is depth along the axis)."""
