@@ -54,8 +54,7 @@ class Experimenter:
                 room.reset()
                 self.ball_was_at_sound = False
                 self._next_clap = self._after(t, self._cfg.clap_interval)
-                self._near_sound = room.near_speaker()
-                self._near_me = room.near_experimenter()
+                self._near_sound, self._near_me = room.nearness()
                 events.append(
                     (
                         "reset",
@@ -67,7 +66,7 @@ class Experimenter:
 
         self._free_ball(t, room, events)
         ball = "ball" if room.captured else "no ball"
-        near_sound, near_me = room.near_speaker(), room.near_experimenter()
+        near_sound, near_me = room.nearness()
         if near_sound and not self._near_sound:
             events.append(("at_sound", ball))
         if near_me and not self._near_me:

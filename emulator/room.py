@@ -486,8 +486,10 @@ class Room:
         self.turn_rate = 0.0  # realised yaw rate, rad/s
         self._capture_blocked_until = -math.inf
         self._time = 0.0
+        # The footprint without and with a captured ball (checked every frame: made once).
+        self._outlines = (self._outline(), self._outline(with_ball=True))
         # Farthest point of the footprint from the trunk centre (a captured ball adds its own).
-        self._reach = max(math.hypot(px, py) + r for px, py, r in self._outline())
+        self._reach = max(math.hypot(px, py) + r for px, py, r in self._outlines[0])
 
     # --- placement (the experimenter's hands, and tests)
 
@@ -550,7 +552,7 @@ class Room:
         return math.hypot(max(abs(x - sx) - hx, 0.0), max(abs(y - sy) - hy, 0.0))
 
     def near_speaker(self) -> bool:
-        return self.speaker_distance(*self.front()) < self.cfg.near_distance
+        return self.nearness()[0]
 
     def experimenter_spot(self) -> tuple[float, float]:
         """The point in the room closest to the experimenter: where the robot brings the ball."""
@@ -558,9 +560,15 @@ class Room:
         return min(max(ex, 0.0), self.cfg.size), min(max(ey, 0.0), self.cfg.size)
 
     def near_experimenter(self) -> bool:
+        return self.nearness()[1]
+
+    def nearness(self) -> tuple[bool, bool]:
+        """Whether the robot's front is near the speaker and near the experimenter's spot (both
+        from one :meth:`front`: the experimenter asks every frame)."""
         fx, fy = self.front()
         sx, sy = self.experimenter_spot()
-        return math.hypot(fx - sx, fy - sy) < self.cfg.near_distance
+        near = self.cfg.near_distance
+        return self.speaker_distance(fx, fy) < near, math.hypot(fx - sx, fy - sy) < near
 
     # --- stepping
 
@@ -582,15 +590,15 @@ class Room:
             self._touch_ball(events)
         return events
 
-    def _outline(self) -> list[tuple[float, float, float]]:
+    def _outline(self, with_ball: bool = False) -> tuple[tuple[float, float, float], ...]:
         """Body-frame points (x, y, radius) that must stay clear of walls and the speaker."""
         c = self.cfg
         f, r, w = c.body_front, c.body_rear, c.body_half_width
         pts = [(f, w, 0.0), (f, -w, 0.0), (r, w, 0.0), (r, -w, 0.0), (0.0, w, 0.0), (0.0, -w, 0.0)]
         pts.append((c.nose_reach, 0.0, 0.02))
-        if self.captured:
+        if with_ball:
             pts.append((c.capture_offset, 0.0, c.ball_radius))
-        return pts
+        return tuple(pts)
 
     def _resolve_collisions(self) -> None:
         cfg = self.cfg
@@ -606,7 +614,7 @@ class Room:
             return
         # Pressed against something (pure floats: this runs every frame while the robot pushes
         # against a wall, and max() calls cost more than the comparisons).
-        outline, size = self._outline(), cfg.size
+        outline, size = self._outlines[self.captured], cfg.size
         c, s = math.cos(self.heading), math.sin(self.heading)
         for _ in range(2):  # a push off one obstacle can press into another; twice settles it
             lo_x = hi_x = lo_y = hi_y = 0.0
@@ -634,6 +642,8 @@ class Room:
                         lo_y, hi_y = (
                             (max(lo_y, pen_y), hi_y) if py > sy else (lo_y, max(hi_y, pen_y))
                         )
+            if lo_x == hi_x and lo_y == hi_y:
+                break  # no push: a second pass from the same place would find none either
             self.x += lo_x - hi_x
             self.y += lo_y - hi_y
         if self.captured:

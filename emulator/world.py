@@ -130,6 +130,7 @@ class World:
         for name, value in STAND.items():
             self._angle[_INDEX[name]] = value
         self._target = self._angle.copy()
+        self._blend = self._posture_blend()  # kept up to date as the joints move
         self._speed = np.array([j.max_speed for j in _MOTORS])
         self._max_speed = self._speed.copy()
         self._lo = np.array([j.limit[0] for j in _MOTORS])
@@ -218,7 +219,7 @@ class World:
             self._walk = None
         if self._turn is not None and t >= self._turn[0]:
             self._turn = None
-        standing = self._posture_blend() < 0.2 and self._legs_loaded
+        standing = self._blend < 0.2 and self._legs_loaded
         if not standing or self.experimenter.patting(t):
             return 0.0, 0.0, 1.0
         drive = []
@@ -261,10 +262,11 @@ class World:
         np.minimum(np.maximum(delta, -limit, out=delta), limit, out=delta)
         delta *= self._load
         self._angle += delta
+        self._blend = self._posture_blend()
         self._settled = not moving and not np.count_nonzero(delta)
 
     def _posture_blend(self) -> float:
-        """0 standing .. 1 sitting, from the hind knees."""
+        """0 standing .. 1 sitting, from the hind knees (see ``_blend``)."""
         # (Python floats: the same sums as numpy's scalars, at a fraction of their cost.)
         knee = 0.5 * (float(self._angle[_HIND_KNEES[0]]) + float(self._angle[_HIND_KNEES[1]]))
         return min(max((knee - STAND["legLH3"]) / (SIT["legLH3"] - STAND["legLH3"]), 0.0), 1.0)
@@ -499,7 +501,7 @@ class World:
     def _buttons(self, rng: np.random.Generator) -> dict[str, float]:
         """Paws bear weight unless sitting (hind) or swinging; pads read noise unless touched."""
         t = self._time_ms / 1000.0
-        sitting = self._posture_blend() >= 0.5
+        sitting = self._blend >= 0.5
         out = {
             paw: float(not swing and not (sitting and hind))
             for paw, hind, swing in zip(_PAWS, _HIND, self._swing.tolist(), strict=True)
@@ -604,7 +606,7 @@ class World:
             return self._pose_cache  # only stepping moves the robot (placing it clears this)
         self._pose_time = self._time_ms
         cfg, a, i = self.config, self._angle, _INDEX
-        blend = self._posture_blend()
+        blend = self._blend
         height = cfg.stand_height + (cfg.sit_height - cfg.stand_height) * blend
         bob = max(abs(self._drive[0]), abs(self._drive[1])) * math.sin(4.0 * math.pi * self._phase)
         height += cfg.walk_bob * bob  # the trunk bobs twice per step walking
