@@ -609,6 +609,11 @@ _CODE, _STRING, _LINE_COMMENT, _BLOCK_COMMENT, _SKIP, _PAYLOAD, _DISCARD = range
 _CODE_SPECIAL = re.compile(rb'[";,{}()\[\]/#]')
 _STRING_SPECIAL = re.compile(rb'["\\\n]')
 _RESYNC = re.compile(rb"[;,\n]")
+# A whole statement without strings, comments, brackets or nested parentheses, up to its ';' or
+# ',' (``drvR17: emulator.advance(32);``): what the byte scanner would find one special byte at a
+# time, found in one match (clients send a few such statements every work cycle).
+_PLAIN = rb'[^";,{}()\[\]/#]*'
+_SIMPLE_STATEMENT = re.compile(_PLAIN + rb"(?:\(" + _PLAIN + rb"\)" + _PLAIN + rb")*[;,]")
 _OPENERS = {ord("{"): ord("}"), ord("("): ord(")"), ord("["): ord("]")}
 _CLOSERS = frozenset(_OPENERS.values())
 # ``tag: rest``: one leading tag (the lexer's identifier, blanks around it; ':' never starts a
@@ -678,6 +683,11 @@ class ScriptParser:
         limit = self.max_statement
         end = min(len(buf), limit)
         if state == _CODE:
+            if self._pos == 0 and not self._stack:  # a statement's start (a miss moves _pos on)
+                m = _SIMPLE_STATEMENT.match(buf, 0, end)
+                if m is not None:
+                    self._complete(m.end() - 1)
+                    return True
             m = _CODE_SPECIAL.search(buf, self._pos, end)
             if m is None:
                 return self._wait_or_fail(end)
