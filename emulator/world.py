@@ -147,6 +147,10 @@ class World:
         self._swing = np.zeros(4, dtype=bool)
         self._gait_was_on = False
         self._settled = False  # every joint at its target (or unloaded), no gait: nothing to step
+        # _move_joints' per-frame step limits, ((dt, walking), limit, -limit), until a joint's
+        # speed changes; the trot's ((forward, turn), hip amplitudes, knee lift) for one command.
+        self._limits: tuple[tuple[float, bool], np.ndarray, np.ndarray] | None = None
+        self._trot: tuple[tuple[float, float], np.ndarray, float] | None = None
         self._accel_motion = (0.0, 0.0, 0.0)  # the trunk's own acceleration, body axes
         self._presses: dict[str, tuple[float, float]] = {}  # name -> (until s, value)
         self._snapshot: tuple[int, dict[str, float]] | None = None
@@ -235,31 +239,41 @@ class World:
     def _move_joints(self, dt: float, moving: bool) -> None:
         # Runs every 8 ms frame: numpy calls on 18 joints cost more than their maths, so as few as
         # can be (np.minimum/np.maximum rather than np.clip, whose Python wrapper costs more).
-        target, speed = self._target, self._speed
+        target = self._target
         if moving:
             # The trot overrides the leg targets while the robot walks or turns.
             fwd, turn = self._drive
+            shape = self._trot
+            if shape is None or shape[0] != self._drive:  # the same for a whole walk or turn
+                # Per leg: the hip (J1) swings side * stride * sin, the knee (J3) lifts while cos
+                # is > 0.
+                hip = [side * (0.3 * min(max(fwd - side * turn, -1.0), 1.0)) for side in _SIDES]
+                shape = self._trot = (self._drive, np.array(hip), 0.35 * max(abs(fwd), abs(turn)))
+            _, hip, knee = shape
             cycle = 2.0 * math.pi * (self._phase + _GAIT_OFFSET)
             lift = np.cos(cycle)
-            # Per leg: the hip (J1) swings side * stride * sin, the knee (J3) lifts while cos > 0.
-            hip = [side * (0.3 * min(max(fwd - side * turn, -1.0), 1.0)) for side in _SIDES]
-            knee = 0.35 * max(abs(fwd), abs(turn))
             target = target.copy()
             target[_J1_J3] += np.concatenate([hip * np.sin(cycle), knee * np.maximum(lift, 0.0)])
             np.minimum(np.maximum(target, self._lo, out=target), self._hi, out=target)
-            speed = np.where(_IS_LEG, self._max_speed, speed)
             self._swing = lift > 0.2
         elif self._gait_was_on:
             # The gait just ended: the legs go back to their targets at full speed.
             self._speed[_LEG_JOINTS] = self._max_speed[_LEG_JOINTS]
+            self._limits = None
             self._swing[:] = False
             self._settled = False
         elif self._settled:
             return  # every joint at its target or unloaded: nothing to step (most frames)
         self._gait_was_on = moving
-        limit = speed * dt
+        limits = self._limits
+        if limits is None or limits[0] != (dt, moving):  # kept until a joint's speed changes
+            # Walking, the legs move at full speed.
+            speed = np.where(_IS_LEG, self._max_speed, self._speed) if moving else self._speed
+            limit = speed * dt
+            limits = self._limits = ((dt, moving), limit, -limit)
+        _, limit, neg_limit = limits
         delta = np.subtract(target, self._angle)
-        np.minimum(np.maximum(delta, -limit, out=delta), limit, out=delta)
+        np.minimum(np.maximum(delta, neg_limit, out=delta), limit, out=delta)
         delta *= self._load
         self._angle += delta
         self._blend = self._posture_blend()
@@ -321,6 +335,7 @@ class World:
             rate = max_speed
         self._target[i] = target
         self._speed[i] = rate
+        self._limits = None
         self._settled = False
 
     def joint(self, name: str) -> float:
