@@ -264,12 +264,15 @@ class Camera:
         height, width = rays.levels.shape
         size, top = cfg.size, cfg.wall_height
         ground = self._footprint(((0.0, 0.0, 0.0), (size, size, 0.0)), o, axes, width, height)
-        # Over the walls means through the room's open top, while the camera is below it.
-        sky = (
-            self._footprint(((0.0, 0.0, top), (size, size, top)), o, axes, width, height)
-            if o[2] < top
-            else (slice(0, height), slice(0, width))
-        )
+        # Over the walls means through the room's open top, while the camera is below it (a
+        # view whose rays all point level or down, the usual one, sees no more than the walls).
+        rz = axes[2]  # the rays' upward components: rz[0] + rz[1] * y + rz[2] * z, |y|, |z| <= tan
+        if o[2] >= top:
+            sky: Rect | None = (slice(0, height), slice(0, width))
+        elif rz[0] + abs(rz[1]) * _TAN_HALF_FOV[0] + abs(rz[2]) * _TAN_HALF_FOV[1] <= 0.0:
+            sky = None
+        else:
+            sky = self._footprint(((0.0, 0.0, top), (size, size, top)), o, axes, width, height)
         level = rays.levels
         np.copyto(level, rays.wall_level)
         rows = [r[0] for r in (sky, ground, region) if r is not None]
