@@ -76,6 +76,13 @@ _RESOLVED_MAX = 4096  # names; a client inventing names must not grow it without
 _UNKNOWN = object()  # Devices._quick: a path not looked at yet
 
 
+def _per_wire(name: str, attr: str) -> float | None:
+    """SI units per wire unit of a joint's or sensor's ``val``; None for anything else."""
+    if attr != "val" or (name not in _JOINTS and name not in _READ_ONLY):
+        return None
+    return ers7.si_per_wire(_JOINTS.get(name) or _READ_ONLY[name])
+
+
 def _groups() -> dict[str, tuple[str, ...]]:
     """std.u and ers7.u joint groups, plus ``motor``/``motors`` (compat.u: group motor {motors})."""
     legs = {f"leg{s}": tuple(f"leg{s}{j}" for j in (1, 2, 3)) for s in ("RF", "LF", "RH", "LH")}
@@ -202,16 +209,35 @@ class Devices:
     def _make_quick(self, name: str, attr: str) -> Callable[[], float] | None:
         """A joint's or sensor's ``val`` reader, in wire units: the world's SI value divided by
         the SI per wire unit, as ``ers7.to_wire`` divides (so the very same float)."""
-        if attr != "val" or (name not in _JOINTS and name not in _READ_ONLY):
+        per_wire = _per_wire(name, attr)
+        if per_wire is None:
             return None
         w = self.world
         value = w.joint if name in _JOINTS else w.sensor
-        per_wire = ers7.si_per_wire(_JOINTS.get(name) or _READ_ONLY[name])
 
         def quick() -> float:
             return value(name) / per_wire
 
         return quick
+
+    def quick_list(self, paths: list[tuple[str, ...]]) -> Callable[[], tuple[float, ...]] | None:
+        """For a sensor loop's list of joints' and sensors' ``val``: a function giving the
+        tuple their quick readers give one by one, from one look at the world
+        (:meth:`World.read_many`); None if any path is something else."""
+        names, per_wires = [], []
+        for path in paths:
+            _, name, attr = self._resolved(path)
+            per_wire = _per_wire(name, attr)
+            if per_wire is None:
+                return None
+            names.append(name)
+            per_wires.append(per_wire)
+        key, read_many = tuple(names), self.world.read_many
+
+        def read() -> tuple[float, ...]:
+            return tuple([v / p for v, p in zip(read_many(key), per_wires, strict=True)])
+
+        return read
 
     def _read_camera(self, attr: str) -> Value:
         if attr == "val":

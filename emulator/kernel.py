@@ -167,7 +167,7 @@ class Kernel:
         self.on_advance: Callable[[], None] | None = None  # the server's "requests waiting" hook
         self._jobs: list[_Job] = []
         self._ids = random.Random(f"urbi-ident-{seed}")
-        self._lists: dict[int, tuple[ListLit, tuple[Callable[[], float], ...] | None]] = {}
+        self._lists: dict[int, tuple[ListLit, Callable[[], tuple[float, ...]] | None]] = {}
         self._numbers = 0
 
     @property
@@ -730,35 +730,27 @@ class Kernel:
                 raise DeviceError(f"{name} has no value")
             return result.value
         if kind is ListLit:
-            readers = self._list_readers(expr)
-            if readers is not None:
-                return tuple([read() for read in readers])
+            read = self._list_reader(expr)
+            if read is not None:
+                return read()
             return tuple([self._eval(item) for item in expr.items])
         if kind is Binary:
             raise DeviceError("a binary value can only be assigned (speaker.val = BIN ...)")
         raise DeviceError(f"cannot evaluate {expr!r}")
 
-    def _list_readers(self, expr: ListLit) -> tuple[Callable[[], float], ...] | None:
+    def _list_reader(self, expr: ListLit) -> Callable[[], tuple[float, ...]] | None:
         """A sensor loop's list (``[legLF1.val, ..., accelZ.val]``, evaluated every cycle) as
-        the devices' quick readers, found once per list; None unless every item has one."""
+        the devices' reader of all its items at once, found once per list; None unless every
+        item is a joint's or sensor's ``val``."""
         known = self._lists.get(id(expr))
         if known is not None and known[0] is expr:  # the very node (ids are reused)
             return known[1]
-        readers: tuple[Callable[[], float], ...] | None = ()
-        for item in expr.items:
-            quick = (
-                self.devices.quick_reader(item.path)
-                if type(item) is Name and item.path not in _CONSTANTS
-                else None
-            )
-            if quick is None:
-                readers = None
-                break
-            readers = (*readers, quick)
+        names = all(type(item) is Name and item.path not in _CONSTANTS for item in expr.items)
+        reader = self.devices.quick_list([item.path for item in expr.items]) if names else None
         if len(self._lists) >= _LISTS_MAX:  # scripts keep a few loops; clients may send many
             self._lists.clear()
-        self._lists[id(expr)] = (expr, readers)
-        return readers
+        self._lists[id(expr)] = (expr, reader)
+        return reader
 
     def _binop(self, expr: BinOp) -> Value:
         op = expr.op
@@ -783,7 +775,7 @@ class Kernel:
 
 
 _CONSTANTS: dict[tuple[str, ...], float] = {("pi",): math.pi, ("inf",): math.inf}
-_LISTS_MAX = 256  # list nodes whose readers Kernel._list_readers remembers
+_LISTS_MAX = 256  # list nodes whose readers Kernel._list_reader remembers
 _ARITHMETIC: dict[str, Callable[[float, float], Any]] = {
     "+": operator.add,
     "-": operator.sub,

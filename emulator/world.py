@@ -103,6 +103,8 @@ _READABLE = {
 # measurements they hold their value.
 _IR_PERIOD_MS = 48
 _Frame = tuple[np.ndarray, np.ndarray]  # origin, rotation (columns = the frame's axes)
+_MOTOR, _EAR, _SENSOR = object(), object(), object()  # World.read_many's sources
+_READ_PLANS_MAX = 64  # name lists whose plans World.read_many remembers
 _POSE = struct.Struct("8d")  # World._pose: the floats the frames are made of
 _BALL = struct.Struct("3d")
 
@@ -154,6 +156,7 @@ class World:
         self._accel_motion = (0.0, 0.0, 0.0)  # the trunk's own acceleration, body axes
         self._presses: dict[str, tuple[float, float]] = {}  # name -> (until s, value)
         self._snapshot: tuple[int, dict[str, float]] | None = None
+        self._read_plans: dict[tuple[str, ...], tuple[tuple[object, int | str], ...]] = {}
         self._ir_cache: tuple[int, dict[str, float]] | None = None  # (measured at ms, values)
         self._pose_cache: tuple[_Frame, _Frame, _Frame, bytes] | None = None  # see _pose
         self._pose_time = -1  # the robot time _pose_cache was last checked at
@@ -459,6 +462,36 @@ class World:
         if isinstance(dev, ers7.Led):
             raise KeyError(f"{name!r} is an LED: use World.led()")
         return self._readings()[dev.name]
+
+    def read_many(self, names: tuple[str, ...]) -> list[float]:
+        """Joint angles and sensor readings by name, exactly as :meth:`joint` and
+        :meth:`sensor` give them one by one, from one look at each (a driver's sensor loop reads
+        34 every cycle)."""
+        plan = self._read_plans.get(names)
+        if plan is None:
+            plan = tuple(self._read_plan(name) for name in names)
+            if len(self._read_plans) < _READ_PLANS_MAX:
+                self._read_plans[names] = plan
+        angles = self._angle.tolist()
+        readings = self._readings() if any(kind is _SENSOR for kind, _ in plan) else {}
+        ears = self._ears
+        return [
+            angles[key] if kind is _MOTOR else readings[key] if kind is _SENSOR else ears[key]
+            for kind, key in plan
+        ]
+
+    def _read_plan(self, name: str) -> tuple[object, int | str]:
+        """Where :meth:`read_many` finds ``name``: (_MOTOR, angle index), (_EAR, name) or
+        (_SENSOR, the reading's key), as :meth:`joint` and :meth:`sensor` look it up."""
+        if name in _INDEX:
+            return _MOTOR, _INDEX[name]
+        if name in self._ears:
+            return _EAR, name
+        known = _READABLE.get(name)
+        if known is None:
+            self.sensor(name)  # raises the error a single read raises
+            known = ers7.device(name).name
+        return _SENSOR, known
 
     def sensors(self) -> dict[str, float]:
         """All sensor and switch readings at the current robot time (one consistent snapshot)."""
