@@ -616,6 +616,7 @@ _PLAIN = rb'[^";,{}()\[\]/#]*'
 _SIMPLE_STATEMENT = re.compile(_PLAIN + rb"(?:\(" + _PLAIN + rb"\)" + _PLAIN + rb")*[;,]")
 _OPENERS = {ord("{"): ord("}"), ord("("): ord(")"), ord("["): ord("]")}
 _CLOSERS = frozenset(_OPENERS.values())
+_TERMINATORS = frozenset(b";,")
 # ``tag: rest``: one leading tag (the lexer's identifier, blanks around it; ':' never starts a
 # longer operator). Clients put a fresh tag on each request (``drvR17: emulator.advance(32);``),
 # so the parse cache keys such statements by ``rest``.
@@ -635,6 +636,9 @@ class ScriptParser:
         self._pos = 0  # index in _buf where scanning resumes
         self._state = _CODE
         self._stack: list[int] = []
+        # Nothing but plain code read of this statement yet (at depth 0): _SIMPLE_STATEMENT may
+        # match the rest. Each miss moves on (more bytes, or a special byte that ends this).
+        self._plain = True
         self._pending: tuple[list[_Tok], int, str, int] | None = None  # tokens waiting for payload
         self._remaining = 0  # payload bytes still to collect or discard
         self._out: deque[Statement | ScriptError] = deque()
@@ -683,8 +687,8 @@ class ScriptParser:
         limit = self.max_statement
         end = min(len(buf), limit)
         if state == _CODE:
-            if self._pos == 0 and not self._stack:  # a statement's start (a miss moves _pos on)
-                m = _SIMPLE_STATEMENT.match(buf, 0, end)
+            if self._plain:
+                m = _SIMPLE_STATEMENT.match(buf, self._pos, end)
                 if m is not None:
                     self._complete(m.end() - 1)
                     return True
@@ -693,6 +697,8 @@ class ScriptParser:
                 return self._wait_or_fail(end)
             i = m.start()
             c = buf[i]
+            if c not in _TERMINATORS or self._stack:
+                self._plain = False  # this statement is not a plain one: no more matches for it
             if c == 0x22:  # "
                 self._state = _STRING
             elif c == 0x23:  # #
@@ -761,6 +767,7 @@ class ScriptParser:
 
     def _drop_to(self, index: int) -> None:
         """Forget bytes before ``index`` (they belong to a finished or skipped statement)."""
+        self._plain = True
         del self._buf[:index]  # O(1) at the front of a bytearray
         self._base += index
         self._pos = max(self._pos - index, 0)
