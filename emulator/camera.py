@@ -157,6 +157,7 @@ class _Rays:
         self.floor_t = np.empty(shape, np.float32)  # distance to the floor's plane
         self.scratch = np.empty(shape, np.float32)
         self.over = np.empty(shape, bool)  # over the walls: the background
+        self.sees_over = False  # whether `over` was worked out for this frame (else none is)
         self.floor = np.empty(shape, bool)  # on the floor
         self.tiles = np.empty((2, *shape), np.int16)
         self.levels = np.empty(shape, np.int16)
@@ -273,6 +274,8 @@ class Camera:
             sky = None
         else:
             sky = self._footprint(((0.0, 0.0, top), (size, size, top)), o, axes, width, height)
+        # No ray can pass over the walls outside the open top's footprint: without one, none is.
+        rays.sees_over = sky is not None
         level = rays.levels
         np.copyto(level, rays.wall_level)
         rows = [r[0] for r in (sky, ground, region) if r is not None]
@@ -285,12 +288,13 @@ class Camera:
         d = rays.d.reshape(3, height, width)
         z = rays.floor_t[band]  # the height at the walls; the floor's distance below
         wall_exit(cfg, o, d[:, band], rays.exit[band], z, rays.scratch[band])
-        over = np.greater_equal(z, top, out=rays.over[band])
         # A ray meeting the wall below the floor met the floor.
         np.less_equal(z, 0.0, out=rays.floor[band])
         # label = WALL, but BACKGROUND (0) over the walls and FLOOR (+1 on alternate tiles) on the
         # floor; level = label * _LEVELS + base, as integer sums over the masks.
-        level[band] -= np.multiply(over, np.int16(_WALL * _LEVELS), out=rays.tiles[1][band])
+        if rays.sees_over:
+            over = np.greater_equal(z, top, out=rays.over[band])
+            level[band] -= np.multiply(over, np.int16(_WALL * _LEVELS), out=rays.tiles[1][band])
         if ground is not None:
             dg = d[(slice(None), *ground)]
             ix, iy = rays.tiles[0][ground], rays.tiles[1][ground]
@@ -322,12 +326,14 @@ class Camera:
         """:func:`emulator.room.cast` for the pixels of ``region`` (rays ``d``, (3, h, w)), from
         the room distances :meth:`_room_levels` left, testing each object only inside its
         footprint ``rects`` (relative to ``region``; most of the frame never sees an object)."""
-        over, floor = rays.over[region], rays.floor[region]
+        floor = rays.floor[region]
         t = rays.exit[region].copy()
-        np.copyto(t, np.inf, where=over)
-        np.copyto(t, rays.floor_t[region], where=floor)
         surface = np.full(t.shape, Surface.WALL, dtype=np.uint8)
-        np.copyto(surface, np.uint8(Surface.BACKGROUND), where=over)
+        if rays.sees_over:
+            over = rays.over[region]
+            np.copyto(t, np.inf, where=over)
+            np.copyto(surface, np.uint8(Surface.BACKGROUND), where=over)
+        np.copyto(t, rays.floor_t[region], where=floor)
         np.copyto(surface, np.uint8(Surface.FLOOR), where=floor)
         dir_sq = rays.dir_sq[region]
         for solid in objects:
