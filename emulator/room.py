@@ -486,8 +486,14 @@ class Room:
         self.turn_rate = 0.0  # realised yaw rate, rad/s
         self._capture_blocked_until = -math.inf
         self._time = 0.0
-        # The footprint without and with a captured ball (checked every frame: made once).
+        # The speaker box's centre and half sizes on the floor, the experimenter's spot, and the
+        # footprint without and with a captured ball (all checked every frame: worked out once).
+        sx, sy = cfg.speaker_position
+        self._speaker = (sx, sy, 0.5 * cfg.speaker_size[0], 0.5 * cfg.speaker_size[1])
+        ex, ey = cfg.experimenter_position
+        self._spot = (min(max(ex, 0.0), cfg.size), min(max(ey, 0.0), cfg.size))
         self._outlines = (self._outline(), self._outline(with_ball=True))
+        self._wedged: tuple[tuple[float, float, float] | None, bool] = (None, False)  # last asked
         # Farthest point of the footprint from the trunk centre (a captured ball adds its own).
         self._reach = max(math.hypot(px, py) + r for px, py, r in self._outlines[0])
 
@@ -525,11 +531,15 @@ class Room:
         if self.captured:
             return False
         cfg = self.cfg
+        x, y = self.ball_x, self.ball_y
+        if self._wedged[0] == (x, y, margin):  # asked every frame, mostly of a ball lying still
+            return self._wedged[1]
         reach = cfg.ball_radius + margin
-        x, y, size = self.ball_x, self.ball_y, cfg.size
+        size = cfg.size
         touching = (x < reach) + (x > size - reach) + (y < reach) + (y > size - reach)
         if self.speaker_distance(x, y) < reach:
             touching += 1
+        self._wedged = ((x, y, margin), touching >= 2)
         return touching >= 2
 
     def to_body(self, x: float, y: float) -> tuple[float, float]:
@@ -547,8 +557,7 @@ class Room:
 
     def speaker_distance(self, x: float, y: float) -> float:
         """How far the floor point (x, y) is from the speaker box's outline (0 inside it)."""
-        sx, sy = self.cfg.speaker_position
-        hx, hy = 0.5 * self.cfg.speaker_size[0], 0.5 * self.cfg.speaker_size[1]
+        sx, sy, hx, hy = self._speaker
         return math.hypot(max(abs(x - sx) - hx, 0.0), max(abs(y - sy) - hy, 0.0))
 
     def near_speaker(self) -> bool:
@@ -556,8 +565,7 @@ class Room:
 
     def experimenter_spot(self) -> tuple[float, float]:
         """The point in the room closest to the experimenter: where the robot brings the ball."""
-        ex, ey = self.cfg.experimenter_position
-        return min(max(ex, 0.0), self.cfg.size), min(max(ey, 0.0), self.cfg.size)
+        return self._spot
 
     def near_experimenter(self) -> bool:
         return self.nearness()[1]
@@ -566,7 +574,7 @@ class Room:
         """Whether the robot's front is near the speaker and near the experimenter's spot (both
         from one :meth:`front`: the experimenter asks every frame)."""
         fx, fy = self.front()
-        sx, sy = self.experimenter_spot()
+        sx, sy = self._spot
         near = self.cfg.near_distance
         return self.speaker_distance(fx, fy) < near, math.hypot(fx - sx, fy - sy) < near
 
@@ -602,8 +610,7 @@ class Room:
 
     def _resolve_collisions(self) -> None:
         cfg = self.cfg
-        sx, sy = cfg.speaker_position
-        hx, hy = 0.5 * cfg.speaker_size[0], 0.5 * cfg.speaker_size[1]
+        sx, sy, hx, hy = self._speaker
         # Most of the time the robot is clear of everything: check its bounding circle first.
         reach = self._reach + (cfg.ball_radius if self.captured else 0.0)
         clear_of_walls = reach < min(self.x, self.y, cfg.size - self.x, cfg.size - self.y)
@@ -667,8 +674,7 @@ class Room:
             self.ball_y = min(max(self.ball_y, r), cfg.size - r)
             self.ball_vy = -e * self.ball_vy
         # Speaker box: circle against the box, reflect the normal component.
-        sx, sy = cfg.speaker_position
-        hx, hy = 0.5 * cfg.speaker_size[0], 0.5 * cfg.speaker_size[1]
+        sx, sy, hx, hy = self._speaker
         qx = min(max(self.ball_x, sx - hx), sx + hx)
         qy = min(max(self.ball_y, sy - hy), sy + hy)
         dx, dy = self.ball_x - qx, self.ball_y - qy
