@@ -365,10 +365,12 @@ class Sphere:
         disc = b * b - dir_sq * (ox * ox + oy * oy + oz * oz - self.radius**2)
         root = np.sqrt(np.maximum(disc, 0.0))
         t = (-b - root) / dir_sq
-        inside = t <= 0.0
-        if inside.any():  # the far side, for rays from inside the ball (rare: skip the sums)
-            np.copyto(t, (root - b) / dir_sq, where=inside)
-        np.copyto(t, np.inf, where=(disc <= 0.0) | (t <= 0.0))
+        behind = t <= 0.0
+        if behind.any():  # the far side, for rays from inside the ball (rare: skip the sums)
+            np.copyto(t, (root - b) / dir_sq, where=behind)
+            behind = t <= 0.0
+        behind |= disc <= 0.0
+        np.copyto(t, np.inf, where=behind)
         return t
 
 
@@ -493,6 +495,10 @@ class Room:
         ex, ey = cfg.experimenter_position
         self._spot = (min(max(ex, 0.0), cfg.size), min(max(ey, 0.0), cfg.size))
         self._outlines = (self._outline(), self._outline(with_ball=True))
+        # Squared distance of a ball centre from the trunk centre beyond which it cannot touch the
+        # trunk (its corners' distance plus the radius, and a margin for rounding).
+        corner = math.hypot(max(-cfg.body_rear, cfg.body_front), cfg.body_half_width)
+        self._touch_reach = (corner + cfg.ball_radius + 1e-6) ** 2
         self._wedged: tuple[tuple[float, float, float] | None, bool] = (None, False)  # last asked
         # Farthest point of the footprint from the trunk centre (a captured ball adds its own).
         self._reach = max(math.hypot(px, py) + r for px, py, r in self._outlines[0])
@@ -691,6 +697,9 @@ class Room:
         """Ball on the trunk: caught between the fore limbs if slow and centred, else pushed."""
         cfg, rng = self.cfg, self._rng
         r = cfg.ball_radius
+        gx, gy = self.ball_x - self.x, self.ball_y - self.y
+        if gx * gx + gy * gy > self._touch_reach:
+            return  # beyond the trunk's corners by more than the ball's radius (most frames)
         px, py = self.to_body(self.ball_x, self.ball_y)
         qx = min(max(px, cfg.body_rear), cfg.body_front)
         qy = min(max(py, -cfg.body_half_width), cfg.body_half_width)
