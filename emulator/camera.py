@@ -70,6 +70,7 @@ _LIGHT_DIR = np.array([0.3, 0.2, 1.0]) / np.linalg.norm([0.3, 0.2, 1.0])  # ceil
 _BANK = MAX_SIZE[0] * MAX_SIZE[1] * 3 + 65536  # noise values per bank
 _NEAR = 1e-3  # m: the near plane for footprints of objects reaching behind the camera
 _TAN_HALF_FOV = (math.tan(ers7.CAMERA.fov[0] / 2), math.tan(ers7.CAMERA.fov[1] / 2))
+_SEC_HALF_FOV = tuple(math.sqrt(1.0 + t * t) for t in _TAN_HALF_FOV)
 
 Rect = tuple[slice, slice]  # rows, columns
 
@@ -104,16 +105,16 @@ def _may_see(bounds: tuple[Vec3, Vec3], origin: Vec3, axes: list[list[float]]) -
     """False if a box is surely out of view: its bounding sphere lies behind the near plane or
     beyond a side of the view (a cheap test that spares most boxes :meth:`Camera._footprint`)."""
     (x0, y0, z0), (x1, y1, z1) = bounds
-    px, py, pz = (
-        0.5 * (lo + hi) - o for lo, hi, o in zip(bounds[0], bounds[1], origin, strict=True)
-    )
+    ox, oy, oz = origin
+    px, py, pz = 0.5 * (x0 + x1) - ox, 0.5 * (y0 + y1) - oy, 0.5 * (z0 + z1) - oz
     radius = 0.5 * math.sqrt((x1 - x0) ** 2 + (y1 - y0) ** 2 + (z1 - z0) ** 2) * 1.001 + 1e-9
-    fwd, left, up = (a * px + b * py + c * pz for a, b, c in zip(*axes, strict=True))  # columns
+    (ax, bx, cx), (ay, by, cy), (az, bz, cz) = axes  # columns: forward, left, up
+    fwd = ax * px + ay * py + az * pz
     tx, ty = _TAN_HALF_FOV
     return (
         fwd + radius > _NEAR
-        and abs(left) - tx * fwd <= radius * math.sqrt(1.0 + tx * tx)
-        and abs(up) - ty * fwd <= radius * math.sqrt(1.0 + ty * ty)
+        and abs(bx * px + by * py + bz * pz) - tx * fwd <= radius * _SEC_HALF_FOV[0]
+        and abs(cx * px + cy * py + cz * pz) - ty * fwd <= radius * _SEC_HALF_FOV[1]
     )
 
 
