@@ -424,7 +424,7 @@ class Camera:
             if not _may_see(solid.bounds, o, axes):
                 continue
             if type(solid) is Sphere:  # the ball: the box around it would double its pixels
-                rect = self._sphere_footprint(solid.centre, solid.radius, o, axes, width, height)
+                rect = self._sphere_footprint(solid, o, axes, width, height)
             else:
                 rect = self._footprint(solid.bounds, o, axes, width, height)
             if rect is not None:
@@ -479,17 +479,16 @@ class Camera:
 
     @staticmethod
     def _sphere_footprint(
-        centre: Vec3, radius: float, origin: Vec3, axes: list[list[float]], width: int, height: int
+        sphere: Sphere, origin: Vec3, axes: list[list[float]], width: int, height: int
     ) -> Rect | None:
         """The pixel rectangle that can see a sphere: the extent of its image (an ellipse), from
         the planes through the camera that touch it, rather than its bounding box's (twice the
         pixels). A sphere reaching near the camera gets its bounding box's footprint."""
-        px, py, pz = (c - o for c, o in zip(centre, origin, strict=True))
+        px, py, pz = (c - o for c, o in zip(sphere.centre, origin, strict=True))
         fwd, left, up = (a * px + b * py + c * pz for a, b, c in zip(*axes, strict=True))
-        r = radius
+        r = sphere.radius
         if fwd - r <= 2.0 * _NEAR:
-            box = (tuple(c - r for c in centre), tuple(c + r for c in centre))
-            return Camera._footprint(box, origin, axes, width, height)  # type: ignore[arg-type]
+            return Camera._footprint(sphere.bounds, origin, axes, width, height)
         # The plane side = k * fwd touches the sphere where |side - k * fwd| = r * sqrt(1 + k^2).
         f2r2 = fwd * fwd - r * r
         ks = []
