@@ -70,17 +70,17 @@ _LIGHT_DIR = np.array([0.3, 0.2, 1.0]) / np.linalg.norm([0.3, 0.2, 1.0])  # ceil
 _BANK = MAX_SIZE[0] * MAX_SIZE[1] * 3 + 65536  # noise values per bank
 _NEAR = 1e-3  # m: the near plane for footprints of objects reaching behind the camera
 _TAN_HALF_FOV = (math.tan(ers7.CAMERA.fov[0] / 2), math.tan(ers7.CAMERA.fov[1] / 2))
+_SEC_HALF_FOV = tuple(math.sqrt(1.0 + t * t) for t in _TAN_HALF_FOV)
 
 Rect = tuple[slice, slice]  # rows, columns
 
 
-def _bounding(rects: Iterable[Rect], *, meet: bool = False) -> Rect:
-    """The smallest rectangle holding all of ``rects`` (``meet``: the largest in all of them)."""
+def _bounding(rects: Iterable[Rect]) -> Rect:
+    """The smallest rectangle holding all of ``rects``."""
     rows, cols = zip(*rects, strict=True)
-    lo, hi = (max, min) if meet else (min, max)
     return (
-        slice(lo(r.start for r in rows), hi(r.stop for r in rows)),
-        slice(lo(c.start for c in cols), hi(c.stop for c in cols)),
+        slice(min(r.start for r in rows), max(r.stop for r in rows)),
+        slice(min(c.start for c in cols), max(c.stop for c in cols)),
     )
 
 
@@ -105,17 +105,31 @@ def _may_see(bounds: tuple[Vec3, Vec3], origin: Vec3, axes: list[list[float]]) -
     """False if a box is surely out of view: its bounding sphere lies behind the near plane or
     beyond a side of the view (a cheap test that spares most boxes :meth:`Camera._footprint`)."""
     (x0, y0, z0), (x1, y1, z1) = bounds
-    px, py, pz = (
-        0.5 * (lo + hi) - o for lo, hi, o in zip(bounds[0], bounds[1], origin, strict=True)
-    )
+    ox, oy, oz = origin
+    px, py, pz = 0.5 * (x0 + x1) - ox, 0.5 * (y0 + y1) - oy, 0.5 * (z0 + z1) - oz
     radius = 0.5 * math.sqrt((x1 - x0) ** 2 + (y1 - y0) ** 2 + (z1 - z0) ** 2) * 1.001 + 1e-9
-    fwd, left, up = (a * px + b * py + c * pz for a, b, c in zip(*axes, strict=True))  # columns
+    (ax, bx, cx), (ay, by, cy), (az, bz, cz) = axes  # columns: forward, left, up
+    fwd = ax * px + ay * py + az * pz
     tx, ty = _TAN_HALF_FOV
     return (
         fwd + radius > _NEAR
-        and abs(left) - tx * fwd <= radius * math.sqrt(1.0 + tx * tx)
-        and abs(up) - ty * fwd <= radius * math.sqrt(1.0 + ty * ty)
+        and abs(bx * px + by * py + bz * pz) - tx * fwd <= radius * _SEC_HALF_FOV[0]
+        and abs(cx * px + cy * py + cz * pz) - ty * fwd <= radius * _SEC_HALF_FOV[1]
     )
+
+
+def _pixel_rect(points: list[Vec3], width: int, height: int) -> Rect | None:
+    """The pixels (rows, columns) around camera-frame points in front of the camera, with a pixel
+    to spare each side (rounding never loses one); None if that is outside the frame."""
+    su = width / 2 / _TAN_HALF_FOV[0]
+    sv = height / 2 / _TAN_HALF_FOV[1]
+    cols = [width / 2 - su * py / px for px, py, _ in points]
+    rows = [height / 2 - sv * pz / px for px, _, pz in points]
+    c0, c1 = max(math.floor(min(cols)) - 1, 0), min(math.ceil(max(cols)) + 1, width)
+    r0, r1 = max(math.floor(min(rows)) - 1, 0), min(math.ceil(max(rows)) + 1, height)
+    if c0 >= c1 or r0 >= r1:
+        return None
+    return (slice(r0, r1), slice(c0, c1))
 
 
 class _Rays:
@@ -144,6 +158,7 @@ class _Rays:
         self.floor_t = np.empty(shape, np.float32)  # distance to the floor's plane
         self.scratch = np.empty(shape, np.float32)
         self.over = np.empty(shape, bool)  # over the walls: the background
+        self.sees_over = False  # whether `over` was worked out for this frame (else none is)
         self.floor = np.empty(shape, bool)  # on the floor
         self.tiles = np.empty((2, *shape), np.int16)
         self.levels = np.empty(shape, np.int16)
@@ -196,20 +211,20 @@ class Camera:
         axes = rotation.tolist()
         objects = self._objects(ball)
         rects = self._footprints(objects, o, axes, width, height)
-        # Where objects may show, the smallest rectangle holding every footprint (they may
-        # overlap) is traced exactly, from the rays and room distances _room_levels leaves there.
-        region = _bounding(rects.values()) if rects else None
+        r = 0.9 * self._cfg.ball_radius  # the ball's shadow on the carpet (maybe without it)
+        disc = ((ball[0] - r, ball[1] - r, 0.0), (ball[0] + r, ball[1] + r, 0.0))
+        shadow = self._footprint(disc, o, axes, width, height) if _may_see(disc, o, axes) else None
+        # Where objects (or the shadow) may show, the smallest rectangle holding every footprint
+        # (they may overlap) is traced exactly, from the rays and room distances _room_levels
+        # leaves there.
+        shown = [*rects.values(), *([shadow] if shadow is not None else [])]
+        region = _bounding(shown) if shown else None
         level = self._room_levels(rays, o, rotation, axes, region)
         d = rays.d.reshape(3, height, width)
         if region is not None:
             local = {s: _shift(r, region) for s, r in rects.items()}
-            shadow = None
-            if Surface.BALL in rects:  # the shadow's footprint lies inside the ball's
-                r = 0.9 * self._cfg.ball_radius
-                disc = ((ball[0] - r, ball[1] - r, 0.0), (ball[0] + r, ball[1] + r, 0.0))
-                shadow = self._footprint(disc, o, axes, width, height)
-                if shadow is not None:
-                    shadow = _shift(_bounding((shadow, rects[Surface.BALL]), meet=True), region)
+            if shadow is not None:
+                shadow = _shift(shadow, region)
             rd = d[(slice(None), *region)]
             t, surface = self._trace(rays, region, o, rd, objects, local)
             self._object_levels(level[region], rays, region, t, surface, local, shadow, o, rd, ball)
@@ -251,12 +266,17 @@ class Camera:
         height, width = rays.levels.shape
         size, top = cfg.size, cfg.wall_height
         ground = self._footprint(((0.0, 0.0, 0.0), (size, size, 0.0)), o, axes, width, height)
-        # Over the walls means through the room's open top, while the camera is below it.
-        sky = (
-            self._footprint(((0.0, 0.0, top), (size, size, top)), o, axes, width, height)
-            if o[2] < top
-            else (slice(0, height), slice(0, width))
-        )
+        # Over the walls means through the room's open top, while the camera is below it (a
+        # view whose rays all point level or down, the usual one, sees no more than the walls).
+        rz = axes[2]  # the rays' upward components: rz[0] + rz[1] * y + rz[2] * z, |y|, |z| <= tan
+        if o[2] >= top:
+            sky: Rect | None = (slice(0, height), slice(0, width))
+        elif rz[0] + abs(rz[1]) * _TAN_HALF_FOV[0] + abs(rz[2]) * _TAN_HALF_FOV[1] <= 0.0:
+            sky = None
+        else:
+            sky = self._footprint(((0.0, 0.0, top), (size, size, top)), o, axes, width, height)
+        # No ray can pass over the walls outside the open top's footprint: without one, none is.
+        rays.sees_over = sky is not None
         level = rays.levels
         np.copyto(level, rays.wall_level)
         rows = [r[0] for r in (sky, ground, region) if r is not None]
@@ -269,12 +289,13 @@ class Camera:
         d = rays.d.reshape(3, height, width)
         z = rays.floor_t[band]  # the height at the walls; the floor's distance below
         wall_exit(cfg, o, d[:, band], rays.exit[band], z, rays.scratch[band])
-        over = np.greater_equal(z, top, out=rays.over[band])
         # A ray meeting the wall below the floor met the floor.
         np.less_equal(z, 0.0, out=rays.floor[band])
         # label = WALL, but BACKGROUND (0) over the walls and FLOOR (+1 on alternate tiles) on the
         # floor; level = label * _LEVELS + base, as integer sums over the masks.
-        level[band] -= np.multiply(over, np.int16(_WALL * _LEVELS), out=rays.tiles[1][band])
+        if rays.sees_over:
+            over = np.greater_equal(z, top, out=rays.over[band])
+            level[band] -= np.multiply(over, np.int16(_WALL * _LEVELS), out=rays.tiles[1][band])
         if ground is not None:
             dg = d[(slice(None), *ground)]
             ix, iy = rays.tiles[0][ground], rays.tiles[1][ground]
@@ -306,12 +327,14 @@ class Camera:
         """:func:`emulator.room.cast` for the pixels of ``region`` (rays ``d``, (3, h, w)), from
         the room distances :meth:`_room_levels` left, testing each object only inside its
         footprint ``rects`` (relative to ``region``; most of the frame never sees an object)."""
-        over, floor = rays.over[region], rays.floor[region]
+        floor = rays.floor[region]
         t = rays.exit[region].copy()
-        np.copyto(t, np.inf, where=over)
-        np.copyto(t, rays.floor_t[region], where=floor)
         surface = np.full(t.shape, Surface.WALL, dtype=np.uint8)
-        np.copyto(surface, np.uint8(Surface.BACKGROUND), where=over)
+        if rays.sees_over:
+            over = rays.over[region]
+            np.copyto(t, np.inf, where=over)
+            np.copyto(surface, np.uint8(Surface.BACKGROUND), where=over)
+        np.copyto(t, rays.floor_t[region], where=floor)
         np.copyto(surface, np.uint8(Surface.FLOOR), where=floor)
         dir_sq = rays.dir_sq[region]
         for solid in objects:
@@ -400,7 +423,10 @@ class Camera:
         for solid in objects:
             if not _may_see(solid.bounds, o, axes):
                 continue
-            rect = self._footprint(solid.bounds, o, axes, width, height)
+            if type(solid) is Sphere:  # the ball: the box around it would double its pixels
+                rect = self._sphere_footprint(solid, o, axes, width, height)
+            else:
+                rect = self._footprint(solid.bounds, o, axes, width, height)
             if rect is not None:
                 rects[solid.surface] = rect
         return rects
@@ -449,15 +475,28 @@ class Camera:
                 for bx_, by_, bz_ in behind:
                     k = (fx - _NEAR) / (fx - bx_)
                     points.append((_NEAR, fy + k * (by_ - fy), fz + k * (bz_ - fz)))
-        su = width / 2 / _TAN_HALF_FOV[0]
-        sv = height / 2 / _TAN_HALF_FOV[1]
-        cols = [width / 2 - su * py / px for px, py, _ in points]
-        rows = [height / 2 - sv * pz / px for px, _, pz in points]
-        c0, c1 = max(math.floor(min(cols)) - 1, 0), min(math.ceil(max(cols)) + 1, width)
-        r0, r1 = max(math.floor(min(rows)) - 1, 0), min(math.ceil(max(rows)) + 1, height)
-        if c0 >= c1 or r0 >= r1:
-            return None
-        return (slice(r0, r1), slice(c0, c1))
+        return _pixel_rect(points, width, height)
+
+    @staticmethod
+    def _sphere_footprint(
+        sphere: Sphere, origin: Vec3, axes: list[list[float]], width: int, height: int
+    ) -> Rect | None:
+        """The pixel rectangle that can see a sphere: the extent of its image (an ellipse), from
+        the planes through the camera that touch it, rather than its bounding box's (twice the
+        pixels). A sphere reaching near the camera gets its bounding box's footprint."""
+        px, py, pz = (c - o for c, o in zip(sphere.centre, origin, strict=True))
+        fwd, left, up = (a * px + b * py + c * pz for a, b, c in zip(*axes, strict=True))
+        r = sphere.radius
+        if fwd - r <= 2.0 * _NEAR:
+            return Camera._footprint(sphere.bounds, origin, axes, width, height)
+        # The plane side = k * fwd touches the sphere where |side - k * fwd| = r * sqrt(1 + k^2).
+        f2r2 = fwd * fwd - r * r
+        ks = []
+        for side in (left, up):
+            root = r * math.sqrt(f2r2 + side * side)
+            ks.append(((fwd * side - root) / f2r2, (fwd * side + root) / f2r2))
+        (l0, l1), (u0, u1) = ks
+        return _pixel_rect([(1.0, l0, u0), (1.0, l1, u1)], width, height)
 
     def _rays_for(self, width: int, height: int) -> _Rays:
         """Pinhole rays through pixel centres, x = 1 forward (so t is depth along the axis)."""

@@ -365,10 +365,12 @@ class Sphere:
         disc = b * b - dir_sq * (ox * ox + oy * oy + oz * oz - self.radius**2)
         root = np.sqrt(np.maximum(disc, 0.0))
         t = (-b - root) / dir_sq
-        inside = t <= 0.0
-        if inside.any():  # the far side, for rays from inside the ball (rare: skip the sums)
-            np.copyto(t, (root - b) / dir_sq, where=inside)
-        np.copyto(t, np.inf, where=(disc <= 0.0) | (t <= 0.0))
+        behind = t <= 0.0
+        if behind.any():  # the far side, for rays from inside the ball (rare: skip the sums)
+            np.copyto(t, (root - b) / dir_sq, where=behind)
+            behind = t <= 0.0
+        behind |= disc <= 0.0
+        np.copyto(t, np.inf, where=behind)
         return t
 
 
@@ -486,8 +488,20 @@ class Room:
         self.turn_rate = 0.0  # realised yaw rate, rad/s
         self._capture_blocked_until = -math.inf
         self._time = 0.0
+        # The speaker box's centre and half sizes on the floor, the experimenter's spot, and the
+        # footprint without and with a captured ball (all checked every frame: worked out once).
+        sx, sy = cfg.speaker_position
+        self._speaker = (sx, sy, 0.5 * cfg.speaker_size[0], 0.5 * cfg.speaker_size[1])
+        ex, ey = cfg.experimenter_position
+        self._spot = (min(max(ex, 0.0), cfg.size), min(max(ey, 0.0), cfg.size))
+        self._outlines = (self._outline(), self._outline(with_ball=True))
+        # Squared distance of a ball centre from the trunk centre beyond which it cannot touch the
+        # trunk (its corners' distance plus the radius, and a margin for rounding).
+        corner = math.hypot(max(-cfg.body_rear, cfg.body_front), cfg.body_half_width)
+        self._touch_reach = (corner + cfg.ball_radius + 1e-6) ** 2
+        self._wedged: tuple[tuple[float, float, float] | None, bool] = (None, False)  # last asked
         # Farthest point of the footprint from the trunk centre (a captured ball adds its own).
-        self._reach = max(math.hypot(px, py) + r for px, py, r in self._outline())
+        self._reach = max(math.hypot(px, py) + r for px, py, r in self._outlines[0])
 
     # --- placement (the experimenter's hands, and tests)
 
@@ -523,11 +537,15 @@ class Room:
         if self.captured:
             return False
         cfg = self.cfg
+        x, y = self.ball_x, self.ball_y
+        if self._wedged[0] == (x, y, margin):  # asked every frame, mostly of a ball lying still
+            return self._wedged[1]
         reach = cfg.ball_radius + margin
-        x, y, size = self.ball_x, self.ball_y, cfg.size
+        size = cfg.size
         touching = (x < reach) + (x > size - reach) + (y < reach) + (y > size - reach)
         if self.speaker_distance(x, y) < reach:
             touching += 1
+        self._wedged = ((x, y, margin), touching >= 2)
         return touching >= 2
 
     def to_body(self, x: float, y: float) -> tuple[float, float]:
@@ -545,22 +563,26 @@ class Room:
 
     def speaker_distance(self, x: float, y: float) -> float:
         """How far the floor point (x, y) is from the speaker box's outline (0 inside it)."""
-        sx, sy = self.cfg.speaker_position
-        hx, hy = 0.5 * self.cfg.speaker_size[0], 0.5 * self.cfg.speaker_size[1]
+        sx, sy, hx, hy = self._speaker
         return math.hypot(max(abs(x - sx) - hx, 0.0), max(abs(y - sy) - hy, 0.0))
 
     def near_speaker(self) -> bool:
-        return self.speaker_distance(*self.front()) < self.cfg.near_distance
+        return self.nearness()[0]
 
     def experimenter_spot(self) -> tuple[float, float]:
         """The point in the room closest to the experimenter: where the robot brings the ball."""
-        ex, ey = self.cfg.experimenter_position
-        return min(max(ex, 0.0), self.cfg.size), min(max(ey, 0.0), self.cfg.size)
+        return self._spot
 
     def near_experimenter(self) -> bool:
+        return self.nearness()[1]
+
+    def nearness(self) -> tuple[bool, bool]:
+        """Whether the robot's front is near the speaker and near the experimenter's spot (both
+        from one :meth:`front`: the experimenter asks every frame)."""
         fx, fy = self.front()
-        sx, sy = self.experimenter_spot()
-        return math.hypot(fx - sx, fy - sy) < self.cfg.near_distance
+        sx, sy = self._spot
+        near = self.cfg.near_distance
+        return self.speaker_distance(fx, fy) < near, math.hypot(fx - sx, fy - sy) < near
 
     # --- stepping
 
@@ -582,20 +604,19 @@ class Room:
             self._touch_ball(events)
         return events
 
-    def _outline(self) -> list[tuple[float, float, float]]:
+    def _outline(self, with_ball: bool = False) -> tuple[tuple[float, float, float], ...]:
         """Body-frame points (x, y, radius) that must stay clear of walls and the speaker."""
         c = self.cfg
         f, r, w = c.body_front, c.body_rear, c.body_half_width
         pts = [(f, w, 0.0), (f, -w, 0.0), (r, w, 0.0), (r, -w, 0.0), (0.0, w, 0.0), (0.0, -w, 0.0)]
         pts.append((c.nose_reach, 0.0, 0.02))
-        if self.captured:
+        if with_ball:
             pts.append((c.capture_offset, 0.0, c.ball_radius))
-        return pts
+        return tuple(pts)
 
     def _resolve_collisions(self) -> None:
         cfg = self.cfg
-        sx, sy = cfg.speaker_position
-        hx, hy = 0.5 * cfg.speaker_size[0], 0.5 * cfg.speaker_size[1]
+        sx, sy, hx, hy = self._speaker
         # Most of the time the robot is clear of everything: check its bounding circle first.
         reach = self._reach + (cfg.ball_radius if self.captured else 0.0)
         clear_of_walls = reach < min(self.x, self.y, cfg.size - self.x, cfg.size - self.y)
@@ -606,7 +627,7 @@ class Room:
             return
         # Pressed against something (pure floats: this runs every frame while the robot pushes
         # against a wall, and max() calls cost more than the comparisons).
-        outline, size = self._outline(), cfg.size
+        outline, size = self._outlines[self.captured], cfg.size
         c, s = math.cos(self.heading), math.sin(self.heading)
         for _ in range(2):  # a push off one obstacle can press into another; twice settles it
             lo_x = hi_x = lo_y = hi_y = 0.0
@@ -634,6 +655,8 @@ class Room:
                         lo_y, hi_y = (
                             (max(lo_y, pen_y), hi_y) if py > sy else (lo_y, max(hi_y, pen_y))
                         )
+            if lo_x == hi_x and lo_y == hi_y:
+                break  # no push: a second pass from the same place would find none either
             self.x += lo_x - hi_x
             self.y += lo_y - hi_y
         if self.captured:
@@ -657,8 +680,7 @@ class Room:
             self.ball_y = min(max(self.ball_y, r), cfg.size - r)
             self.ball_vy = -e * self.ball_vy
         # Speaker box: circle against the box, reflect the normal component.
-        sx, sy = cfg.speaker_position
-        hx, hy = 0.5 * cfg.speaker_size[0], 0.5 * cfg.speaker_size[1]
+        sx, sy, hx, hy = self._speaker
         qx = min(max(self.ball_x, sx - hx), sx + hx)
         qy = min(max(self.ball_y, sy - hy), sy + hy)
         dx, dy = self.ball_x - qx, self.ball_y - qy
@@ -675,6 +697,9 @@ class Room:
         """Ball on the trunk: caught between the fore limbs if slow and centred, else pushed."""
         cfg, rng = self.cfg, self._rng
         r = cfg.ball_radius
+        gx, gy = self.ball_x - self.x, self.ball_y - self.y
+        if gx * gx + gy * gy > self._touch_reach:
+            return  # beyond the trunk's corners by more than the ball's radius (most frames)
         px, py = self.to_body(self.ball_x, self.ball_y)
         qx = min(max(px, cfg.body_rear), cfg.body_front)
         qy = min(max(py, -cfg.body_half_width), cfg.body_half_width)

@@ -103,6 +103,8 @@ _READABLE = {
 # measurements they hold their value.
 _IR_PERIOD_MS = 48
 _Frame = tuple[np.ndarray, np.ndarray]  # origin, rotation (columns = the frame's axes)
+_MOTOR, _EAR, _SENSOR = object(), object(), object()  # World.read_many's sources
+_READ_PLANS_MAX = 64  # name lists whose plans World.read_many remembers
 _POSE = struct.Struct("8d")  # World._pose: the floats the frames are made of
 _BALL = struct.Struct("3d")
 
@@ -130,6 +132,7 @@ class World:
         for name, value in STAND.items():
             self._angle[_INDEX[name]] = value
         self._target = self._angle.copy()
+        self._blend = self._posture_blend()  # kept up to date as the joints move
         self._speed = np.array([j.max_speed for j in _MOTORS])
         self._max_speed = self._speed.copy()
         self._lo = np.array([j.limit[0] for j in _MOTORS])
@@ -146,9 +149,14 @@ class World:
         self._swing = np.zeros(4, dtype=bool)
         self._gait_was_on = False
         self._settled = False  # every joint at its target (or unloaded), no gait: nothing to step
+        # _move_joints' per-frame step limits, ((dt, walking), limit, -limit), until a joint's
+        # speed changes; the trot's ((forward, turn), hip amplitudes, knee lift) for one command.
+        self._limits: tuple[tuple[float, bool], np.ndarray, np.ndarray] | None = None
+        self._trot: tuple[tuple[float, float], np.ndarray, float] | None = None
         self._accel_motion = (0.0, 0.0, 0.0)  # the trunk's own acceleration, body axes
         self._presses: dict[str, tuple[float, float]] = {}  # name -> (until s, value)
         self._snapshot: tuple[int, dict[str, float]] | None = None
+        self._read_plans: dict[tuple[str, ...], tuple[tuple[object, int | str], ...]] = {}
         self._ir_cache: tuple[int, dict[str, float]] | None = None  # (measured at ms, values)
         self._pose_cache: tuple[_Frame, _Frame, _Frame, bytes] | None = None  # see _pose
         self._pose_time = -1  # the robot time _pose_cache was last checked at
@@ -218,7 +226,7 @@ class World:
             self._walk = None
         if self._turn is not None and t >= self._turn[0]:
             self._turn = None
-        standing = self._posture_blend() < 0.2 and self._legs_loaded
+        standing = self._blend < 0.2 and self._legs_loaded
         if not standing or self.experimenter.patting(t):
             return 0.0, 0.0, 1.0
         drive = []
@@ -234,37 +242,48 @@ class World:
     def _move_joints(self, dt: float, moving: bool) -> None:
         # Runs every 8 ms frame: numpy calls on 18 joints cost more than their maths, so as few as
         # can be (np.minimum/np.maximum rather than np.clip, whose Python wrapper costs more).
-        target, speed = self._target, self._speed
+        target = self._target
         if moving:
             # The trot overrides the leg targets while the robot walks or turns.
             fwd, turn = self._drive
+            shape = self._trot
+            if shape is None or shape[0] != self._drive:  # the same for a whole walk or turn
+                # Per leg: the hip (J1) swings side * stride * sin, the knee (J3) lifts while cos
+                # is > 0.
+                hip = [side * (0.3 * min(max(fwd - side * turn, -1.0), 1.0)) for side in _SIDES]
+                shape = self._trot = (self._drive, np.array(hip), 0.35 * max(abs(fwd), abs(turn)))
+            _, hip, knee = shape
             cycle = 2.0 * math.pi * (self._phase + _GAIT_OFFSET)
             lift = np.cos(cycle)
-            # Per leg: the hip (J1) swings side * stride * sin, the knee (J3) lifts while cos > 0.
-            hip = [side * (0.3 * min(max(fwd - side * turn, -1.0), 1.0)) for side in _SIDES]
-            knee = 0.35 * max(abs(fwd), abs(turn))
             target = target.copy()
             target[_J1_J3] += np.concatenate([hip * np.sin(cycle), knee * np.maximum(lift, 0.0)])
             np.minimum(np.maximum(target, self._lo, out=target), self._hi, out=target)
-            speed = np.where(_IS_LEG, self._max_speed, speed)
             self._swing = lift > 0.2
         elif self._gait_was_on:
             # The gait just ended: the legs go back to their targets at full speed.
             self._speed[_LEG_JOINTS] = self._max_speed[_LEG_JOINTS]
+            self._limits = None
             self._swing[:] = False
             self._settled = False
         elif self._settled:
             return  # every joint at its target or unloaded: nothing to step (most frames)
         self._gait_was_on = moving
-        limit = speed * dt
+        limits = self._limits
+        if limits is None or limits[0] != (dt, moving):  # kept until a joint's speed changes
+            # Walking, the legs move at full speed.
+            speed = np.where(_IS_LEG, self._max_speed, self._speed) if moving else self._speed
+            limit = speed * dt
+            limits = self._limits = ((dt, moving), limit, -limit)
+        _, limit, neg_limit = limits
         delta = np.subtract(target, self._angle)
-        np.minimum(np.maximum(delta, -limit, out=delta), limit, out=delta)
+        np.minimum(np.maximum(delta, neg_limit, out=delta), limit, out=delta)
         delta *= self._load
         self._angle += delta
+        self._blend = self._posture_blend()
         self._settled = not moving and not np.count_nonzero(delta)
 
     def _posture_blend(self) -> float:
-        """0 standing .. 1 sitting, from the hind knees."""
+        """0 standing .. 1 sitting, from the hind knees (see ``_blend``)."""
         # (Python floats: the same sums as numpy's scalars, at a fraction of their cost.)
         knee = 0.5 * (float(self._angle[_HIND_KNEES[0]]) + float(self._angle[_HIND_KNEES[1]]))
         return min(max((knee - STAND["legLH3"]) / (SIT["legLH3"] - STAND["legLH3"]), 0.0), 1.0)
@@ -319,6 +338,7 @@ class World:
             rate = max_speed
         self._target[i] = target
         self._speed[i] = rate
+        self._limits = None
         self._settled = False
 
     def joint(self, name: str) -> float:
@@ -443,6 +463,36 @@ class World:
             raise KeyError(f"{name!r} is an LED: use World.led()")
         return self._readings()[dev.name]
 
+    def read_many(self, names: tuple[str, ...]) -> list[float]:
+        """Joint angles and sensor readings by name, exactly as :meth:`joint` and
+        :meth:`sensor` give them one by one, from one look at each (a driver's sensor loop reads
+        34 every cycle)."""
+        plan = self._read_plans.get(names)
+        if plan is None:
+            plan = tuple(self._read_plan(name) for name in names)
+            if len(self._read_plans) < _READ_PLANS_MAX:
+                self._read_plans[names] = plan
+        angles = self._angle.tolist()
+        readings = self._readings() if any(kind is _SENSOR for kind, _ in plan) else {}
+        ears = self._ears
+        return [
+            angles[key] if kind is _MOTOR else readings[key] if kind is _SENSOR else ears[key]
+            for kind, key in plan
+        ]
+
+    def _read_plan(self, name: str) -> tuple[object, int | str]:
+        """Where :meth:`read_many` finds ``name``: (_MOTOR, angle index), (_EAR, name) or
+        (_SENSOR, the reading's key), as :meth:`joint` and :meth:`sensor` look it up."""
+        if name in _INDEX:
+            return _MOTOR, _INDEX[name]
+        if name in self._ears:
+            return _EAR, name
+        known = _READABLE.get(name)
+        if known is None:
+            self.sensor(name)  # raises the error a single read raises
+            known = ers7.device(name).name
+        return _SENSOR, known
+
     def sensors(self) -> dict[str, float]:
         """All sensor and switch readings at the current robot time (one consistent snapshot)."""
         return dict(self._readings())
@@ -499,7 +549,7 @@ class World:
     def _buttons(self, rng: np.random.Generator) -> dict[str, float]:
         """Paws bear weight unless sitting (hind) or swinging; pads read noise unless touched."""
         t = self._time_ms / 1000.0
-        sitting = self._posture_blend() >= 0.5
+        sitting = self._blend >= 0.5
         out = {
             paw: float(not swing and not (sitting and hind))
             for paw, hind, swing in zip(_PAWS, _HIND, self._swing.tolist(), strict=True)
@@ -604,7 +654,7 @@ class World:
             return self._pose_cache  # only stepping moves the robot (placing it clears this)
         self._pose_time = self._time_ms
         cfg, a, i = self.config, self._angle, _INDEX
-        blend = self._posture_blend()
+        blend = self._blend
         height = cfg.stand_height + (cfg.sit_height - cfg.stand_height) * blend
         bob = max(abs(self._drive[0]), abs(self._drive[1])) * math.sin(4.0 * math.pi * self._phase)
         height += cfg.walk_bob * bob  # the trunk bobs twice per step walking
