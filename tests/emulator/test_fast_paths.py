@@ -99,6 +99,25 @@ def test_frames_are_the_full_cast_pixel_for_pixel(walls: float) -> None:
     assert seen == set(Surface)  # the poses showed every kind of surface
 
 
+def test_a_shadow_whose_ball_is_out_of_view_is_drawn() -> None:
+    # The ball's footprint is its exact image extent and its shadow has one of its own: here the
+    # ball is just off the right edge while its shadow is in the frame.
+    w = World(seed=0)
+    origin = np.array([0.379112892415174, 0.44919795311973004, 0.1535940221850598])
+    rotation = np.array([
+        [0.42229024616204663, -0.8834798321649661, 0.20281601059620907],
+        [0.7963915668657802, 0.4684691944597462, 0.3824880208154292],
+        [-0.4329335055426708, 0.0, 0.9014258592799156],
+    ])
+    ball = (0.7, 0.6, 0.04)
+    fast = Camera(w.config, np.random.default_rng(1))
+    slow = Camera(w.config, np.random.default_rng(1))
+    _, surface = fast.trace(origin, rotation, ball, 208, 160)
+    assert not (surface == Surface.BALL).any()
+    frame = fast.render(origin, rotation, ball, "bright", 208, 160)
+    assert np.array_equal(frame, reference_frame(slow, origin, rotation, ball, "bright", 208, 160))
+
+
 def test_a_repeated_scene_renders_as_a_fresh_one_with_fresh_noise() -> None:
     """The camera keeps its last noise-free frame for a robot standing still: every frame is
     still the one a camera without that memory renders, whatever changes between frames (pose,
