@@ -232,8 +232,8 @@ def _results(header: dict[str, Any], cfg: AiboConfig, rec: RunRecord, wall: floa
             "options_created": sorted(rec.options_created),
             # Used: chosen by the behaviour, or called by another option's policy (E5).
             "options_chosen": sorted(k for k, v in rec.option_starts.items() if v > 0),
-            "options_used": sorted(k for k in rec.options_created
-                                   if rec.option_starts[k] or rec.option_calls[k]),
+            "options_used": sorted(k for k, v in (rec.option_starts + rec.option_calls).items()
+                                   if v > 0),
             "final_ball_threshold": rec.final_thresholds.get("ball_pixels"),
             "final_sound_threshold": rec.final_thresholds.get("sound_db"),
             "captures": agent.ball_tuner.captures if agent.ball_tuner else None,

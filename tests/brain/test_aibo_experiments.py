@@ -81,7 +81,13 @@ def test_experiment_3_starts_with_the_options_of_experiment_2(
         results2["metrics"]["options_created"], key=results2["run"]["options_created"].get)
     results3 = run_experiment("3", tmp_path, seed=SEED + 1, minutes=0.5, options_from=out2)
     assert results3["options_from"] == str(out2 / "options.json")
-    assert results3["metrics"]["options_created"] == []  # no salient events, no new options
+    m3, run3 = results3["metrics"], results3["run"]
+    assert m3["options_created"] == []  # no salient events, no new options
+    # ... but the loaded ones count as used when they run (E5)
+    assert set(m3["options_used"]) == {
+        k for k, v in (*run3["option_starts"].items(), *run3["option_calls"].items()) if v}
+    assert set(m3["options_chosen"]) <= set(m3["options_used"]) <= {
+        o.name for o in loaded.options}
     saved = json.loads((tmp_path / "options.json").read_text())
     assert [o["name"] for o in saved["options"]] == [o.name for o in loaded.options]
 
