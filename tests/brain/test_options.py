@@ -320,12 +320,18 @@ def test_greedy_ties_take_the_first_choice_and_unknown_states_default_to_it():
     assert kb.greedy_choice(o, "s") == 1
 
 
-def test_sub_option_that_calls_back_its_caller_is_skipped():
+def two_options_in_s() -> tuple[SkillKB, Option, Option]:
+    """Primitives a, b and two learned options o1, o2 that may both start in "s"."""
     kb = SkillKB(["a", "b"], GAMMA)
     o1 = Option("o1", initiation=["s"], termination=["t"])
     o2 = Option("o2", initiation=["s"], termination=["u"])
     kb.add(o1)
     kb.add(o2)
+    return kb, o1, o2
+
+
+def test_sub_option_that_calls_back_its_caller_is_skipped():
+    kb, o1, o2 = two_options_in_s()
     o1.q["s"] = [0.1, 0.3, 0.0, 0.9]  # o1 prefers o2, then b
     o2.q["s"] = [0.2, 0.0, 0.8, 0.0]  # o2 prefers o1: of no use to o1 here
     assert kb.flat_action(o1, "s") == kb.action_index("b")
@@ -333,11 +339,7 @@ def test_sub_option_that_calls_back_its_caller_is_skipped():
 
 
 def test_flat_path_names_the_sub_options_the_action_came_through():
-    kb = SkillKB(["a", "b"], GAMMA)
-    o1 = Option("o1", initiation=["s"], termination=["t"])
-    o2 = Option("o2", initiation=["s"], termination=["u"])
-    kb.add(o1)
-    kb.add(o2)
+    kb, o1, o2 = two_options_in_s()
     o1.q["s"] = [0.1, 0.3, 0.0, 0.9]  # o1 calls o2 ...
     o2.q["s"] = [0.2, 0.7, 0.0, 0.0]  # ... which takes b
     assert kb.flat_path(o1, "s") == (kb.action_index("b"), (o1, o2))
