@@ -427,7 +427,7 @@ def acceptance(
     f_ball = med(exp2, f"falloff.{ARRIVE_WITH_BALL}", missing=end)
     created = min(exp2["per_seed"]["options_created"], default=0)
     used = min(exp2["per_seed"]["options_used"], default=0)
-    chosen = exp2["per_seed"].get("options_chosen", [])
+    chosen = exp2["per_seed"]["options_chosen"]
     all_chosen = sum(n == len(EVENTS) for n in chosen)
     s1, s2 = med(exp1, "successes"), med(exp2, "successes")
     first1, first3 = med(exp1, "first_success", end), med(exp3, "first_success", end)
