@@ -124,7 +124,6 @@ class AiboConfig:
     tune_sound: bool = True
     ball_step: float = 1000.0  # hill-climbing step of the Approach Ball threshold (pixels)
     ball_bounds: tuple[float, float] = (500.0, 12000.0)
-    ball_failure_cost: float = 30.0  # robot s charged for an acquisition that lost the ball
     sound_step: float = 2.0  # dB
     sound_bounds: tuple[float, float] = (-40.0, -12.0)
     trip_limit: float = 180.0  # robot s a ball-to-sound-to-experimenter trip may take
@@ -134,19 +133,19 @@ class AiboConfig:
 
 
 class BallTuner:
-    """Hill-climbs Approach Ball's threshold: fast acquisition without losing the ball.
+    """Hill-climbs Approach Ball's threshold: stop as close to the ball as possible without
+    losing it (the paper's design; that is what speeds acquisition up).
 
     A trial starts when Approach Ball starts with the proposed threshold and ends with the
-    Capture Ball that directly follows it. Cost: robot seconds from the approach's start to the
-    ball seen between the fore limbs; an approach or capture that loses the ball costs
-    ``failure_cost`` (AIBO_DECISIONS.md H1). Any other skill in between voids the trial.
+    Capture Ball that directly follows it. Cost: -threshold when the ball ended up between the
+    fore limbs, +threshold when the approach or the capture lost it, so any kept ball beats any
+    lost one, a higher kept threshold beats a lower one and a lower lost one beats a higher
+    (AIBO_DECISIONS.md H1). Any other skill in between voids the trial.
     """
 
-    def __init__(self, climber: HillClimber, thresholds: NearnessThresholds,
-                 failure_cost: float) -> None:
+    def __init__(self, climber: HillClimber, thresholds: NearnessThresholds) -> None:
         self.climber = climber
         self.thresholds = thresholds
-        self.failure_cost = failure_cost
         self.captures = 0
         self.trace: list[tuple[int, float]] = [(0, climber.value)]  # (captures, theta) Fig. 8
         self._trial_start: float | None = None
@@ -174,18 +173,20 @@ class BallTuner:
                 # about the threshold (H1).
                 self._trial_start = None
                 return None
-            cost = self.failure_cost  # lost sight of it, or never got near enough
+            kept = False  # lost sight of it, or never got near enough
         elif result.name == "capture_ball":
-            cost = result.end - self._trial_start if result.check else self.failure_cost
+            kept = bool(result.check)
         else:
             return None
         value = self.climber.propose()
+        cost = -value if kept else value
         self.climber.report(cost)
+        seconds = result.end - self._trial_start
         self._trial_start = None
         self.thresholds.ball_pixels = self.climber.propose()
         self.trace.append((self.captures, self.climber.value))
-        return {"param": "ball_pixels", "tried": value, "cost": cost,
-                "value": self.climber.value, "step": self.climber.step}
+        return {"param": "ball_pixels", "tried": value, "kept": kept, "seconds": seconds,
+                "cost": cost, "value": self.climber.value, "step": self.climber.step}
 
 
 class SoundTuner:
@@ -298,7 +299,7 @@ class AiboAgent:
             HillClimber(t.ball_pixels, cfg.ball_step, lower=cfg.ball_bounds[0],
                         upper=cfg.ball_bounds[1], rng=ball_rng,
                         trials_per_candidate=cfg.ball_trials),
-            t, cfg.ball_failure_cost) if cfg.tune_ball else None
+            t) if cfg.tune_ball else None
         self.sound_tuner = SoundTuner(
             HillClimber(t.sound_db, cfg.sound_step, lower=cfg.sound_bounds[0],
                         upper=cfg.sound_bounds[1], rng=sound_rng,

@@ -159,18 +159,22 @@ def test_ball_tuner_scores_approach_then_capture() -> None:
     th = NearnessThresholds(ball_pixels=2000.0)
     climber = HillClimber(2000.0, 500.0, lower=500.0, upper=8000.0,
                           rng=np.random.default_rng(0), trials_per_candidate=1)
-    tuner = BallTuner(climber, th, failure_cost=30.0)
+    tuner = BallTuner(climber, th)
     tried = th.ball_pixels
     tuner.before("approach_ball", 10.0)
     assert tuner.after(_result("approach_ball", 10.0, 14.0)) is None  # capture decides
     tuner.before("capture_ball", 14.0)
     trial = tuner.after(_result("capture_ball", 14.0, 21.0, check=True))
-    assert trial["tried"] == tried and trial["cost"] == pytest.approx(11.0)
+    # A kept ball scores -threshold (closer is better), a lost one +threshold (lower is safer).
+    assert trial["tried"] == tried and trial["kept"] and trial["cost"] == -tried
+    assert trial["seconds"] == pytest.approx(11.0)
     assert tuner.captures == 1
-    # A ball lost on the way costs the failure cost. A blocked approach, one that never saw the
-    # ball, or another skill in between say nothing about the threshold: no trial.
+    # A blocked approach, one that never saw the ball, or another skill in between say nothing
+    # about the threshold: no trial.
     tuner.before("approach_ball", 30.0)
-    assert tuner.after(_result("approach_ball", 30.0, 31.0, "lost"))["cost"] == 30.0
+    lost_at = th.ball_pixels
+    lost = tuner.after(_result("approach_ball", 30.0, 31.0, "lost"))
+    assert not lost["kept"] and lost["cost"] == lost_at
     tuner.before("approach_ball", 32.0)
     assert tuner.after(_result("approach_ball", 32.0, 35.0, "blocked")) is None
     tuner.before("approach_ball", 35.0)
@@ -183,6 +187,25 @@ def test_ball_tuner_scores_approach_then_capture() -> None:
     assert tuner.after(_result("capture_ball", 45.0, 50.0, check=True)) is None
     assert len(climber.history) == 2
     assert th.ball_pixels == climber.propose()  # the skills see the next value to try
+
+
+@pytest.mark.parametrize("safe_up_to", [2500.0, 5500.0])
+def test_ball_tuner_settles_at_the_closest_threshold_that_keeps_the_ball(safe_up_to: float) -> None:
+    # A light where every approach stopping at <= safe_up_to px keeps the ball, any higher loses
+    # it (in dim light the pink count peaks lower): the climber ends just below the edge.
+    th = NearnessThresholds(ball_pixels=4000.0)
+    climber = HillClimber(4000.0, 1000.0, lower=500.0, upper=12000.0,
+                          rng=np.random.default_rng(1), trials_per_candidate=1)
+    tuner = BallTuner(climber, th)
+    t = 0.0
+    for _ in range(40):
+        kept = th.ball_pixels <= safe_up_to
+        tuner.before("approach_ball", t)
+        tuner.after(_result("approach_ball", t, t + 3.0))
+        tuner.before("capture_ball", t + 3.0)
+        tuner.after(_result("capture_ball", t + 3.0, t + 6.0, check=kept))
+        t += 10.0
+    assert safe_up_to - 1000.0 < climber.value <= safe_up_to
 
 
 def test_summary_and_acceptance_from_results() -> None:
