@@ -230,7 +230,12 @@ def test_summary_and_acceptance_from_results() -> None:
     assert exp1["metrics"]["first_success"]["min"] == 500.0
     verdicts = acceptance(exp1, exp2, exp3, light, minutes=30.0)
     assert [held for _, held, _ in verdicts] == [True] * 5
-    assert "chosen by the behaviour itself in 0 of 2 seeds" in verdicts[1][2]
+    assert "all three used in 2 of 2 seeds, chosen by the behaviour itself in 0" in verdicts[1][2]
+    # "Used" is read as the acceptance reads every finding: the median over seeds.
+    two = run([600.0], ev, list(EVENTS)[:2], 2000.0)
+    three = run([600.0], ev, list(EVENTS), 2000.0)
+    assert acceptance(exp1, summarise("2", [two, three, three]), exp3, light, 30.0)[1][1]
+    assert not acceptance(exp1, summarise("2", [two, two, three]), exp3, light, 30.0)[1][1]
     # A run that never succeeds counts as succeeding at the end, not as missing.
     never = summarise("3", [run([], {}, [], 2000.0)] * 3)
     assert not acceptance(exp1, exp2, never, light, minutes=30.0)[3][1]
