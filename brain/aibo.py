@@ -245,6 +245,8 @@ class RunRecord:
     # Decisions a learned option's policy made for another option that called it (D6).
     option_calls: Counter[str] = field(default_factory=Counter)
     skill_outcomes: Counter[str] = field(default_factory=Counter)  # "skill:outcome"
+    # Robot seconds of skills begun at each destination (Fig. 4), e.g. on the last leg.
+    destination_time: Counter[str] = field(default_factory=Counter)
     ball_threshold: list[tuple[int, float]] = field(default_factory=list)
     sound_threshold: list[tuple[float, float]] = field(default_factory=list)
     final_thresholds: dict[str, float] = field(default_factory=dict)
@@ -260,6 +262,7 @@ class RunRecord:
             "option_starts": dict(self.option_starts),
             "option_calls": dict(self.option_calls),
             "skill_outcomes": dict(self.skill_outcomes),
+            "destination_time": dict(self.destination_time),
             "ball_threshold": [list(x) for x in self.ball_threshold],
             "sound_threshold": [list(x) for x in self.sound_threshold],
             "final_thresholds": self.final_thresholds,
@@ -335,6 +338,7 @@ class AiboAgent:
             result = self.skills[action].run(ticker)
             rec.decisions += 1
             rec.skill_outcomes[f"{result.name}:{result.outcome}"] += 1
+            rec.destination_time[state[1]] += result.duration
             self._tune_ball(result)
             cost = -(self.config.decision_cost + self.config.time_cost * result.duration)
             if result.patted:

@@ -38,7 +38,7 @@ import numpy as np
 
 import aibo_driver
 from brain.aibo import ACTIONS, AiboAgent, AiboConfig, PlayroomSkills, RunRecord
-from brain.state import ARRIVE_AT_SOUND, ARRIVE_WITH_BALL, EVENTS
+from brain.state import ARRIVE_AT_SOUND, ARRIVE_WITH_BALL, BALL_TO_SOUND, EVENTS
 
 __all__ = [
     "DEFAULT_ROBOT",
@@ -237,6 +237,9 @@ def _results(header: dict[str, Any], cfg: AiboConfig, rec: RunRecord, wall: floa
             "final_ball_threshold": rec.final_thresholds.get("ball_pixels"),
             "final_sound_threshold": rec.final_thresholds.get("sound_db"),
             "captures": agent.ball_tuner.captures if agent.ball_tuner else None,
+            # The task's last leg: sound legs done (trips) and the robot time after them.
+            "trips": len(rec.events.get(ARRIVE_WITH_BALL, [])),
+            "last_leg_seconds": rec.destination_time.get(BALL_TO_SOUND, 0.0),
         },
         "run": rec.to_json(),
     }
@@ -398,6 +401,8 @@ def summarise(experiment: str, runs: Sequence[dict[str, Any]]) -> dict[str, Any]
         put("options_chosen", len(m.get("options_chosen", m["options_used"])))
         put("final_ball_threshold", m["final_ball_threshold"])
         put("final_sound_threshold", m["final_sound_threshold"])
+        put("trips", m.get("trips"))  # results files before session 5 have neither
+        put("last_leg_seconds", m.get("last_leg_seconds"))
     return {"format": FORMAT, "version": VERSION, "experiment": experiment, "runs": len(runs),
             "metrics": {k: _stats(v) for k, v in rows.items()}, "per_seed": rows}
 

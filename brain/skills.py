@@ -60,6 +60,7 @@ INTERRUPTED = "interrupted"  # the experimenter's pat (they hold the robot and r
 LOOK_AHEAD = -0.45  # the floor from ~0.2 m ahead of the nose to the far wall
 LOOK_DOWN = -0.95  # the floor right around the fore limbs
 BOTTOM_EDGE = 0.8  # a ball centred below this image y (+1 bottom) is cut off by the frame
+BACKED_CLEAR = 0.5  # Approach Ball backs off until the ball is this far up the view (K3)
 PITCH_MIN = -1.45  # tracking a ball right in front of the chest
 CHECK_NECK, CHECK_TILT = -1.0, -0.25  # the fore limbs fill the view, in bright and dim light
 SETTLE_TIMEOUT = 0.6  # robot s a skill waits at most for its head pose
@@ -355,10 +356,12 @@ class ApproachBall(Skill):
     def begin(self, robot: Robot, obs: Observation) -> None:
         # Seen with the head lower than the look-ahead pose (Explore's second turn, a Capture
         # Ball that lost it), the ball may be too close for the look-ahead view: back off until
-        # it is in view above the bottom edge, turning toward where it was (K3).
+        # it is in view above the bottom edge, turning toward where it was (K3). The first
+        # look-ahead frame decides the same for a ball cut off by the view's bottom edge.
         low = obs.ball.visible and _pitch(obs) < LOOK_AHEAD - 0.1
         self._backing = self.back if low else 0.0
         self._back_turn = _clip(-self.turn_gain * obs.ball.x, -0.5, 0.5) if low else 0.0
+        self._first = True
         self.look(robot, LOOK_AHEAD)
         self._unseen = 0.0
         self._progress = _Progress(self.stall)
@@ -371,7 +374,14 @@ class ApproachBall(Skill):
         self.detail["max_pixels"] = max(self.detail["max_pixels"], pixels)
         if pixels >= self.thresholds.ball_pixels:
             return DONE
-        if self._backing > 0.0 and not (obs.ball.visible and obs.ball.y < BOTTOM_EDGE):
+        if self._first:
+            self._first = False
+            if obs.ball.visible and obs.ball.y >= BOTTOM_EDGE:
+                # Too close to approach: walking on runs into it before the count can grow.
+                self._backing = self.back
+        if self._backing > 0.0 and not (obs.ball.visible and obs.ball.y < BACKED_CLEAR):
+            if obs.ball.visible:  # keep turning toward it while it is in view
+                self._back_turn = _clip(-self.turn_gain * obs.ball.x, -0.5, 0.5)
             self._backing -= CONTROL_PERIOD
             self.detail["backed"] = self.detail.get("backed", 0.0) + CONTROL_PERIOD
             robot.walk(-self.back_speed, self._back_turn)

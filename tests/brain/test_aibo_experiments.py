@@ -68,6 +68,13 @@ def test_experiment_2_writes_results_log_and_options(exp2: tuple[Path, dict]) ->
     assert all(r["skill"] in ACTIONS for r in decisions)
     times = [r["t"] for r in decisions]
     assert times == sorted(times)
+    # The last leg's time is the skills begun after the ball was taken to the sound.
+    assert m["last_leg_seconds"] == pytest.approx(sum(
+        r["duration"] for r in decisions if r["state"][1] == "ball_taken_to_sound"), abs=0.01)
+    assert m["trips"] >= 1 and m["last_leg_seconds"] > 0.0
+    assert m["trips"] == sum("arrive_at_sound_with_ball" in r["events"] for r in decisions)
+    assert sum(run["destination_time"].values()) == pytest.approx(
+        sum(r["duration"] for r in decisions), abs=0.01)
     saved = json.loads((out / "options.json").read_text())
     assert sorted(o["name"] for o in saved["options"]) == sorted(m["options_created"])
 

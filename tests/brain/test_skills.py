@@ -13,6 +13,8 @@ import pytest
 
 import aibo_driver
 from brain.skills import (
+    BOTTOM_EDGE,
+    LOOK_AHEAD,
     LOOK_DOWN,
     ApproachBall,
     ApproachExperimenter,
@@ -120,12 +122,26 @@ def test_approach_ball_backs_off_a_ball_seen_only_looking_down(robot, ticker) ->
     assert after["ball"] == pytest.approx((0.58, 0.62), abs=0.01)  # untouched
 
 
-def test_approach_ball_gives_up_on_a_ball_it_cannot_reach(robot, ticker) -> None:
-    # The ball in the gap between the speaker box and the west wall; the box is in the way.
-    scene(robot, (0.12, 0.87, 1.88), ball=(0.05, 1.1))
+def test_approach_ball_backs_off_a_ball_cut_off_by_the_bottom_of_the_view(robot, ticker) -> None:
+    # 0.22 m ahead: only its top shows at the bottom edge of the look-ahead view, a few hundred
+    # pixels. Walking on would run into it before the count could reach the threshold.
+    scene(robot, (0.4, 0.6, 0.0), ball=(0.62, 0.62))
+    robot.head(pan=0.0, neck=LOOK_AHEAD, tilt=0.0, duration=None)
+    ticker.wait(0.8)
+    assert ticker.last.ball.visible and ticker.last.ball.y >= BOTTOM_EDGE
     result = ApproachBall(NearnessThresholds(ball_pixels=4000.0)).run(ticker)
+    assert result.outcome == "done" and result.detail["backed"] > 0.3
+    assert truth(robot)["pose"][0] < 0.38  # it walked backwards
+    assert truth(robot)["ball"] == pytest.approx((0.62, 0.62), abs=0.01)  # untouched
+
+
+def test_approach_ball_gives_up_on_a_ball_it_cannot_reach(robot, ticker) -> None:
+    # The ball in the gap between the speaker box and the west wall; the box is in the way, and
+    # stops the robot before the ball fills 7000 px (it fills ~6000 px there from the best spot).
+    scene(robot, (0.12, 0.87, 1.88), ball=(0.05, 1.1))
+    result = ApproachBall(NearnessThresholds(ball_pixels=7000.0)).run(ticker)
     assert result.outcome == "blocked"
-    assert result.detail["max_pixels"] < 4000.0 and result.duration < 5.0
+    assert result.detail["max_pixels"] < 7000.0 and result.duration < 5.0
 
 
 def test_capture_ball_gets_it_between_the_fore_limbs(robot, ticker) -> None:
@@ -190,6 +206,9 @@ def _runs(skill, ticker: Ticker, enough, limit: float = 60.0) -> list:
 def _calling(robot: aibo_driver.Robot, ticker: Ticker) -> None:
     """Bring the ball to the speaker, so that the experimenter calls the robot over, and wait
     for the first clap (Approach Sound(experimenter) gives up at once if nobody called lately)."""
+    while ticker.patting:  # an earlier test earned a pat: the experimenter resets the room after
+        ticker.step()
+    ticker.wait(0.2)
     scene(robot, (0.50, 1.07, math.pi), captured=True)
     start = ticker.now
     while ticker.last_clap < start and ticker.now - start < 15.0:
