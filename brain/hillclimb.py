@@ -5,8 +5,8 @@ The scheme is a one-dimensional Kohl & Stone-style finite-difference search, don
 1. around the current value theta, the candidates are theta - step, theta and theta + step
    (clipped to the bounds; a clipped candidate equal to theta is dropped);
 2. each candidate is tried ``trials_per_candidate`` times, in a seeded random order, and each trial
-   is scored by a cost the caller computes (e.g. seconds to acquire the ball, plus a penalty when
-   the ball was lost); lower is better;
+   is scored by a cost the caller computes (the Aibo's Approach Ball: -threshold when the ball
+   was kept, +threshold when it was lost); lower is better;
 3. at the end of the round theta moves to the candidate with the lowest mean cost; when theta
    itself was best, the step shrinks by ``shrink`` (never below ``min_step``).
 
