@@ -355,9 +355,9 @@ class ApproachBall(Skill):
 
     def begin(self, robot: Robot, obs: Observation) -> None:
         # Seen with the head lower than the look-ahead pose (Explore's second turn, a Capture
-        # Ball that lost it), the ball may be too close for the look-ahead view: back off until
-        # it is in view above the bottom edge, turning toward where it was (K3). The first
-        # look-ahead frame decides the same for a ball cut off by the view's bottom edge.
+        # Ball that lost it), the ball may be too close for the look-ahead view: back off,
+        # turning toward it, until it is half-way up that view (K3). The first look-ahead frame
+        # decides the same for a ball cut off by the view's bottom edge.
         low = obs.ball.visible and _pitch(obs) < LOOK_AHEAD - 0.1
         self._backing = self.back if low else 0.0
         self._back_turn = _clip(-self.turn_gain * obs.ball.x, -0.5, 0.5) if low else 0.0
