@@ -17,20 +17,20 @@ from collections.abc import Sequence
 # "module:name" names a module that provides several: add_<name>_parser and run_<name>.
 _COMMANDS: dict[str, tuple[str, str]] = {
     "demo": ("aibo_cli.demo", "a short experiment 2 on the embedded emulator, with plots"),
-    "experiment": ("brain.cli", "run the paper's experiments 1, 2, 3 or the lighting study"),
-    "plot": ("brain.cli:plot", "draw Figs. 5-8 from experiment results"),
+    "experiment": ("brain.aibo.cli", "run the paper's experiments 1, 2, 3 or the lighting study"),
+    "plot": ("brain.aibo.cli:plot", "draw Figs. 5-8 from experiment results"),
     "emulator": ("emulator.cli", "run the socket-level ERS-7 emulator (URBI on TCP)"),
     "check": ("aibo_driver.cli:check", "run the conformance suite against a robot URL"),
     "status": ("aibo_driver.cli:status", "live sensors, camera rate and link figures of a robot"),
-    "serve": ("aibo_driver.link_cli:serve", "share a robot on the Aibo Link (ZeroMQ)"),
-    "keys": ("aibo_driver.link_cli:keys", "make CURVE keys for a Link server and its clients"),
+    "serve": ("aibo_driver.link.cli:serve", "share a robot on the Aibo Link (ZeroMQ)"),
+    "keys": ("aibo_driver.link.cli:keys", "make CURVE keys for a Link server and its clients"),
     "record": (
-        "aibo_driver.record_cli",
+        "aibo_driver.recording.cli",
         "record every stream of a robot to an MCAP file (Foxglove)",
     ),
-    "tone": ("aibo_driver.audio_cli", "play the play room's pure tone on the PC speaker"),
-    "listen": ("aibo_driver.audio_cli", "play a robot's microphones on the PC"),
-    "say": ("aibo_driver.audio_cli", "send a WAV file or the PC microphone to a robot's speaker"),
+    "tone": ("aibo_driver.pcaudio.cli", "play the play room's pure tone on the PC speaker"),
+    "listen": ("aibo_driver.pcaudio.cli", "play a robot's microphones on the PC"),
+    "say": ("aibo_driver.pcaudio.cli", "send a WAV file or the PC microphone to a robot's speaker"),
 }
 
 

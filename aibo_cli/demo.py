@@ -14,9 +14,9 @@ import sys
 import time
 from pathlib import Path
 
-from brain.cli import ProgressBar
-from brain.experiments import DEFAULT_ROBOT, ExperimentError, run_experiment
-from brain.plots import PlotError, make_plots
+from brain.aibo.cli import ProgressBar
+from brain.aibo.experiments import DEFAULT_ROBOT, ExperimentError, run_experiment
+from brain.aibo.plots import PlotError, make_plots
 
 __all__ = ["add_parser", "run"]
 

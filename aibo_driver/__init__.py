@@ -16,9 +16,9 @@ rate limit, reconnect that never resumes motion), the robot clock and lockstep `
 :class:`AiboError`, either a :class:`RetryableError` or a :class:`PersistentError`.
 """
 
-from .api import RobotAPI
-from .clock import RobotClock
-from .errors import (
+from aibo_driver.api import RobotAPI
+from aibo_driver.clock import RobotClock
+from aibo_driver.errors import (
     AiboError,
     BadRecording,
     BadUrl,
@@ -38,8 +38,8 @@ from .errors import (
     Timeout,
     Unsupported,
 )
-from .robot import Robot, connect
-from .types import AudioChunk, CameraFrame, LinkStats, SensorFrame
+from aibo_driver.robot import Robot, connect
+from aibo_driver.types import AudioChunk, CameraFrame, LinkStats, SensorFrame
 
 __all__ = [
     "AiboError",

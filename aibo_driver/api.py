@@ -13,11 +13,11 @@ from typing import TYPE_CHECKING, Protocol, runtime_checkable
 
 import numpy as np
 
-from .clock import RobotClock
-from .types import AudioChunk, CameraFrame, LinkStats, SensorFrame
+from aibo_driver.clock import RobotClock
+from aibo_driver.types import AudioChunk, CameraFrame, LinkStats, SensorFrame
 
 if TYPE_CHECKING:
-    from .perception import Observation
+    from aibo_driver.perception.perceiver import Observation
 
 __all__ = ["RobotAPI"]
 

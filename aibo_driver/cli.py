@@ -3,7 +3,7 @@
 Two subcommands in one module, each an ``add_*_parser(subparsers)`` / ``run_*(args) -> int``
 pair (wired into the ``aibo`` command by ``aibo_cli``):
 
-* ``check`` runs the conformance suite (``tests/conformance``, pytest) against the URL and
+* ``check`` runs the conformance suite (``aibo_driver/conformance``, pytest) against the URL and
   prints one row per test: PASS, FAIL, ERROR or SKIP, with the reason of every non-pass.
 * ``status`` connects, watches the streams for a few seconds and prints live sensors, camera
   rate and frame age, audio continuity and link figures (RTT, offset, bytes, errors).
@@ -22,7 +22,7 @@ import numpy as np
 __all__ = ["add_check_parser", "add_status_parser", "run_check", "run_status"]
 
 _DEFAULT_URL = "emulator://"
-_SUITE = Path(__file__).resolve().parents[1] / "tests" / "conformance"
+_SUITE = Path(__file__).resolve().parent / "conformance"
 
 
 # ------------------------------------------------------------------------------------- check
@@ -32,7 +32,7 @@ def add_check_parser(subparsers) -> argparse.ArgumentParser:
     p = subparsers.add_parser(
         "check",
         help="run the conformance suite against a robot and print a pass/fail table",
-        description="Run tests/conformance against URL (the robot moves: give it room).",
+        description="Run aibo_driver/conformance against URL (the robot moves: give it room).",
     )
     p.add_argument("url", nargs="?", default=_DEFAULT_URL, help=f"robot URL ({_DEFAULT_URL})")
     p.add_argument("-k", dest="keyword", help="only tests matching this pytest -k expression")

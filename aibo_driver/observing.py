@@ -14,12 +14,12 @@ import threading
 from collections.abc import Callable
 from typing import TYPE_CHECKING
 
-from .errors import CorruptFrame
-from .streams import AudioStream, LatestSlot
-from .types import CameraFrame, SensorFrame
+from aibo_driver.errors import CorruptFrame
+from aibo_driver.streams import AudioStream, LatestSlot
+from aibo_driver.types import CameraFrame, SensorFrame
 
 if TYPE_CHECKING:
-    from .perception import Observation
+    from aibo_driver.perception.perceiver import Observation
 
 __all__ = ["ObservationFeeder"]
 
@@ -47,7 +47,9 @@ class ObservationFeeder:
 
     def observe(self) -> Observation:
         """Feed what is new in the streams and return the observation."""
-        from .perception import Perception  # perception is pure; loaded when first used
+        from aibo_driver.perception.perceiver import (
+            Perception,  # perception is pure; loaded when first used
+        )
 
         with self._lock:
             if self._perception is None:

@@ -25,13 +25,23 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from protocols import ers7
-from protocols.urbi import Message, NumberMessage
-
-from .api import RobotAPI
-from .backends import Backend, open_backend
-from .backends.urbi import Pending, UrbiConnection, pong_time
-from .backends.urbi_session import (
+from aibo_driver.api import RobotAPI
+from aibo_driver.clock import RobotClock
+from aibo_driver.errors import (
+    AiboError,
+    CorruptFrame,
+    InvalidCommand,
+    LinkLost,
+    Timeout,
+    Unsupported,
+)
+from aibo_driver.observing import ObservationFeeder
+from aibo_driver.safety import Backoff, MotionAction, Safety, check_sound, clamp_joints, clamp_led
+from aibo_driver.streams import AudioStream, LatestSlot
+from aibo_driver.types import CameraFrame, LinkStats, SensorFrame
+from aibo_driver.urbi import Backend, open_backend
+from aibo_driver.urbi.backend import Pending, UrbiConnection, pong_time
+from aibo_driver.urbi.session import (
     AudioData,
     BannerDone,
     Battery,
@@ -40,23 +50,19 @@ from .backends.urbi_session import (
     RobotErrorEvent,
     Unsolicited,
 )
-from .clock import RobotClock
-from .errors import AiboError, CorruptFrame, InvalidCommand, LinkLost, Timeout, Unsupported
-from .observing import ObservationFeeder
-from .safety import Backoff, MotionAction, Safety, check_sound, clamp_joints, clamp_led
-from .streams import AudioStream, LatestSlot
-from .types import CameraFrame, LinkStats, SensorFrame
-from .url import RobotUrl, parse_url, scheme_of
+from aibo_driver.url import RobotUrl, parse_url, scheme_of
+from protocols import ers7
+from protocols.urbi import Message, NumberMessage
 
 if TYPE_CHECKING:
-    from .perception import Observation
+    from aibo_driver.perception.perceiver import Observation
 
 __all__ = ["Robot", "connect"]
 
 log = logging.getLogger(__name__)
 _CLOCK_SEED_PINGS = 5
 # Schemes whose robot is not an URBI connection: scheme -> module with its own connect().
-_OTHER_BACKENDS = {"link": ".link", "replay": ".replay"}
+_OTHER_BACKENDS = {"link": ".link.client", "replay": ".recording.replay"}
 
 
 def connect(
@@ -70,7 +76,7 @@ def connect(
 
     ``urbi://host[:port]`` and ``emulator://[?...]`` give a :class:`Robot`; ``link://host:port``
     (a robot shared by ``aibo serve``) and ``replay://file.mcap`` (a recording) give the same
-    API from :mod:`aibo_driver.link` and :mod:`aibo_driver.replay`.
+    API from :mod:`aibo_driver.link.client` and :mod:`aibo_driver.recording.replay`.
     ``expiry`` overrides the command expiry (s; default 0.5 or the URL's ``expiry=``);
     ``on_reconnect(count)`` is called after every automatic reconnect.
     """
@@ -381,7 +387,9 @@ class Robot:
         mono = check_sound(samples, rate)
         target = ers7.SPEAKER.rate
         if rate != target:  # the ERS-7 speaker plays 16 kHz
-            from .audio import to_robot_speaker  # band-limited resampling, loaded when needed
+            from aibo_driver.pcaudio.sound import (
+                to_robot_speaker,  # band-limited resampling, loaded when needed
+            )
 
             mono = to_robot_speaker(mono, rate)
         conn = self._connection()

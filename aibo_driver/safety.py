@@ -24,9 +24,8 @@ from typing import Literal
 
 import numpy as np
 
+from aibo_driver.errors import EStopActive, InvalidCommand, RobotBusy
 from protocols import ers7
-
-from .errors import EStopActive, InvalidCommand, RobotBusy
 
 __all__ = [
     "Backoff",

@@ -18,9 +18,8 @@ from collections import deque
 from collections.abc import Iterator
 from typing import Generic, TypeVar
 
+from aibo_driver.types import AudioChunk, cycle_seq
 from protocols import ers7
-
-from .types import AudioChunk, cycle_seq
 
 __all__ = ["AudioStream", "AudioSubscription", "LatestSlot"]
 

@@ -12,9 +12,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from aibo_driver.errors import CorruptFrame
 from protocols import ers7
-
-from .errors import CorruptFrame
 
 __all__ = ["AudioChunk", "CameraFrame", "LinkStats", "SensorFrame", "cycle_seq"]
 

@@ -1,8 +1,8 @@
 """Robot URLs: ``urbi://host[:port]`` and ``emulator://[?seed=&light=&speed=&lockstep=]``.
 
 (``link://`` and ``replay://`` URLs, whose robots are not URBI connections, are parsed by their
-own modules, :mod:`aibo_driver.link` and :mod:`aibo_driver.replay`; :func:`scheme_of` knows all
-four.)
+own modules, :mod:`aibo_driver.link.client` and :mod:`aibo_driver.recording.replay`;
+:func:`scheme_of` knows all four.)
 
 Both may carry ``lockstep=1`` (an ``urbi://`` URL pointing at a stand-alone emulator started with
 lockstep), with ``pipeline=1`` (lockstep only: the robot computes the next cycle while the brain
@@ -17,9 +17,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from urllib.parse import parse_qsl, urlsplit
 
+from aibo_driver.errors import BadUrl
 from protocols import ers7
-
-from .errors import BadUrl
 
 __all__ = ["SCHEMES", "URBI_PORT", "URBI_SCHEMES", "RobotUrl", "parse_url", "scheme_of"]
 

@@ -15,8 +15,8 @@ import time
 
 import numpy as np
 
-from brain.imrl import IMRLAgent, IMRLParams
-from brain.playroom import ACTIONS, PLAYROOM_PARAMS, PlayroomEnv
+from brain.core.imrl import IMRLAgent, IMRLParams
+from brain.playroom2004.env import ACTIONS, PLAYROOM_PARAMS, PlayroomEnv
 
 
 def bench_playroom(seed: int, warmup: int, steps: int) -> tuple[float, int]:

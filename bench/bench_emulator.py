@@ -37,11 +37,11 @@ import tempfile
 import time
 from typing import Any
 
-from emulator.kernel import Kernel
-from emulator.server import Emulator
-from emulator.world import World
+from emulator.urbi.kernel import Kernel
+from emulator.urbi.server import Emulator
+from emulator.world.simulation import World
 from protocols.urbi import ImageMessage, SoundMessage, UrbiDecoder
-from protocols.urbi_script import ScriptParser
+from protocols.urbi.script import ScriptParser
 
 SENSORS = (
     "accelX",
@@ -146,7 +146,7 @@ class _DigestLink(_NullLink):
 
 def record(path: str, minutes: float, seed: int) -> None:
     """Run experiment 2 on the embedded lockstep emulator, logging what its kernel is given."""
-    from brain.experiments import run_experiment  # only the recording needs the brain
+    from brain.aibo.experiments import run_experiment  # only the recording needs the brain
 
     log: list[tuple[Any, ...]] = []
     digest = hashlib.sha256()

@@ -10,7 +10,7 @@ seed every repetition of a mode must print the same digest.
 
 ``--mode`` picks the lockstep emulator: ``base`` (in this process, unpipelined), ``process`` (a
 child process, unpipelined) or ``pipeline`` (a child process one cycle ahead of the brain: the
-default robot of brain/experiments.py); several modes alternate run by run, so that a busy
+default robot of brain/aibo/experiments.py); several modes alternate run by run, so that a busy
 machine weighs on each alike (default: base and pipeline).
 
     python bench/bench_experiment.py [--repeats 3] [--minutes 2] [--seed 1]
@@ -27,7 +27,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from brain.experiments import EVENT_LOG, run_experiment
+from brain.aibo.experiments import EVENT_LOG, run_experiment
 
 MODES = {
     "base": "emulator://?lockstep=1&seed={seed}&light=bright",

@@ -125,7 +125,7 @@ def child(role: str, payload: str) -> None:
 
         threading.Thread(target=listen, daemon=True).start()
     if role == "link-camera":
-        from aibo_driver.serve import LinkServer
+        from aibo_driver.link.server import LinkServer
 
         with LinkServer(source, "tcp://127.0.0.1:0") as server:
             print(server.url, flush=True)
@@ -154,7 +154,7 @@ def child(role: str, payload: str) -> None:
             sys.stdin.read()
         return
     if role == "link-urbi":
-        from aibo_driver.serve import LinkServer
+        from aibo_driver.link.server import LinkServer
 
         with (
             aibo_driver.connect(payload) as robot,

@@ -18,10 +18,10 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from aibo_driver.perception import Perception
+from aibo_driver.perception.perceiver import Perception
 from aibo_driver.types import AudioChunk, CameraFrame, SensorFrame
-from emulator.camera import encode_jpeg, to_ycbcr
-from emulator.world import World
+from emulator.world.camera import encode_jpeg, to_ycbcr
+from emulator.world.simulation import World
 from protocols import ers7
 
 CAMERA_FPS = ers7.CAMERA.fps

@@ -25,7 +25,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from aibo_driver import connect
-from aibo_driver.record import Recorder
+from aibo_driver.recording.writer import Recorder
 from protocols import ers7
 
 CYCLE = ers7.TIMING.cycle

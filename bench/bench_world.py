@@ -14,8 +14,8 @@ import statistics
 import time
 from collections.abc import Callable
 
-from emulator.camera import encode_jpeg
-from emulator.world import World
+from emulator.world.camera import encode_jpeg
+from emulator.world.simulation import World
 from protocols import ers7
 
 

@@ -3,14 +3,15 @@
 Environment-agnostic core (hashable states, named salient events, discrete primitive actions):
 :class:`IMRLAgent` with :class:`IMRLParams` (paper Fig. 2), :class:`SkillKB` and :class:`Option`
 (the options and their learning rules, Fig. 1), :class:`OptionModel` (R^o, discounted P^o), and
-:class:`HillClimber` (tuning one option parameter, Fig. 8). ``brain.playroom`` holds the 2004
-playroom as a Gymnasium environment. Choices the papers leave open: ``brain/DECISIONS.md``.
+:class:`HillClimber` (tuning one option parameter, Fig. 8). ``brain.playroom2004`` holds the
+2004 playroom as a Gymnasium environment. Choices the papers leave open:
+``brain/core/DECISIONS.md``.
 """
 
-from brain.hillclimb import HillClimber
-from brain.imrl import IMRLAgent, IMRLParams, OptionCreated, SalientEvent
-from brain.models import TERMINAL, OptionModel
-from brain.options import Option, SkillKB
+from brain.core.hillclimb import HillClimber
+from brain.core.imrl import IMRLAgent, IMRLParams, OptionCreated, SalientEvent
+from brain.core.models import TERMINAL, OptionModel
+from brain.core.options import Option, SkillKB
 
 __all__ = [
     "TERMINAL",

@@ -10,7 +10,7 @@
 """
 
 from emulator.clock import CYCLE_MS, LockstepClock, RealTimeClock
-from emulator.server import DEFAULT_PORT, Emulator
-from emulator.world import World
+from emulator.urbi.server import DEFAULT_PORT, Emulator
+from emulator.world.simulation import World
 
 __all__ = ["CYCLE_MS", "DEFAULT_PORT", "Emulator", "LockstepClock", "RealTimeClock", "World"]

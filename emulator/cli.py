@@ -17,7 +17,7 @@ import sys
 import threading
 from collections.abc import Sequence
 
-from emulator.server import DEFAULT_PORT, Emulator
+from emulator.urbi.server import DEFAULT_PORT, Emulator
 
 __all__ = ["add_parser", "build_parser", "main", "run"]
 

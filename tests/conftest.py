@@ -1,16 +1,6 @@
-"""Options shared by the whole test tree (registered here so `pytest tests --robot URL` works)."""
+"""Settings shared by the whole test tree (the conformance suite's --robot lives with the suite)."""
 
 import pytest
-
-
-def pytest_addoption(parser):
-    parser.addoption(
-        "--robot",
-        default="emulator://",
-        help="robot URL for tests/conformance: urbi://HOST[:PORT] for a real ERS-7, "
-        "emulator://[?...] for an embedded emulator (default), or link://HOST:PORT for a "
-        "robot shared by `aibo serve`",
-    )
 
 
 def pytest_collection_modifyitems(config, items):

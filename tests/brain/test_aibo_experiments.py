@@ -11,10 +11,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from aibo_driver.perception import Observation
-from brain import cli, experiments
-from brain.aibo import ACTIONS, BallTuner, PlayroomSkills
-from brain.experiments import (
+from aibo_driver.perception.perceiver import Observation
+from brain.aibo import cli, experiments
+from brain.aibo.agent import ACTIONS, BallTuner, PlayroomSkills
+from brain.aibo.experiments import (
     ExperimentError,
     acceptance,
     falloff_time,
@@ -23,10 +23,10 @@ from brain.experiments import (
     run_lighting,
     summarise,
 )
-from brain.hillclimb import HillClimber
-from brain.plots import make_plots
-from brain.skills import SkillResult
-from brain.state import EVENTS, NearnessThresholds
+from brain.aibo.plots import make_plots
+from brain.aibo.skills import SkillResult
+from brain.aibo.state import EVENTS, NearnessThresholds
+from brain.core.hillclimb import HillClimber
 
 pytestmark = pytest.mark.timeout(120)
 
@@ -120,7 +120,7 @@ def test_lighting_study_reuses_the_bright_run_of_experiment_2(
     dim = json.loads((tmp_path / "dim" / "results.json").read_text())
     assert dim["light"] == "dim" and dim["robot"].endswith("light=dim")
     # A run made otherwise (another duration) is not taken for this study's bright run.
-    from brain.experiments import _reusable
+    from brain.aibo.experiments import _reusable
     assert _reusable(out2, SEED, 3.0, bright["robot"]) is not None
     assert _reusable(out2, SEED, 30.0, bright["robot"]) is None
     assert _reusable(out2, SEED + 1, 3.0, bright["robot"]) is None

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from brain.hillclimb import HillClimber, Trial
+from brain.core.hillclimb import HillClimber, Trial
 
 
 def noisy_bowl(optimum: float, noise: float, seed: int):

@@ -7,8 +7,8 @@ import itertools
 import numpy as np
 import pytest
 
-from brain.imrl import IMRLAgent, IMRLParams, OptionCreated, SalientEvent
-from brain.options import Option, SkillKB
+from brain.core.imrl import IMRLAgent, IMRLParams, OptionCreated, SalientEvent
+from brain.core.options import Option, SkillKB
 
 GAMMA = 0.9
 

@@ -14,7 +14,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from brain.models import (
+from brain.core.models import (
     TERMINAL,
     OptionModel,
     decode_state,
@@ -23,7 +23,7 @@ from brain.models import (
     primitive_model,
     value_iteration,
 )
-from brain.options import Option, SkillKB
+from brain.core.options import Option, SkillKB
 
 GAMMA = 0.9
 

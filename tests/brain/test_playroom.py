@@ -12,9 +12,9 @@ from gymnasium.utils.env_checker import check_env
 from hypothesis import given
 from hypothesis import strategies as st
 
-from brain.imrl import IMRLAgent
-from brain.options import SkillKB
-from brain.playroom import (
+from brain.core.imrl import IMRLAgent
+from brain.core.options import SkillKB
+from brain.playroom2004.env import (
     ACTIONS,
     BALL,
     BELL,

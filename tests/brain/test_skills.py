@@ -12,7 +12,7 @@ from collections.abc import Iterator
 import pytest
 
 import aibo_driver
-from brain.skills import (
+from brain.aibo.skills import (
     BOTTOM_EDGE,
     LOOK_AHEAD,
     LOOK_DOWN,
@@ -25,7 +25,7 @@ from brain.skills import (
     Ticker,
     make_skills,
 )
-from brain.state import NearnessThresholds, sound_level_db
+from brain.aibo.state import NearnessThresholds, sound_level_db
 
 pytestmark = pytest.mark.timeout(60)
 

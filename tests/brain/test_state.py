@@ -7,9 +7,8 @@ import math
 
 import pytest
 
-from aibo_driver.perception import BallObservation, Observation, SoundLevel
-from brain.models import decode_state, encode_state
-from brain.state import (
+from aibo_driver.perception.perceiver import BallObservation, Observation, SoundLevel
+from brain.aibo.state import (
     ALL_STATES,
     ARRIVE_AT_SOUND,
     BALL_STATUSES,
@@ -20,6 +19,7 @@ from brain.state import (
     ball_pixels,
     sound_level_db,
 )
+from brain.core.models import decode_state, encode_state
 from protocols import ers7
 
 QUIET = -70.0

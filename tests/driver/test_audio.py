@@ -18,9 +18,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from aibo_driver import audio
-from aibo_driver.perception import band_power, power_spectrum
-from emulator.server import Emulator
+from aibo_driver.pcaudio import sound as audio
+from aibo_driver.perception.perceiver import band_power, power_spectrum
+from emulator.urbi.server import Emulator
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -177,7 +177,7 @@ def null_home(tmp_path: Path) -> Path:
 
 def aibo(home: Path, *args: str, prelude: str = "") -> subprocess.CompletedProcess[str]:
     """Run the audio CLI in a subprocess (PortAudio reads the ALSA config when it starts)."""
-    code = f"{prelude}\nimport sys\nfrom aibo_driver.audio_cli import main\n"
+    code = f"{prelude}\nimport sys\nfrom aibo_driver.pcaudio.cli import main\n"
     code += f"sys.exit(main({list(args)!r}))"
     return subprocess.run(
         [sys.executable, "-c", code],
@@ -248,7 +248,7 @@ def microphone_file(tmp_path: Path) -> tuple[Path, int]:
 def test_play_and_player_on_the_null_device(null_home: Path) -> None:
     script = """
 import numpy as np
-from aibo_driver import audio
+from aibo_driver.pcaudio import sound as audio
 audio.play(audio.tone(440.0, 0.2), audio.ROBOT_RATE)
 with audio.Player(16000, 2) as out:
     out.write(np.zeros((512, 2), np.int16))
@@ -262,7 +262,7 @@ def test_record_reads_the_pc_microphone(microphone_file: tuple[Path, int]) -> No
     home, rate = microphone_file
     script = """
 import numpy as np
-from aibo_driver import audio
+from aibo_driver.pcaudio import sound as audio
 samples, rate = audio.record(0.5)
 np.save("rec.npy", samples)
 print(rate)

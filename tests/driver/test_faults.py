@@ -8,7 +8,7 @@ import pytest
 
 import aibo_driver
 from aibo_driver import LinkLost
-from tests.conformance.faultpeer import ALL_FAULTS, CorruptingProxy
+from aibo_driver.conformance.faultpeer import ALL_FAULTS, CorruptingProxy
 
 
 def wait_for(predicate, timeout):

@@ -14,7 +14,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from aibo_driver.perception import (
+from aibo_driver.perception.perceiver import (
     REFERENCE_PIXELS,
     Observation,
     Perception,
@@ -26,15 +26,17 @@ from aibo_driver.perception import (
     segment_pink,
 )
 from aibo_driver.types import AudioChunk, CameraFrame, SensorFrame
-from emulator.audio import clap
-from emulator.camera import encode_jpeg
-from emulator.room import RoomConfig
-from emulator.world import World
+from emulator.world.audio import clap
+from emulator.world.camera import encode_jpeg
+from emulator.world.room import RoomConfig
+from emulator.world.simulation import World
 from protocols import ers7
 
 RATE = ers7.MICROPHONE.rate
 N = ers7.MICROPHONE.frames_per_buffer
-OBSERVATION_MD = Path(__file__).resolve().parents[2] / "aibo_driver" / "OBSERVATION.md"
+OBSERVATION_MD = (
+    Path(__file__).resolve().parents[2] / "aibo_driver" / "perception" / "OBSERVATION.md"
+)
 
 # A pink like the Aibo toy ball's, BGR, and a beige carpet.
 PINK = (180, 90, 255)

@@ -146,7 +146,7 @@ def test_the_child_ends_when_its_parent_dies():
     code = textwrap.dedent(
         """
         import os
-        from aibo_driver.backends.emulator import EmulatorProcess
+        from aibo_driver.urbi.embedded import EmulatorProcess
         child = EmulatorProcess({"lockstep": True, "seed": 1})
         print(child.pid, flush=True)
         os._exit(0)

@@ -8,8 +8,11 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from aibo_driver.backends import urbi_session as us
-from aibo_driver.backends.urbi_session import (
+from aibo_driver.errors import ProtocolVersionError
+from aibo_driver.safety import clamp_joints
+from aibo_driver.types import CameraFrame, SensorFrame
+from aibo_driver.urbi import session as us
+from aibo_driver.urbi.session import (
     SENSOR_ORDER,
     AudioData,
     BannerDone,
@@ -20,11 +23,8 @@ from aibo_driver.backends.urbi_session import (
     Unsolicited,
     UrbiSession,
 )
-from aibo_driver.errors import ProtocolVersionError
-from aibo_driver.safety import clamp_joints
-from aibo_driver.types import CameraFrame, SensorFrame
 from protocols import ers7
-from protocols.urbi_script import ScriptError, parse_script
+from protocols.urbi.script import ScriptError, parse_script
 
 # The banner as URBI.BIN 1.0 rev 153 prints it (aibo-remote-interfaces.md §1.1).
 BANNER = (

@@ -7,8 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from emulator.room import RoomConfig
-from emulator.world import World
+from emulator.world.room import RoomConfig
+from emulator.world.simulation import World
 from protocols import ers7
 
 RATE = ers7.MICROPHONE.rate

@@ -8,9 +8,9 @@ import cv2
 import numpy as np
 import pytest
 
-from emulator.camera import Camera, encode_jpeg, to_ycbcr
-from emulator.room import cast
-from emulator.world import World
+from emulator.world.camera import Camera, encode_jpeg, to_ycbcr
+from emulator.world.room import cast
+from emulator.world.simulation import World
 from protocols import ers7
 
 

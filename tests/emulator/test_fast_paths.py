@@ -10,13 +10,13 @@ import cv2
 import numpy as np
 import pytest
 
-from emulator import camera as cam_mod
-from emulator.camera import Camera
 from emulator.clock import LockstepClock, RealTimeClock, check_advance, check_speed
-from emulator.link import check_bandwidth, check_small_write_delay
-from emulator.room import RoomConfig, Surface, cast, closer, room_hit, solids
-from emulator.server import Emulator
-from emulator.world import World
+from emulator.impairments import check_bandwidth, check_small_write_delay
+from emulator.urbi.server import Emulator
+from emulator.world import camera as cam_mod
+from emulator.world.camera import Camera
+from emulator.world.room import RoomConfig, Surface, cast, closer, room_hit, solids
+from emulator.world.simulation import World
 
 
 def reference_frame(
@@ -156,9 +156,9 @@ def test_a_sensor_list_reads_what_each_device_reads() -> None:
     """The driver's sensor loop list is read through the devices' quick readers: every item is
     exactly the device's SI value in wire units, and a list mixing in other names (a constant,
     a variable) still reads each of them."""
-    from emulator.kernel import Kernel
+    from emulator.urbi.kernel import Kernel
     from protocols import ers7
-    from protocols.urbi_script import ScriptParser
+    from protocols.urbi.script import ScriptParser
 
     names = [j.name for j in ers7.JOINTS] + [d.name for d in (*ers7.SENSORS, *ers7.BUTTONS)]
     kernel = Kernel(World(seed=4), lockstep=True)

@@ -10,7 +10,7 @@ from hypothesis import strategies as st
 
 from protocols.errors import ProtocolError
 from protocols.urbi import commands
-from protocols.urbi_script import (
+from protocols.urbi.script import (
     Assign,
     Binary,
     Block,
@@ -330,7 +330,7 @@ def test_a_repeated_request_with_a_fresh_tag_gets_its_own_tag_and_offset() -> No
 
 
 def test_the_parse_cache_is_bounded() -> None:
-    from protocols.urbi_script import PARSE_CACHE_SIZE
+    from protocols.urbi.script import PARSE_CACHE_SIZE
 
     parser = ScriptParser()
     statements = _all(parser, b"".join(b"x%d;" % i for i in range(PARSE_CACHE_SIZE + 50)))

@@ -21,10 +21,10 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from emulator.clock import LockstepClock, RealTimeClock
-from emulator.kernel import Kernel
-from emulator.link import SEND_QUEUE_MAX
-from emulator.server import Emulator
-from emulator.world import World
+from emulator.impairments import SEND_QUEUE_MAX
+from emulator.urbi.kernel import Kernel
+from emulator.urbi.server import Emulator
+from emulator.world.simulation import World
 from protocols.urbi import (
     ErrorMessage,
     ImageMessage,

@@ -7,8 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from emulator.room import RoomConfig
-from emulator.world import SIT, World
+from emulator.world.room import RoomConfig
+from emulator.world.simulation import SIT, World
 from protocols import ers7
 
 FRAME = 0.008

@@ -6,7 +6,7 @@ import math
 
 import pytest
 
-from emulator.world import World
+from emulator.world.simulation import World
 
 SEEDS = range(10)
 

@@ -11,7 +11,7 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 from aibo_driver import InvalidCommand, connect
-from aibo_driver.gym_env import (
+from aibo_driver.gym.env import (
     ACTION_FIELDS,
     ENV_ID,
     MAX_AGE,
@@ -22,7 +22,7 @@ from aibo_driver.gym_env import (
     encode_observation,
     register,
 )
-from aibo_driver.perception import Observation, Perception
+from aibo_driver.perception.perceiver import Observation, Perception
 from protocols import ers7
 
 URL = "emulator://?lockstep=1&seed=3"
@@ -44,7 +44,7 @@ def test_check_env_passes_on_the_lockstep_emulator_without_warnings():
         made = gymnasium.make(ENV_ID)  # emulator://?lockstep=1 by default
         check_env(made.unwrapped)
         made.close()
-        made = gymnasium.make(f"aibo_driver.gym_env:{ENV_ID}", robot=URL, max_episode_steps=3)
+        made = gymnasium.make(f"aibo_driver.gym.env:{ENV_ID}", robot=URL, max_episode_steps=3)
         made.reset(seed=0)
         steps = [made.step(made.action_space.sample())[3] for _ in range(3)]
         assert steps == [False, False, True]  # the TimeLimit wrapper truncates
@@ -220,7 +220,7 @@ def test_real_time_steps_keep_a_robot_time_grid():
 
 
 def test_the_env_over_link_steps_exactly_as_over_the_robot_itself():
-    from aibo_driver.serve import LinkServer
+    from aibo_driver.link.server import LinkServer
 
     actions = [np.array(a, np.float32) for a in ([1, 0, 0.5, 0], [0.5, 0.3, -0.5, 0.2])] * 3
     runs = []

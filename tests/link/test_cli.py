@@ -8,7 +8,7 @@ import signal
 import zmq.auth
 
 import aibo_driver
-from aibo_driver import link_cli
+from aibo_driver.link import cli as link_cli
 from tests.link.serving import aibo_serve
 
 

@@ -1,4 +1,4 @@
-"""The conformance suite (tests/conformance) passes through ``aibo serve`` -> ``link://``.
+"""The conformance suite (aibo_driver/conformance) passes through ``aibo serve`` -> ``link://``.
 
 ``aibo serve`` runs as users run it (its own process, the real CLI) on a lockstep emulator, and
 the suite runs in a second pytest process with ``--robot link://...``, exactly the command a
@@ -16,7 +16,7 @@ from collections.abc import Iterator
 
 import pytest
 
-from tests.conformance.conftest import NEEDS
+from aibo_driver.conformance.conftest import NEEDS
 from tests.link.serving import ROOT, aibo_serve
 
 
@@ -35,7 +35,7 @@ def test_the_conformance_suite_passes_over_link(served_url, tmp_path):
             sys.executable,
             "-m",
             "pytest",
-            "tests/conformance",
+            "aibo_driver/conformance",
             "--robot",
             served_url,
             "-q",

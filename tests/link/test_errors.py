@@ -2,7 +2,8 @@
 recordings' included, comes from ``aibo_driver`` and says whether retrying can help."""
 
 import aibo_driver
-from aibo_driver import errors, record
+from aibo_driver import errors
+from aibo_driver.recording import writer as record
 
 
 def test_every_driver_error_is_exported_and_is_retryable_or_persistent():

@@ -28,8 +28,8 @@ from aibo_driver.errors import (
     ProtocolVersionError,
     Timeout,
 )
-from aibo_driver.link_cli import make_keys
-from aibo_driver.serve import LinkServer, ServerKeys
+from aibo_driver.link.cli import make_keys
+from aibo_driver.link.server import LinkServer, ServerKeys
 from protocols.link import (
     Heartbeat,
     Hello,

@@ -17,11 +17,11 @@ import numpy as np
 import pytest
 
 import aibo_driver
+from aibo_driver.conformance.faultpeer import CorruptingProxy
 from aibo_driver.errors import AiboError, Timeout
-from aibo_driver.serve import LinkServer
+from aibo_driver.link.server import LinkServer
 from emulator import Emulator
 from protocols.link import Heartbeat, Status
-from tests.conformance.faultpeer import CorruptingProxy
 from tests.link.test_serve import RawPeer
 
 

@@ -12,9 +12,10 @@ import numpy as np
 import pytest
 from mcap.reader import make_reader
 
-from aibo_driver import connect, record_cli
-from aibo_driver.record import OBSERVATION_TOPIC, SENSORS_TOPIC
-from aibo_driver.replay import RecordingReader, repair
+from aibo_driver import connect
+from aibo_driver.recording import cli as record_cli
+from aibo_driver.recording.replay import RecordingReader, repair
+from aibo_driver.recording.writer import OBSERVATION_TOPIC, SENSORS_TOPIC
 from protocols import ers7
 
 URL = "emulator://?lockstep=1&seed=4"
@@ -47,7 +48,7 @@ def test_aibo_record_refuses_bad_usage_without_touching_files(tmp_path, capsys):
 
 
 def _start(url, out, *extra):
-    cmd = [sys.executable, "-m", "aibo_driver.record_cli", url, str(out), *extra]
+    cmd = [sys.executable, "-m", "aibo_driver.recording.cli", url, str(out), *extra]
     return subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
 
 

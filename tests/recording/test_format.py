@@ -13,8 +13,9 @@ from hypothesis import strategies as st
 from mcap.reader import make_reader
 
 from aibo_driver import InvalidCommand, connect
-from aibo_driver.perception import Observation
-from aibo_driver.record import (
+from aibo_driver.perception.perceiver import Observation
+from aibo_driver.recording.replay import RecordingReader
+from aibo_driver.recording.writer import (
     AUDIO_TOPIC,
     CAMERA_JPEG_TOPIC,
     CAMERA_RAW_TOPIC,
@@ -33,7 +34,6 @@ from aibo_driver.record import (
     sensors_message,
     to_ns,
 )
-from aibo_driver.replay import RecordingReader
 from aibo_driver.types import AudioChunk, CameraFrame, SensorFrame
 
 URL = "emulator://?lockstep=1&seed=11"

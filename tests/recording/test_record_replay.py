@@ -9,8 +9,9 @@ import pytest
 from mcap.writer import Writer
 
 from aibo_driver import BadUrl, RobotAPI, Timeout, Unsupported, connect
-from aibo_driver.perception import Observation
-from aibo_driver.record import (
+from aibo_driver.perception.perceiver import Observation
+from aibo_driver.recording.replay import RecordingReader, ReplayRobot
+from aibo_driver.recording.writer import (
     AUDIO_TOPIC,
     CAMERA_JPEG_TOPIC,
     CAMERA_RAW_TOPIC,
@@ -19,7 +20,6 @@ from aibo_driver.record import (
     BadRecording,
     Recorder,
 )
-from aibo_driver.replay import RecordingReader, ReplayRobot
 from protocols import ers7
 
 URL = "emulator://?lockstep=1&seed=5"

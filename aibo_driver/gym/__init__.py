@@ -1,0 +1,1 @@
+"""A Gymnasium environment over any robot URL (the ``[gym]`` extra); see ``env``."""

@@ -1,0 +1,158 @@
+"""Requests of a ``link://`` robot: on a small pool of DEALER sockets, one call per socket.
+
+A call takes a socket from the pool (so an e-stop never queues behind a long ``advance`` on
+another thread), sends one REQUEST and waits for the answer whose ``ref`` is its ``seq``. A
+socket whose call timed out is closed, not reused, so a late request can never be delivered
+after its caller gave up, and late answers are recognised by their ``ref`` (Lazy Pirate).
+"""
+
+from __future__ import annotations
+
+import functools
+import threading
+import time
+from collections.abc import Callable
+from typing import Any
+
+import zmq
+
+from aibo_driver import errors
+from aibo_driver.errors import AiboError, LinkServerLost, Timeout
+from aibo_driver.link.url import ClientKeys, LinkUrl
+from protocols.link import MAX_FRAME, Envelope, ErrorInfo, MessageType, Request, pack
+from protocols.link.control import encode_control
+from protocols.link.envelope import encode
+
+__all__ = ["RequestPool", "remote_error", "request_frame"]
+
+_POOL_SIZE = 8
+
+
+class RequestPool:
+    """DEALER sockets to one server. ``decode(data)`` is ``(envelope, body)``, or
+    ``(None, None)`` for a malformed answer (which it counts)."""
+
+    def __init__(
+        self,
+        ctx: zmq.Context,
+        url: LinkUrl,
+        keys: ClientKeys | None,
+        decode: Callable[[Any], tuple[Any, Any]],
+    ) -> None:
+        self._ctx = ctx
+        self._url = url
+        self._keys = keys
+        self._decode = decode
+        self._pool: list[zmq.Socket] = []
+        self._lock = threading.Lock()
+        self.closing = False
+
+    def exchange(self, frame: bytes, seq: int, op: str, timeout: float) -> tuple[Envelope, Any]:
+        """Send ``frame`` (request number ``seq``) and return the answer to it; :class:`Timeout`
+        after ``timeout`` s, :class:`LinkServerLost` if no server is connected."""
+        sock = self._get()
+        healthy = False
+        try:
+            deadline = time.monotonic() + timeout
+            ms = max(1, int(1000 * timeout))
+            sock.setsockopt(zmq.SNDTIMEO, ms)  # (not sock.sndtimeo = ...: 10x slower)
+            sock.setsockopt(zmq.RCVTIMEO, ms)
+            try:
+                sock.send(frame)
+            except zmq.Again:
+                raise LinkServerLost(self._url.text, "no connection to the server") from None
+            while True:
+                try:
+                    data = sock.recv()
+                except zmq.Again:
+                    raise Timeout(op, timeout, self._url.text) from None
+                envelope, body = self._decode(data)
+                if body is not None and envelope.ref == seq:
+                    healthy = True
+                    return envelope, body
+                # damaged, or the late answer to a call that timed out: wait on, not longer
+                remaining = deadline - time.monotonic()
+                if remaining <= 0:
+                    raise Timeout(op, timeout, self._url.text)
+                sock.setsockopt(zmq.RCVTIMEO, max(1, int(1000 * remaining)))
+        finally:
+            self._put(sock, healthy)
+
+    def drain(self) -> None:
+        """Close every pooled socket (a reconnect, or closing)."""
+        with self._lock:
+            for sock in self._pool:
+                sock.close(linger=0)
+            self._pool.clear()
+
+    def dealer(self, immediate: bool, connect: bool = True) -> zmq.Socket:
+        """A new DEALER to the server (``immediate``: it queues nothing while disconnected)."""
+        sock = self._ctx.socket(zmq.DEALER)
+        sock.linger = 0
+        sock.immediate = immediate
+        sock.reconnect_ivl = 100
+        sock.reconnect_ivl_max = 2000
+        sock.maxmsgsize = MAX_FRAME
+        self.secure(sock)
+        if connect:
+            sock.connect(self._url.endpoint)
+        return sock
+
+    def secure(self, sock: zmq.Socket) -> None:
+        """Set a new socket's address family and CURVE keys for this server."""
+        if ":" in self._url.host:
+            sock.ipv6 = True
+        if self._keys is not None:
+            sock.curve_secretkey = self._keys.secret
+            sock.curve_publickey = self._keys.public
+            sock.curve_serverkey = self._keys.server
+
+    def _get(self) -> zmq.Socket:
+        with self._lock:
+            if self._pool:
+                return self._pool.pop()
+        return self.dealer(immediate=True)
+
+    def _put(self, sock: zmq.Socket, healthy: bool) -> None:
+        if healthy and not self.closing:
+            with self._lock:
+                if len(self._pool) < _POOL_SIZE:
+                    self._pool.append(sock)
+                    return
+        sock.close(linger=0)
+
+
+def request_frame(
+    client: str,
+    session: str,
+    seq: int,
+    op: str,
+    args: dict[str, Any] | None,
+    blob: bytes,
+    timeout: float,
+) -> bytes:
+    """The REQUEST frame of one call, stamped now."""
+    if args or blob:
+        request = Request(client, session, op, args or {}, timeout, blob)
+        return pack(request, seq=seq, send_time=time.time_ns())
+    body = _plain_request(client, session, op, timeout)  # pings, stops...: the same every time
+    return encode(Envelope(MessageType.REQUEST, seq=seq, send_time=time.time_ns()), body)
+
+
+@functools.lru_cache(maxsize=64)
+def _plain_request(client: str, session: str, op: str, timeout: float) -> bytes:
+    """The body of a request without arguments (made once per session, op and timeout)."""
+    return encode_control(Request(client, session, op, {}, timeout))
+
+
+def remote_error(info: ErrorInfo) -> AiboError:
+    """The error the served robot raised, rebuilt here with its message and attributes."""
+    cls = getattr(errors, info.type, None) if info.type in errors.__all__ else None
+    if not (isinstance(cls, type) and issubclass(cls, AiboError)):
+        cls = errors.PersistentError
+    err = cls.__new__(cls)
+    Exception.__init__(err, info.message)
+    for key, value in info.attrs.items():
+        if key.isidentifier() and not key.startswith("_"):
+            setattr(err, key, value)
+    return err

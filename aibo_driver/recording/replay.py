@@ -1,0 +1,623 @@
+"""``replay://file.mcap[?speed=1|max|X]``: a recording played back through the Robot API.
+
+:class:`ReplayRobot` implements every :class:`~aibo_driver.api.RobotAPI` method, so a brain, the
+Gymnasium env or ``aibo status`` runs on a recording as on a robot:
+
+* ``speed=1`` (default) or any ``speed=X > 0``: the streams play in real time (X times as fast),
+  a player thread handing out each message when its robot time comes; ``advance()`` is refused.
+* ``speed=max``: lockstep. Nothing moves until ``advance(dt)``, which hands out every message
+  stamped up to the new time, so consumers are deterministic and run as fast as they can.
+
+Commands raise :class:`~aibo_driver.errors.Unsupported` (a replay is read-only), except
+``stop()`` and ``estop()``, which are harmless: they do nothing but ``estop()`` still latches
+:attr:`ReplayRobot.estop_active` (``release_estop()`` clears it).
+
+:class:`RecordingReader` reads any MCAP file front to back and tolerates a missing end (no
+footer, no summary, a half-written last chunk), which is what a killed recorder leaves;
+:func:`repair` rewrites such a file with its summary and indexes.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import heapq
+import io
+import json
+import logging
+import math
+import os
+import struct
+import threading
+import time
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any
+from urllib.parse import parse_qsl, unquote, urlsplit
+
+import numpy as np
+import zstandard
+from mcap.data_stream import ReadDataStream
+from mcap.exceptions import McapError
+from mcap.opcode import Opcode
+from mcap.records import Channel, Chunk, Message, Metadata, Schema
+from mcap.stream_reader import breakup_chunk
+from mcap.writer import Writer
+
+from aibo_driver.clock import RobotClock
+from aibo_driver.errors import BadUrl, InvalidCommand, Timeout, Unsupported
+from aibo_driver.observing import ObservationFeeder
+from aibo_driver.recording.writer import (
+    AUDIO_TOPIC,
+    CAMERA_JPEG_TOPIC,
+    CAMERA_RAW_TOPIC,
+    OBSERVATION_TOPIC,
+    RECORDING_METADATA,
+    SENSORS_TOPIC,
+    BadRecording,
+    audio_from_message,
+    camera_from_message,
+    observation_from_message,
+    sensors_from_message,
+)
+from aibo_driver.safety import DEFAULT_EXPIRY
+from aibo_driver.streams import AudioStream, LatestSlot
+from aibo_driver.types import AudioChunk, CameraFrame, LinkStats, SensorFrame
+from aibo_driver.url import RobotUrl
+
+if TYPE_CHECKING:
+    from aibo_driver.perception.perceiver import Observation
+
+__all__ = ["RecordedMessage", "RecordingReader", "ReplayRobot", "connect", "repair"]
+
+log = logging.getLogger(__name__)
+
+_MAGIC = b"\x89MCAP0\r\n"
+_NS = 1_000_000_000
+_MAX_RECORD = 1 << 30  # no recorder writes a 1 GiB record: a longer length field is corruption
+_MAX_CHUNK = 1 << 28  # uncompressed chunk size cap, so a bad header cannot exhaust memory
+_REORDER_NS = 2 * _NS  # the recorder writes near time order; 2 s of robot time is ample slack
+_DECODE_ERRORS = (McapError, ValueError, struct.error, RuntimeError, zstandard.ZstdError)
+
+
+# ---------------------------------------------------------------------------- reading
+
+
+@dataclass(frozen=True, slots=True)
+class RecordedMessage:
+    """One message of a recording. Times are robot time in nanoseconds."""
+
+    topic: str
+    schema: str
+    log_time: int
+    publish_time: int
+    sequence: int
+    data: bytes
+    channel_metadata: dict[str, str] = field(default_factory=dict)
+    channel_id: int = 0
+
+    def json(self) -> Any:
+        """The decoded JSON payload; :class:`BadRecording` if it is not JSON."""
+        try:
+            return json.loads(self.data)
+        except (ValueError, UnicodeDecodeError) as err:
+            raise BadRecording(
+                f"{self.topic} message at {self.log_time} ns: bad JSON ({err})"
+            ) from None
+
+
+class RecordingReader:
+    """Reads an MCAP file front to back, tolerating a truncated end.
+
+    :meth:`messages` yields every message in file order. Metadata records fill :attr:`metadata`
+    as they pass (the recorder writes its own first). After the last message, :attr:`complete`
+    says whether the file ended properly (footer and closing magic) and :attr:`truncated`
+    whether it ended without them, as a killed recorder leaves it (its last record may be cut
+    short: it is ignored). A record that is whole but does not decode raises
+    :class:`BadRecording` after every message before it was yielded.
+    """
+
+    def __init__(self, path: str | os.PathLike[str]) -> None:
+        self.path = os.fspath(path)
+        try:
+            self._file = open(self.path, "rb")  # noqa: SIM115  (closed by close())
+        except OSError as err:
+            raise BadRecording(f"cannot open recording {self.path}: {err.strerror}") from None
+        self._size = os.fstat(self._file.fileno()).st_size
+        if self._file.read(len(_MAGIC)) != _MAGIC:
+            self._file.close()
+            raise BadRecording(f"{self.path} is not an MCAP file (bad magic)")
+        self.metadata: dict[str, dict[str, str]] = {}
+        self.complete = False
+        self.truncated = False
+        self._schemas: dict[int, Schema] = {}
+        self._channels: dict[int, Channel] = {}
+        self._started = False
+
+    def messages(self) -> Iterator[RecordedMessage]:
+        """Every message, in the order they are in the file (once per reader)."""
+        if self._started:
+            raise BadRecording("RecordingReader.messages() reads a file once; open a new reader")
+        self._started = True
+        for opcode, body in self._records():
+            yield from self._parse(opcode, body)
+
+    def _records(self) -> Iterator[tuple[int, bytes]]:
+        f = self._file
+        while True:
+            offset = f.tell()
+            head = f.read(9)
+            if len(head) < 9:
+                self.truncated = True
+                log.info("%s ends at byte %d without a footer", self.path, offset)
+                return
+            opcode, length = struct.unpack("<BQ", head)
+            if length > _MAX_RECORD:
+                raise BadRecording(f"{self.path}: record at byte {offset} claims {length} bytes")
+            if length > self._size - offset - 9:
+                self.truncated = True
+                log.info("%s: last record (byte %d) was cut short", self.path, offset)
+                return
+            body = f.read(length)
+            yield opcode, body
+            if opcode == Opcode.FOOTER:
+                self.complete = f.read(len(_MAGIC)) == _MAGIC
+                self.truncated = not self.complete
+                return
+
+    def _parse(self, opcode: int, body: bytes) -> Iterator[RecordedMessage]:
+        stream = ReadDataStream(io.BytesIO(body))
+        try:
+            if opcode == Opcode.CHUNK:
+                chunk = Chunk.read(stream)
+                if chunk.uncompressed_size > _MAX_CHUNK:
+                    raise BadRecording(f"{self.path}: chunk of {chunk.uncompressed_size} bytes")
+                records: list = breakup_chunk(chunk, validate_crc=True)
+            elif opcode == Opcode.SCHEMA:
+                records = [Schema.read(stream)]
+            elif opcode == Opcode.CHANNEL:
+                records = [Channel.read(stream)]
+            elif opcode == Opcode.MESSAGE:
+                records = [Message.read(stream, len(body))]
+            elif opcode == Opcode.METADATA:
+                meta = Metadata.read(stream)
+                self.metadata[meta.name] = dict(meta.metadata)
+                return
+            else:  # header, indexes, summary, attachments: not needed to play messages
+                return
+        except _DECODE_ERRORS as err:
+            raise BadRecording(f"{self.path}: corrupt {_opname(opcode)} record ({err})") from None
+        for record in records:
+            if isinstance(record, Schema):
+                self._schemas[record.id] = record
+            elif isinstance(record, Channel):
+                self._channels[record.id] = record
+            elif isinstance(record, Message):
+                channel = self._channels.get(record.channel_id)
+                if channel is None:
+                    raise BadRecording(
+                        f"{self.path}: message on unknown channel {record.channel_id}"
+                    )
+                schema = self._schemas.get(channel.schema_id)
+                yield RecordedMessage(
+                    topic=channel.topic,
+                    schema=schema.name if schema is not None else "",
+                    log_time=record.log_time,
+                    publish_time=record.publish_time,
+                    sequence=record.sequence,
+                    data=record.data,
+                    channel_metadata=channel.metadata,
+                    channel_id=channel.id,
+                )
+
+    def channel(self, channel_id: int) -> tuple[Channel, Schema | None]:
+        """The channel (and its schema) of a message already read."""
+        channel = self._channels[channel_id]
+        return channel, self._schemas.get(channel.schema_id)
+
+    def close(self) -> None:
+        self._file.close()
+
+    def __enter__(self) -> RecordingReader:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def repair(source: str | os.PathLike[str], target: str | os.PathLike[str]) -> int:
+    """Copy every readable message of ``source`` (say, a killed recorder's file) to ``target``
+    with a footer, summary and indexes, so that seeking readers such as Foxglove open it at
+    once. Returns the number of messages copied."""
+    count = 0
+    with RecordingReader(source) as reader, open(target, "wb") as out:
+        writer = Writer(out)
+        writer.start(profile="", library="aibo-imrl repair")
+        schemas: dict[int, int] = {}
+        channels: dict[int, int] = {}
+        for msg in reader.messages():
+            if msg.channel_id not in channels:
+                channel, schema = reader.channel(msg.channel_id)
+                schema_id = 0
+                if schema is not None:
+                    if schema.id not in schemas:
+                        schemas[schema.id] = writer.register_schema(
+                            schema.name, schema.encoding, schema.data
+                        )
+                    schema_id = schemas[schema.id]
+                channels[msg.channel_id] = writer.register_channel(
+                    channel.topic, channel.message_encoding, schema_id, dict(channel.metadata)
+                )
+            writer.add_message(
+                channels[msg.channel_id], msg.log_time, msg.data, msg.publish_time, msg.sequence
+            )
+            count += 1
+        for name, data in reader.metadata.items():
+            writer.add_metadata(name, data)
+        writer.finish()
+    return count
+
+
+def _opname(opcode: int) -> str:
+    try:
+        return Opcode(opcode).name.lower()
+    except ValueError:
+        return f"opcode {opcode:#x}"
+
+
+class _LogTimeOrder:
+    """Messages in file order in, log-time order out, through a heap that holds a window of
+    ``window_ns`` of robot time (the recorder's writes are only slightly out of order)."""
+
+    def __init__(self, source: Iterator[RecordedMessage], window_ns: int) -> None:
+        self._source = source
+        self._window = window_ns
+        self._heap: list[tuple[int, int, RecordedMessage]] = []
+        self._count = 0
+        self._newest = 0
+        self.exhausted = False
+        self.error: BadRecording | None = None
+
+    def _fill(self) -> None:
+        heap = self._heap
+        while not self.exhausted and (not heap or self._newest - heap[0][0] < self._window):
+            try:
+                msg = next(self._source)
+            except StopIteration:
+                self.exhausted = True
+                return
+            except BadRecording as err:
+                self.exhausted, self.error = True, err
+                log.error("replay stops here: %s", err)
+                return
+            heapq.heappush(heap, (msg.log_time, self._count, msg))
+            self._count += 1
+            self._newest = max(self._newest, msg.log_time)
+
+    def peek(self) -> RecordedMessage | None:
+        self._fill()
+        return self._heap[0][2] if self._heap else None
+
+    def pop(self) -> RecordedMessage:
+        self._fill()
+        return heapq.heappop(self._heap)[2]
+
+
+# ---------------------------------------------------------------------------- the robot
+
+
+def _parse_url(url: str) -> tuple[str, float | None]:
+    """``replay://PATH[?speed=1|max|X]`` -> (path, speed; None = max)."""
+    parts = urlsplit(url)
+    if parts.scheme.lower() != "replay":
+        raise BadUrl(url, "not a replay:// URL")
+    path = os.path.expanduser(unquote(parts.netloc + parts.path))
+    if not path:
+        raise BadUrl(url, "no file; use replay://PATH.mcap[?speed=1|max|X]")
+    query = dict(parse_qsl(parts.query, keep_blank_values=True))
+    unknown = sorted(set(query) - {"speed"})
+    if unknown:
+        raise BadUrl(url, f"unknown option(s) {', '.join(unknown)}; replay:// knows speed")
+    text = query.get("speed", "1")
+    if text.lower() == "max":
+        return path, None
+    try:
+        speed = float(text)
+    except ValueError:
+        speed = math.nan
+    if not (math.isfinite(speed) and 0 < speed <= 1000):
+        raise BadUrl(url, f"speed={text!r}; use replay://PATH?speed=1|max|X with 0 < X <= 1000")
+    return path, speed
+
+
+def connect(
+    url: str,
+    *,
+    expiry: float | None = None,
+    on_reconnect: Callable[[int], None] | None = None,
+    timeout: float = 5.0,
+) -> ReplayRobot:
+    """Open ``replay://PATH[?speed=...]`` (called by :func:`aibo_driver.connect`). A replay
+    never reconnects, so ``on_reconnect`` is never called; ``timeout`` is not needed."""
+    path, speed = _parse_url(url)
+    return ReplayRobot(path, speed=speed, url=url, expiry=expiry)
+
+
+class ReplayRobot:
+    """A recording behind the Robot API (see the module docstring). Use :func:`connect`."""
+
+    def __init__(
+        self,
+        path: str | os.PathLike[str],
+        *,
+        speed: float | None = None,
+        url: str | None = None,
+        expiry: float | None = None,
+    ) -> None:
+        self.path = os.fspath(path)
+        self.speed = speed  # None: max (lockstep)
+        self.lockstep = speed is None
+        self._expiry = DEFAULT_EXPIRY if expiry is None else float(expiry)
+        self.url = RobotUrl(
+            url or f"replay://{self.path}", "replay", "", 0, self.lockstep, self._expiry
+        )
+        self.clock = RobotClock(rate=speed or 1.0)
+        self._reader = RecordingReader(self.path)
+        try:
+            self._open()
+        except BaseException:
+            self._reader.close()
+            raise
+
+    def _open(self) -> None:
+        self._order = _LogTimeOrder(self._reader.messages(), _REORDER_NS)
+        first = self._order.peek()  # reads the recorder's metadata, which precedes any message
+        info = self._reader.metadata.get(RECORDING_METADATA, {})
+        self.recording = info
+        try:
+            start_ns = int(info["start_time_ns"])
+        except (KeyError, ValueError):  # not made by our Recorder: start at the first message
+            start_ns = first.log_time if first is not None else 0
+        self._start_ns = start_ns
+        self.start_time = start_ns / _NS
+        self._sensors: LatestSlot[SensorFrame] = LatestSlot()
+        self._camera: LatestSlot[CameraFrame] = LatestSlot()
+        self._audio = AudioStream()
+        self._audio_sub = self._audio.subscribe()
+        self._recorded_obs: np.ndarray | None = None
+        self._deliver_lock = threading.Lock()
+        self._feeder = ObservationFeeder(self._sensors, self._camera, self._audio)
+        self._estop = False
+        self._closed = False
+        self._stop = threading.Event()
+        self._bytes = 0
+        self._messages = 0
+        self._bad = 0
+        self._now_ns = start_ns
+        self._deliver_until(start_ns)  # the state the recording started in
+        self._t0 = time.monotonic()
+        self.clock.add_sample(self._t0, self.start_time, self._t0)
+        self._player: threading.Thread | None = None
+        if not self.lockstep:
+            self._player = threading.Thread(target=self._play, name="aibo-replay", daemon=True)
+            self._player.start()
+        log.info("replaying %s from %.3f s (%s)", self.path, self.start_time, self._mode())
+
+    def _mode(self) -> str:
+        return "max: advance() steps" if self.lockstep else f"speed {self.speed:g}"
+
+    # ------------------------------------------------------------------------ playback
+
+    def _deliver_until(self, ns: int) -> None:
+        with self._deliver_lock:
+            while True:
+                msg = self._order.peek()
+                if msg is None or msg.log_time > ns:
+                    return
+                self._deliver(self._order.pop())
+
+    def _deliver(self, msg: RecordedMessage) -> None:
+        self._messages += 1
+        self._bytes += len(msg.data)
+        topic = msg.topic
+        try:
+            if topic == SENSORS_TOPIC:
+                frame = sensors_from_message(msg.json())
+                self._sensors.put(_received(frame))
+            elif topic in (CAMERA_JPEG_TOPIC, CAMERA_RAW_TOPIC):
+                self._camera.put(_received(camera_from_message(topic, msg.json())))
+            elif topic == AUDIO_TOPIC:
+                chunk = audio_from_message(msg.json())
+                self._audio.publish(chunk.robot_time, chunk.samples, chunk.rate)
+            elif topic == OBSERVATION_TOPIC:
+                self._recorded_obs = observation_from_message(msg.json())
+            # anything else (the brain's events) is data for viewers, not a robot stream
+        except BadRecording as err:
+            self._bad += 1
+            if self._bad <= 20:
+                log.warning("skipped a recorded message: %s", err)
+
+    def _play(self) -> None:
+        """Real time: hand out each message when its (scaled) robot time comes."""
+        speed = self.speed or 1.0
+        start_ns = self._start_ns
+        while not self._stop.is_set():
+            with self._deliver_lock:
+                msg = self._order.peek()
+            if msg is None:
+                return
+            due = self._t0 + (msg.log_time - start_ns) / _NS / speed
+            wait = due - time.monotonic()
+            if wait > 0:
+                self._stop.wait(min(wait, 0.5))
+                continue
+            with self._deliver_lock:
+                self._deliver(self._order.pop())
+
+    @property
+    def finished(self) -> bool:
+        """Every recorded message has been played."""
+        with self._deliver_lock:
+            return self._order.peek() is None
+
+    def recorded_observation(self) -> np.ndarray | None:
+        """The newest observation vector in the recording up to now (float64, what the robot
+        observed live), or None; compare it with :meth:`observe` ``.to_vector(np.float64)``."""
+        obs = self._recorded_obs
+        return None if obs is None else obs.copy()
+
+    # ------------------------------------------------------------------------ lifecycle
+
+    def close(self) -> None:
+        """Stop playing and close the file (idempotent)."""
+        if self._closed:
+            return
+        self._closed = True
+        self._stop.set()
+        if self._player is not None:
+            self._player.join(timeout=5.0)
+        self._audio_sub.close()
+        self._feeder.close()
+        with self._deliver_lock:
+            self._reader.close()
+
+    def __enter__(self) -> ReplayRobot:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    @property
+    def connected(self) -> bool:
+        return not self._closed
+
+    @property
+    def reconnects(self) -> int:
+        return 0
+
+    @property
+    def stats(self) -> LinkStats:
+        """Counters of the playback (bytes and messages are the recording's JSON payloads)."""
+        return LinkStats(
+            connected=self.connected,
+            bytes_received=self._bytes,
+            messages=self._messages,
+            protocol_errors=self._bad,
+            camera_frames=self._camera.version,
+            sensor_frames=self._sensors.version,
+            audio_chunks=self._audio.chunks,
+            audio_gaps=self._audio.gaps,
+            audio_overflows=self._audio.overflows,
+            kernel_id="replay",
+            banner=[f"replay of {self.path}", f"recorded from {self.recording.get('url', '?')}"],
+        )
+
+    @property
+    def command_expiry(self) -> float:
+        return self._expiry
+
+    # ------------------------------------------------------------------------ streams
+
+    def sensors(self, timeout: float = 2.0) -> SensorFrame:
+        """The latest recorded sensor frame played so far (waits up to ``timeout`` s for one)."""
+        frame = self._sensors.get()
+        if frame is None:
+            frame = self._sensors.wait_newer(0, timeout)
+            if frame is None:
+                raise Timeout("the first sensor frame", timeout, self.url.text)
+        return frame
+
+    def wait_sensors(self, timeout: float = 1.0) -> SensorFrame | None:
+        return self._sensors.wait_newer(self._sensors.version, timeout)
+
+    def camera(self) -> CameraFrame | None:
+        return self._camera.get()
+
+    def wait_camera(self, timeout: float = 1.0) -> CameraFrame | None:
+        return self._camera.wait_newer(self._camera.version, timeout)
+
+    def audio(self, timeout: float = 1.0) -> Iterator[AudioChunk]:
+        """The recorded microphone chunks played so far and then as they play (gaps kept)."""
+        return self._audio_sub.iterate(timeout)
+
+    def observe(self) -> Observation:
+        """The observation recomputed from the replayed streams, exactly as a live Robot computes
+        it (latest sensors, latest camera, every audio chunk since the previous call)."""
+        return self._feeder.observe()
+
+    # ------------------------------------------------------------------------ time
+
+    def time(self) -> float:
+        """Replay time: robot time of the recording (max: after the last advance)."""
+        if self.lockstep:
+            return self._now_ns / _NS
+        return self.start_time + (time.monotonic() - self._t0) * (self.speed or 1.0)
+
+    def ping(self, timeout: float = 2.0) -> float:
+        """A replay has no link: the round trip is 0 s."""
+        return 0.0
+
+    def advance(self, dt: float) -> float:
+        """``speed=max`` only: move replay time on by ``dt`` s (whole ms, as on a robot) and play
+        every message stamped up to then. Returns the new replay time."""
+        if not self.lockstep:
+            raise Unsupported(f"advance() needs replay://...?speed=max, not {self.url.text}")
+        ms = round(dt * 1000) if isinstance(dt, int | float) and math.isfinite(dt) else 0
+        if ms <= 0:
+            raise InvalidCommand(f"advance() needs dt >= 0.001 s: {dt!r}")
+        self._now_ns += ms * 1_000_000
+        self._deliver_until(self._now_ns)
+        return self._now_ns / _NS
+
+    # ------------------------------------------------------------------------ commands
+
+    def _read_only(self, command: str) -> Unsupported:
+        return Unsupported(
+            f"{command}() cannot run on {self.url.text}: a replay is read-only "
+            "(only stop() and estop() are accepted, and they do nothing)"
+        )
+
+    def motors_on(self) -> None:
+        raise self._read_only("motors_on")
+
+    def motors_off(self) -> None:
+        raise self._read_only("motors_off")
+
+    def set_joints(self, targets: dict[str, float], duration: float | None = 0.5) -> None:
+        raise self._read_only("set_joints")
+
+    def head(
+        self,
+        pan: float | None = None,
+        tilt: float | None = None,
+        neck: float | None = None,
+        duration: float | None = 0.3,
+    ) -> None:
+        raise self._read_only("head")
+
+    def walk(self, forward: float = 0.0, turn: float = 0.0) -> tuple[float, float]:
+        raise self._read_only("walk")
+
+    def set_led(self, name: str, value: float) -> None:
+        raise self._read_only("set_led")
+
+    def play_sound(self, samples: np.ndarray, rate: int = 16000) -> float:
+        raise self._read_only("play_sound")
+
+    def stop(self) -> None:
+        """Nothing moves in a replay: accepted, does nothing."""
+
+    def estop(self) -> None:
+        """Latches :attr:`estop_active` (nothing to stop in a replay)."""
+        self._estop = True
+
+    def release_estop(self) -> None:
+        self._estop = False
+
+    @property
+    def estop_active(self) -> bool:
+        return self._estop
+
+
+def _received(frame):
+    """The frame stamped with the PC time it was played (as the driver stamps live frames)."""
+    return dataclasses.replace(frame, received=time.monotonic())

@@ -1,0 +1,462 @@
+"""The paper's experiments on any robot URL, for a robot-time duration, with a seed.
+
+- Experiment 1: external reward only; no intrinsic reward, no options (Q-learning of the
+  primitive options).
+- Experiment 2: external reward plus intrinsic reward for the three salient events; an option is
+  created for each on its first occurrence and learned intra-option.
+- Experiment 3: as experiment 1, but the options learned in an experiment-2 run are available
+  from the start.
+- Lighting study: experiment 2 in bright and in dim light; the hill-climbed Approach Ball
+  threshold is compared (Fig. 8).
+
+Each run writes into its output directory ``results.json`` (summary, see EXPERIMENTS.md),
+``events.jsonl`` (one record per decision, salient event, option creation, pat and
+hill-climbing trial) and ``options.json`` (the learned options, :mod:`brain.core.options` format).
+:func:`run_seeds` repeats a run over seeds (``seed_<S>/`` subdirectories) and writes
+``summary.json`` with medians and spreads. Default robot: the embedded lockstep emulator in a
+child process, pipelined (one cycle ahead of the brain, so commands act 32 ms later, as over a
+real link; faster than in-process lockstep, see ``bench/bench_experiment.py``, and as
+reproducible), ``emulator://?lockstep=1&pipeline=1&seed=S&light=L``.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+import os
+import shutil
+import tempfile
+import time
+from collections.abc import Callable, Iterable, Sequence
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+import aibo_driver
+from brain.aibo.agent import ACTIONS, AiboAgent, AiboConfig, PlayroomSkills, RunRecord
+from brain.aibo.state import ARRIVE_AT_SOUND, ARRIVE_WITH_BALL, BALL_TO_SOUND, EVENTS
+
+__all__ = [
+    "DEFAULT_ROBOT",
+    "EXPERIMENTS",
+    "ExperimentError",
+    "acceptance",
+    "config_for",
+    "falloff_time",
+    "options_path",
+    "robot_url",
+    "run_experiment",
+    "run_lighting",
+    "run_seeds",
+    "summarise",
+]
+
+log = logging.getLogger(__name__)
+
+DEFAULT_ROBOT = "emulator://?lockstep=1&pipeline=1&seed={seed}&light={light}"
+EXPERIMENTS = ("1", "2", "3", "lighting")
+RESULTS, EVENT_LOG, OPTIONS = "results.json", "events.jsonl", "options.json"
+FORMAT, VERSION = "aibo-imrl-results", 1
+#: An event's intrinsic reward has "fallen off" once it is below this fraction of tau.
+FALLOFF = 0.5
+
+Progress = Callable[[float, RunRecord], None]
+
+
+class ExperimentError(ValueError):
+    """A run cannot start as asked (bad experiment name, missing experiment-2 options...)."""
+
+
+def robot_url(robot: str | None, seed: int, light: str) -> str:
+    """The URL to connect to: the default emulator with this seed and light, or ``robot``."""
+    if light not in ("bright", "dim"):
+        raise ExperimentError(f"light must be 'bright' or 'dim', got {light!r}")
+    if robot is None:
+        return DEFAULT_ROBOT.format(seed=seed, light=light)
+    return robot
+
+
+def config_for(experiment: str, base: AiboConfig | None = None) -> AiboConfig:
+    """The agent configuration of experiment 1, 2 or 3 (the lighting study runs 2)."""
+    base = base or AiboConfig()
+    if experiment in ("2", "lighting"):
+        return replace(base, imrl=replace(base.imrl, intrinsic=True,
+                                          salient_events=frozenset(EVENTS)))
+    if experiment in ("1", "3"):
+        # No salient events: no intrinsic reward and no new options (events are still logged).
+        return replace(base, imrl=replace(base.imrl, intrinsic=False))
+    raise ExperimentError(f"unknown experiment {experiment!r}; use one of {EXPERIMENTS}")
+
+
+def options_path(options_from: str | os.PathLike[str], seed: int | None = None) -> Path:
+    """The experiment-2 options to preload: ``DIR/options.json``, or in a multi-seed directory
+    ``DIR/seed_<seed>/options.json`` (falling back to the first seed found)."""
+    root = Path(options_from)
+    if root.is_file():
+        return root
+    direct = root / OPTIONS
+    if direct.is_file():
+        return direct
+    if seed is not None and (root / f"seed_{seed}" / OPTIONS).is_file():
+        return root / f"seed_{seed}" / OPTIONS
+    found = sorted(root.glob(f"seed_*/{OPTIONS}"))
+    if found:
+        return found[0]
+    raise ExperimentError(f"no {OPTIONS} in {root} (run experiment 2 with --out {root} first)")
+
+
+def _write_json(path: Path, data: Any) -> None:
+    """Atomically (a crash mid-write leaves the old file)."""
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as fh:
+            json.dump(data, fh, indent=1, allow_nan=False, default=_jsonable)
+        os.chmod(tmp, 0o644)  # mkstemp makes it private; results are for everyone to read
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def _jsonable(value: Any) -> Any:
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, (set, frozenset, tuple)):
+        return sorted(value) if isinstance(value, (set, frozenset)) else list(value)
+    raise TypeError(f"{type(value).__name__} is not JSON serialisable")
+
+
+def _finite(x: float) -> float | None:
+    return x if isinstance(x, (int, float)) and math.isfinite(x) else None
+
+
+def falloff_time(rewards: Sequence[Sequence[float]], tau: float) -> float | None:
+    """Robot time of the first occurrence whose intrinsic reward is below FALLOFF * tau."""
+    for t, r in rewards:
+        if r < FALLOFF * tau:
+            return float(t)
+    return None
+
+
+def run_experiment(
+    experiment: str,
+    out: str | os.PathLike[str],
+    *,
+    seed: int = 0,
+    minutes: float = 30.0,
+    light: str = "bright",
+    robot: str | None = None,
+    options_from: str | os.PathLike[str] | None = None,
+    config: AiboConfig | None = None,
+    progress: Progress | None = None,
+) -> dict[str, Any]:
+    """Run experiment 1, 2 or 3 for ``minutes`` of robot time; returns the results written.
+
+    ``options_from`` (experiment 3 only, required there): an experiment-2 output directory.
+    """
+    if experiment not in ("1", "2", "3"):
+        raise ExperimentError(f"run_experiment runs '1', '2' or '3', not {experiment!r}")
+    if not minutes > 0:
+        raise ExperimentError(f"minutes must be > 0, got {minutes}")
+    if experiment == "3" and options_from is None:
+        raise ExperimentError("experiment 3 needs the options of an experiment-2 run "
+                              "(--options-from DIR)")
+    if experiment != "3" and options_from is not None:
+        raise ExperimentError("only experiment 3 preloads options")
+    cfg = config_for(experiment, config)
+    url = robot_url(robot, seed, light)
+    skills, loaded = None, None
+    if options_from is not None:
+        loaded = options_path(options_from, seed)
+        try:
+            skills = PlayroomSkills.load(loaded, actions=ACTIONS)
+        except (OSError, ValueError) as err:
+            raise ExperimentError(f"cannot load options from {loaded}: {err}") from err
+        if skills.gamma != cfg.imrl.gamma:
+            raise ExperimentError(f"{loaded} was learned with gamma {skills.gamma}, "
+                                  f"not {cfg.imrl.gamma}")
+    outdir = Path(out)
+    outdir.mkdir(parents=True, exist_ok=True)
+    header = {"kind": "header", "format": FORMAT, "version": VERSION, "experiment": experiment,
+              "seed": seed, "robot": url, "light": light, "minutes": minutes,
+              "options_from": str(loaded) if loaded else None}
+    wall0 = time.monotonic()
+    with open(outdir / EVENT_LOG, "w", encoding="utf-8") as log_file:
+        def sink(record: dict[str, Any]) -> None:
+            log_file.write(json.dumps(record, default=_jsonable, allow_nan=True) + "\n")
+
+        sink(header)
+        log.info("experiment %s, seed %d, %s, %.1f robot min -> %s", experiment, seed, url,
+                 minutes, outdir)
+        with aibo_driver.connect(url) as bot:
+            agent = AiboAgent(bot, np.random.default_rng(seed), cfg, skills=skills, sink=sink)
+            record = agent.run(minutes * 60.0, progress)
+            agent.save_options(str(outdir / OPTIONS))
+    os.chmod(outdir / OPTIONS, 0o644)
+    wall = time.monotonic() - wall0
+    results = _results(header, cfg, record, wall, agent)
+    _write_json(outdir / RESULTS, results)
+    return results
+
+
+def _results(header: dict[str, Any], cfg: AiboConfig, rec: RunRecord, wall: float,
+             agent: AiboAgent) -> dict[str, Any]:
+    tau = cfg.imrl.tau
+    limit = header["minutes"] * 60.0
+    successes = [t for t in rec.successes if t <= limit]
+    first = {e: (rec.events[e][0][0] if rec.events.get(e) else None) for e in EVENTS}
+    return {
+        **{k: v for k, v in header.items() if k != "kind"},
+        "robot_seconds": rec.duration,
+        "wall_seconds": wall,
+        "robot_per_wall": rec.duration / wall if wall > 0 else None,
+        "config": {
+            "imrl": {k: v for k, v in vars(cfg.imrl).items()},
+            "thresholds": vars(cfg.thresholds),
+            "check_timeout": cfg.check_timeout,
+            "tune_ball": cfg.tune_ball,
+            "tune_sound": cfg.tune_sound,
+        },
+        "metrics": {
+            "successes": len(successes),
+            "first_success": successes[0] if successes else None,
+            "decisions": rec.decisions,
+            "first_event": first,
+            # Only an agent with intrinsic reward has one to fall off.
+            "falloff": {e: (falloff_time(rec.events.get(e, []), tau) if cfg.imrl.intrinsic
+                            else None) for e in EVENTS},
+            "options_created": sorted(rec.options_created),
+            # Used: chosen by the behaviour, or called by another option's policy (E5).
+            "options_chosen": sorted(k for k, v in rec.option_starts.items() if v > 0),
+            "options_used": sorted(k for k, v in (rec.option_starts + rec.option_calls).items()
+                                   if v > 0),
+            "final_ball_threshold": rec.final_thresholds.get("ball_pixels"),
+            "final_sound_threshold": rec.final_thresholds.get("sound_db"),
+            "captures": agent.ball_tuner.captures if agent.ball_tuner else None,
+            # The task's last leg: sound legs done (trips) and the robot time after them.
+            "trips": len(rec.events.get(ARRIVE_WITH_BALL, [])),
+            "last_leg_seconds": rec.destination_time.get(BALL_TO_SOUND, 0.0),
+        },
+        "run": rec.to_json(),
+    }
+
+
+def _reusable(run_dir: Path, seed: int, minutes: float, url: str) -> dict[str, Any] | None:
+    """The results of an experiment-2 run in ``run_dir`` made exactly as asked, else None."""
+    try:
+        with open(run_dir / RESULTS, encoding="utf-8") as fh:
+            res = json.load(fh)
+    except (OSError, ValueError):
+        return None
+    same = (res.get("format") == FORMAT and res.get("version") == VERSION
+            and res.get("experiment") == "2"
+            and res.get("seed") == seed and res.get("minutes") == minutes
+            and res.get("light") == "bright" and res.get("robot") == url)
+    return res if same else None
+
+
+def run_lighting(
+    out: str | os.PathLike[str],
+    *,
+    seed: int = 0,
+    minutes: float = 30.0,
+    robot: str | None = None,
+    config: AiboConfig | None = None,
+    progress: Callable[[str], Progress] | None = None,
+    bright_from: str | os.PathLike[str] | None = None,
+) -> dict[str, Any]:
+    """Experiment 2 in bright and in dim light (``out/bright``, ``out/dim``); Fig. 8 data.
+
+    ``bright_from``: an experiment-2 run directory; if it holds a run with this seed, duration
+    and robot in bright light (on the emulator, lockstep runs are reproducible), it is copied
+    into ``out/bright`` instead of being run again (``aibo experiment all`` does this). On a
+    real robot (``robot`` given) the experimenter must change the room's lighting between the
+    two runs; the URL is the same for both.
+    """
+    outdir = Path(out)
+    runs = {}
+    for light in ("bright", "dim"):
+        url = robot_url(robot, seed, light)
+        done = (_reusable(Path(bright_from), seed, minutes, url)
+                if light == "bright" and bright_from is not None and robot is None
+                and config is None else None)
+        if done is not None:
+            log.info("lighting, seed %d: bright run taken from %s", seed, bright_from)
+            shutil.copytree(bright_from, outdir / light, dirs_exist_ok=True)
+            runs[light] = done
+            continue
+        runs[light] = run_experiment("2", outdir / light, seed=seed, minutes=minutes, light=light,
+                                     robot=robot, config=config,
+                                     progress=progress(light) if progress else None)
+    result = {
+        "format": FORMAT, "version": VERSION, "experiment": "lighting", "seed": seed,
+        "minutes": minutes,
+        "final_ball_threshold": {k: r["metrics"]["final_ball_threshold"] for k, r in runs.items()},
+        "ball_threshold": {k: r["run"]["ball_threshold"] for k, r in runs.items()},
+        "captures": {k: r["metrics"]["captures"] for k, r in runs.items()},
+        "metrics": {
+            "final_ball_threshold_bright": runs["bright"]["metrics"]["final_ball_threshold"],
+            "final_ball_threshold_dim": runs["dim"]["metrics"]["final_ball_threshold"],
+            "dim_minus_bright": (runs["dim"]["metrics"]["final_ball_threshold"]
+                                 - runs["bright"]["metrics"]["final_ball_threshold"]),
+        },
+    }
+    _write_json(outdir / RESULTS, result)
+    return result
+
+
+# ---------------------------------------------------------------------------- many seeds
+
+
+def _one(args: tuple) -> dict[str, Any]:
+    """One seed of run_seeds (top level, so a process pool can pickle it)."""
+    experiment, out, seed, minutes, light, robot, options_from, bright_from = args
+    if experiment == "lighting":
+        return run_lighting(out, seed=seed, minutes=minutes, robot=robot,
+                            bright_from=bright_from and Path(bright_from) / f"seed_{seed}")
+    return run_experiment(experiment, out, seed=seed, minutes=minutes, light=light, robot=robot,
+                          options_from=options_from)
+
+
+def run_seeds(
+    experiment: str,
+    out: str | os.PathLike[str],
+    seeds: Iterable[int],
+    *,
+    minutes: float = 30.0,
+    light: str = "bright",
+    robot: str | None = None,
+    options_from: str | os.PathLike[str] | None = None,
+    jobs: int = 1,
+    done: Callable[[int, dict[str, Any]], None] | None = None,
+    bright_from: str | os.PathLike[str] | None = None,
+) -> dict[str, Any]:
+    """Run one experiment for every seed into ``out/seed_<S>/``; writes ``out/summary.json``.
+
+    ``bright_from`` (lighting study only): a multi-seed experiment-2 directory whose bright runs
+    are reused (:func:`run_lighting`)."""
+    if experiment not in EXPERIMENTS:
+        raise ExperimentError(f"unknown experiment {experiment!r}; use one of {EXPERIMENTS}")
+    outdir = Path(out)
+    seeds = list(seeds)
+    if not seeds:
+        raise ExperimentError("no seeds to run")
+    tasks = [(experiment, outdir / f"seed_{s}", s, minutes, light, robot, options_from,
+              bright_from) for s in seeds]
+    results: dict[int, dict[str, Any]] = {}
+    if jobs <= 1:
+        for task in tasks:
+            results[task[2]] = _one(task)
+            if done:
+                done(task[2], results[task[2]])
+    else:
+        with ProcessPoolExecutor(max_workers=jobs) as pool:
+            for task, res in zip(tasks, pool.map(_one, tasks), strict=True):
+                results[task[2]] = res
+                if done:
+                    done(task[2], res)
+    summary = summarise(experiment, [results[s] for s in seeds])
+    summary["seeds"] = seeds
+    _write_json(outdir / "summary.json", summary)
+    return summary
+
+
+def _stats(values: Sequence[float | None]) -> dict[str, float | int | None]:
+    """Median and spread (quartiles, min, max) of the finite values; n counts them."""
+    xs = np.array([v for v in values if v is not None and math.isfinite(v)], dtype=float)
+    if xs.size == 0:
+        return {"n": 0, "median": None, "q1": None, "q3": None, "min": None, "max": None}
+    q1, med, q3 = np.percentile(xs, [25, 50, 75])
+    return {"n": int(xs.size), "median": float(med), "q1": float(q1), "q3": float(q3),
+            "min": float(xs.min()), "max": float(xs.max())}
+
+
+def summarise(experiment: str, runs: Sequence[dict[str, Any]]) -> dict[str, Any]:
+    """Per-metric medians and spreads over the seeds' results."""
+    rows: dict[str, list[float | None]] = {}
+
+    def put(name: str, value: Any) -> None:
+        rows.setdefault(name, []).append(value if isinstance(value, (int, float)) else None)
+
+    for r in runs:
+        m = r["metrics"]
+        if experiment == "lighting":
+            put("final_ball_threshold_bright", m["final_ball_threshold_bright"])
+            put("final_ball_threshold_dim", m["final_ball_threshold_dim"])
+            put("dim_minus_bright", m["dim_minus_bright"])
+            continue
+        put("successes", m["successes"])
+        put("first_success", m["first_success"])
+        put("decisions", m["decisions"])
+        put("robot_per_wall", r.get("robot_per_wall"))
+        for e in EVENTS:
+            put(f"first_event.{e}", m["first_event"][e])
+            put(f"falloff.{e}", m["falloff"][e])
+        put("options_created", len(m["options_created"]))
+        put("options_used", len(m["options_used"]))
+        put("options_chosen", len(m.get("options_chosen", m["options_used"])))
+        put("final_ball_threshold", m["final_ball_threshold"])
+        put("final_sound_threshold", m["final_sound_threshold"])
+        put("trips", m.get("trips"))  # results files before session 5 have neither
+        put("last_leg_seconds", m.get("last_leg_seconds"))
+    return {"format": FORMAT, "version": VERSION, "experiment": experiment, "runs": len(runs),
+            "metrics": {k: _stats(v) for k, v in rows.items()}, "per_seed": rows}
+
+
+#: "Early" for experiment 3's salient events: within this fraction of the run (E4).
+EARLY = 0.1
+
+
+def acceptance(
+    exp1: dict[str, Any], exp2: dict[str, Any], exp3: dict[str, Any], lighting: dict[str, Any],
+    minutes: float,
+) -> list[tuple[str, bool, str]]:
+    """The issue's five findings from four summaries (medians over seeds): (claim, held, figures).
+
+    Runs that never reach an event count it at the end of the run (``minutes``) for medians of
+    times, so a seed that never succeeds cannot make a median look early.
+    """
+    end = minutes * 60.0
+
+    def med(summary: dict[str, Any], name: str, missing: float | None = None) -> float:
+        values = [end if v is None and missing is not None else v
+                  for v in summary["per_seed"].get(name, [])]
+        xs = [v for v in values if v is not None]
+        return float(np.median(xs)) if xs else math.nan
+
+    f_sound = med(exp2, f"falloff.{ARRIVE_AT_SOUND}", missing=end)
+    f_ball = med(exp2, f"falloff.{ARRIVE_WITH_BALL}", missing=end)
+    created, used = med(exp2, "options_created"), med(exp2, "options_used")
+    n_seeds = len(exp2["per_seed"]["options_used"])
+    all_used = sum(n == len(EVENTS) for n in exp2["per_seed"]["options_used"])
+    all_chosen = sum(n == len(EVENTS) for n in exp2["per_seed"]["options_chosen"])
+    s1, s2 = med(exp1, "successes"), med(exp2, "successes")
+    first1, first3 = med(exp1, "first_success", end), med(exp3, "first_success", end)
+    ev3 = {e: med(exp3, f"first_event.{e}", end) for e in EVENTS}
+    ev1 = {e: med(exp1, f"first_event.{e}", end) for e in EVENTS}
+    bright = med(lighting, "final_ball_threshold_bright")
+    dim = med(lighting, "final_ball_threshold_dim")
+    return [
+        ("exp 2: intrinsic reward for arriving at sound falls off before the one for arriving "
+         "at sound with the ball", f_sound < f_ball,
+         f"median fall-off {f_sound:.0f} s vs {f_ball:.0f} s"),
+        ("exp 2: all three salient-event options are created and used (median over seeds; E5: "
+         "chosen by the behaviour or called by another option)",
+         created == len(EVENTS) and used == len(EVENTS),
+         f"median created {created:.0f}, used {used:.0f} of {len(EVENTS)}; all three used in "
+         f"{all_used} of {n_seeds} seeds, chosen by the behaviour itself in {all_chosen}"),
+        ("exp 2 reaches >= 70% of exp 1's external successes", s2 >= 0.7 * s1,
+         f"median successes {s2:.1f} vs {s1:.1f} ({(s2 / s1 * 100) if s1 else math.inf:.0f}%)"),
+        ("exp 3 gets its first external reward earlier than exp 1, and the three salient "
+         "events early (E4: each within the run's first tenth)",
+         first3 < first1 and all(ev3[e] <= EARLY * end for e in EVENTS),
+         f"median first reward {first3:.0f} s vs {first1:.0f} s; first events (exp 3 vs exp 1) "
+         + ", ".join(f"{e} {ev3[e]:.0f} vs {ev1[e]:.0f} s" for e in EVENTS)),
+        ("lighting: the hill-climbed Approach Ball threshold ends lower in dim light than in "
+         "bright", dim < bright, f"median final threshold dim {dim:.0f} vs bright {bright:.0f} px"),
+    ]
+

@@ -1,0 +1,824 @@
+"""The URBI 1.0 interpreter of the emulator, sans-I/O: what URBI for Aibo 1.0 rev 153 does with a
+connection's bytes, over one World shared by all connections.
+
+Statements run as soon as they arrive, at the current robot time; statements that take time
+(``time:`` moves, ``wait``, ``loop``, ``every``, ``robot.walk``) run as *jobs*, generators resumed
+by the 32 ms work cycle (:meth:`Kernel.cycle`). A ``;`` statement holds back the connection's next
+statement until it is done, a ``,`` statement does not, as on the robot.
+
+The kernel owns no sockets, event loop or threads: bytes come in through :meth:`Kernel.receive`, go
+out through each session's :class:`Outbox`, and whoever runs the kernel (``emulator.urbi.server``)
+calls :meth:`Kernel.cycle` and serves :attr:`Kernel.advances`. Every byte sent is written by
+``protocols.urbi.encode``. What it does not implement is listed in ``emulator/ERRORS.md`` with the
+``!!!`` line it answers.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import operator
+import random
+from collections import deque
+from collections.abc import Callable, Generator
+from dataclasses import dataclass, field
+from typing import Any, Protocol
+
+from emulator.clock import CYCLE_MS, valid_advance
+from emulator.urbi.devices import CallResult, DeviceError, Devices, ImageValue, SoundValue, Value
+from protocols.urbi import (
+    EncodeError,
+    ErrorMessage,
+    ImageMessage,
+    ListMessage,
+    Message,
+    NumberMessage,
+    SoundMessage,
+    StringMessage,
+    SystemMessage,
+    encode,
+)
+from protocols.urbi.script import (
+    Assign,
+    Binary,
+    BinOp,
+    Block,
+    Call,
+    DeviceSwitch,
+    Echo,
+    Every,
+    ExprStatement,
+    If,
+    Keyword,
+    ListLit,
+    Loop,
+    LoopN,
+    Name,
+    Node,
+    Number,
+    Parallel,
+    ScriptError,
+    ScriptParser,
+    Stop,
+    Strict,
+    String,
+    Tagged,
+    Timeout,
+    Unary,
+    Unsupported,
+    While,
+)
+
+__all__ = ["Kernel", "Outbox", "Session", "valid_advance"]
+
+log = logging.getLogger(__name__)
+
+NOTAG = "notag"
+# URBI.BIN rev 153 strings (reference §1.1); a rule of stars opens and closes the banner.
+BANNER = (
+    "*" * 59,
+    "URBI Language specif 1.0 - Copyright (C) 2006  Gostai SAS",
+    "URBI Kernel version 1.0 rev. 153 ",
+    "  URBI Engine 1.0 for Aibo ERS2xx/ERS7 Robots",
+    "  (C) 2004-2006 Gostai SAS",
+    "*" * 59,
+)
+MOTORON_TEXT = 'This command is no longer valid. Please use "motor {}" instead'
+
+
+class Outbox(Protocol):
+    """Where a session's bytes go (the server's :class:`~emulator.impairments.Link`): whole
+    messages."""
+
+    def send(self, data: bytes) -> bool: ...
+
+    def close(self) -> None: ...
+
+
+# --------------------------------------------------------------------------- jobs
+
+_NEXT_CYCLE = object()  # a job yields this to wait for the next work cycle
+
+
+@dataclass(eq=False)
+class _Advance:
+    """Yielded by ``emulator.advance(ms)``: the job sleeps until the cycles have run."""
+
+    ms: float
+
+
+# A job generator yields _NEXT_CYCLE, a robot time to wait for (float), a list of jobs to join,
+# or an _Advance.
+JobGen = Generator[Any, None, None]
+
+
+@dataclass(eq=False)
+class _Barrier:
+    """Holds a connection's later statements until an out-of-band advance has run."""
+
+    done: bool = False
+    error: ErrorMessage | None = None  # a refused advance, reported in stream order
+
+
+@dataclass(eq=False)
+class _Job:
+    """A statement that takes time, run as a generator and resumed by the work cycle."""
+
+    gen: JobGen
+    session: Session
+    tags: tuple[str, ...]
+    on_stop: Callable[[], None] | None = None
+    done: bool = False
+    killed: bool = False
+    running: bool = False
+    wake_cycle: int | None = None
+    wake_time: float | None = None
+    joining: set[_Job] | None = None
+    waiters: list[_Job] = field(default_factory=list)
+    on_done: list[Callable[[_Job], None]] = field(default_factory=list)
+
+
+@dataclass(eq=False)
+class Session:
+    """One client connection as the kernel sees it."""
+
+    number: int
+    ident: str
+    link: Outbox
+    parser: ScriptParser = field(default_factory=ScriptParser)
+    pending: deque = field(default_factory=deque)
+    foreground: _Job | None = None
+    current_power: float = math.inf  # CLIENT.INI's battery monitor
+    closed: bool = False
+
+
+class Kernel:
+    """The URBI interpreter and work cycle over one World, shared by all connections."""
+
+    def __init__(
+        self, world: Any, *, seed: int = 0, lockstep: bool = False, battery_monitor: bool = True
+    ) -> None:
+        self.world = world
+        self.devices = Devices(world)
+        self.lockstep = lockstep
+        self.battery_monitor = battery_monitor
+        self.cycle_no = 0
+        self.sessions: list[Session] = []
+        self.advances: deque[tuple[float, Callable[[], None]]] = deque()
+        self.on_advance: Callable[[], None] | None = None  # the server's "requests waiting" hook
+        self._jobs: list[_Job] = []
+        self._ids = random.Random(f"urbi-ident-{seed}")
+        self._lists: dict[int, tuple[ListLit, Callable[[], tuple[float, ...]] | None]] = {}
+        self._numbers = 0
+
+    @property
+    def time_ms(self) -> int:
+        return int(self.world.time_ms)
+
+    # -- connections ------------------------------------------------------------------
+
+    def connect(self, link: Outbox) -> Session:
+        """A new client: banner (tag ``start``), ID (tag ``ident``), then CLIENT.INI's effects."""
+        self._numbers += 1
+        session = Session(self._numbers, f"U{self._ids.randrange(10**8, 10**9)}", link)
+        self.sessions.append(session)
+        for line in BANNER:
+            self.send(session, SystemMessage(self.time_ms, "start", line))
+        self.send(session, SystemMessage(self.time_ms, "ident", f"ID: {session.ident}"))
+        if self.battery_monitor:
+            self.world.set_led("modeB", 1.0)  # CLIENT.INI: modeB.val = 1
+            self._check_battery(session)
+        return session
+
+    def disconnect(self, session: Session) -> None:
+        session.closed = True
+        session.pending.clear()
+        session.link.close()
+        if session in self.sessions:
+            self.sessions.remove(session)
+        self._kill([j for j in self._jobs if j.session is session and not j.done])
+
+    def receive(self, session: Session, data: bytes) -> None:
+        """Bytes from the client: parse them and run whatever can run now."""
+        session.parser.feed(data)
+        while not session.closed:
+            try:
+                stmt = session.parser.next_statement()
+            except ScriptError as err:
+                session.pending.append(err)  # reported in stream order
+                continue
+            if stmt is None:
+                break
+            advance = _top_level_advance(stmt.body) if self.lockstep else None
+            if advance is None:
+                session.pending.append(stmt)
+            else:
+                self._advance_out_of_band(session, *advance)
+        self._pump(session)
+
+    def _advance_out_of_band(self, session: Session, tags: tuple[str, ...], arg: Any) -> None:
+        """A top-level ``emulator.advance(ms);`` starts at once, even behind a blocked statement
+        (``headPan.val = 0 time:500; emulator.advance(1000);`` must not wait for itself). The
+        statements after it wait until its cycles have run; its reply follows their output."""
+        marker = _Barrier()
+        session.pending.append(marker)
+        try:
+            ms = _num(self._eval(arg))
+        except DeviceError as err:
+            ms = math.nan
+            reason = str(err)
+        else:
+            reason = "emulator.advance needs a number of ms >= 0"
+        if not valid_advance(ms):
+            marker.done = True
+            marker.error = ErrorMessage(self.time_ms, self._tag(tags), reason)
+            return
+
+        def done() -> None:
+            marker.done = True
+            self._send_advanced(session, tags)
+            self._pump(session)
+
+        self.request_advance(ms, done)
+
+    def _pump(self, session: Session) -> None:
+        """Start queued statements until one of them blocks (a ``;`` statement that waits)."""
+        pending = session.pending
+        while session.foreground is None and pending and not session.closed:
+            item = pending[0]
+            if type(item) is _Barrier:
+                if not item.done:
+                    return
+                pending.popleft()
+                if item.error is not None:
+                    self.send(session, item.error)
+                continue
+            pending.popleft()
+            if isinstance(item, ScriptError):
+                self.send(session, ErrorMessage(self.time_ms, NOTAG, f"Parse error: {item}"))
+                continue
+            gen = self._guarded_start(item.body, session, ())
+            if gen is None:
+                continue
+            job = self._spawn(gen, session, ())
+            if item.terminator == ";" and not job.done:
+                session.foreground = job
+                job.on_done.append(lambda _job, s=session: self._foreground_done(s))
+
+    def _foreground_done(self, session: Session) -> None:
+        session.foreground = None
+        self._pump(session)
+
+    # -- output -----------------------------------------------------------------------
+
+    def send(self, session: Session, message: Message) -> None:
+        if session.closed:
+            return
+        try:
+            data = encode(message)
+        except EncodeError as exc:  # e.g. an echo of a string holding a newline
+            data = encode(ErrorMessage(message.time_ms, message.tag, f"cannot send reply: {exc}"))
+        session.link.send(data)
+
+    def _tag(self, tags: tuple[str, ...]) -> str:
+        return tags[-1] if tags else NOTAG
+
+    def _error(self, session: Session, tags: tuple[str, ...], text: str) -> None:
+        self.send(session, ErrorMessage(self.time_ms, self._tag(tags), text))
+
+    def _info(self, session: Session, tags: tuple[str, ...], text: str) -> None:
+        """A ``***`` line under the statement's tag."""
+        self.send(session, SystemMessage(self.time_ms, self._tag(tags), text))
+
+    def _send_advanced(self, session: Session, tags: tuple[str, ...]) -> None:
+        """The reply to ``emulator.advance``, sent after all the output of its cycles."""
+        self._info(session, tags, f"advanced {self.time_ms}")
+
+    def _send_value(self, session: Session, tags: tuple[str, ...], value: Value | tuple) -> None:
+        t, tag = self.time_ms, self._tag(tags)
+        if isinstance(value, float):
+            msg: Message = NumberMessage(t, tag, value)
+        elif isinstance(value, str):
+            msg = StringMessage(t, tag, value)
+        elif isinstance(value, ImageValue):
+            msg = ImageMessage(t, tag, value.format, value.width, value.height, value.data)
+        elif isinstance(value, SoundValue):
+            msg = SoundMessage(
+                t,
+                tag,
+                value.format,
+                value.channels,
+                value.rate,
+                value.bits,
+                value.sample_format,
+                value.data,
+            )
+        else:
+            msg = ListMessage(t, tag, value)
+        self.send(session, msg)
+
+    # -- the work cycle ---------------------------------------------------------------
+
+    def cycle(self) -> None:
+        """One 32 ms work cycle: the world moves 4 OPEN-R frames, then due jobs run."""
+        self.world.step(CYCLE_MS)  # in 8 ms frames
+        self.cycle_no += 1
+        now = self.world.time_ms
+        if self.battery_monitor:
+            for session in self.sessions:
+                self._check_battery(session)
+        for job in list(self._jobs):
+            if job.done or job.running or job.joining:
+                continue
+            if (job.wake_cycle is not None and self.cycle_no >= job.wake_cycle) or (
+                job.wake_time is not None and now >= job.wake_time
+            ):
+                self._run(job)
+        self._jobs = [j for j in self._jobs if not j.done]
+
+    def _check_battery(self, session: Session) -> None:
+        """CLIENT.INI: ``power:at (current_power - power() >= 0.01) power:echo ...``."""
+        power = float(self.world.battery)
+        if session.current_power - power >= 0.01:
+            session.current_power = power
+            text = "Battery at %f %%" % (power * 100)
+            self.send(session, SystemMessage(self.time_ms, "power", text))
+
+    def request_advance(self, ms: float, done: Callable[[], None]) -> None:
+        """Queue an advance of robot time (lockstep); ``done`` runs after its cycles."""
+        self.advances.append((ms, done))
+        if self.on_advance is not None:
+            self.on_advance()
+
+    # -- jobs -------------------------------------------------------------------------
+
+    def _spawn(
+        self,
+        gen: JobGen,
+        session: Session,
+        tags: tuple[str, ...],
+        on_stop: Callable[[], None] | None = None,
+    ) -> _Job:
+        job = _Job(gen, session, tags, on_stop)
+        self._jobs.append(job)
+        self._run(job)
+        return job
+
+    def _run(self, job: _Job) -> None:
+        """Resume ``job`` until it waits or ends."""
+        job.wake_cycle = job.wake_time = None
+        while True:
+            job.running = True
+            try:
+                cond = job.gen.send(None)
+            except StopIteration:
+                job.running = False
+                self._finish(job)
+                return
+            except DeviceError as err:  # e.g. `loopn ("x") ...` met inside a loop
+                job.running = False
+                self._error(job.session, job.tags, str(err))
+                self._finish(job)
+                return
+            except Exception as exc:  # a bug must cost one statement, not the server
+                job.running = False
+                log.exception("job failed")
+                self._error(job.session, job.tags, f"internal error: {exc}")
+                self._finish(job)
+                return
+            job.running = False
+            if job.killed:
+                self._finish(job)
+                return
+            if cond is _NEXT_CYCLE:
+                job.wake_cycle = self.cycle_no + 1
+                return
+            if isinstance(cond, float):
+                if cond <= self.world.time_ms:
+                    continue
+                job.wake_time = cond
+                return
+            if isinstance(cond, _Advance):
+                job.joining = {job}  # parked (the cycle skips joining jobs) until the advance ends
+                self.request_advance(cond.ms, lambda j=job: self._wake(j))
+                return
+            pending = {c for c in cond if not c.done}
+            if not pending:
+                continue
+            job.joining = pending
+            for child in pending:
+                child.waiters.append(job)
+            return
+
+    def _wake(self, job: _Job) -> None:
+        job.joining = None
+        if not job.done:
+            self._run(job)
+
+    def _finish(self, job: _Job) -> None:
+        if job.done:
+            return
+        job.done = True
+        job.gen.close()
+        if job.killed and job.on_stop is not None:
+            job.on_stop()
+        for callback in job.on_done:
+            callback(job)
+        for waiter in job.waiters:
+            if waiter.joining and job in waiter.joining:
+                waiter.joining.discard(job)
+                if not waiter.joining and not waiter.done and not waiter.killed:
+                    waiter.joining = None
+                    self._run(waiter)
+
+    def _kill(self, jobs: list[_Job]) -> None:
+        for job in jobs:  # mark first, so that no victim is resumed by another victim's end
+            job.killed = True
+        for job in jobs:
+            if not job.running:
+                self._finish(job)
+
+    def stop_tag(self, tag: str) -> None:
+        """``stop tag``: end every job carrying the tag, on every connection (tags are global)."""
+        self._kill([j for j in self._jobs if not j.done and tag in j.tags])
+
+    # -- statements ---------------------------------------------------------------------
+
+    def _guarded_start(self, node: Node, session: Session, tags: tuple[str, ...]) -> JobGen | None:
+        try:
+            return self._start(node, session, tags)
+        except DeviceError as err:
+            self._error(session, tags, str(err))
+            return None
+        except Exception as exc:
+            log.exception("statement failed")
+            self._error(session, tags, f"internal error: {exc}")
+            return None
+
+    def _start(self, node: Node, session: Session, tags: tuple[str, ...]) -> JobGen | None:
+        """Run ``node`` now; returns a generator for the part that has to wait, or None."""
+        kind = type(node)
+        if kind is ExprStatement:
+            return self._expr_statement(node.expr, session, tags)
+        if kind is Tagged:
+            inner = (*tags, node.tag)
+            gen = self._guarded_start(node.body, session, inner)  # errors carry the inner tag
+            return None if gen is None else self._join([self._spawn(gen, session, inner)])
+        if kind is Assign:
+            return self._assign(node, session, tags)
+        if kind is Block:
+            return self._block(list(node.items), session, tags)
+        if kind is Strict:
+            return self._block([(item, ";") for item in node.items], session, tags)
+        if kind is Parallel:
+            children = []
+            for item in node.items:
+                gen = self._start(item, session, tags)
+                if gen is not None:
+                    children.append(self._spawn(gen, session, tags))
+            return self._join(children) if children else None
+        if kind is Loop:
+            return self._loop(node.body, session, tags, None)
+        if kind is LoopN or kind is While:
+            head = self._eval_or_report(node.count if kind is LoopN else node.cond, session, tags)
+            if head is None:
+                return None
+            if kind is LoopN:
+                count = _num(head)
+                if not math.isfinite(count):
+                    raise DeviceError("loopn needs a finite count")
+                return self._loop(node.body, session, tags, int(count))
+            return self._while(node, session, tags)
+        if kind is Every:
+            period = self._eval_or_report(node.period, session, tags)
+            if period is None:
+                return None
+            if not _num(period) > 0:
+                self._error(session, tags, "every needs a period > 0 ms")
+                return None
+            return self._every(_num(period), node.body, session, tags)
+        if kind is Timeout:
+            duration = self._eval_or_report(node.duration, session, tags)
+            if duration is None:
+                return None
+            gen = self._start(node.body, session, tags)
+            if gen is None:
+                return None
+            return self._timeout(self._spawn(gen, session, tags), _num(duration))
+        if kind is If:
+            cond = self._eval_or_report(node.cond, session, tags)
+            if cond is None:
+                return None
+            branch = node.then if _truthy(cond) else node.orelse
+            return None if branch is None else self._start(branch, session, tags)
+        if kind is Stop:
+            self.stop_tag(node.tag)
+            return None
+        if kind is DeviceSwitch:
+            try:
+                self.devices.switch(node.target, node.action)
+            except DeviceError as err:
+                self._error(session, tags, str(err))
+            return None
+        if kind is Echo:
+            value = self._eval_or_report(node.expr, session, tags)
+            if value is not None:
+                self._info(session, tags, _format_value(value))
+            return None
+        if kind is Keyword:
+            return self._keyword(node.word, session, tags)
+        if kind is Unsupported:
+            self._error(session, tags, f"{node.word} is not supported by the emulator")
+            return None
+        raise TypeError(f"unknown statement node {node!r}")
+
+    def _keyword(self, word: str, session: Session, tags: tuple[str, ...]) -> None:
+        if word == "noop":
+            return
+        if word == "ping":
+            self._info(session, tags, f"pong time={float(self.world.time_ms):f}")
+        elif word in ("motoron", "motoroff"):
+            self._error(session, tags, MOTORON_TEXT.format(word[5:]))
+        elif word == "devices":
+            self._info(session, tags, "devices is deprecated. Use 'group objects' instead.")
+        elif word == "stopall":
+            self._kill([j for j in self._jobs if not j.done and not j.running])
+        else:
+            self._error(session, tags, f"{word} is not supported by the emulator")
+
+    def _expr_statement(self, expr: Any, session: Session, tags: tuple[str, ...]) -> JobGen | None:
+        if type(expr) is Call:
+            return self._call_statement(expr, session, tags)
+        value = self._eval_or_report(expr, session, tags)
+        if value is not None:
+            self._send_value(session, tags, value)
+        return None
+
+    def _call_statement(self, call: Call, session: Session, tags: tuple) -> JobGen | None:
+        """A function call used as a statement: the ones that take time block here."""
+        name = ".".join(call.path)
+        if name == "waituntil" and len(call.args) == 1:
+            return self._waituntil(call.args[0], session, tags)
+        args = []
+        for arg in call.args:
+            value = self._eval_or_report(arg, session, tags)
+            if value is None:
+                return None
+            args.append(value)
+        if name == "wait" and len(args) == 1:
+            return self._sleep(_num(args[0]))
+        if name == "emulator.advance" and len(args) == 1:
+            if not self.lockstep:
+                self._error(session, tags, "Unknown identifier: emulator.advance (not in lockstep)")
+                return None
+            ms = _num(args[0])
+            if not valid_advance(ms):
+                self._error(session, tags, "emulator.advance needs a number of ms >= 0")
+                return None
+            return self._advance(ms, session, tags)
+        if name in ("robot.stopwalk", "robot.stopturn") and not args:
+            walk = name == "robot.stopwalk"
+            self.stop_tag("walk" if walk else "turn")  # motion.u: stop walk / stop turn
+            (self.world.stop_walk if walk else self.world.stop_turn)()
+            return None
+        try:
+            result = self.devices.call(call.path, args)
+        except DeviceError as err:
+            self._error(session, tags, str(err))
+            return None
+        if result.value is not None:
+            self._send_value(session, tags, result.value)
+        return self._blocking_call(result, session, tags)
+
+    def _blocking_call(self, result: CallResult, session: Session, tags: tuple) -> JobGen | None:
+        if result.wait_ms <= 0:
+            return None
+        if result.tag is None:
+            return self._sleep(result.wait_ms)
+        inner = (*tags, result.tag)
+        child = self._spawn(self._sleep(result.wait_ms), session, inner, on_stop=result.on_stop)
+        return self._join([child])
+
+    def _assign(self, node: Assign, session: Session, tags: tuple[str, ...]) -> JobGen | None:
+        try:
+            if type(node.value) is Binary:
+                value: Any = node.value  # the payload goes to the device as it is
+            else:
+                value = self._eval(node.value)
+                if isinstance(value, float) and not math.isfinite(value):
+                    raise DeviceError("cannot assign an infinite or undefined number")
+            mods = {name: _num(self._eval(expr)) for name, expr in node.modifiers}
+            wait_ms = self.devices.assign(node.target, value, mods)
+        except DeviceError as err:
+            self._error(session, tags, str(err))
+            return None
+        return self._sleep(wait_ms) if wait_ms > 0 else None
+
+    # -- generators for statements that take time ------------------------------------------
+
+    def _sleep(self, ms: float) -> JobGen:
+        if math.isnan(ms):
+            raise DeviceError("wait needs a number of ms")
+        yield float(self.world.time_ms + ms)
+
+    def _join(self, children: list[_Job]) -> JobGen:
+        yield children
+
+    def _block(self, items: list, session: Session, tags: tuple[str, ...]) -> JobGen | None:
+        for i, (node, sep) in enumerate(items):
+            gen = self._start(node, session, tags)
+            if gen is None:
+                continue
+            if sep == ",":
+                self._spawn(gen, session, tags)
+                continue
+            return self._block_rest(gen, items[i + 1 :], session, tags)
+        return None
+
+    def _block_rest(self, first: JobGen, rest: list, session: Session, tags: tuple) -> JobGen:
+        yield from first
+        gen = self._block(rest, session, tags)
+        if gen is not None:
+            yield from gen
+
+    def _loop(self, body: Node, session: Session, tags: tuple, count: int | None) -> JobGen:
+        """``loop``/``loopn``: one pass per work cycle at most."""
+        done = 0
+        while count is None or done < count:
+            gen = self._start(body, session, tags)
+            if gen is not None:
+                yield from gen
+            done += 1
+            yield _NEXT_CYCLE
+
+    def _while(self, node: While, session: Session, tags: tuple) -> JobGen:
+        while True:
+            cond = self._eval_or_report(node.cond, session, tags)
+            if cond is None or not _truthy(cond):
+                return
+            gen = self._start(node.body, session, tags)
+            if gen is not None:
+                yield from gen
+            yield _NEXT_CYCLE
+
+    def _every(self, period: float, body: Node, session: Session, tags: tuple) -> JobGen:
+        due = float(self.world.time_ms)
+        while True:
+            gen = self._start(body, session, tags)
+            if gen is not None:
+                self._spawn(gen, session, tags)
+            due += period
+            while due <= self.world.time_ms:  # never more than once per cycle, no catch-up burst
+                due += period
+            yield due
+
+    def _timeout(self, child: _Job, ms: float) -> JobGen:
+        deadline = self.world.time_ms + ms
+        while not child.done and self.world.time_ms < deadline:
+            yield _NEXT_CYCLE
+        if not child.done:
+            self._kill([child])
+
+    def _waituntil(self, cond: Any, session: Session, tags: tuple) -> JobGen | None:
+        def wait() -> JobGen:
+            while True:
+                value = self._eval_or_report(cond, session, tags)
+                if value is None or _truthy(value):
+                    return
+                yield _NEXT_CYCLE
+
+        return wait()
+
+    def _advance(self, ms: float, session: Session, tags: tuple) -> JobGen:
+        yield _Advance(ms)
+        # Sent after everything the cycles produced, so the client has all data up to now.
+        self._send_advanced(session, tags)
+
+    # -- expressions ----------------------------------------------------------------------
+
+    def _eval_or_report(self, expr: Any, session: Session, tags: tuple) -> Value | tuple | None:
+        """The value of ``expr``, or None after sending the ``!!!`` line that explains why not."""
+        try:
+            return self._eval(expr)
+        except DeviceError as err:
+            self._error(session, tags, str(err))
+        except Exception as exc:  # a fault in the world costs this value, not the whole loop
+            log.exception("evaluating %r failed", expr)
+            self._error(session, tags, f"internal error: {exc}")
+        return None
+
+    def _eval(self, expr: Any) -> Value | tuple:
+        kind = type(expr)
+        if kind is Number:
+            return expr.value
+        if kind is Name:
+            if expr.path in _CONSTANTS:
+                return _CONSTANTS[expr.path]
+            return self.devices.read(expr.path)
+        if kind is String:
+            return expr.value
+        if kind is BinOp:
+            return self._binop(expr)
+        if kind is Unary:
+            value = self._eval(expr.operand)
+            return -_num(value) if expr.op == "-" else float(not _truthy(value))
+        if kind is Call:
+            name = ".".join(expr.path)
+            if name in ("wait", "waituntil", "emulator.advance"):
+                raise DeviceError(f"{name} can only be used as a statement")
+            result = self.devices.call(expr.path, [self._eval(a) for a in expr.args])
+            if result.value is None:
+                raise DeviceError(f"{name} has no value")
+            return result.value
+        if kind is ListLit:
+            read = self._list_reader(expr)
+            if read is not None:
+                return read()
+            return tuple([self._eval(item) for item in expr.items])
+        if kind is Binary:
+            raise DeviceError("a binary value can only be assigned (speaker.val = BIN ...)")
+        raise DeviceError(f"cannot evaluate {expr!r}")
+
+    def _list_reader(self, expr: ListLit) -> Callable[[], tuple[float, ...]] | None:
+        """A sensor loop's list (``[legLF1.val, ..., accelZ.val]``, evaluated every cycle) as
+        the devices' reader of all its items at once, found once per list; None unless every
+        item is a joint's or sensor's ``val``."""
+        known = self._lists.get(id(expr))
+        if known is not None and known[0] is expr:  # the very node (ids are reused)
+            return known[1]
+        names = all(type(item) is Name and item.path not in _CONSTANTS for item in expr.items)
+        reader = self.devices.quick_list([item.path for item in expr.items]) if names else None
+        if len(self._lists) >= _LISTS_MAX:  # scripts keep a few loops; clients may send many
+            self._lists.clear()
+        self._lists[id(expr)] = (expr, reader)
+        return reader
+
+    def _binop(self, expr: BinOp) -> Value:
+        op = expr.op
+        left = self._eval(expr.left)
+        if op == "&&":
+            return float(_truthy(left) and _truthy(self._eval(expr.right)))
+        if op == "||":
+            return float(_truthy(left) or _truthy(self._eval(expr.right)))
+        right = self._eval(expr.right)
+        if op == "+" and (isinstance(left, str) or isinstance(right, str)):
+            return _format_value(left) + _format_value(right)
+        if op in ("==", "!="):
+            same = left == right
+            return float(same if op == "==" else not same)
+        a, b = _num(left), _num(right)
+        if op in ("/", "%") and b == 0:
+            raise DeviceError("Division by zero")
+        try:
+            return float(_ARITHMETIC[op](a, b))
+        except (OverflowError, ValueError, TypeError) as exc:  # 1e308 ^ 2, (-1) ^ 0.5
+            raise DeviceError(f"EXPR evaluation failed ({exc})") from None
+
+
+_CONSTANTS: dict[tuple[str, ...], float] = {("pi",): math.pi, ("inf",): math.inf}
+_LISTS_MAX = 256  # list nodes whose readers Kernel._list_reader remembers
+_ARITHMETIC: dict[str, Callable[[float, float], Any]] = {
+    "+": operator.add,
+    "-": operator.sub,
+    "*": operator.mul,
+    "/": operator.truediv,
+    "%": operator.mod,
+    "^": operator.pow,
+    "<": operator.lt,
+    ">": operator.gt,
+    "<=": operator.le,
+    ">=": operator.ge,
+}
+
+
+def _top_level_advance(node: Node) -> tuple[tuple[str, ...], Any] | None:
+    """``[tag:] emulator.advance(ms)`` as a whole statement: (tags, the ms expression)."""
+    tags: tuple[str, ...] = ()
+    while type(node) is Tagged:
+        tags = (*tags, node.tag)
+        node = node.body
+    if type(node) is ExprStatement and type(node.expr) is Call:
+        call = node.expr
+        if call.path == ("emulator", "advance") and len(call.args) == 1:
+            return tags, call.args[0]
+    return None
+
+
+def _num(value: Any) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise DeviceError("a number was expected")
+    return float(value)
+
+
+def _truthy(value: Any) -> bool:
+    return bool(value) if not isinstance(value, float) else value != 0.0
+
+
+def _format_value(value: Any) -> str:
+    if isinstance(value, float):
+        return f"{value:f}"
+    if isinstance(value, str):
+        return value
+    if isinstance(value, tuple):
+        return "[" + ",".join(_format_value(v) for v in value) + "]"
+    return f"BIN {len(value.data)}"
