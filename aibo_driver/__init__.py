@@ -20,6 +20,7 @@ from aibo_driver.api import RobotAPI
 from aibo_driver.clock import RobotClock
 from aibo_driver.errors import (
     AiboError,
+    BadArgument,
     BadRecording,
     BadUrl,
     CommandRejected,
@@ -32,11 +33,15 @@ from aibo_driver.errors import (
     LinkServerLost,
     LinkVersionError,
     PersistentError,
+    ProtocolError,
     ProtocolVersionError,
     RetryableError,
     RobotBusy,
     Timeout,
+    UnknownName,
     Unsupported,
+    WrongState,
+    WrongType,
 )
 from aibo_driver.robot import Robot, connect
 from aibo_driver.types import AudioChunk, CameraFrame, LinkStats, SensorFrame
@@ -44,6 +49,7 @@ from aibo_driver.types import AudioChunk, CameraFrame, LinkStats, SensorFrame
 __all__ = [
     "AiboError",
     "AudioChunk",
+    "BadArgument",
     "BadRecording",
     "BadUrl",
     "CameraFrame",
@@ -58,6 +64,7 @@ __all__ = [
     "LinkStats",
     "LinkVersionError",
     "PersistentError",
+    "ProtocolError",
     "ProtocolVersionError",
     "RetryableError",
     "Robot",
@@ -66,6 +73,9 @@ __all__ = [
     "RobotClock",
     "SensorFrame",
     "Timeout",
+    "UnknownName",
     "Unsupported",
+    "WrongState",
+    "WrongType",
     "connect",
 ]

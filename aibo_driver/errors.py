@@ -1,4 +1,4 @@
-"""The driver's one error hierarchy.
+"""The driver's errors, in the project's one hierarchy (:mod:`protocols.errors`).
 
 Every error the driver raises is an :class:`AiboError`. The two branches tell a caller what to do:
 
@@ -12,8 +12,20 @@ Each message says what to check, because "connection refused" alone sends users 
 
 from __future__ import annotations
 
+from protocols.errors import (
+    AiboError,
+    BadArgument,
+    PersistentError,
+    ProtocolError,
+    RetryableError,
+    UnknownName,
+    WrongState,
+    WrongType,
+)
+
 __all__ = [
     "AiboError",
+    "BadArgument",
     "BadRecording",
     "BadUrl",
     "CommandRejected",
@@ -26,24 +38,16 @@ __all__ = [
     "LinkServerLost",
     "LinkVersionError",
     "PersistentError",
+    "ProtocolError",
     "ProtocolVersionError",
     "RetryableError",
     "RobotBusy",
     "Timeout",
+    "UnknownName",
     "Unsupported",
+    "WrongState",
+    "WrongType",
 ]
-
-
-class AiboError(Exception):
-    """Base of every error raised by :mod:`aibo_driver`."""
-
-
-class RetryableError(AiboError):
-    """A transient failure: retrying the same call later may succeed."""
-
-
-class PersistentError(AiboError):
-    """A failure that retrying will not fix until the cause is changed."""
 
 
 class LinkLost(RetryableError):
@@ -111,7 +115,7 @@ class Unsupported(PersistentError):
     """The robot (or this backend) does not have the requested feature."""
 
 
-class InvalidCommand(PersistentError, ValueError):
+class InvalidCommand(BadArgument):
     """A command argument is wrong (unknown device name, NaN target, bad array shape)."""
 
 
