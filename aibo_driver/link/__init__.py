@@ -2,6 +2,7 @@
 
 Client side: :class:`~aibo_driver.link.client.LinkRobot` (``link://``), its subscriber
 (``subscriber``) and request pool (``requests``). Server side (``aibo serve``): the lease and
-I/O loop (``server``), the stream publisher (``publisher``), one handler per op (``ops``), bind
-checks and CURVE keys (``keys``). ``cli`` holds ``aibo serve`` and ``aibo keys``.
+I/O loop (``server``), the stream publisher (``publisher``), the counters both keep
+(``stats``), one handler per op (``ops``), bind checks and CURVE keys (``keys``). ``cli``
+holds ``aibo serve`` and ``aibo keys``.
 """

@@ -14,24 +14,19 @@ import math
 import threading
 import time
 from collections.abc import Callable
-from typing import TYPE_CHECKING
 
 import numpy as np
 import zmq
 
 from aibo_driver.api import RobotAPI
 from aibo_driver.errors import AiboError
+from aibo_driver.link.stats import STREAM_NAMES, ServerStats
 from aibo_driver.types import cycle_seq
 from protocols.link import AudioBlock, CameraImage, SensorSample, Stream, Vector, pack, stream_of
-
-if TYPE_CHECKING:
-    from aibo_driver.link.server import ServerStats
 
 __all__ = ["STREAM_NAMES", "StreamPublisher"]
 
 log = logging.getLogger(__name__)
-
-STREAM_NAMES = {s: s.name.lower() for s in Stream if s != Stream.NONE}
 
 
 class StreamPublisher:
