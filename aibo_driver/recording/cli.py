@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import math
 import signal
 import sys
 import threading
@@ -58,8 +59,8 @@ def run(args: argparse.Namespace) -> int:
     if out.exists() and not args.force:
         _report(f"aibo record: {out} exists; pass --force to overwrite it")
         return 2
-    if args.seconds is not None and not args.seconds > 0:
-        _report(f"aibo record: --seconds must be > 0, got {args.seconds}")
+    if args.seconds is not None and not (args.seconds > 0 and math.isfinite(args.seconds)):
+        _report(f"aibo record: --seconds must be a finite number > 0, got {args.seconds}")
         return 2
     stop = threading.Event()
     previous = None

@@ -1,5 +1,480 @@
-"""Recording every stream of a robot to MCAP: :class:`Recorder` and the format names, from
-:mod:`aibo_driver.recording.messages` (where the whole recorder lives until it moves back here)."""
+"""Recording every stream of a robot to MCAP, with schemas Foxglove opens.
 
-from aibo_driver.recording.messages import *  # noqa: F403
-from aibo_driver.recording.messages import __all__  # noqa: F401
+A :class:`Recorder` reads a robot through the Robot API, like any other consumer, and writes one
+MCAP message per camera frame, sensor frame, microphone chunk and observation, plus whatever
+events the brain adds (:meth:`Recorder.write_event`). The topics, schemas and message encodings
+are :mod:`aibo_driver.recording.messages` (re-exported here); RECORDING.md is the reference.
+
+The file is written in chunks and flushed at least every ``flush_interval`` seconds (PC time or
+robot time, whichever comes first), so a recorder killed outright leaves a file that
+:class:`aibo_driver.recording.replay.RecordingReader` reads up to its last flushed chunk.
+
+Two ways to drive it:
+
+* lockstep: call :meth:`Recorder.capture` after each ``robot.advance`` (what the brain saw is
+  what gets recorded), or let :meth:`Recorder.advance` step the robot cycle by cycle so that no
+  frame is skipped;
+* real time: :meth:`Recorder.start` runs one thread per stream until :meth:`Recorder.close`.
+
+The Recorder drains ``robot.audio()``: a program that records should not also read that
+iterator on the same robot (share a robot through ``aibo serve`` instead).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import json
+import logging
+import math
+import os
+import threading
+import time
+from collections.abc import Mapping
+from importlib.metadata import PackageNotFoundError, version
+from typing import TYPE_CHECKING, Any
+
+from mcap.writer import CompressionType, Writer
+
+from aibo_driver.errors import AiboError, BadArgument, InvalidCommand, Timeout, Unsupported
+from aibo_driver.recording.messages import (
+    AUDIO_TOPIC,
+    CAMERA_JPEG_TOPIC,
+    CAMERA_RAW_TOPIC,
+    NS,
+    OBSERVATION_TOPIC,
+    RECORDING_METADATA,
+    SCHEMAS,
+    SENSORS_TOPIC,
+    STREAM_TOPICS,
+    BadRecording,
+    audio_from_message,
+    audio_message,
+    camera_from_message,
+    camera_message,
+    encode,
+    event_message,
+    observation_from_message,
+    observation_message,
+    sensors_from_message,
+    sensors_message,
+    to_ns,
+)
+from aibo_driver.types import AudioChunk, CameraFrame, SensorFrame
+from protocols import ers7
+
+if TYPE_CHECKING:
+    from aibo_driver.api import RobotAPI
+    from aibo_driver.perception.perceiver import Observation
+
+# The format names stay importable from here, where replay and users have always found them.
+__all__ = [
+    "AUDIO_TOPIC",
+    "CAMERA_JPEG_TOPIC",
+    "CAMERA_RAW_TOPIC",
+    "OBSERVATION_TOPIC",
+    "RECORDING_METADATA",
+    "SCHEMAS",
+    "SENSORS_TOPIC",
+    "STREAM_TOPICS",
+    "BadRecording",
+    "Recorder",
+    "RecorderStats",
+    "audio_from_message",
+    "audio_message",
+    "camera_from_message",
+    "camera_message",
+    "observation_from_message",
+    "observation_message",
+    "sensors_from_message",
+    "sensors_message",
+    "to_ns",
+]
+
+log = logging.getLogger(__name__)
+
+_COMPRESSION = {
+    "zstd": CompressionType.ZSTD,
+    "lz4": CompressionType.LZ4,
+    "none": CompressionType.NONE,
+}
+
+
+# ---------------------------------------------------------------------------- recorder
+
+
+@dataclasses.dataclass(slots=True)
+class RecorderStats:
+    """What a Recorder has written so far."""
+
+    messages: dict[str, int]  # per topic
+    bytes_written: int  # file size, including what is not flushed yet
+    chunks_flushed: int
+    start_time: float  # robot time (s) when recording started
+    last_time: float  # robot time of the newest message
+    audio_gaps: int  # microphone chunks missing in the recording
+    sensor_frames_missed: int  # sensor cycles skipped between recorded frames
+    errors: int  # messages that could not be recorded (logged)
+
+
+class Recorder:
+    """Writes every stream of ``robot`` to the MCAP file ``path`` (see the module docstring).
+
+    ``observations``: also record ``robot.observe()`` after each capture (lockstep) or each sensor
+    frame (real time). ``compression``: ``zstd`` (default), ``lz4`` or ``none``. The file starts
+    with the robot's current state (one capture at construction).
+
+    Raises :class:`~aibo_driver.errors.InvalidCommand` if ``compression``, ``chunk_size`` or
+    ``flush_interval`` is out of range, and :class:`~aibo_driver.errors.BadArgument` if ``path``
+    cannot be written (no such directory, no permission); the robot's own errors pass through.
+    """
+
+    def __init__(
+        self,
+        robot: RobotAPI,
+        path: str | os.PathLike[str],
+        *,
+        url: str | None = None,
+        observations: bool = True,
+        compression: str = "zstd",
+        chunk_size: int = 1 << 20,
+        flush_interval: float = 1.0,
+    ) -> None:
+        if compression not in _COMPRESSION:
+            raise InvalidCommand(
+                f"compression must be one of {sorted(_COMPRESSION)}: {compression!r}"
+            )
+        if not (isinstance(flush_interval, int | float) and 0 < flush_interval <= 60):
+            raise InvalidCommand(f"flush_interval must be 0..60 s: {flush_interval!r}")
+        if not isinstance(chunk_size, int) or chunk_size < 1024:
+            raise InvalidCommand(f"chunk_size must be an int >= 1024 bytes: {chunk_size!r}")
+        self._robot = robot
+        self.path = os.fspath(path)
+        self._observations = observations
+        self._flush_interval = flush_interval
+        self._lock = threading.RLock()
+        try:
+            self._file = open(self.path, "wb")  # noqa: SIM115  (closed by close())
+        except OSError as err:
+            raise BadArgument(
+                f"cannot write the recording {self.path}: {err.strerror or err}; check that its "
+                "directory exists and is writable"
+            ) from err
+        try:
+            self._open(url, chunk_size, compression)
+        except BaseException:
+            self._file.close()
+            raise
+
+    def _open(self, url: str | None, chunk_size: int, compression: str) -> None:
+        robot = self._robot
+        self._writer = Writer(
+            self._file, chunk_size=chunk_size, compression=_COMPRESSION[compression]
+        )
+        self._schemas: dict[str, int] = {}
+        self._channels: dict[str, int] = {}
+        self._event_seq: dict[str, int] = {}
+        self._messages: dict[str, int] = {}
+        self._chunks = 0
+        self._unflushed = 0
+        self._audio_gaps = 0
+        self._sensor_missed = 0
+        self._errors = 0
+        self._last_ns = 0
+        self._last_sensors: SensorFrame | None = None
+        self._last_camera: CameraFrame | None = None
+        self._stop = threading.Event()
+        self._threads: list[threading.Thread] = []
+        self._closed = False
+        self.start_time = float(robot.time())
+        self._writer.start(profile="", library=f"aibo-imrl {_package_version()}")
+        from aibo_driver.perception.perceiver import (
+            Observation,  # here, so the codecs above load without OpenCV
+        )
+
+        self._writer.add_metadata(
+            RECORDING_METADATA,
+            {
+                "url": url or "",
+                "start_time_ns": str(to_ns(self.start_time)),
+                "lockstep": "1" if robot.lockstep else "0",
+                "observation_version": str(Observation.VERSION),
+                "recorder": f"aibo-imrl {_package_version()}",
+                "started_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+            },
+        )
+        self._flushed_wall = time.monotonic()
+        self._flushed_ns = to_ns(self.start_time)
+        self._writer.flush()
+        self.capture()
+
+    # ------------------------------------------------------------------------ writing
+
+    def write_sensors(self, frame: SensorFrame) -> None:
+        """Record one sensor frame. Raises :class:`~aibo_driver.errors.InvalidCommand` if the
+        recorder is closed or the frame's robot time is negative or not finite."""
+        with self._lock:
+            last = self._last_sensors
+            if last is not None and frame.seq > last.seq + 1:
+                self._sensor_missed += frame.seq - last.seq - 1
+            self._last_sensors = frame
+            self._write(SENSORS_TOPIC, "aibo.SensorFrame", sensors_message(frame), frame.seq)
+
+    def write_camera(self, frame: CameraFrame) -> None:
+        """Record one camera frame (JPEG or raw YCbCr). Raises
+        :class:`~aibo_driver.errors.InvalidCommand` if its format is another, the recorder is
+        closed or its robot time is negative or not finite."""
+        topic, schema, msg = camera_message(frame)
+        with self._lock:
+            self._last_camera = frame
+            self._write(topic, schema, msg, frame.seq)
+
+    def write_audio(self, chunk: AudioChunk) -> None:
+        """Record one microphone chunk; its ``gap`` says how many chunks are missing before it.
+        Raises :class:`~aibo_driver.errors.InvalidCommand` if its samples are not (N, channels)
+        int16, the recorder is closed or its robot time is negative or not finite."""
+        msg = audio_message(chunk)
+        with self._lock:
+            self._audio_gaps += chunk.gap
+            self._write(AUDIO_TOPIC, "foxglove.RawAudio", msg, chunk.seq)
+
+    def write_observation(self, obs: Observation) -> None:
+        """Record one observation vector (skipped while no stream has reported: no robot time).
+        Raises :class:`~aibo_driver.errors.InvalidCommand` if the recorder is closed."""
+        if math.isnan(obs.robot_time):
+            return
+        from aibo_driver.perception.perceiver import Observation
+
+        with self._lock:
+            if OBSERVATION_TOPIC not in self._channels:
+                self._channel(
+                    OBSERVATION_TOPIC,
+                    "aibo.Observation",
+                    {"version": str(Observation.VERSION), "fields": json.dumps(Observation.FIELDS)},
+                )
+            self._write(OBSERVATION_TOPIC, "aibo.Observation", observation_message(obs), 0)
+
+    def write_event(
+        self, topic: str, data: Mapping[str, Any], robot_time: float | None = None
+    ) -> None:
+        """Record an event of the brain on ``topic`` (e.g. ``/brain/option``) as an
+        ``aibo.Event`` JSON message: the fields of ``data`` (numpy values become numbers and
+        lists, NaN null) plus ``timestamp`` and ``robot_time`` (default: the robot's time now).
+        Thread-safe. Raises :class:`~aibo_driver.errors.InvalidCommand` if ``topic`` is empty or
+        a stream's, ``data`` is not a mapping, sets ``timestamp``/``robot_time`` or is not
+        JSON-serialisable, ``robot_time`` is negative or not finite, or the recorder is closed."""
+        if not isinstance(topic, str) or not topic or topic in STREAM_TOPICS:
+            raise InvalidCommand(
+                f"event topic must be a non-empty string other than {sorted(STREAM_TOPICS)}: "
+                f"{topic!r}"
+            )
+        if not isinstance(data, Mapping):
+            raise InvalidCommand(f"event data must be a mapping, got {type(data).__name__}")
+        clash = {"timestamp", "robot_time"} & set(data)
+        if clash:
+            raise InvalidCommand(f"event fields {sorted(clash)} are set by the recorder")
+        t = self._robot.time() if robot_time is None else robot_time
+        msg = event_message(t, data)
+        with self._lock:
+            seq = self._event_seq.get(topic, 0)
+            self._event_seq[topic] = seq + 1
+            self._write(topic, "aibo.Event", msg, seq)
+
+    def _channel(self, topic: str, schema: str, metadata: dict[str, str] | None = None) -> int:
+        if schema not in self._schemas:
+            text = json.dumps(SCHEMAS[schema]).encode()
+            self._schemas[schema] = self._writer.register_schema(schema, "jsonschema", text)
+        channel = self._writer.register_channel(
+            topic, "json", self._schemas[schema], metadata or {}
+        )
+        self._channels[topic] = channel
+        return channel
+
+    def _write(self, topic: str, schema: str, msg: Mapping[str, Any], seq: int) -> None:
+        """Caller holds the lock."""
+        if self._closed:
+            raise InvalidCommand(f"the recorder of {self.path} is closed")
+        data = encode(msg)
+        channel = self._channels.get(topic)
+        if channel is None:
+            channel = self._channel(topic, schema)
+        ns = to_ns(msg["robot_time"])
+        self._writer.add_message(channel, ns, data, ns, seq & 0xFFFFFFFF)
+        self._messages[topic] = self._messages.get(topic, 0) + 1
+        self._unflushed += 1
+        self._last_ns = max(self._last_ns, ns)
+        self._maybe_flush()
+
+    def _maybe_flush(self) -> None:
+        due = self._flushed_ns + round(self._flush_interval * NS)
+        if self._last_ns >= due or time.monotonic() - self._flushed_wall >= self._flush_interval:
+            self.flush()
+
+    def flush(self) -> None:
+        """Write the chunk in progress and flush the file (a crash loses nothing before this)."""
+        with self._lock:
+            if self._closed:
+                return
+            self._writer.flush()
+            self._chunks += 1 if self._unflushed else 0
+            self._unflushed = 0
+            self._flushed_wall = time.monotonic()
+            self._flushed_ns = self._last_ns
+
+    # ------------------------------------------------------------------------ driving
+
+    def capture(self) -> int:
+        """Record what is new on every stream now: the latest camera frame, every queued
+        microphone chunk, the latest sensor frame, then (if anything was new) the observation.
+        Lockstep: call it after each ``robot.advance``. Returns the number of messages written.
+        Raises :class:`~aibo_driver.errors.InvalidCommand` if the recorder is closed."""
+        robot = self._robot
+        written = 0
+        image = robot.camera()
+        if image is not None and image is not self._last_camera:
+            self.write_camera(image)
+            written += 1
+        for chunk in robot.audio(timeout=0):
+            self.write_audio(chunk)
+            written += 1
+        try:
+            frame: SensorFrame | None = robot.sensors(timeout=0)
+        except Timeout:
+            frame = None
+        if frame is not None and frame is not self._last_sensors:
+            self.write_sensors(frame)
+            written += 1
+        if written and self._observations:
+            self.write_observation(robot.observe())
+            written += 1
+        return written
+
+    def advance(self, dt: float) -> float:
+        """Lockstep: advance the robot by ``dt`` s one 32 ms cycle at a time, capturing after each
+        cycle, so that every frame is recorded. Returns the new robot time. Raises
+        :class:`~aibo_driver.errors.Unsupported` if the robot is not lockstep and
+        :class:`~aibo_driver.errors.InvalidCommand` if ``dt`` is not a number >= 0.001 s."""
+        if not self._robot.lockstep:
+            raise Unsupported("Recorder.advance() needs a lockstep robot; use start() in real time")
+        cycle_ms = round(ers7.TIMING.cycle * 1000)
+        remaining = round(dt * 1000) if isinstance(dt, int | float) and math.isfinite(dt) else 0
+        if remaining <= 0:
+            raise InvalidCommand(f"advance() needs dt >= 0.001 s: {dt!r}")
+        while remaining > 0:
+            step = min(cycle_ms, remaining)
+            self._robot.advance(step / 1000)
+            self.capture()
+            remaining -= step
+        return self._robot.time()
+
+    def start(self) -> None:
+        """Real time: record every stream as it arrives, one thread per stream, until close().
+        Raises :class:`~aibo_driver.errors.Unsupported` for a lockstep robot (use
+        :meth:`capture` or :meth:`advance`)."""
+        if self._robot.lockstep:
+            raise Unsupported(
+                "a lockstep robot does not stream by itself: call capture() after each "
+                "robot.advance(), or Recorder.advance()"
+            )
+        if self._threads:
+            return
+        for name, loop in (
+            ("sensors", self._sensors_loop),
+            ("camera", self._camera_loop),
+            ("audio", self._audio_loop),
+        ):
+            thread = threading.Thread(
+                target=self._guard, args=(loop,), name=f"aibo-rec-{name}", daemon=True
+            )
+            self._threads.append(thread)
+            thread.start()
+
+    def _guard(self, loop) -> None:
+        """Run one stream loop until stopped; a bad message is logged, never fatal."""
+        while not self._stop.is_set():
+            try:
+                loop()
+            except AiboError as err:
+                with self._lock:
+                    self._errors += 1
+                log.warning("recorder: %s", err)
+            except Exception:
+                with self._lock:
+                    self._errors += 1
+                log.exception("recorder thread error")
+                self._stop.wait(0.1)
+
+    def _sensors_loop(self) -> None:
+        frame = self._robot.wait_sensors(timeout=0.25)
+        if frame is None or frame is self._last_sensors:
+            with self._lock:  # a quiet robot: still flush what is pending
+                if not self._closed and self._unflushed:
+                    self._maybe_flush()
+            return
+        obs = self._robot.observe() if self._observations else None
+        with self._lock:  # the frame and the observation it led to stay together in the file
+            if self._stop.is_set():
+                return
+            self.write_sensors(frame)
+            if obs is not None:
+                self.write_observation(obs)
+
+    def _camera_loop(self) -> None:
+        frame = self._robot.wait_camera(timeout=0.25)
+        if frame is not None and frame is not self._last_camera and not self._stop.is_set():
+            self.write_camera(frame)
+
+    def _audio_loop(self) -> None:
+        for chunk in self._robot.audio(timeout=0.25):
+            if self._stop.is_set():
+                return
+            self.write_audio(chunk)
+
+    # ------------------------------------------------------------------------ lifecycle
+
+    @property
+    def stats(self) -> RecorderStats:
+        with self._lock:
+            size = self._file.tell() if not self._closed else os.path.getsize(self.path)
+            return RecorderStats(
+                messages=dict(self._messages),
+                bytes_written=size,
+                chunks_flushed=self._chunks,
+                start_time=self.start_time,
+                last_time=self._last_ns / NS,
+                audio_gaps=self._audio_gaps,
+                sensor_frames_missed=self._sensor_missed,
+                errors=self._errors,
+            )
+
+    @property
+    def closed(self) -> bool:
+        return self._closed
+
+    def close(self) -> None:
+        """Stop the threads, write the summary and close the file (idempotent). The robot stays
+        open: the recorder does not own it."""
+        self._stop.set()
+        for thread in self._threads:
+            thread.join(timeout=5.0)
+        with self._lock:
+            if self._closed:
+                return
+            self._closed = True
+            try:
+                self._writer.finish()
+            finally:
+                self._file.close()
+        log.info("recording %s closed: %s", self.path, self._messages)
+
+    def __enter__(self) -> Recorder:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def _package_version() -> str:
+    with contextlib.suppress(PackageNotFoundError):
+        return version("aibo-imrl")
+    return "unknown"

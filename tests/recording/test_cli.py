@@ -47,6 +47,22 @@ def test_aibo_record_refuses_bad_usage_without_touching_files(tmp_path, capsys):
     assert "bad robot URL" in capsys.readouterr().err
 
 
+@pytest.mark.parametrize("seconds", ["0", "-1", "nan", "inf"])
+def test_aibo_record_refuses_a_bad_duration(tmp_path, capsys, seconds):
+    out = tmp_path / "x.mcap"
+    assert record_cli.main([URL, str(out), f"--seconds={seconds}"]) == 2
+    assert "--seconds must be a finite number > 0" in capsys.readouterr().err
+    assert not out.exists()
+
+
+def test_aibo_record_says_what_to_check_for_a_path_it_cannot_write(tmp_path, capsys):
+    out = tmp_path / "no such dir" / "x.mcap"
+    assert record_cli.main([URL, str(out), "--seconds", "1"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("aibo record: cannot write the recording") and "directory exists" in err
+    assert "Traceback" not in err
+
+
 def _start(url, out, *extra):
     cmd = [sys.executable, "-m", "aibo_driver.recording.cli", url, str(out), *extra]
     return subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE)

@@ -12,10 +12,10 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from mcap.reader import make_reader
 
-from aibo_driver import InvalidCommand, connect
+from aibo_driver import BadArgument, InvalidCommand, Unsupported, connect
 from aibo_driver.perception.perceiver import Observation
-from aibo_driver.recording.replay import RecordingReader
-from aibo_driver.recording.writer import (
+from aibo_driver.recording import messages, writer
+from aibo_driver.recording.messages import (
     AUDIO_TOPIC,
     CAMERA_JPEG_TOPIC,
     CAMERA_RAW_TOPIC,
@@ -23,7 +23,6 @@ from aibo_driver.recording.writer import (
     SCHEMAS,
     SENSORS_TOPIC,
     BadRecording,
-    Recorder,
     audio_from_message,
     audio_message,
     camera_from_message,
@@ -34,6 +33,8 @@ from aibo_driver.recording.writer import (
     sensors_message,
     to_ns,
 )
+from aibo_driver.recording.replay import RecordingReader
+from aibo_driver.recording.writer import Recorder
 from aibo_driver.types import AudioChunk, CameraFrame, SensorFrame
 
 URL = "emulator://?lockstep=1&seed=11"
@@ -233,6 +234,12 @@ def test_recorder_refuses_bad_arguments_and_events(tmp_path):
             Recorder(robot, tmp_path / "a.mcap", compression="gzip")
         with pytest.raises(InvalidCommand, match="flush_interval"):
             Recorder(robot, tmp_path / "a.mcap", flush_interval=0)
+        with pytest.raises(InvalidCommand, match="chunk_size"):
+            Recorder(robot, tmp_path / "a.mcap", chunk_size=10)
+        with pytest.raises(BadArgument, match="directory exists") as bad_path:
+            Recorder(robot, tmp_path / "missing" / "a.mcap")
+        assert isinstance(bad_path.value.__cause__, FileNotFoundError)
+        assert not (tmp_path / "a.mcap").exists()
         rec = Recorder(robot, tmp_path / "b.mcap")
         with pytest.raises(InvalidCommand, match="topic"):
             rec.write_event(SENSORS_TOPIC, {"x": 1})
@@ -250,6 +257,21 @@ def test_recorder_refuses_bad_arguments_and_events(tmp_path):
             rec.write_event("/brain/x", {"x": 1})
     events = [m.json() for m in _messages(tmp_path / "b.mcap") if m.topic == "/brain/x"]
     assert [(e["x"], e["q"]) for e in events] == [(None, [0.5, 2.0])]  # NaN is stored as null
+    with connect(URL) as robot, Recorder(robot, tmp_path / "c.mcap") as rec:
+        with pytest.raises(InvalidCommand, match=r"dt >= 0\.001"):
+            rec.advance(0.0)
+        with pytest.raises(InvalidCommand, match=r"dt >= 0\.001"):
+            rec.advance(math.nan)
+        with pytest.raises(Unsupported, match="capture"):
+            rec.start()  # a lockstep robot does not stream by itself
+
+
+def test_the_writer_still_exports_the_format_names_replay_imports():
+    for name in messages.__all__:
+        if name in writer.__all__:
+            assert getattr(writer, name) is getattr(messages, name)
+    format_names = set(messages.__all__) - {"NS", "encode", "event_message"}
+    assert format_names <= set(writer.__all__)
 
 
 # ---------------------------------------------------------------------------- fuzzing
