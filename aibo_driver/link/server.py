@@ -18,9 +18,10 @@ wedged cannot hold up the answer either. The streams are published by
 :mod:`aibo_driver.link.publisher` (pump threads in real time; after each ``advance`` in
 lockstep, whose reply tells the commander which messages to wait for).
 
-Modules: this one (sockets, sessions, the order of requests), ``ops`` (what each operation
-does on the robot), ``publisher`` (the PUB side), ``stats`` (the counters both keep), ``keys``
-(bind checks and CURVE keys; re-exported here).
+Modules: this one (sockets, threads, the order of requests), ``sessions`` (the clients, the
+lease and the welcome), ``ops`` (what each operation does on the robot), ``publisher`` (the PUB
+side), ``stats`` (the counters they keep), ``keys`` (bind checks and CURVE keys; re-exported
+here).
 
 Safety: the served robot clamps and expires commands as it does for a local brain. On top of
 that, one client at a time holds the command lease (taken implicitly when free, or explicitly
@@ -45,18 +46,17 @@ import zmq
 from zmq.auth.thread import ThreadAuthenticator
 
 from aibo_driver.api import RobotAPI
-from aibo_driver.errors import AiboError, LeaseHeld, Timeout
+from aibo_driver.errors import AiboError, Timeout
 from aibo_driver.link.keys import ALLOWED_DIR, SERVER_KEY, ServerKeys, check_bind, is_loopback
 from aibo_driver.link.ops import HANDLERS
 from aibo_driver.link.publisher import StreamPublisher
+from aibo_driver.link.sessions import ClientTable, robot_url, welcome
 from aibo_driver.link.stats import ServerStats
-from protocols import ers7
 from protocols.link import (
     MAJOR,
     MAX_FRAME,
     MINOR,
     OPS,
-    SENSOR_FIELDS,
     Bye,
     ErrorInfo,
     Heartbeat,
@@ -66,16 +66,12 @@ from protocols.link import (
     Reply,
     Request,
     Status,
-    StreamInfo,
     VersionMismatch,
-    Welcome,
     pack,
-    summary,
     unpack,
 )
 from protocols.link.control import encode_control
 from protocols.link.envelope import Envelope, MessageType, decode, encode
-from protocols.link.session import LeaseTable
 
 __all__ = [
     "ALLOWED_DIR",
@@ -89,7 +85,6 @@ __all__ = [
 
 log = logging.getLogger(__name__)
 
-_SOFTWARE = f"aibo-imrl serve (Aibo Link {MAJOR}.{MINOR})"
 _FAST_OPS = {"ping", "estop", "take_lease", "release_lease", "snapshot"}
 assert not set(HANDLERS) & _FAST_OPS and set(HANDLERS) | _FAST_OPS == set(OPS), (
     "every op has exactly one handler")
@@ -137,6 +132,7 @@ class LinkServer:
         self.session = secrets.token_hex(8)
         self.lockstep = bool(getattr(robot, "lockstep", False))
         self.stats = ServerStats()
+        self._clients = ClientTable(lease_timeout, client_timeout, self.stats)
         self._requested_port = port
         self.port = self.stream_port = self.camera_port = 0
         self._ctx: zmq.Context | None = None
@@ -151,8 +147,6 @@ class LinkServer:
         self._inline_since: float | None = None  # when the I/O thread's robot call began
         self._next_check = 0.0  # when to look for quiet clients next
         self._estop_thread: threading.Thread | None = None
-        self._lock = threading.Lock()  # guards the lease table
-        self._leases = LeaseTable(lease_timeout, client_timeout)
         self._streams: StreamPublisher | None = None
 
     # ------------------------------------------------------------------------ lifecycle
@@ -205,7 +199,7 @@ class LinkServer:
                 self._spawn(name, pump)
         log.info(
             "serving %s on %s (streams :%d, camera :%d, %s)",
-            _robot_url(self.robot) or "a robot",
+            robot_url(self.robot) or "a robot",
             self.url,
             self.stream_port,
             self.camera_port,
@@ -219,11 +213,7 @@ class LinkServer:
         if self._stop.is_set():
             return
         self._stop.set()
-        with self._lock:
-            commander = self._leases.holder
-            if commander is not None:
-                self._leases.release(commander)
-        if commander is not None:
+        if self._clients.release_holder():
             self._enqueue(self._stop_walk)
         self._jobs.put(None)
         for thread in self._threads:
@@ -240,13 +230,12 @@ class LinkServer:
     @property
     def commander(self) -> str | None:
         """The client id holding the command lease, or None."""
-        with self._lock:
-            return self._leases.holder
+        return self._clients.holder
 
     @property
     def clients(self) -> int:
-        with self._lock:
-            return len(self._leases)
+        """How many clients are connected."""
+        return len(self._clients)
 
     def _socket(self, kind: int) -> zmq.Socket:
         assert self._ctx is not None
@@ -363,7 +352,8 @@ class LinkServer:
                 return job
             now = time.monotonic()
             if now >= self._next_check:
-                self._check_clients(now)
+                if self._clients.expire(now):
+                    self._enqueue(self._stop_walk)
                 self._next_check = now + 0.05
         return None
 
@@ -409,8 +399,8 @@ class LinkServer:
             if self._known(rid, body.client, body.session, envelope.seq):
                 return self._request(rid, envelope.seq, body)
         elif isinstance(body, Bye):
-            if body.session == self.session:
-                self._bye(body.client)
+            if body.session == self.session and self._clients.forget(body.client):
+                self._enqueue(self._stop_walk)
         else:
             self.stats.malformed += 1
             log.debug("ignored a %s message from a client", envelope.type.name)
@@ -431,10 +421,19 @@ class LinkServer:
             self._send(rid, Refused("malformed", f"malformed hello: {err}"))
 
     def _hello(self, rid: bytes, hello: Hello) -> None:
-        with self._lock:
-            self._leases.seen(hello.client, time.monotonic(), hello.name)
-        log.info("client %s (%s) connected", hello.client, hello.name or "unnamed")
-        self._send(rid, self._welcome())
+        self._clients.hello(hello.client, hello.name, time.monotonic())
+        self._send(
+            rid,
+            welcome(
+                self.robot,
+                session=self.session,
+                stream_port=self.stream_port,
+                camera_port=self.camera_port,
+                lockstep=self.lockstep,
+                heartbeat=self.heartbeat,
+                lease_timeout=self.lease_timeout,
+            ),
+        )
 
     def _known(self, rid: bytes, client: str, session: str, seq: int) -> bool:
         """Check the session (a restarted server refuses its predecessor's clients) and note
@@ -446,51 +445,11 @@ class LinkServer:
                 ref=seq,
             )
             return False
-        with self._lock:
-            self._leases.seen(client, time.monotonic())
+        self._clients.seen(client, time.monotonic())
         return True
 
-    def _welcome(self) -> Welcome:
-        from aibo_driver.perception.perceiver import Observation
-
-        r = self.robot
-        stats = r.stats
-        rate = 0.0 if self.lockstep else 1.0 / ers7.TIMING.cycle
-        streams = (
-            StreamInfo(1, "sensors", "streams", "sensors-v1", True, rate, SENSOR_FIELDS),
-            StreamInfo(2, "camera", "camera", "camera-v1", True, rate),
-            StreamInfo(3, "audio", "streams", "pcm16-v1", False, rate),
-            StreamInfo(
-                4,
-                "observation",
-                "streams",
-                f"observation-v{Observation.VERSION}",
-                True,
-                rate,
-                Observation.FIELDS,
-            ),
-        )
-        return Welcome(
-            session=self.session,
-            server=_SOFTWARE,
-            model="ERS-7",
-            body=summary(),
-            streams=streams,
-            stream_port=self.stream_port,
-            camera_port=self.camera_port,
-            lockstep=self.lockstep,
-            clock_rate=float(r.clock.rate),
-            expiry=float(r.command_expiry),
-            heartbeat=self.heartbeat,
-            lease_timeout=self.lease_timeout,
-            kernel_id=stats.kernel_id,
-            banner=tuple(stats.banner),
-            url=_robot_url(r),
-        )
-
     def _status(self, client: str) -> Status:
-        with self._lock:
-            lease, holder = self._leases.lease_of(client), self._leases.name(self._leases.holder)
+        lease, holder = self._clients.lease_of(client)
         r = self.robot
         return Status(
             self.session,
@@ -500,30 +459,6 @@ class LinkServer:
             holder,
             float(r.command_expiry),
         )
-
-    def _check_clients(self, now: float) -> None:
-        """A quiet commander loses the lease and the robot stops; long-quiet clients go."""
-        with self._lock:
-            silence = self._leases.quiet_for(self._leases.holder, now) if self._leases.holder else 0
-            quiet = self._leases.expire(now)
-            name = self._leases.name(quiet)
-        if quiet is None:
-            return
-        self.stats.quiet_commanders += 1
-        self.stats.lease_changes += 1
-        log.warning(
-            "commander %s went quiet for %.1f s: lease dropped, walk stopped", name, silence
-        )
-        self._enqueue(self._stop_walk)
-
-    def _bye(self, client: str) -> None:
-        with self._lock:
-            name = self._leases.name(client)
-            held = self._leases.forget(client)
-        if held:
-            self.stats.lease_changes += 1
-            self._enqueue(self._stop_walk)
-        log.info("client %s left%s", name, " (lease released, walk stopped)" if held else "")
 
     def _request(self, rid: bytes, seq: int, req: Request) -> _Job | None:
         """Answer a fast op at once; any other request is returned as a job to run."""
@@ -543,28 +478,17 @@ class LinkServer:
         if req.op == "ping":
             return {}  # the answer's envelope carries the robot time
         if req.op == "estop":
-            log.warning("e-stop pressed by client %s", self._name(req.client))
+            log.warning("e-stop pressed by client %s", self._clients.name(req.client))
             return {"estop": self._press_estop()}
         if req.op == "snapshot":
             return {"marks": self._streams.republish()}
-        with self._lock:
-            if req.op == "take_lease":
-                previous = self._leases.take(req.client)
-                lost = previous is not None
-                who, whom = self._leases.name(req.client), self._leases.name(previous)
-            else:
-                lost = self._leases.release(req.client)
-            lease = self._leases.lease_of(req.client)
-        if lost:  # the old commander's motion never carries over
-            self.stats.lease_changes += 1
-            self._enqueue(self._stop_walk)
         if req.op == "take_lease":
-            log.warning("client %s took the command lease%s", who, f" from {whom}" if lost else "")
+            lease, lost = self._clients.take(req.client)
+        else:
+            lease, lost = self._clients.release(req.client)
+        if lost:  # the old commander's motion never carries over
+            self._enqueue(self._stop_walk)
         return {"lease": lease}
-
-    def _name(self, client: str | None) -> str:
-        with self._lock:
-            return self._leases.name(client)
 
     def _press_estop(self) -> bool:
         """Press the robot's e-stop from a thread of its own and wait for it at most
@@ -630,7 +554,8 @@ class LinkServer:
             err: AiboError = Timeout(f"{req.op} (queued on the server)", req.timeout, self.url)
             return Reply(False, error=_error_info(err))
         try:
-            self._check_lease(req, job.received)
+            if OPS[req.op].lease:
+                self._clients.admit(req.op, req.client, job.received, self.url)
             result = HANDLERS[req.op](self.robot, req.args, req.blob)
             if req.op == "advance":  # what the commander waits for before it returns
                 result["marks"] = self._streams.flush()
@@ -642,20 +567,6 @@ class LinkServer:
             log.exception("%s failed on the served robot", req.op)
             return Reply(False, error=ErrorInfo("AiboError", f"the server failed: {err!r}"))
         return Reply(True, result)
-
-    def _check_lease(self, req: Request, received: float) -> None:
-        if not OPS[req.op].lease:
-            return
-        with self._lock:
-            verdict = self._leases.admit(req.client, received)
-            name = self._leases.name(req.client)
-        if verdict.granted:
-            self.stats.lease_changes += 1
-            log.info("client %s took the free command lease", name)
-        elif not verdict.ok and verdict.holder:
-            raise LeaseHeld(req.op, verdict.holder)
-        elif not verdict.ok:  # queued before its client went quiet and lost the lease
-            raise Timeout(f"{req.op} (queued before this client lost the lease)", 0.0, self.url)
 
 
 # ---------------------------------------------------------------------------- helpers
@@ -683,8 +594,3 @@ def _error_info(err: AiboError) -> ErrorInfo:
         if isinstance(v, plain) and not (isinstance(v, float) and not math.isfinite(v))
     }
     return ErrorInfo(type(err).__name__, str(err)[:4000], attrs)
-
-
-def _robot_url(robot: RobotAPI) -> str:
-    url = getattr(robot, "url", "")
-    return str(getattr(url, "text", url))
