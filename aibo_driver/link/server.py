@@ -67,6 +67,7 @@ from protocols.link import (
     Request,
     Status,
     VersionMismatch,
+    Welcome,
     pack,
     unpack,
 )
@@ -422,17 +423,18 @@ class LinkServer:
 
     def _hello(self, rid: bytes, hello: Hello) -> None:
         self._clients.hello(hello.client, hello.name, time.monotonic())
-        self._send(
-            rid,
-            welcome(
-                self.robot,
-                session=self.session,
-                stream_port=self.stream_port,
-                camera_port=self.camera_port,
-                lockstep=self.lockstep,
-                heartbeat=self.heartbeat,
-                lease_timeout=self.lease_timeout,
-            ),
+        self._send(rid, self._welcome())
+
+    def _welcome(self) -> Welcome:
+        """The answer to a hello (a method of its own, so a subclass may change it)."""
+        return welcome(
+            self.robot,
+            session=self.session,
+            stream_port=self.stream_port,
+            camera_port=self.camera_port,
+            lockstep=self.lockstep,
+            heartbeat=self.heartbeat,
+            lease_timeout=self.lease_timeout,
         )
 
     def _known(self, rid: bytes, client: str, session: str, seq: int) -> bool:

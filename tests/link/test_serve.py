@@ -425,6 +425,7 @@ def test_observations_of_an_unknown_layout_are_computed_here_from_the_streams(se
         OtherLayoutServer(served, "tcp://127.0.0.1:0") as server,
         aibo_driver.connect(server.url) as robot,
     ):
+        assert not robot._observation_ok  # it saw the other layout: it computes its own
         t1 = robot.advance(0.32)
         here = robot.observe()
         there = served.observe()
