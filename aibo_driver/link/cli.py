@@ -57,7 +57,8 @@ def add_serve_parser(subparsers) -> argparse.ArgumentParser:
 def run_serve(args: argparse.Namespace) -> int:
     from aibo_driver import connect
     from aibo_driver.errors import AiboError
-    from aibo_driver.link.server import LinkServer, ServerKeys, check_bind
+    from aibo_driver.link.keys import ServerKeys, check_bind
+    from aibo_driver.link.server import LinkServer
 
     try:
         keys = ServerKeys.load(args.keys, args.allow) if args.keys else None
@@ -73,7 +74,11 @@ def run_serve(args: argparse.Namespace) -> int:
     done = threading.Event()
     previous = signal.signal(signal.SIGTERM, lambda *_: done.set())
     try:
-        server = LinkServer(robot, args.bind, keys=keys).start()
+        try:
+            server = LinkServer(robot, args.bind, keys=keys).start()
+        except AiboError as err:  # a port taken, an address not this machine's
+            sys.stderr.write(f"aibo serve: {err}\n")
+            return 2
         _say(
             f"serving {args.url} on {server.url} (streams :{server.stream_port}, camera "
             f":{server.camera_port}, {'CURVE' if keys else 'loopback, no encryption'}); "
@@ -126,19 +131,28 @@ def run_keys(args: argparse.Namespace) -> int:
 
 def make_keys(directory: Path, client: str = "client", *, force: bool = False) -> list[Path]:
     """Write the server keypair (unless it exists), the ``client`` keypair and its allow-list
-    entry; every directory 0700 and every file 0600. Returns the files written."""
-    from aibo_driver.link.server import ALLOWED_DIR, SERVER_KEY
+    entry; every directory 0700 and every file 0600. Returns the files written.
+
+    Raises :class:`~aibo_driver.errors.BadArgument` if ``client`` is not a name of letters,
+    digits, ``-`` and ``_``, is the server's, or has keys in ``directory`` already (unless
+    ``force``); :class:`OSError` if ``directory`` cannot be written.
+    """
+    from aibo_driver.errors import BadArgument
+    from aibo_driver.link.keys import ALLOWED_DIR, SERVER_KEY
 
     if not client or not client.replace("-", "").replace("_", "").isalnum():
-        raise ValueError(f"client name must be letters, digits, - and _: {client!r}")
+        raise BadArgument(f"client name must be letters, digits, - and _: {client!r}")
     if client == SERVER_KEY:
-        raise ValueError(f"{SERVER_KEY!r} is the server's keypair; choose another client name")
+        raise BadArgument(f"{SERVER_KEY!r} is the server's keypair; choose another client name")
     allowed = directory / ALLOWED_DIR
     for folder in (directory, allowed):
         folder.mkdir(mode=0o700, parents=True, exist_ok=True)
         folder.chmod(0o700)
     if (directory / f"{client}.key_secret").exists() and not force:
-        raise ValueError(f"{directory / client}.key_secret exists; use --force to replace it")
+        raise BadArgument(
+            f"{directory / client}.key_secret exists; use --force to replace it, or --client "
+            "NAME for another client"
+        )
     written = []
     if force or not (directory / f"{SERVER_KEY}.key_secret").exists():
         written += _keypair(directory, SERVER_KEY)

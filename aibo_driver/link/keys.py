@@ -13,6 +13,8 @@ from urllib.parse import urlsplit
 
 import zmq.auth
 
+from aibo_driver.errors import BadArgument
+
 __all__ = ["ALLOWED_DIR", "SERVER_KEY", "ServerKeys", "check_bind", "is_loopback"]
 
 SERVER_KEY = "server"  # DIR/server.key (public) and DIR/server.key_secret
@@ -20,7 +22,8 @@ ALLOWED_DIR = "allowed"  # DIR/allowed/*.key: the public keys of the clients let
 
 
 def is_loopback(host: str) -> bool:
-    """Whether ``host`` (a name or an address) is this machine only."""
+    """Whether ``host`` (a name or an address) is this machine only; a name other than
+    ``localhost`` is not (it may resolve to anything)."""
     if host == "localhost":
         return True
     try:
@@ -30,17 +33,23 @@ def is_loopback(host: str) -> bool:
 
 
 def check_bind(bind: str, keys: ServerKeys | None) -> tuple[str, int]:
-    """``(host, port)`` of a ``tcp://HOST:PORT`` bind address; ValueError if it is malformed,
-    or not loopback while ``keys`` is None (anyone on that network could drive the robot)."""
-    parts = urlsplit(bind)
-    if parts.scheme != "tcp" or not parts.hostname:
-        raise ValueError(f"bind must be tcp://HOST:PORT, not {bind!r}")
+    """``(host, port)`` of a ``tcp://HOST:PORT`` bind address (PORT 0 or none: ephemeral ports).
+
+    Raises :class:`~aibo_driver.errors.BadArgument` if ``bind`` is malformed or its port is not
+    0..65535, or if HOST is not loopback while ``keys`` is None (anyone on that network could
+    drive the robot).
+    """
+    parts = urlsplit(bind) if isinstance(bind, str) else None
+    if parts is None or parts.scheme != "tcp" or not parts.hostname:
+        raise BadArgument(f"bind must be tcp://HOST:PORT (e.g. tcp://127.0.0.1:5555), not {bind!r}")
     try:
         port = parts.port or 0
     except ValueError:
-        raise ValueError(f"bad port in {bind!r}") from None
+        raise BadArgument(
+            f"bad port in {bind!r}: the port must be a number 0..65535 (0: any free port)"
+        ) from None
     if not is_loopback(parts.hostname) and keys is None:
-        raise ValueError(
+        raise BadArgument(
             f"refusing to bind {parts.hostname} without CURVE keys: anyone on that network "
             "could drive the robot. Make keys with `aibo keys DIR` and pass --keys DIR, or "
             "bind 127.0.0.1."
@@ -58,12 +67,27 @@ class ServerKeys:
 
     @classmethod
     def load(cls, directory: str | Path, allowed: str | Path | None = None) -> ServerKeys:
-        """Read ``DIR/server.key_secret`` and use ``DIR/allowed`` (made by ``aibo keys DIR``)."""
+        """Read ``DIR/server.key_secret`` and use ``DIR/allowed`` (made by ``aibo keys DIR``),
+        or ``allowed`` if given.
+
+        Raises :class:`~aibo_driver.errors.BadArgument` if the secret key file is missing, is not
+        a ZeroMQ certificate or holds no secret key, or if the allow-list directory is missing.
+        """
         base = Path(directory)
-        public, secret = zmq.auth.load_certificate(base / f"{SERVER_KEY}.key_secret")
+        path = base / f"{SERVER_KEY}.key_secret"
+        make = f"make them with `aibo keys {base}`"
+        try:
+            public, secret = zmq.auth.load_certificate(path)
+        except (OSError, ValueError) as err:  # missing or unreadable; no public key in it
+            raise BadArgument(
+                f"cannot read the server's keys from {path} ({err}); {make}"
+            ) from None
         if secret is None:
-            raise ValueError(f"{base / SERVER_KEY}.key_secret holds no secret key")
+            raise BadArgument(f"{path} holds no secret key (is it a public .key file?); {make}")
         allow = Path(allowed) if allowed is not None else base / ALLOWED_DIR
         if not allow.is_dir():
-            raise ValueError(f"no allow-list directory {allow} (client public keys, *.key)")
+            raise BadArgument(
+                f"no allow-list directory {allow} (the public keys of the clients let in, "
+                f"*.key); {make} or pass --allow DIR"
+            )
         return cls(public, secret, allow)

@@ -1,5 +1,6 @@
 """The operations ``aibo serve`` runs on the served robot, one handler per op of the Link's
-table (``protocols.link.OPS``): the arguments of a request, checked, in; the reply's result out.
+table (``protocols.link.OPS``): the arguments of a request, checked, in; the reply's result out
+(or the error it raised, as :func:`error_info` puts it in the reply).
 
 The values are checked here only as far as a peer that is not our client could get them wrong
 (types); the served robot checks and clamps them as it does for a local brain.
@@ -7,16 +8,18 @@ The values are checked here only as far as a peer that is not our client could g
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from typing import Any
 
 import numpy as np
 
 from aibo_driver.api import RobotAPI
-from aibo_driver.errors import InvalidCommand, Unsupported
+from aibo_driver.errors import AiboError, InvalidCommand, Unsupported
 from protocols import ers7
+from protocols.link import ErrorInfo
 
-__all__ = ["HANDLERS"]
+__all__ = ["HANDLERS", "error_info"]
 
 Handler = Callable[[RobotAPI, dict[str, Any], bytes], dict[str, Any]]
 
@@ -119,3 +122,15 @@ HANDLERS: dict[str, Handler] = {
     "read": _read,
     "configure_camera": _configure_camera,
 }
+
+
+def error_info(err: AiboError) -> ErrorInfo:
+    """A request's error as the reply carries it, for the client to raise it again: class
+    name, message (at most 4000 characters) and the plain attributes."""
+    plain = (str, int, float, bool)
+    attrs = {
+        k: v
+        for k, v in vars(err).items()
+        if isinstance(v, plain) and not (isinstance(v, float) and not math.isfinite(v))
+    }
+    return ErrorInfo(type(err).__name__, str(err)[:4000], attrs)

@@ -46,9 +46,9 @@ import zmq
 from zmq.auth.thread import ThreadAuthenticator
 
 from aibo_driver.api import RobotAPI
-from aibo_driver.errors import AiboError, Timeout
+from aibo_driver.errors import AiboError, BadArgument, Timeout
 from aibo_driver.link.keys import ALLOWED_DIR, SERVER_KEY, ServerKeys, check_bind, is_loopback
-from aibo_driver.link.ops import HANDLERS
+from aibo_driver.link.ops import HANDLERS, error_info
 from aibo_driver.link.publisher import StreamPublisher
 from aibo_driver.link.sessions import ClientTable, robot_url, welcome
 from aibo_driver.link.stats import ServerStats
@@ -110,7 +110,9 @@ class LinkServer:
 
     ``bind`` is ``tcp://HOST:PORT`` (PORT 0: ephemeral ports for all three sockets, for tests).
     A non-loopback HOST needs ``keys`` (CURVE: encrypted, and only clients whose public key is
-    in ``keys.allowed`` get in); keys on loopback turn CURVE on there too.
+    in ``keys.allowed`` get in); keys on loopback turn CURVE on there too. Raises
+    :class:`~aibo_driver.errors.BadArgument` if ``bind`` is malformed, or not loopback without
+    ``keys`` (:func:`~aibo_driver.link.keys.check_bind`).
     """
 
     def __init__(
@@ -158,6 +160,9 @@ class LinkServer:
         return f"link://{self.host}:{self.port}"
 
     def start(self) -> LinkServer:
+        """Bind the three sockets and start serving; returns self. Raises
+        :class:`~aibo_driver.errors.BadArgument` if a port is taken or HOST is not an address of
+        this machine (nothing is left bound)."""
         self._ctx = ctx = zmq.Context()
         try:
             if self.keys is not None:
@@ -252,10 +257,17 @@ class LinkServer:
 
     def _bind(self, sock: zmq.Socket, port: int) -> int:
         host = f"[{self.host}]" if ":" in self.host else self.host
-        if port:
-            sock.bind(f"tcp://{host}:{port}")
-            return port
-        return sock.bind_to_random_port(f"tcp://{host}")
+        try:
+            if port:
+                sock.bind(f"tcp://{host}:{port}")
+                return port
+            return sock.bind_to_random_port(f"tcp://{host}")
+        except zmq.ZMQError as err:  # the port is taken, or the address is not this machine's
+            raise BadArgument(
+                f"cannot listen on {host}:{port or 'any port'} ({err.strerror}); check that no "
+                "other server uses it (the Link takes PORT, PORT+1 and PORT+2) and that HOST is "
+                "an address of this machine"
+            ) from None
 
     def _spawn(self, name: str, target: Callable[[], None]) -> None:
         thread = threading.Thread(target=target, name=name, daemon=True)
@@ -470,7 +482,7 @@ class LinkServer:
         try:
             result = self._fast(req, now)
         except AiboError as err:
-            self._send(rid, Reply(False, error=_error_info(err)), ref=seq, robot_time=now)
+            self._send(rid, Reply(False, error=error_info(err)), ref=seq, robot_time=now)
         else:
             self._send(rid, Reply(True, result), ref=seq, robot_time=now)
         return None
@@ -554,7 +566,7 @@ class LinkServer:
         if time.monotonic() - job.received > req.timeout:
             self.stats.dropped_late += 1
             err: AiboError = Timeout(f"{req.op} (queued on the server)", req.timeout, self.url)
-            return Reply(False, error=_error_info(err))
+            return Reply(False, error=error_info(err))
         try:
             if OPS[req.op].lease:
                 self._clients.admit(req.op, req.client, job.received, self.url)
@@ -562,7 +574,7 @@ class LinkServer:
             if req.op == "advance":  # what the commander waits for before it returns
                 result["marks"] = self._streams.flush()
         except AiboError as err:
-            return Reply(False, error=_error_info(err))
+            return Reply(False, error=error_info(err))
         except (TypeError, ValueError) as err:  # a peer that is not our client sent odd args
             return Reply(False, error=ErrorInfo("InvalidCommand", f"{req.op}: {err}"))
         except Exception as err:
@@ -585,14 +597,3 @@ def _frame(body, ref: int, robot_time: float) -> bytes:
         )
         return encode(envelope, _OK)
     return pack(body, ref=ref, robot_time=robot_time, send_time=time.time_ns())
-
-
-def _error_info(err: AiboError) -> ErrorInfo:
-    """An error as the client will raise it: class name, message and plain attributes."""
-    plain = (str, int, float, bool)
-    attrs = {
-        k: v
-        for k, v in vars(err).items()
-        if isinstance(v, plain) and not (isinstance(v, float) and not math.isfinite(v))
-    }
-    return ErrorInfo(type(err).__name__, str(err)[:4000], attrs)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import signal
+import socket
 
 import zmq.auth
 
@@ -47,6 +48,22 @@ def test_keys_makes_owner_only_certificates_that_zmq_reads(tmp_path, capsys):
 def test_serve_refuses_a_lan_address_without_keys(capsys):
     assert run("serve", "emulator://", "--bind", "tcp://0.0.0.0:5555") == 2
     assert "CURVE" in capsys.readouterr().err
+
+
+def test_serve_and_keys_say_what_to_check_for_bad_input(tmp_path, capsys):
+    assert run("serve", "emulator://", "--bind", "127.0.0.1:5555") == 2
+    assert "tcp://HOST:PORT" in capsys.readouterr().err
+    assert run("serve", "emulator://", "--keys", str(tmp_path / "none")) == 2
+    assert "make them with `aibo keys" in capsys.readouterr().err
+    assert run("keys", str(tmp_path / "keys"), "--client", "server") == 1
+    assert "choose another client name" in capsys.readouterr().err
+    with socket.socket() as taken:
+        taken.bind(("127.0.0.1", 0))
+        taken.listen()
+        port = taken.getsockname()[1]
+        assert run("serve", "emulator://?lockstep=1", "--bind", f"tcp://127.0.0.1:{port}") == 2
+    err = capsys.readouterr().err
+    assert err.startswith("aibo serve: cannot listen on 127.0.0.1") and "PORT+1" in err
 
 
 def test_serve_runs_until_sigterm():
