@@ -177,7 +177,9 @@ class StreamPublisher:
 
     def flush(self) -> dict[str, int]:
         """Lockstep: publish what is new since the last flush; the marks (stream name -> seq of
-        its last message) of the streams that published, for the commander to wait for."""
+        its last message) of the streams that published, for the commander to wait for. A
+        message that does not encode is counted and logged, not raised; the robot's own
+        :class:`~aibo_driver.errors.AiboError` (a lost link) passes through."""
         before = dict(self._seq)
         for stream, item, publish in (
             (Stream.SENSORS, self._latest_sensors(), self._publish_sensors),
