@@ -1,0 +1,41 @@
+"""The primitive options of Fig. 3 as closed-loop controllers on the Robot API."""
+
+from brain.aibo.skills.common import (
+    BLOCKED,
+    BOTTOM_EDGE,
+    CONTROL_PERIOD,
+    DONE,
+    INTERRUPTED,
+    LOOK_AHEAD,
+    LOOK_DOWN,
+    ApproachBall,
+    ApproachExperimenter,
+    ApproachSound,
+    CaptureBall,
+    CheckBall,
+    Explore,
+    Skill,
+    SkillResult,
+    Ticker,
+    make_skills,
+)
+
+__all__ = [
+    "BLOCKED",
+    "BOTTOM_EDGE",
+    "CONTROL_PERIOD",
+    "DONE",
+    "INTERRUPTED",
+    "LOOK_AHEAD",
+    "LOOK_DOWN",
+    "ApproachBall",
+    "ApproachExperimenter",
+    "ApproachSound",
+    "CaptureBall",
+    "CheckBall",
+    "Explore",
+    "Skill",
+    "SkillResult",
+    "Ticker",
+    "make_skills",
+]
