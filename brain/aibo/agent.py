@@ -41,6 +41,7 @@ from brain.aibo.state import (
 from brain.core.hillclimb import HillClimber
 from brain.core.imrl import IMRLAgent, IMRLParams, OptionCreated, SalientEvent
 from brain.core.options import SkillKB
+from protocols.errors import BadArgument, WrongState, WrongType
 
 if TYPE_CHECKING:
     from aibo_driver import Robot
@@ -280,19 +281,22 @@ class AiboAgent:
         skills: SkillKB | None = None,
         sink: Sink | None = None,
     ) -> None:
+        """Raises :class:`~protocols.errors.WrongType` if ``skills`` is not a
+        :class:`PlayroomSkills` (load them with ``PlayroomSkills.load(path, ACTIONS)``), and
+        what :class:`~brain.core.imrl.IMRLAgent` raises for ``rng`` and the preloaded skills."""
         self.robot = robot
         self.config = cfg = config or AiboConfig()
         self.sink = sink or (lambda record: None)
         self.thresholds = replace(cfg.thresholds)  # this run's own, tuned copy
         self.skills: dict[str, Skill] = make_skills(self.thresholds)
         if set(self.skills) != set(ACTIONS):
-            raise RuntimeError(f"skills {sorted(self.skills)} do not match ACTIONS")
+            raise WrongState(f"skills {sorted(self.skills)} do not match ACTIONS")
         agent_rng, ball_rng, sound_rng = rng.spawn(3)
         if skills is None:
             skills = PlayroomSkills(ACTIONS, cfg.imrl.gamma, q_init=cfg.imrl.q_init,
                                     nested=cfg.imrl.nested_options)
         elif not isinstance(skills, PlayroomSkills):
-            raise TypeError("load preloaded options with PlayroomSkills.load(path, ACTIONS)")
+            raise WrongType("load preloaded options with PlayroomSkills.load(path, ACTIONS)")
         self.agent = IMRLAgent(ACTIONS, agent_rng, cfg.imrl, skills=skills)
         self.agent.add_listener(self._on_learner_record)
         self.tracker = StateTracker(self.thresholds, check_timeout=cfg.check_timeout,
@@ -316,9 +320,12 @@ class AiboAgent:
 
     def run(self, duration: float, progress: Callable[[float, RunRecord], None] | None = None,
             ) -> RunRecord:
-        """Act and learn for ``duration`` robot seconds; returns the summary."""
+        """Act and learn for ``duration`` robot seconds; returns the summary.
+
+        Raises :class:`~protocols.errors.BadArgument` if ``duration`` is not positive.
+        """
         if not duration > 0:
-            raise ValueError(f"duration must be > 0 robot s, got {duration}")
+            raise BadArgument(f"duration must be > 0 robot s, got {duration}")
         robot = self.robot
         robot.motors_on()
         ticker = Ticker(robot)

@@ -39,6 +39,7 @@ import numpy as np
 import aibo_driver
 from brain.aibo.agent import ACTIONS, AiboAgent, AiboConfig, PlayroomSkills, RunRecord
 from brain.aibo.state import ARRIVE_AT_SOUND, ARRIVE_WITH_BALL, BALL_TO_SOUND, EVENTS
+from protocols.errors import BadArgument, WrongType
 
 __all__ = [
     "DEFAULT_ROBOT",
@@ -67,12 +68,16 @@ FALLOFF = 0.5
 Progress = Callable[[float, RunRecord], None]
 
 
-class ExperimentError(ValueError):
-    """A run cannot start as asked (bad experiment name, missing experiment-2 options...)."""
+class ExperimentError(BadArgument):
+    """A run cannot start as asked (bad experiment name, minutes or seed, missing experiment-2
+    options...). A :class:`~protocols.errors.BadArgument`, so also a ``ValueError``."""
 
 
 def robot_url(robot: str | None, seed: int, light: str) -> str:
-    """The URL to connect to: the default emulator with this seed and light, or ``robot``."""
+    """The URL to connect to: the default emulator with this seed and light, or ``robot``.
+
+    Raises :class:`ExperimentError` if ``light`` is not "bright" or "dim".
+    """
     if light not in ("bright", "dim"):
         raise ExperimentError(f"light must be 'bright' or 'dim', got {light!r}")
     if robot is None:
@@ -81,7 +86,10 @@ def robot_url(robot: str | None, seed: int, light: str) -> str:
 
 
 def config_for(experiment: str, base: AiboConfig | None = None) -> AiboConfig:
-    """The agent configuration of experiment 1, 2 or 3 (the lighting study runs 2)."""
+    """The agent configuration of experiment 1, 2 or 3 (the lighting study runs 2).
+
+    Raises :class:`ExperimentError` if ``experiment`` is not one of EXPERIMENTS.
+    """
     base = base or AiboConfig()
     if experiment in ("2", "lighting"):
         return replace(base, imrl=replace(base.imrl, intrinsic=True,
@@ -94,7 +102,9 @@ def config_for(experiment: str, base: AiboConfig | None = None) -> AiboConfig:
 
 def options_path(options_from: str | os.PathLike[str], seed: int | None = None) -> Path:
     """The experiment-2 options to preload: ``DIR/options.json``, or in a multi-seed directory
-    ``DIR/seed_<seed>/options.json`` (falling back to the first seed found)."""
+    ``DIR/seed_<seed>/options.json`` (falling back to the first seed found).
+
+    Raises :class:`ExperimentError` if there is none."""
     root = Path(options_from)
     if root.is_file():
         return root
@@ -127,7 +137,17 @@ def _jsonable(value: Any) -> Any:
         return value.item()
     if isinstance(value, (set, frozenset, tuple)):
         return sorted(value) if isinstance(value, (set, frozenset)) else list(value)
-    raise TypeError(f"{type(value).__name__} is not JSON serialisable")
+    raise WrongType(f"{type(value).__name__} is not JSON serialisable")  # json.dump's contract
+
+
+def _check_run(minutes: object, seeds: Iterable[object]) -> None:
+    """Raises :class:`ExperimentError` unless ``minutes`` is a number > 0 and every seed an
+    int >= 0 (what numpy and the emulator take as a seed)."""
+    if isinstance(minutes, bool) or not isinstance(minutes, (int, float)) or not minutes > 0:
+        raise ExperimentError(f"minutes must be a number > 0, got {minutes!r}")
+    for seed in seeds:
+        if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+            raise ExperimentError(f"seed must be an int >= 0, got {seed!r}")
 
 
 def _finite(x: float) -> float | None:
@@ -157,11 +177,13 @@ def run_experiment(
     """Run experiment 1, 2 or 3 for ``minutes`` of robot time; returns the results written.
 
     ``options_from`` (experiment 3 only, required there): an experiment-2 output directory.
+    Raises :class:`ExperimentError` if ``experiment`` is not "1", "2" or "3", ``minutes`` is not
+    a positive number, ``seed`` is not a non-negative int, ``light`` is not "bright" or "dim",
+    ``options_from`` is missing for experiment 3 (or given for another) or cannot be loaded.
     """
     if experiment not in ("1", "2", "3"):
         raise ExperimentError(f"run_experiment runs '1', '2' or '3', not {experiment!r}")
-    if not minutes > 0:
-        raise ExperimentError(f"minutes must be > 0, got {minutes}")
+    _check_run(minutes, [seed])
     if experiment == "3" and options_from is None:
         raise ExperimentError("experiment 3 needs the options of an experiment-2 run "
                               "(--options-from DIR)")
@@ -338,13 +360,16 @@ def run_seeds(
     """Run one experiment for every seed into ``out/seed_<S>/``; writes ``out/summary.json``.
 
     ``bright_from`` (lighting study only): a multi-seed experiment-2 directory whose bright runs
-    are reused (:func:`run_lighting`)."""
+    are reused (:func:`run_lighting`). Raises :class:`ExperimentError` if ``experiment`` is not
+    one of EXPERIMENTS, there are no ``seeds`` or one is not a non-negative int, or ``minutes``
+    is not a positive number; a seed's run raises what :func:`run_experiment` raises."""
     if experiment not in EXPERIMENTS:
         raise ExperimentError(f"unknown experiment {experiment!r}; use one of {EXPERIMENTS}")
     outdir = Path(out)
     seeds = list(seeds)
     if not seeds:
         raise ExperimentError("no seeds to run")
+    _check_run(minutes, seeds)
     tasks = [(experiment, outdir / f"seed_{s}", s, minutes, light, robot, options_from,
               bright_from) for s in seeds]
     results: dict[int, dict[str, Any]] = {}

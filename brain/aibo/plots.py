@@ -27,6 +27,7 @@ matplotlib.use("Agg")  # files only; never a window
 import matplotlib.pyplot as plt  # after use(): the backend must be chosen first
 
 from brain.aibo.state import ACQUIRE_BALL, ARRIVE_AT_SOUND, ARRIVE_WITH_BALL, EVENTS
+from protocols.errors import BadArgument
 
 __all__ = [
     "PlotError",
@@ -52,8 +53,9 @@ EXPERIMENT_TITLES = {
 }
 
 
-class PlotError(ValueError):
-    """The directory holds nothing this module can plot."""
+class PlotError(BadArgument):
+    """The directory holds nothing this module can plot (a
+    :class:`~protocols.errors.BadArgument`, so also a ``ValueError``)."""
 
 
 def _read(path: Path) -> dict[str, Any]:
@@ -66,7 +68,8 @@ def _read(path: Path) -> dict[str, Any]:
 
 def load_runs(directory: str | Path) -> list[dict[str, Any]]:
     """The run results under ``directory``: its own ``results.json`` or its seeds', in seed
-    order. A lighting study's top-level results hold no run and are not returned."""
+    order. A lighting study's top-level results hold no run and are not returned. Raises
+    :class:`PlotError` if a results file cannot be read or is not JSON."""
     root = Path(directory)
     own = root / "results.json"
     if own.is_file():
@@ -109,7 +112,8 @@ def _labels(runs: Sequence[dict[str, Any]]) -> list[str]:
 
 
 def plot_success_times(by_experiment: dict[str, list[dict[str, Any]]], path: str | Path) -> Path:
-    """Fig. 5: when each run got the experimenter's pat."""
+    """Fig. 5: when each run got the experimenter's pat. Raises :class:`PlotError` if there
+    are no runs."""
     items = [(k, v) for k, v in sorted(by_experiment.items()) if v]
     if not items:
         raise PlotError("no runs to plot success times for")
@@ -126,7 +130,8 @@ def plot_success_times(by_experiment: dict[str, list[dict[str, Any]]], path: str
 
 
 def plot_intrinsic_rewards(runs: Sequence[dict[str, Any]], path: str | Path) -> Path:
-    """Fig. 6: intrinsic reward at each salient event of experiment 2 (first run given)."""
+    """Fig. 6: intrinsic reward at each salient event of experiment 2 (first run given).
+    Raises :class:`PlotError` if there is no run."""
     if not runs:
         raise PlotError("no experiment-2 run to plot intrinsic rewards for")
     run = runs[0]
@@ -146,7 +151,8 @@ def plot_intrinsic_rewards(runs: Sequence[dict[str, Any]], path: str | Path) -> 
 
 
 def plot_event_times(runs: Sequence[dict[str, Any]], path: str | Path) -> Path:
-    """Fig. 7: when each salient event happened (experiment 3), one row per seed."""
+    """Fig. 7: when each salient event happened (experiment 3), one row per seed. Raises
+    :class:`PlotError` if there is no run."""
     if not runs:
         raise PlotError("no run to plot event times for")
     fig, axes = plt.subplots(len(EVENTS), 1, figsize=(8, 1.5 + 1.1 * len(EVENTS) * max(
@@ -161,7 +167,8 @@ def plot_event_times(runs: Sequence[dict[str, Any]], path: str | Path) -> Path:
 
 
 def plot_threshold(lighting: dict[str, list[dict[str, Any]]], path: str | Path) -> Path:
-    """Fig. 8: Approach Ball's nearness threshold against captures, bright vs dim light."""
+    """Fig. 8: Approach Ball's nearness threshold against captures, bright vs dim light.
+    Raises :class:`PlotError` if there are no lighting runs."""
     if not any(lighting.values()):
         raise PlotError("no lighting runs to plot the threshold for")
     fig, ax = plt.subplots(figsize=(7, 4.5))
@@ -191,7 +198,8 @@ def _save(fig: Any, path: str | Path) -> Path:
 
 def make_plots(directory: str | Path, out: str | Path | None = None) -> list[Path]:
     """Every figure the results under ``directory`` support, written to ``out`` (default: the
-    directory itself). Returns the files written; :class:`PlotError` if there is nothing."""
+    directory itself). Returns the files written. Raises :class:`PlotError` if ``directory`` is
+    not one, holds no experiment results, or a results file cannot be read."""
     root = Path(directory)
     if not root.is_dir():
         raise PlotError(f"{root} is not a directory")

@@ -21,6 +21,7 @@ import math
 from dataclasses import dataclass, field
 
 from aibo_driver.perception.perceiver import Observation, SoundLevel
+from protocols.errors import BadArgument
 
 __all__ = [
     "ALL_STATES",
@@ -95,7 +96,8 @@ class NearnessThresholds:
     """What "near" means, shared by the skills (their termination) and the state abstraction.
 
     Mutable on purpose: the hill-climbers move ``ball_pixels`` and ``sound_db`` between decisions
-    and every reader sees the new value at once.
+    and every reader sees the new value at once. Raises :class:`~protocols.errors.BadArgument` if
+    ``ball_pixels`` is not positive or a dB level is not finite.
     """
 
     ball_pixels: float = 4000.0  # Approach Ball stops at this many pink pixels (208x160): A9
@@ -106,10 +108,10 @@ class NearnessThresholds:
 
     def __post_init__(self) -> None:
         if not self.ball_pixels > 0:
-            raise ValueError(f"ball_pixels must be > 0, got {self.ball_pixels}")
+            raise BadArgument(f"ball_pixels must be > 0, got {self.ball_pixels}")
         for name in ("sound_db", "experimenter_db"):
             if not math.isfinite(getattr(self, name)):
-                raise ValueError(f"{name} must be a finite dB level, got {getattr(self, name)}")
+                raise BadArgument(f"{name} must be a finite dB level, got {getattr(self, name)}")
 
 
 @dataclass(frozen=True)
@@ -128,6 +130,8 @@ class StateTracker:
     In :meth:`update`, ``check`` is the verdict of a skill that looked between the fore limbs
     (Check Ball, Capture Ball): True = the ball is there, False = it is not, None = nobody looked;
     ``at_experimenter`` is True when Approach Sound(experimenter) stopped because it got there.
+    Raises :class:`~protocols.errors.BadArgument` if ``check_timeout`` or ``trip_timeout`` is not
+    positive.
     """
 
     thresholds: NearnessThresholds = field(default_factory=NearnessThresholds)
@@ -142,9 +146,9 @@ class StateTracker:
 
     def __post_init__(self) -> None:
         if not self.check_timeout > 0:
-            raise ValueError(f"check_timeout must be > 0 s, got {self.check_timeout}")
+            raise BadArgument(f"check_timeout must be > 0 s, got {self.check_timeout}")
         if not self.trip_timeout > 0:
-            raise ValueError(f"trip_timeout must be > 0 s, got {self.trip_timeout}")
+            raise BadArgument(f"trip_timeout must be > 0 s, got {self.trip_timeout}")
 
     @property
     def state(self) -> State:

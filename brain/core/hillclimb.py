@@ -23,6 +23,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from protocols.errors import BadArgument, WrongState, WrongType
+
 
 @dataclass(frozen=True)
 class Trial:
@@ -45,20 +47,31 @@ class HillClimber:
         shrink: float = 0.5,
         min_step: float | None = None,
     ) -> None:
+        """Start at ``initial`` within [``lower``, ``upper``], trying ``initial`` +- ``step``.
+
+        Raises :class:`~protocols.errors.BadArgument` if the bounds are not finite with
+        ``lower < upper``, ``initial`` is outside them, ``step`` is not positive,
+        ``trials_per_candidate`` is below 1, ``shrink`` is not in (0, 1) or ``min_step`` not in
+        (0, ``step``]; :class:`~protocols.errors.WrongType` if ``rng`` is not a
+        ``numpy.random.Generator``.
+        """
+        if not isinstance(rng, np.random.Generator):
+            raise WrongType(f"rng must be a numpy.random.Generator (np.random.default_rng(seed)), "
+                            f"got {type(rng).__name__}")
         if not (math.isfinite(lower) and math.isfinite(upper)) or lower >= upper:
-            raise ValueError(f"need finite bounds lower < upper, got [{lower}, {upper}]")
+            raise BadArgument(f"need finite bounds lower < upper, got [{lower}, {upper}]")
         if not lower <= initial <= upper:
-            raise ValueError(f"initial value {initial} is outside [{lower}, {upper}]")
+            raise BadArgument(f"initial value {initial} is outside [{lower}, {upper}]")
         if not step > 0.0:
-            raise ValueError(f"step must be > 0, got {step}")
+            raise BadArgument(f"step must be > 0, got {step}")
         if trials_per_candidate < 1:
-            raise ValueError(f"trials_per_candidate must be >= 1, got {trials_per_candidate}")
+            raise BadArgument(f"trials_per_candidate must be >= 1, got {trials_per_candidate}")
         if not 0.0 < shrink < 1.0:
-            raise ValueError(f"shrink must be in (0, 1), got {shrink}")
+            raise BadArgument(f"shrink must be in (0, 1), got {shrink}")
         self.lower, self.upper = float(lower), float(upper)
         self.min_step = step / 64.0 if min_step is None else float(min_step)
         if not 0.0 < self.min_step <= step:
-            raise ValueError(f"min_step must be in (0, step], got {self.min_step}")
+            raise BadArgument(f"min_step must be in (0, step], got {self.min_step}")
         self.value = float(initial)
         self.step = float(step)
         self.trials_per_candidate = trials_per_candidate
@@ -84,12 +97,16 @@ class HillClimber:
         return self._pending
 
     def report(self, cost: float) -> None:
-        """Score the trial of the last proposed value (lower is better)."""
+        """Score the trial of the last proposed value (lower is better).
+
+        Raises :class:`~protocols.errors.WrongState` if no value was proposed since the last
+        report, :class:`~protocols.errors.BadArgument` if ``cost`` is not finite.
+        """
         if self._pending is None:
-            raise RuntimeError("report() without a proposed trial; call propose() first")
+            raise WrongState("report() without a proposed trial; call propose() first")
         cost = float(cost)
         if not math.isfinite(cost):
-            raise ValueError(f"cost must be finite, got {cost}")
+            raise BadArgument(f"cost must be finite, got {cost}")
         value, self._pending = self._pending, None
         self._costs[value].append(cost)
         self.history.append(Trial(value, cost))

@@ -27,6 +27,7 @@ import numpy as np
 
 from brain.core.models import TERMINAL
 from brain.core.options import Action, Option, SkillKB
+from protocols.errors import BadArgument, WrongState, WrongType
 
 State = Hashable
 log = logging.getLogger(__name__)
@@ -34,7 +35,11 @@ log = logging.getLogger(__name__)
 
 @dataclass(frozen=True)
 class IMRLParams:
-    """Free parameters; the defaults and their reasons are in DECISIONS.md (Dn below)."""
+    """Free parameters; the defaults and their reasons are in DECISIONS.md (Dn below).
+
+    Raises :class:`~protocols.errors.BadArgument` if a step size, ``gamma``, ``epsilon``,
+    ``tau``, ``option_reward`` or ``max_option_steps`` is outside its range (the message says it).
+    """
 
     alpha: float = 0.1  # step size of the behaviour Q and of every Q^o (D1)
     alpha_model: float = 0.25  # step size of the option models (SPS-98's best, D1)
@@ -58,20 +63,20 @@ class IMRLParams:
     def __post_init__(self) -> None:
         for name in ("alpha", "alpha_model"):
             if not 0.0 < getattr(self, name) <= 1.0:
-                raise ValueError(f"{name} must be in (0, 1], got {getattr(self, name)}")
+                raise BadArgument(f"{name} must be in (0, 1], got {getattr(self, name)}")
         if self.alpha_plan is not None and not 0.0 < self.alpha_plan <= 1.0:
-            raise ValueError(f"alpha_plan must be in (0, 1] or None, got {self.alpha_plan}")
+            raise BadArgument(f"alpha_plan must be in (0, 1] or None, got {self.alpha_plan}")
         if not 0.0 <= self.gamma < 1.0:
-            raise ValueError(f"gamma must be in [0, 1), got {self.gamma}")
+            raise BadArgument(f"gamma must be in [0, 1), got {self.gamma}")
         if not 0.0 <= self.epsilon <= 1.0:
-            raise ValueError(f"epsilon must be in [0, 1], got {self.epsilon}")
+            raise BadArgument(f"epsilon must be in [0, 1], got {self.epsilon}")
         if self.tau < 0.0:
-            raise ValueError(f"tau must be >= 0, got {self.tau}")
+            raise BadArgument(f"tau must be >= 0, got {self.tau}")
         if self.option_reward not in ("extrinsic", "total", "model"):
-            raise ValueError(f"option_reward must be 'extrinsic', 'total' or 'model', got "
+            raise BadArgument(f"option_reward must be 'extrinsic', 'total' or 'model', got "
                              f"{self.option_reward!r}")
         if self.max_option_steps is not None and self.max_option_steps < 1:
-            raise ValueError(f"max_option_steps must be >= 1 or None, got {self.max_option_steps}")
+            raise BadArgument(f"max_option_steps must be >= 1 or None, got {self.max_option_steps}")
         if self.salient_events is not None and not isinstance(self.salient_events, frozenset):
             object.__setattr__(self, "salient_events", frozenset(self.salient_events))
 
@@ -120,6 +125,19 @@ class IMRLAgent:
         params: IMRLParams | None = None,
         skills: SkillKB | None = None,
     ) -> None:
+        """An agent over the primitive ``actions``, drawing from ``rng``; ``skills`` preloads the
+        options of an earlier run (experiment 3).
+
+        Raises :class:`~protocols.errors.WrongType` if ``rng`` is not a ``numpy.random.Generator``
+        or ``params`` not :class:`IMRLParams`; :class:`~protocols.errors.BadArgument` if
+        ``actions`` are empty or repeat a label, or ``skills`` were learned with other actions or
+        another ``gamma``.
+        """
+        if not isinstance(rng, np.random.Generator):
+            raise WrongType(f"rng must be a numpy.random.Generator (np.random.default_rng(seed)), "
+                            f"got {type(rng).__name__}")
+        if params is not None and not isinstance(params, IMRLParams):
+            raise WrongType(f"params must be IMRLParams, got {type(params).__name__}")
         self.params = params or IMRLParams()
         p = self.params
         if skills is None:
@@ -127,10 +145,10 @@ class IMRLAgent:
         else:
             # A preloaded KB (experiment 3) must speak the same actions and discount.
             if tuple(actions) != skills.actions:
-                raise ValueError(f"skills were learned with actions {skills.actions!r}, not "
+                raise BadArgument(f"skills were learned with actions {skills.actions!r}, not "
                                  f"{tuple(actions)!r}; load them with actions=... to reorder")
             if skills.gamma != p.gamma:
-                raise ValueError(f"skills have gamma={skills.gamma}, params gamma={p.gamma}: "
+                raise BadArgument(f"skills have gamma={skills.gamma}, params gamma={p.gamma}: "
                                  "discounted models do not transfer across gamma")
         self.skills = skills
         self.rng = rng
@@ -214,12 +232,16 @@ class IMRLAgent:
         ``terminated``: next_state ends the episode, nothing is bootstrapped from it.
         ``truncated``: the episode is cut (time limit) but next_state is bootstrapped (pitfall 8).
         Either returns None; call :meth:`start` to go on.
+
+        Raises :class:`~protocols.errors.WrongState` if :meth:`start` was not called (or the
+        episode ended), :class:`~protocols.errors.WrongType` if ``events`` is one str, and
+        :class:`~protocols.errors.BadArgument` if a salient event names a hand-written option.
         """
         s, a = self._s, self._a
         if a is None:
-            raise RuntimeError("call start(state) before step()")
+            raise WrongState("call start(state) before step()")
         if isinstance(events, str):
-            raise TypeError("events must be a collection of event names, not one str")
+            raise WrongType("events must be a collection of event names, not one str")
         p, kb = self.params, self.skills
         self.t += 1
         r_int = self._salient_events(s, next_state, events, terminated, time) if events else 0.0
@@ -282,7 +304,7 @@ class IMRLAgent:
             if e in kb:
                 o = kb[e]
                 if not o.learned:
-                    raise ValueError(f"salient event {e!r} names a hand-written option")
+                    raise BadArgument(f"salient event {e!r} names a hand-written option")
             else:
                 o = Option(e, initiation=(), terminal_value=p.terminal_value, event=e)
                 kb.add(o)

@@ -14,6 +14,9 @@ import math
 from collections.abc import Callable, Hashable, Iterable, Mapping, Sequence
 from typing import Any
 
+from brain.core.errors import BadDocument
+from protocols.errors import BadArgument, UnknownName, WrongType
+
 State = Hashable
 Action = Hashable
 # A known tabular MDP: transitions[s][a] = [(probability, next_state, reward), ...].
@@ -48,7 +51,11 @@ _TERMINAL_JSON = {"terminal": True}
 
 
 def encode_state(state: State) -> Any:
-    """Turn a state made of tuples/str/int/float/bool/None into a JSON-ready value."""
+    """Turn a state made of tuples/str/int/float/bool/None into a JSON-ready value.
+
+    Raises :class:`~protocols.errors.WrongType` for a component of another type or a float that
+    is not finite (JSON holds neither).
+    """
     if state is TERMINAL:
         return dict(_TERMINAL_JSON)
     if isinstance(state, tuple):
@@ -60,29 +67,32 @@ def encode_state(state: State) -> Any:
         return int(state)
     if isinstance(state, float):
         if not math.isfinite(state):
-            raise TypeError(f"state component {state!r} is not finite; JSON cannot hold it")
+            raise WrongType(f"state component {state!r} is not finite; JSON cannot hold it")
         return float(state)
     if isinstance(state, str):
         return str.__str__(state)
     if hasattr(state, "item") and callable(state.item):  # numpy scalar
         return encode_state(state.item())
-    raise TypeError(
+    raise WrongType(
         f"cannot encode state component {state!r} of type {type(state).__name__}: "
         "use tuples of str/int/float/bool/None"
     )
 
 
 def decode_state(value: Any) -> State:
-    """Inverse of :func:`encode_state`."""
+    """Inverse of :func:`encode_state`.
+
+    Raises :class:`~brain.core.errors.BadDocument` if ``value`` is not an encoded state.
+    """
     if isinstance(value, list):
         return tuple(decode_state(item) for item in value)
     if isinstance(value, dict):
         if value == _TERMINAL_JSON:
             return TERMINAL
-        raise ValueError(f"not an encoded state: {value!r}")
+        raise BadDocument(f"not an encoded state: {value!r}")
     if value is None or isinstance(value, (bool, int, float, str)):
         return value
-    raise ValueError(f"not an encoded state: {value!r}")
+    raise BadDocument(f"not an encoded state: {value!r}")
 
 
 # ---------------------------------------------------------------------------------------------
@@ -155,9 +165,10 @@ class OptionModel:
 
         ``ret`` is the discounted return over the ``k`` steps, ``s_end`` the termination state.
         Uses ``P += alpha * (gamma**k * onehot(s_end) - P)`` (pitfall 5: scale, then add).
+        Raises :class:`~protocols.errors.BadArgument` if ``k`` is below 1.
         """
         if k < 1:
-            raise ValueError(f"an option execution lasts at least one step, got k={k}")
+            raise BadArgument(f"an option execution lasts at least one step, got k={k}")
         r_old = self.reward.get(s, 0.0)
         self.reward[s] = r_old + alpha * (ret - r_old)
         row = self.transition.get(s)
@@ -186,6 +197,8 @@ class OptionModel:
         return total
 
     def to_json(self) -> dict[str, Any]:
+        """The model as JSON data. Raises :class:`~protocols.errors.WrongType` if a state cannot
+        be encoded (:func:`encode_state`)."""
         return {
             "reward": [[encode_state(s), v] for s, v in self.reward.items()],
             "intrinsic": [[encode_state(s), v] for s, v in self.intrinsic.items()],
@@ -197,6 +210,8 @@ class OptionModel:
 
     @classmethod
     def from_json(cls, data: Mapping[str, Any]) -> OptionModel:
+        """Inverse of :meth:`to_json`. Raises :class:`~brain.core.errors.BadDocument` if
+        ``data`` is malformed."""
         model = cls()
         try:
             for s, v in data["reward"]:
@@ -206,7 +221,7 @@ class OptionModel:
             for s, row in data["transition"]:
                 model.transition[decode_state(s)] = {decode_state(x): float(px) for x, px in row}
         except (KeyError, TypeError, ValueError, OverflowError) as exc:
-            raise ValueError(f"malformed option model: {exc}") from exc
+            raise BadDocument(f"malformed option model: {exc}") from exc
         return model
 
 
@@ -251,6 +266,8 @@ def exact_option_model(
     """True model of a deterministic Markov option by iterating the intra-option Bellman equations.
 
     ``states`` (default: every state of ``transitions``) are the start states to model.
+    Raises :class:`~protocols.errors.UnknownName` if ``transitions`` has no outcomes for a start
+    state, or a state the option reaches, under the action its policy takes there.
     """
     starts = list(transitions if states is None else states)
     reward = {s: 0.0 for s in starts}
@@ -262,7 +279,12 @@ def exact_option_model(
         for s in starts:
             r_s = 0.0
             row: dict[State, float] = {}
-            for prob, x, rew in transitions[s][policy(s)]:
+            try:
+                outcomes = transitions[s][policy(s)]
+            except KeyError:
+                raise UnknownName(f"transitions have no outcomes for state {s!r} under action "
+                                  f"{policy(s)!r}") from None
+            for prob, x, rew in outcomes:
                 b = beta(x)
                 r_s += prob * (rew + gamma * (1.0 - b) * reward.get(x, 0.0))
                 if b:

@@ -23,7 +23,9 @@ from collections.abc import Callable, Hashable, Iterable, Iterator, Mapping, Seq
 from pathlib import Path
 from typing import Any
 
+from brain.core.errors import BadDocument
 from brain.core.models import TERMINAL, OptionModel, decode_state, encode_state
+from protocols.errors import BadArgument, UnknownName, WrongType
 
 State = Hashable
 Action = Hashable
@@ -59,10 +61,12 @@ class Option:
         beta: Callable[[State], float] | None = None,
         event: str | None = None,
     ) -> None:
+        """Raises :class:`~protocols.errors.BadArgument` if ``name`` is not a non-empty str, or a
+        learned option (no ``policy``) has ``initiation=None``."""
         if not isinstance(name, str) or not name:
-            raise ValueError(f"option name must be a non-empty str, got {name!r}")
+            raise BadArgument(f"option name must be a non-empty str, got {name!r}")
         if policy is None and initiation is None:
-            raise ValueError(f"learned option {name!r} needs an explicit (growing) initiation set")
+            raise BadArgument(f"learned option {name!r} needs an explicit (growing) initiation set")
         self.name = name
         self.initiation: set[State] | None = None if initiation is None else set(initiation)
         self.termination: set[State] = set(termination)
@@ -101,8 +105,13 @@ class Option:
         return f"Option({self.name!r}, |I|={size}, |T|={len(self.termination)})"
 
     def to_json(self) -> dict[str, Any]:
+        """The option as JSON data (:meth:`SkillKB.from_json` reads it back).
+
+        Raises :class:`~protocols.errors.WrongType` for a hand-written option (its policy or
+        beta is code), and :class:`~protocols.errors.WrongType` if a state cannot be encoded.
+        """
         if not self.learned or self.beta_fn is not None:
-            raise TypeError(f"option {self.name!r} has a hand-written policy/beta; only learned "
+            raise WrongType(f"option {self.name!r} has a hand-written policy/beta; only learned "
                             "options can be saved")
         return {
             "name": self.name,
@@ -127,15 +136,17 @@ class SkillKB:
         nested: bool = True,
         options: Iterable[Option] = (),
     ) -> None:
+        """Raises :class:`~protocols.errors.BadArgument` if ``actions`` are empty or repeat a
+        label, ``gamma`` is not in [0, 1), or two ``options`` share a name."""
         self.actions: tuple[Action, ...] = tuple(actions)
         self.n_actions = len(self.actions)
         if not self.actions:
-            raise ValueError("need at least one primitive action")
+            raise BadArgument("need at least one primitive action")
         self._action_index = {a: i for i, a in enumerate(self.actions)}
         if len(self._action_index) != len(self.actions):
-            raise ValueError(f"primitive action labels must be unique: {self.actions!r}")
+            raise BadArgument(f"primitive action labels must be unique: {self.actions!r}")
         if not 0.0 <= gamma < 1.0:
-            raise ValueError(f"gamma must be in [0, 1), got {gamma}")
+            raise BadArgument(f"gamma must be in [0, 1), got {gamma}")
         self.gamma = float(gamma)
         self.q_init = float(q_init)
         self.nested = bool(nested)  # may an option's policy choose other options? (D6)
@@ -151,15 +162,26 @@ class SkillKB:
         return self.n_actions + len(self.options)
 
     def add(self, option: Option) -> int:
-        """Append an option; returns its choice index."""
+        """Append an option; returns its choice index.
+
+        Raises :class:`~protocols.errors.BadArgument` if an option of that name is already there.
+        """
         if option.name in self._by_name:
-            raise ValueError(f"an option named {option.name!r} already exists")
+            raise BadArgument(f"an option named {option.name!r} already exists")
         self.options.append(option)
         self._by_name[option.name] = option
         return self.n_actions + len(self.options) - 1
 
     def __getitem__(self, name: str) -> Option:
-        return self._by_name[name]
+        """The option named ``name``.
+
+        Raises :class:`~protocols.errors.UnknownName` if there is none (``in`` tells first).
+        """
+        try:
+            return self._by_name[name]
+        except KeyError:
+            raise UnknownName(f"no option named {name!r}; the options are "
+                              f"{sorted(self._by_name)!r}") from None
 
     def __contains__(self, name: object) -> bool:
         return name in self._by_name
@@ -171,10 +193,15 @@ class SkillKB:
         return len(self.options)
 
     def action_index(self, action: Action) -> int:
+        """The index of primitive ``action``.
+
+        Raises :class:`~protocols.errors.BadArgument` if it is not one of :attr:`actions`.
+        """
         try:
             return self._action_index[action]
         except KeyError:
-            raise ValueError(f"unknown primitive action {action!r}") from None
+            raise BadArgument(f"unknown primitive action {action!r}; the actions are "
+                              f"{self.actions!r}") from None
 
     def choice_index(self, option: Option) -> int:
         return self.n_actions + self.options.index(option)
@@ -401,7 +428,11 @@ class SkillKB:
     # -- persistence ----------------------------------------------------------------------------
 
     def to_json(self) -> dict[str, Any]:
-        """Learned options with I, termination states, Q^o and models (fixed options refuse)."""
+        """Learned options with I, termination states, Q^o and models.
+
+        Raises :class:`~protocols.errors.WrongType` if an option is hand-written or a state cannot
+        be encoded as JSON.
+        """
         return {
             "format": FORMAT,
             "version": VERSION,
@@ -413,7 +444,10 @@ class SkillKB:
         }
 
     def save(self, path: str | os.PathLike[str]) -> None:
-        """Write JSON atomically (a crash mid-write leaves the old file intact)."""
+        """Write JSON atomically (a crash mid-write leaves the old file intact).
+
+        Raises what :meth:`to_json` raises, and ``OSError`` if the file cannot be written.
+        """
         text = json.dumps(self.to_json(), allow_nan=False)
         target = Path(path)
         fd, tmp = tempfile.mkstemp(dir=target.parent, prefix=target.name, suffix=".tmp")
@@ -429,17 +463,23 @@ class SkillKB:
     def from_json(
         cls, data: Mapping[str, Any], actions: Sequence[Action] | None = None
     ) -> SkillKB:
-        """Rebuild from :meth:`to_json`. ``actions`` may reorder the saved primitive labels."""
+        """Rebuild from :meth:`to_json`. ``actions`` may reorder the saved primitive labels.
+
+        Raises :class:`~brain.core.errors.BadDocument` if ``data`` is not an ``imrl-skills``
+        document of this version, is malformed, or saved other actions than ``actions``;
+        :class:`~protocols.errors.BadArgument` if it is well-formed but its content is not
+        valid (repeated action labels or option names, gamma out of range).
+        """
         if not isinstance(data, Mapping) or data.get("format") != FORMAT:
-            raise ValueError(f"not an {FORMAT!r} document")
+            raise BadDocument(f"not an {FORMAT!r} document (its 'format' field)")
         if data.get("version") != VERSION:
-            raise ValueError(f"unsupported {FORMAT} version {data.get('version')!r}")
+            raise BadDocument(f"unsupported {FORMAT} version {data.get('version')!r}")
         try:
             saved_actions = [decode_state(a) for a in data["actions"]]
             kb = cls(saved_actions if actions is None else actions, float(data["gamma"]),
                      q_init=float(data["q_init"]), nested=bool(data["nested"]))
             if set(saved_actions) != set(kb.actions) or len(saved_actions) != kb.n_actions:
-                raise ValueError(f"saved actions {saved_actions!r} differ from {kb.actions!r}")
+                raise BadDocument(f"saved actions {saved_actions!r} differ from {kb.actions!r}")
             records = list(data["options"])
             # Saved choice index -> new choice index.
             remap = [kb.action_index(a) for a in saved_actions]
@@ -454,22 +494,29 @@ class SkillKB:
                 )
                 for s, row in rec["q"]:
                     if len(row) > len(remap):
-                        raise ValueError(f"Q row of {opt.name!r} longer than the choice list")
+                        raise BadDocument(f"Q row of {opt.name!r} longer than the choice list")
                     new = [kb.q_init] * len(remap)
                     for c, v in enumerate(row):
                         new[remap[c]] = float(v)
                     opt.q[decode_state(s)] = new
                 opt.model = OptionModel.from_json(rec["model"])
                 kb.add(opt)
-        except (KeyError, TypeError, OverflowError) as exc:
-            raise ValueError(f"malformed {FORMAT} document: {exc!r}") from exc
+        except BadArgument:
+            raise  # already says what is wrong (a BadDocument, or content such as gamma)
+        except (KeyError, TypeError, ValueError, OverflowError) as exc:
+            raise BadDocument(f"malformed {FORMAT} document: {exc!r}") from exc
         return kb
 
     @classmethod
     def load(cls, path: str | os.PathLike[str], actions: Sequence[Action] | None = None) -> SkillKB:
+        """Read a file :meth:`save` wrote.
+
+        Raises :class:`~brain.core.errors.BadDocument` if it is not JSON, and what
+        :meth:`from_json` raises; ``OSError`` if it cannot be read.
+        """
         with open(path, encoding="utf-8") as fh:
             try:
                 data = json.load(fh)
             except json.JSONDecodeError as exc:
-                raise ValueError(f"{path}: not JSON: {exc}") from exc
+                raise BadDocument(f"{path}: not JSON: {exc}") from exc
         return cls.from_json(data, actions)

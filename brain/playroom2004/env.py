@@ -30,6 +30,7 @@ import numpy as np
 from gymnasium import spaces
 
 from brain.core.imrl import IMRLParams
+from protocols.errors import BadArgument, WrongState, WrongType
 
 ACTIONS = (
     "eye_to_hand", "eye_to_marker", "eye_north", "eye_south", "eye_east", "eye_west",
@@ -66,8 +67,12 @@ def encode(obs: PlayroomObs) -> int:
 
 
 def decode(code: int) -> PlayroomObs:
+    """The observation an int of the observation space stands for (inverse of :func:`encode`).
+
+    Raises :class:`~protocols.errors.BadArgument` if ``code`` is not in [0, N_OBSERVATIONS).
+    """
     if not 0 <= code < N_OBSERVATIONS:
-        raise ValueError(f"not a playroom observation: {code}")
+        raise BadArgument(f"not a playroom observation: {code} (they are 0..{N_OBSERVATIONS - 1})")
     flags = []
     for _ in range(4):
         code, bit = divmod(code, 2)
@@ -101,12 +106,14 @@ class PlayroomEnv(gym.Env[int, int]):
         layout: int | None = 0,
         render_mode: str | None = None,
     ) -> None:
+        """Raises :class:`~protocols.errors.BadArgument` if ``size`` is below 3, ``max_steps``
+        below 1, or ``render_mode`` neither None nor "ansi"."""
         if size < 3:
-            raise ValueError(f"size must be >= 3 to hold six objects, got {size}")
+            raise BadArgument(f"size must be >= 3 to hold six objects, got {size}")
         if max_steps is not None and max_steps < 1:
-            raise ValueError(f"max_steps must be >= 1 or None, got {max_steps}")
+            raise BadArgument(f"max_steps must be >= 1 or None, got {max_steps}")
         if render_mode not in (None, "ansi"):
-            raise ValueError(f"unsupported render_mode {render_mode!r}")
+            raise BadArgument(f"unsupported render_mode {render_mode!r}")
         self.size = size
         self.monkey_reward = float(monkey_reward)
         self.terminate_on_monkey = terminate_on_monkey
@@ -139,12 +146,21 @@ class PlayroomEnv(gym.Env[int, int]):
         return self._observe(False, False), {"events": frozenset()}
 
     def step(self, action: int) -> tuple[int, float, bool, bool, dict[str, Any]]:
+        """Take ``action`` (an index into ACTIONS); Gymnasium's (obs, reward, terminated,
+        truncated, info), with the salient events in ``info["events"]``.
+
+        Raises :class:`~protocols.errors.WrongType` if ``action`` is not an int,
+        :class:`~protocols.errors.BadArgument` if it is not an action, and
+        :class:`~protocols.errors.WrongState` before the first :meth:`reset`.
+        """
+        if not self._where:
+            raise WrongState("call reset() before step(): the room has no objects yet")
         try:
             action = operator.index(action)
         except TypeError:
-            raise TypeError(f"playroom actions are ints, got {action!r}") from None
+            raise WrongType(f"playroom actions are ints, got {action!r}") from None
         if not 0 <= action < len(ACTIONS):
-            raise ValueError(f"invalid playroom action {action}")
+            raise BadArgument(f"invalid playroom action {action}: they are 0..{len(ACTIONS) - 1}")
         events: list[str] = []
         bell = monkey = False
         if action == EYE_TO_HAND:

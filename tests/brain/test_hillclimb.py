@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from brain.core.hillclimb import HillClimber, Trial
+from protocols.errors import BadArgument, WrongState
 
 
 def noisy_bowl(optimum: float, noise: float, seed: int):
@@ -53,10 +54,10 @@ def test_propose_report_protocol():
     assert hc.propose() == v  # pending until reported
     hc.report(1.0)
     assert hc.history == [Trial(v, 1.0)] and hc.trace == [0.0]
-    with pytest.raises(RuntimeError, match="propose"):
+    with pytest.raises(WrongState, match="propose"):
         hc.report(2.0)
     hc.propose()
-    with pytest.raises(ValueError, match="finite"):
+    with pytest.raises(BadArgument, match="finite"):
         hc.report(float("nan"))
     # One round tries theta - step, theta and theta + step twice each.
     hc = climber(trials_per_candidate=2)
@@ -82,5 +83,5 @@ def test_step_shrinks_only_when_the_centre_wins():
      dict(shrink=1.0), dict(min_step=3.0), dict(lower=float("-inf"))],
 )
 def test_bad_settings_are_rejected(kwargs):
-    with pytest.raises(ValueError):
+    with pytest.raises(BadArgument):
         climber(**kwargs)

@@ -9,6 +9,7 @@ import pytest
 
 from brain.core.imrl import IMRLAgent, IMRLParams, OptionCreated, SalientEvent
 from brain.core.options import Option, SkillKB
+from protocols.errors import BadArgument, WrongState, WrongType
 
 GAMMA = 0.9
 
@@ -197,7 +198,7 @@ def test_terminated_does_not_bootstrap_and_truncated_does():
         assert agent.step(1.0, "x", **{flag: True}) is None
         assert agent.q_values("x")["a"] == pytest.approx(expected)
         assert agent.current_option is None
-        with pytest.raises(RuntimeError, match="start"):
+        with pytest.raises(WrongState, match="start"):
             agent.step(0.0, "x")
 
 
@@ -298,9 +299,9 @@ def test_preloaded_options_from_json_are_used_and_not_extended(tmp_path):
     agent.step(0.0, "y", {"e", "other"})
     assert [o.name for o in agent.options] == ["e"]
     assert agent.skills["e"] in agent.q_values("x")
-    with pytest.raises(ValueError, match="actions"):
+    with pytest.raises(BadArgument, match="actions"):
         agent_for(["b", "a"], skills=SkillKB.load(path))
-    with pytest.raises(ValueError, match="gamma"):
+    with pytest.raises(BadArgument, match="gamma"):
         agent_for(["a", "b"], skills=SkillKB.load(path), gamma=0.8)
     reordered = SkillKB.load(path, actions=["b", "a"])
     assert agent_for(["b", "a"], skills=reordered).options[0].name == "e"
@@ -328,16 +329,16 @@ def test_seeded_runs_are_reproducible():
 
 def test_bad_input_is_rejected():
     agent = agent_for(["a"])
-    with pytest.raises(RuntimeError, match="start"):
+    with pytest.raises(WrongState, match="start"):
         agent.step(0.0, "x")
     agent.start("x")
-    with pytest.raises(TypeError, match="collection"):
+    with pytest.raises(WrongType, match="collection"):
         agent.step(0.0, "y", "ping")
     kb = SkillKB(["a"], GAMMA)
     kb.add(Option("ping", initiation=None, policy=lambda s: "a"))
     agent = agent_for(["a"], skills=kb)
     agent.start("x")
-    with pytest.raises(ValueError, match="hand-written"):
+    with pytest.raises(BadArgument, match="hand-written"):
         agent.step(0.0, "y", {"ping"})
 
 
@@ -347,5 +348,5 @@ def test_bad_input_is_rejected():
      dict(option_reward="intrinsic"), dict(max_option_steps=0), dict(alpha_plan=2.0)],
 )
 def test_params_are_validated(bad):
-    with pytest.raises(ValueError):
+    with pytest.raises(BadArgument, match=next(iter(bad))):
         IMRLParams(**bad)

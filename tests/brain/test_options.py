@@ -14,6 +14,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from brain.core.errors import BadDocument
 from brain.core.models import (
     TERMINAL,
     OptionModel,
@@ -24,6 +25,7 @@ from brain.core.models import (
     value_iteration,
 )
 from brain.core.options import Option, SkillKB
+from protocols.errors import BadArgument, WrongType
 
 GAMMA = 0.9
 
@@ -219,7 +221,7 @@ def test_pitfall5_smdp_first_visit_is_not_zero_and_sample_average_is_exact():
     for n in range(1, 1001):
         model.smdp_update("s", 0.0, 2, "x", alpha=1.0 / n, gamma=GAMMA)
     assert model.p("x", "s") == pytest.approx(0.81, abs=1e-9)
-    with pytest.raises(ValueError, match="at least one step"):
+    with pytest.raises(BadArgument, match="at least one step"):
         model.smdp_update("s", 0.0, 0, "x", alpha=0.5, gamma=GAMMA)
 
 
@@ -382,22 +384,22 @@ def test_not_nested_options_choose_primitives_only():
 
 
 def test_bad_construction_is_rejected():
-    with pytest.raises(ValueError, match="at least one"):
+    with pytest.raises(BadArgument, match="at least one"):
         SkillKB([], GAMMA)
-    with pytest.raises(ValueError, match="unique"):
+    with pytest.raises(BadArgument, match="unique"):
         SkillKB(["a", "a"], GAMMA)
-    with pytest.raises(ValueError, match="gamma"):
+    with pytest.raises(BadArgument, match="gamma"):
         SkillKB(["a"], 1.0)
-    with pytest.raises(ValueError, match="initiation"):
+    with pytest.raises(BadArgument, match="initiation"):
         Option("o", initiation=None)
-    with pytest.raises(ValueError, match="name"):
+    with pytest.raises(BadArgument, match="name"):
         Option("", initiation=[])
     kb = SkillKB(["a"], GAMMA)
     kb.add(Option("o", initiation=[]))
-    with pytest.raises(ValueError, match="already exists"):
+    with pytest.raises(BadArgument, match="already exists"):
         kb.add(Option("o", initiation=[]))
     kb.add(Option("bad", initiation=None, policy=lambda s: "zz"))
-    with pytest.raises(ValueError, match="unknown primitive"):
+    with pytest.raises(BadArgument, match="unknown primitive"):
         kb.flat_action(kb["bad"], "s")
 
 
@@ -450,26 +452,26 @@ def test_loading_with_reordered_actions_remaps_q_rows():
     assert back.choice(back.flat_action(back["acquire"], STATES[0])) == "capture"
 
 
-def test_loading_bad_documents_raises_value_error(tmp_path):
+def test_loading_bad_documents_raises_bad_document(tmp_path):
     good = learned_kb().to_json()
-    with pytest.raises(ValueError, match="differ"):
+    with pytest.raises(BadDocument, match="differ"):
         SkillKB.from_json(good, actions=["explore", "approach"])
-    with pytest.raises(ValueError, match="not an"):
+    with pytest.raises(BadDocument, match="not an"):
         SkillKB.from_json({"format": "something-else"})
-    with pytest.raises(ValueError, match="version"):
+    with pytest.raises(BadDocument, match="version"):
         SkillKB.from_json(dict(good, version=99))
-    with pytest.raises(ValueError, match="malformed"):
+    with pytest.raises(BadDocument, match="malformed"):
         SkillKB.from_json({k: v for k, v in good.items() if k != "options"})
     path = tmp_path / "broken.json"
     path.write_text("{not json")
-    with pytest.raises(ValueError, match="not JSON"):
+    with pytest.raises(BadDocument, match="not JSON"):
         SkillKB.load(path)
 
 
 def test_hand_written_options_refuse_to_be_saved():
     kb = SkillKB(["a"], GAMMA)
     kb.add(Option("fixed", initiation=None, policy=lambda s: "a"))
-    with pytest.raises(TypeError, match="hand-written"):
+    with pytest.raises(WrongType, match="hand-written"):
         kb.to_json()
 
 
@@ -479,7 +481,7 @@ def test_save_is_atomic_when_encoding_fails(tmp_path):
     before = path.read_text()
     kb = learned_kb()
     kb["acquire"].initiation.add(frozenset({1}))  # not encodable
-    with pytest.raises(TypeError, match="cannot encode"):
+    with pytest.raises(WrongType, match="cannot encode"):
         kb.save(path)
     assert path.read_text() == before
     assert [p.name for p in tmp_path.iterdir()] == ["skills.json"]
@@ -513,14 +515,15 @@ OPTION_FIELDS = sorted(GOOD_DOC["options"][0])
 @given(json_values, st.sampled_from(["options", "actions", "gamma", "q_init", "nested"]),
        st.sampled_from(OPTION_FIELDS))
 @settings(max_examples=150, deadline=None)
-def test_decoding_corrupt_documents_raises_only_value_error(value, top_field, option_field):
-    """Whatever is wrong with a document, loading fails with ValueError, never anything else."""
+def test_decoding_corrupt_documents_raises_only_bad_argument(value, top_field, option_field):
+    """Whatever is wrong with a document, loading fails with BadArgument (BadDocument for its
+    form), never anything else."""
     record = dict(GOOD_DOC["options"][0], **{option_field: value})
     for doc in (value, dict(GOOD_DOC, **{top_field: value}),
                 dict(GOOD_DOC, options=[record])):
-        with contextlib.suppress(ValueError):
+        with contextlib.suppress(BadArgument):
             SkillKB.from_json(doc)
-    with contextlib.suppress(ValueError):
+    with contextlib.suppress(BadDocument):
         decode_state(value)
 
 

@@ -35,6 +35,7 @@ from brain.playroom2004.env import (
     decode,
     encode,
 )
+from protocols.errors import BadArgument, WrongType
 
 
 def test_gymnasium_env_checker_passes():
@@ -143,18 +144,18 @@ def test_truncation_and_bad_input():
     env = PlayroomEnv(max_steps=3)
     env.reset(seed=0)
     assert [env.step(0)[3] for _ in range(3)] == [False, False, True]
-    with pytest.raises(ValueError, match="invalid"):
+    with pytest.raises(BadArgument, match="invalid"):
         env.step(len(ACTIONS))
-    with pytest.raises(TypeError, match="ints"):
+    with pytest.raises(WrongType, match="ints"):
         env.step(1.5)
     assert env.step(np.int64(2))[1] == 0.0  # numpy ints are fine
-    with pytest.raises(ValueError, match="size"):
+    with pytest.raises(BadArgument, match="size"):
         PlayroomEnv(size=2)
-    with pytest.raises(ValueError, match="max_steps"):
+    with pytest.raises(BadArgument, match="max_steps"):
         PlayroomEnv(max_steps=0)
-    with pytest.raises(ValueError, match="render_mode"):
+    with pytest.raises(BadArgument, match="render_mode"):
         PlayroomEnv(render_mode="human")
-    with pytest.raises(ValueError, match="observation"):
+    with pytest.raises(BadArgument, match="observation"):
         decode(N_OBSERVATIONS)
 
 

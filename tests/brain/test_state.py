@@ -21,6 +21,7 @@ from brain.aibo.state import (
 )
 from brain.core.models import decode_state, encode_state
 from protocols import ers7
+from protocols.errors import BadArgument
 
 QUIET = -70.0
 
@@ -210,9 +211,9 @@ def test_helpers_and_bad_parameters() -> None:
     assert sound_level_db(SoundLevel()) == -math.inf
     assert sound_level_db(SoundLevel(-30.0, -20.0, 0.0)) == -20.0
     assert ball_pixels(obs(0.0, pixels=0)) == 0.0
-    with pytest.raises(ValueError, match="ball_pixels"):
+    with pytest.raises(BadArgument, match="ball_pixels"):
         NearnessThresholds(ball_pixels=0.0)
-    with pytest.raises(ValueError, match="sound_db"):
+    with pytest.raises(BadArgument, match="sound_db"):
         NearnessThresholds(sound_db=math.nan)
-    with pytest.raises(ValueError, match="check_timeout"):
+    with pytest.raises(BadArgument, match="check_timeout"):
         StateTracker(check_timeout=0.0)
