@@ -21,6 +21,8 @@ import math
 from dataclasses import dataclass
 from typing import Literal
 
+from protocols.errors import UnknownName
+
 __all__ = [
     "AUDIO",
     "BUTTONS",
@@ -33,10 +35,12 @@ __all__ = [
     "TEKKOTSU_JOINT_ORDER",
     "TIMING",
     "URBI_JOINT_ORDER",
+    "WALK",
     "Button",
     "Joint",
     "Led",
     "Sensor",
+    "WalkModel",
     "device",
     "joint",
     "si_per_wire",
@@ -352,6 +356,32 @@ class Timing:
 
 TIMING = Timing(frame=0.008, frames_per_buffer=4, cycle=0.032)
 
+
+@dataclass(frozen=True, slots=True)
+class WalkModel:
+    """The walk's speed model, shared by the driver (which turns m/s and rad/s into motion.u's
+    step periods) and the emulator (which moves its robot by them).
+
+    motion.u's Fourier walk covers a fixed stride per step period (``robot.walkspeed`` and
+    ``robot.turnspeed``, ms; "the smaller the faster"), so speed is inversely proportional to the
+    period, capped at the speed of the period of CMPack's ``walk.prm``:
+    ``v = v_max * min(1, min_period / period)``. The maxima and the period are ``walk.prm``'s
+    (``aibo-remote-interfaces.md`` section 5). [UNC on a real robot: motion.u's stride was never
+    measured; calibrate these numbers on hardware.]
+    """
+
+    max_forward: float  # m/s
+    max_backward: float  # m/s
+    max_turn: float  # rad/s
+    min_period: float  # s per step at full speed
+
+    def max_speed(self, direction: float) -> float:
+        """The maximum walking speed (m/s) ahead (``direction >= 0``) or backwards."""
+        return self.max_forward if direction >= 0 else self.max_backward
+
+
+WALK = WalkModel(max_forward=0.160, max_backward=0.156, max_turn=2.03, min_period=0.67)
+
 _DEVICES: dict[str, Joint | Led | Sensor | Button] = {
     d.name: d for d in (*JOINTS, *LEDS, *SENSORS, *BUTTONS)
 }
@@ -360,18 +390,27 @@ _ALIASES = {"distanceFar": "distance"}
 
 
 def device(name: str) -> Joint | Led | Sensor | Button:
-    """Look a device up by its URBI name (``headPan``, ``ledF3``, ``accelX``, ``backSensorM``)."""
+    """Look a device up by its URBI name (``headPan``, ``ledF3``, ``accelX``, ``backSensorM``).
+
+    Raises :class:`~protocols.errors.UnknownName` (a ``KeyError``) if there is no such device.
+    """
     try:
         return _DEVICES[_ALIASES.get(name, name)]
     except KeyError:
-        raise KeyError(f"no ERS-7 device named {name!r}") from None
+        raise UnknownName(
+            f"no ERS-7 device named {name!r}; see protocols.ers7 (JOINTS, LEDS, SENSORS, BUTTONS)"
+        ) from None
 
 
 def joint(name: str) -> Joint:
-    """Look a joint up by its URBI name; ``KeyError`` if it is not a joint."""
+    """Look a joint up by its URBI name.
+
+    Raises :class:`~protocols.errors.UnknownName` (a ``KeyError``) if it is not a joint.
+    """
     dev = device(name)
     if not isinstance(dev, Joint):
-        raise KeyError(f"{name!r} is not an ERS-7 joint")
+        names = [j.name for j in JOINTS]
+        raise UnknownName(f"{name!r} is not an ERS-7 joint; the joints are {names}")
     return dev
 
 

@@ -47,7 +47,6 @@ from aibo_driver.api import RobotAPI
 from aibo_driver.errors import AiboError, CorruptFrame, InvalidCommand
 from aibo_driver.perception.perceiver import REFERENCE_PIXELS, Observation, PerceptionConfig
 from aibo_driver.types import CameraFrame
-from aibo_driver.urbi.session import TURN_MAX, WALK_MAX_FORWARD
 from protocols import ers7
 
 __all__ = [
@@ -135,8 +134,8 @@ class AiboEnv(gymnasium.Env[np.ndarray, np.ndarray]):
         *,
         reward_fn: RewardFn | None = None,
         tilt_joint: Literal["neck", "headTilt"] = "neck",
-        max_forward: float = WALK_MAX_FORWARD,
-        max_turn: float = TURN_MAX,
+        max_forward: float = ers7.WALK.max_forward,
+        max_turn: float = ers7.WALK.max_turn,
         render_mode: str | None = None,
     ) -> None:
         ms = round(control_period * 1000) if isinstance(control_period, int | float) else 0

@@ -474,17 +474,9 @@ class UrbiSession:
 
 # --------------------------------------------------------------------------- motion commands
 
-# The walk speed model, the one place that maps m/s and rad/s onto motion.u's walk. motion.u's
-# Fourier walk covers a fixed stride per step period ``robot.walkspeed`` (ms; "the smaller the
-# faster"), so speed is inversely proportional to the period, capped at the speed of the
-# period of CMPack's walk.prm: v = v_max * min(1, MIN_PERIOD / period). The maxima are
-# walk.prm's (aibo-remote-interfaces.md §5); the emulator models the same. [UNC on a real
-# robot: motion.u's stride was never measured here; calibrate these four numbers on hardware.]
-WALK_MAX_FORWARD = 0.160  # m/s
-WALK_MAX_BACKWARD = 0.156  # m/s
-TURN_MAX = 2.03  # rad/s
-MIN_PERIOD = 0.67  # s per step at full speed
-MAX_PERIOD = 10.0  # s; slower requests than v_max * MIN_PERIOD / MAX_PERIOD stand still
+# motion.u's walk: the speed model (:data:`protocols.ers7.WALK`) maps m/s and rad/s onto step
+# periods; this is the one place the driver does so.
+MAX_PERIOD = 10.0  # s; slower requests than v_max * min_period / MAX_PERIOD stand still
 _PERIOD_STEP = 0.01  # periods are rounded to 10 ms so that tiny speed changes do not restart
 
 
@@ -502,30 +494,33 @@ class WalkPlan:
         """The forward speed (m/s) this plan realises under the speed model."""
         if not self.walk_dir:
             return 0.0
-        vmax = WALK_MAX_FORWARD if self.walk_dir > 0 else WALK_MAX_BACKWARD
-        return self.walk_dir * vmax * MIN_PERIOD / self.walk_period
+        walk = ers7.WALK
+        return self.walk_dir * walk.max_speed(self.walk_dir) * walk.min_period / self.walk_period
 
     @property
     def turn(self) -> float:
         """The turn rate (rad/s, counter-clockwise positive) this plan realises."""
-        return self.turn_dir * TURN_MAX * MIN_PERIOD / self.turn_period if self.turn_dir else 0.0
+        if not self.turn_dir:
+            return 0.0
+        return self.turn_dir * ers7.WALK.max_turn * ers7.WALK.min_period / self.turn_period
 
 
 def _period(speed: float, vmax: float) -> tuple[int, float]:
+    min_period = ers7.WALK.min_period
     if speed == 0.0:
-        return 0, MIN_PERIOD
-    period = MIN_PERIOD * vmax / min(abs(speed), vmax)
+        return 0, min_period
+    period = min_period * vmax / min(abs(speed), vmax)
     period = round(period / _PERIOD_STEP) * _PERIOD_STEP
     if period > MAX_PERIOD:
-        return 0, MIN_PERIOD
-    return (1 if speed > 0 else -1), max(period, MIN_PERIOD)
+        return 0, min_period
+    return (1 if speed > 0 else -1), max(period, min_period)
 
 
 @functools.lru_cache(maxsize=256)  # pure; a brain asks for the same few speeds again and again
 def walk_plan(forward: float, turn: float) -> WalkPlan:
     """The speed model: forward (m/s, + ahead) and turn (rad/s, + counter-clockwise) -> plan."""
-    walk_dir, walk_period = _period(forward, WALK_MAX_FORWARD if forward > 0 else WALK_MAX_BACKWARD)
-    turn_dir, turn_period = _period(turn, TURN_MAX)
+    walk_dir, walk_period = _period(forward, ers7.WALK.max_speed(forward))
+    turn_dir, turn_period = _period(turn, ers7.WALK.max_turn)
     return WalkPlan(walk_dir, walk_period, turn_dir, turn_period)
 
 

@@ -17,6 +17,8 @@ from enum import IntEnum
 
 import numpy as np
 
+from protocols import ers7
+
 __all__ = [
     "Box",
     "Cylinder",
@@ -76,11 +78,11 @@ class RoomConfig:
     own_speaker_offset: Vec3 = (0.10, 0.0, -0.03)  # the robot's loudspeaker, body frame
     walk_bob: float = 0.004  # trunk bob amplitude while walking (m), twice per step
 
-    # --- walking: CMPack's walk.prm maxima (reference §5); speed = max * min(1, min_period/period)
-    walk_max_forward: float = 0.160
-    walk_max_backward: float = 0.156
-    turn_max: float = 2.03
-    walk_min_period: float = 0.67  # s per step at full speed (walk.prm period)
+    # --- walking: the ERS-7 walk model (ers7.WALK); fields so that tests can change them
+    walk_max_forward: float = ers7.WALK.max_forward
+    walk_max_backward: float = ers7.WALK.max_backward
+    turn_max: float = ers7.WALK.max_turn
+    walk_min_period: float = ers7.WALK.min_period
 
     # --- the pink ball (the Aibo toy ball is about 8 cm across)
     ball_radius: float = 0.04

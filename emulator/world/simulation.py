@@ -10,7 +10,7 @@ Models (constants in :class:`~emulator.world.room.RoomConfig`):
 * Joints move toward their targets at a constant speed: the ERS-7 maximum, or slower when given
   ``speed`` or a ``duration`` (URBI ``time:``). Unloaded joints (``motor off``) stay where they are.
 * Walking and turning: speed = max speed x min(1, walk_min_period / period), i.e. a fixed stride per
-  step of ``period`` seconds, capped at CMPack's maxima (0.16 m/s forward, 2.03 rad/s). The robot
+  step of ``period`` seconds, capped at the maxima of :data:`protocols.ers7.WALK`. The robot
   walks only when standing with its leg motors on, and not while the experimenter holds it. Legs
   follow a trot while it moves (URBI joint readings show the gait); walls and the speaker stop it.
 * Postures: ``sit()``/``stand()`` set leg targets reached in about 1 s; sitting lowers the trunk and

@@ -296,8 +296,8 @@ def test_the_speed_model_realises_the_requested_speed(forward, turn):
 
 def test_the_speed_model_caps_at_the_maximum_and_ignores_creeping():
     fast = us.walk_plan(1.0, 10.0)
-    assert fast.forward == pytest.approx(us.WALK_MAX_FORWARD)
-    assert fast.turn == pytest.approx(us.TURN_MAX)
-    assert fast.walk_period == us.MIN_PERIOD
+    assert fast.forward == pytest.approx(ers7.WALK.max_forward)
+    assert fast.turn == pytest.approx(ers7.WALK.max_turn)
+    assert fast.walk_period == ers7.WALK.min_period
     crawl = us.walk_plan(0.001, 0.0)
     assert crawl.walk_dir == 0 and crawl.forward == 0.0

@@ -100,6 +100,16 @@ def test_unloaded_joint_stays_put_and_ears_switch() -> None:
     assert w.joint("earL") == 1.0 and w.joint("earR") == 0.0
 
 
+def test_the_room_walks_by_the_ers7_walk_model() -> None:
+    cfg, walk = RoomConfig(), ers7.WALK
+    assert (cfg.walk_max_forward, cfg.walk_max_backward, cfg.turn_max, cfg.walk_min_period) == (
+        walk.max_forward,
+        walk.max_backward,
+        walk.max_turn,
+        walk.min_period,
+    )
+
+
 def test_walking_and_turning_speeds_follow_the_period_model() -> None:
     cfg = RoomConfig()
     for period, expected in (

@@ -5,6 +5,7 @@ import math
 import pytest
 
 from protocols import ers7
+from protocols.errors import UnknownName
 
 # ers7.ini ranges in degrees, as printed in aibo-remote-interfaces.md §1.4.
 INI_RANGES = {
@@ -178,7 +179,20 @@ def test_camera_microphone_and_timing():
     )
 
 
+def test_walk_model_is_walk_prm():
+    walk = ers7.WALK
+    assert (walk.max_forward, walk.max_backward, walk.max_turn, walk.min_period) == (
+        0.160,
+        0.156,
+        2.03,
+        0.67,
+    )
+    assert walk.max_speed(1.0) == walk.max_forward and walk.max_speed(-0.1) == walk.max_backward
+
+
 def test_unknown_device_is_a_clear_error():
+    with pytest.raises(UnknownName, match="JOINTS, LEDS"):
+        ers7.device("tail")
     with pytest.raises(KeyError, match="no ERS-7 device named 'tail'"):
         ers7.device("tail")
     with pytest.raises(KeyError, match="not an ERS-7 joint"):
