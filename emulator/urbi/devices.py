@@ -18,7 +18,7 @@ import numpy as np
 
 from emulator.world.camera import encode_jpeg, to_ycbcr
 from protocols import ers7
-from protocols.urbi import SAMPLE_SIGNED, SAMPLE_UNSIGNED
+from protocols.urbi import SAMPLE_SIGNED, SAMPLE_UNSIGNED, ImageMessage, SoundMessage
 from protocols.urbi.script import Binary
 
 if TYPE_CHECKING:
@@ -26,32 +26,16 @@ if TYPE_CHECKING:
 
     from emulator.world.simulation import World
 
-__all__ = ["CallResult", "DeviceError", "Devices", "ImageValue", "SoundValue", "Value"]
+__all__ = ["CallResult", "DeviceError", "Devices", "Value"]
 
 
 class DeviceError(Exception):
     """A device access the robot would refuse; ``str(err)`` is the text after ``!!! ``."""
 
 
-@dataclass(frozen=True, slots=True)
-class ImageValue:
-    format: str  # "jpeg" or "YCbCr"
-    width: int
-    height: int
-    data: bytes
-
-
-@dataclass(frozen=True, slots=True)
-class SoundValue:
-    format: str
-    channels: int
-    rate: int
-    bits: int
-    sample_format: int
-    data: bytes
-
-
-Value = float | str | tuple | ImageValue | SoundValue  # tuple: an URBI list
+# A camera or microphone reading is the URBI message that carries it, stamped with the robot time
+# of the capture and no tag; the kernel re-stamps it with its own time and the statement's tag.
+Value = float | str | tuple | ImageMessage | SoundMessage  # tuple: an URBI list
 
 
 @dataclass(frozen=True, slots=True)
@@ -136,8 +120,8 @@ class Devices:
         self.walkspeed_ms = 1000.0  # motion.u: robot.walkspeed = 1s
         self.turnspeed_ms = 1000.0
         self.variables: dict[tuple[str, ...], Value] = {}
-        self._camera_cache: tuple[tuple[int, int, int, int], ImageValue] | None = None
-        self._micro_cache: tuple[int, SoundValue] | None = None
+        self._camera_cache: tuple[tuple[int, int, int, int], ImageMessage] | None = None
+        self._micro_cache: tuple[int, SoundMessage] | None = None
         # Paths as written -> their shortcut reader or None (see quick_reader).
         self._quick: dict[tuple[str, ...], Callable[[], float] | None] = {}
 
@@ -255,7 +239,7 @@ class Devices:
             return float(self.camera_knobs[attr])
         raise DeviceError(f"Unknown identifier: camera.{attr}")
 
-    def _camera(self) -> ImageValue:
+    def _camera(self) -> ImageMessage:
         """One frame in the current format; rendered once per robot time and setting."""
         key = (
             self.world.time_ms,
@@ -267,21 +251,25 @@ class Devices:
             return self._camera_cache[1]
         width, height = ers7.CAMERA.resolutions[self.camera_resolution]
         bgr = self.world.camera(width, height)
+        now = self.world.time_ms
         if ers7.CAMERA.formats[self.camera_format] == "jpeg":
-            value = ImageValue("jpeg", width, height, encode_jpeg(bgr, self.camera_jpegfactor))
+            data = encode_jpeg(bgr, self.camera_jpegfactor)
+            value = ImageMessage(now, None, "jpeg", width, height, data)
         else:
-            value = ImageValue("YCbCr", width, height, to_ycbcr(bgr))
+            value = ImageMessage(now, None, "YCbCr", width, height, to_ycbcr(bgr))
         self._camera_cache = (key, value)
         return value
 
-    def _micro(self) -> SoundValue:
+    def _micro(self) -> SoundMessage:
         """The latest 32 ms of stereo sound: always 2048 bytes (manual 4.1.6)."""
         now = self.world.time_ms
         if self._micro_cache is not None and self._micro_cache[0] == now:
             return self._micro_cache[1]
         frames = np.asarray(self.world.microphone(), dtype="<i2")
         mic = ers7.MICROPHONE
-        value = SoundValue("raw", mic.channels, mic.rate, mic.bits, SAMPLE_SIGNED, frames.tobytes())
+        value = SoundMessage(
+            now, None, "raw", mic.channels, mic.rate, mic.bits, SAMPLE_SIGNED, frames.tobytes()
+        )
         self._micro_cache = (now, value)
         return value
 
@@ -334,7 +322,7 @@ class Devices:
             return 0.0
         if name in _SOFT_OBJECTS or name in _LEDS or name in _JOINTS:
             raise DeviceError(f"Unknown identifier: {'.'.join(path)}")
-        if isinstance(value, ImageValue | SoundValue):
+        if isinstance(value, ImageMessage | SoundMessage):
             raise DeviceError("binary values cannot be stored in variables")
         self.variables[path] = value
         return 0.0

@@ -21,11 +21,11 @@ import operator
 import random
 from collections import deque
 from collections.abc import Callable, Generator
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any, Protocol
 
 from emulator.clock import CYCLE_MS, valid_advance
-from emulator.urbi.devices import CallResult, DeviceError, Devices, ImageValue, SoundValue, Value
+from emulator.urbi.devices import CallResult, DeviceError, Devices, Value
 from protocols.urbi import (
     EncodeError,
     ErrorMessage,
@@ -300,19 +300,8 @@ class Kernel:
             msg: Message = NumberMessage(t, tag, value)
         elif isinstance(value, str):
             msg = StringMessage(t, tag, value)
-        elif isinstance(value, ImageValue):
-            msg = ImageMessage(t, tag, value.format, value.width, value.height, value.data)
-        elif isinstance(value, SoundValue):
-            msg = SoundMessage(
-                t,
-                tag,
-                value.format,
-                value.channels,
-                value.rate,
-                value.bits,
-                value.sample_format,
-                value.data,
-            )
+        elif isinstance(value, ImageMessage | SoundMessage):
+            msg = replace(value, time_ms=t, tag=tag)
         else:
             msg = ListMessage(t, tag, value)
         self.send(session, msg)
