@@ -1,43 +1,71 @@
-"""Robot URLs: ``urbi://host[:port]`` and ``emulator://[?seed=&light=&speed=&lockstep=]``.
+"""Robot URLs, every scheme :func:`aibo_driver.connect` opens, parsed here and nowhere else.
 
-(``link://`` and ``replay://`` URLs, whose robots are not URBI connections, are parsed by their
-own modules, :mod:`aibo_driver.link.client` and :mod:`aibo_driver.recording.replay`;
-:func:`scheme_of` knows all four.)
+* ``urbi://host[:port]`` and ``emulator://[?seed=&light=&speed=&lockstep=...]``: URBI robots,
+  :func:`parse_url` -> :class:`RobotUrl`;
+* ``link://HOST[:PORT][?keys=DIR&client=NAME&name=LABEL]``: a robot shared by ``aibo serve``,
+  :func:`parse_link_url` -> :class:`LinkUrl`;
+* ``replay://PATH[?speed=1|max|X]``: a recording, :func:`parse_replay_url` -> :class:`ReplayUrl`.
 
-Both may carry ``lockstep=1`` (an ``urbi://`` URL pointing at a stand-alone emulator started with
-lockstep), with ``pipeline=1`` (lockstep only: the robot computes the next cycle while the brain
-handles this one, so commands take effect one cycle later; ``emulator://`` then runs the emulator
-in a child process, unless ``process=0``), and driver options ``expiry`` (command expiry, s),
-``camera`` (``jpeg``, ``YCbCr`` or ``off``) with ``resolution`` (0, 1, 2) and ``fps`` (camera
-frames per second; default: one per 32 ms work cycle, which an 802.11b link may not carry).
+The URBI schemes may carry ``lockstep=1`` (an ``urbi://`` URL pointing at a stand-alone emulator
+started with lockstep), with ``pipeline=1`` (lockstep only: the robot computes the next cycle
+while the brain handles this one, so commands take effect one cycle later; ``emulator://`` then
+runs the emulator in a child process, unless ``process=0``), and driver options ``expiry``
+(command expiry, s), ``camera`` (``jpeg``, ``YCbCr`` or ``off``) with ``resolution`` (0, 1, 2)
+and ``fps`` (camera frames per second; default: one per 32 ms work cycle, which an 802.11b link
+may not carry). The other ``emulator://`` query keys are the emulator's options; they are kept
+as text in :attr:`RobotUrl.emulator` and checked by the module that starts the emulator
+(:mod:`aibo_driver.urbi.embedded`), since the driver imports the emulator nowhere else.
 """
 
 from __future__ import annotations
 
+import math
+import os
 from dataclasses import dataclass, field
-from urllib.parse import parse_qsl, urlsplit
+from pathlib import Path
+from urllib.parse import SplitResult, parse_qsl, unquote, urlsplit
 
 from aibo_driver.errors import BadUrl
 from protocols import ers7
 
-__all__ = ["SCHEMES", "URBI_PORT", "URBI_SCHEMES", "RobotUrl", "parse_url", "scheme_of"]
+__all__ = [
+    "CLIENT_KEY",
+    "LINK_PORT",
+    "SCHEMES",
+    "URBI_PORT",
+    "URBI_SCHEMES",
+    "LinkUrl",
+    "ReplayUrl",
+    "RobotUrl",
+    "parse_flag",
+    "parse_link_url",
+    "parse_replay_url",
+    "parse_url",
+    "scheme_of",
+]
 
 URBI_PORT = 54000
+LINK_PORT = 5555  # aibo serve's default
 #: Schemes whose robot is an URBI connection (parsed here into a :class:`RobotUrl`).
 URBI_SCHEMES = ("urbi", "emulator")
 #: Every scheme :func:`aibo_driver.connect` opens.
 SCHEMES = (*URBI_SCHEMES, "link", "replay")
-_EMULATOR_KEYS = {"seed", "light", "speed", "lockstep", "bandwidth", "small_write_delay", "process"}
 _DRIVER_KEYS = {"expiry", "camera", "resolution", "fps"}
 _URBI_KEYS = {"lockstep", "pipeline"}
+_LINK_KEYS = {"keys", "client", "name"}
+_LINK_HELP = "use link://HOST[:PORT][?keys=DIR&client=NAME&name=LABEL] (default port 5555)"
+_REPLAY_HELP = "use replay://PATH.mcap[?speed=1|max|X] with 0 < X <= 1000"
+_REPLAY_MAX_SPEED = 1000.0
 _TRUE = {"1", "true", "yes", "on"}
 _FALSE = {"0", "false", "no", "off", ""}
+CLIENT_KEY = "client"  # DIR/client.key_secret, made by `aibo keys DIR`
 
 
 @dataclass(frozen=True, slots=True)
 class RobotUrl:
-    """A parsed robot URL. ``emulator`` holds the keyword arguments for the embedded Emulator;
-    ``process``: run it as a child process (``python -m emulator.cli``) instead of a thread."""
+    """A parsed ``urbi://`` or ``emulator://`` URL. ``emulator`` holds the emulator's options as
+    the query gave them (text; checked when the emulator starts); ``process``: run it as a child
+    process (``python -m emulator.cli``) instead of a thread."""
 
     text: str
     scheme: str
@@ -48,12 +76,43 @@ class RobotUrl:
     camera: str = "jpeg"  # "jpeg" | "YCbCr" | "off"
     resolution: int = 0
     fps: float | None = None  # None: one frame per work cycle
-    emulator: dict[str, object] = field(default_factory=dict)
+    emulator: dict[str, str] = field(default_factory=dict)
     pipeline: bool = False  # lockstep: prefetch the next cycle (commands act one cycle later)
     process: bool = False
 
 
-def _flag(url: str, key: str, value: str) -> bool:
+@dataclass(frozen=True, slots=True)
+class LinkUrl:
+    """A parsed ``link://`` URL."""
+
+    text: str
+    host: str
+    port: int
+    keys: Path | None = None
+    client: str = CLIENT_KEY
+    name: str = ""
+
+    @property
+    def endpoint(self) -> str:
+        host = f"[{self.host}]" if ":" in self.host else self.host
+        return f"tcp://{host}:{self.port}"
+
+
+@dataclass(frozen=True, slots=True)
+class ReplayUrl:
+    """A parsed ``replay://`` URL: the recording's path and the speed (None: as fast as the
+    caller advances, i.e. lockstep)."""
+
+    text: str
+    path: str
+    speed: float | None = 1.0
+
+
+def parse_flag(url: str, key: str, value: str) -> bool:
+    """A query switch: ``1``/``true``/``yes``/``on`` or ``0``/``false``/``no``/``off``/empty.
+
+    Raises :class:`BadUrl` naming ``key`` for anything else.
+    """
     low = value.lower()
     if low in _TRUE:
         return True
@@ -72,9 +131,43 @@ def _number(url: str, key: str, value: str, kind: type) -> float | int:
     return out
 
 
+def _query(
+    url: str, parts: SplitResult, known: set[str] | None, hint: str = ""
+) -> dict[str, str]:
+    """The query of ``url`` as ``{key: text}``; a key given twice, or one not in ``known``
+    (None: any), is a :class:`BadUrl`."""
+    tail = f"; {hint}" if hint else ""
+    query: dict[str, str] = {}
+    for key, value in parse_qsl(parts.query, keep_blank_values=True):
+        if key in query:
+            raise BadUrl(url, f"{key} given twice{tail}")
+        query[key] = value
+    unknown = sorted(set(query) - known) if known is not None else []
+    if unknown:
+        known_list = sorted(known or ())
+        raise BadUrl(url, f"unknown option(s) {', '.join(unknown)}; known: {known_list}{tail}")
+    return query
+
+
+def _host_port(url: str, parts: SplitResult, default: int, hint: str = "") -> tuple[str, int]:
+    """``(host, port)`` of a ``scheme://HOST[:PORT]`` URL with no path."""
+    tail = f"; {hint}" if hint else ""
+    if not parts.hostname:
+        raise BadUrl(url, f"no host{tail}")
+    try:
+        port = parts.port or default
+    except ValueError:
+        raise BadUrl(url, f"bad port{tail}") from None
+    if parts.path not in ("", "/"):
+        raise BadUrl(url, f"unexpected path {parts.path!r}{tail}")
+    return parts.hostname, port
+
+
 def scheme_of(text: str) -> str:
-    """The scheme of any robot URL :func:`aibo_driver.connect` opens (lower case), or
-    :class:`BadUrl`."""
+    """The scheme of any robot URL :func:`aibo_driver.connect` opens (lower case).
+
+    Raises :class:`BadUrl` for an empty URL or an unknown scheme.
+    """
     if not isinstance(text, str) or not text:
         raise BadUrl(str(text), "empty URL")
     scheme = urlsplit(text).scheme.lower()
@@ -84,24 +177,20 @@ def scheme_of(text: str) -> str:
 
 
 def parse_url(text: str) -> RobotUrl:
-    """Parse an ``urbi://`` or ``emulator://`` URL or raise :class:`BadUrl` saying what is
-    wrong."""
+    """Parse an ``urbi://`` or ``emulator://`` URL.
+
+    Raises :class:`BadUrl` saying what is wrong (a ``link://`` or ``replay://`` URL included:
+    :func:`aibo_driver.connect` opens those with :func:`parse_link_url` and
+    :func:`parse_replay_url`). The emulator's own options are checked when it starts.
+    """
     scheme = scheme_of(text)
     if scheme not in URBI_SCHEMES:
         raise BadUrl(
             text, f"{scheme}:// is not an URBI robot; aibo_driver.connect() opens it directly"
         )
     parts = urlsplit(text)
-    pairs = parse_qsl(parts.query, keep_blank_values=True)
-    query: dict[str, str] = {}
-    for key, value in pairs:
-        if key in query:
-            raise BadUrl(text, f"{key} given twice")
-        query[key] = value
-    allowed = _DRIVER_KEYS | _URBI_KEYS | (_EMULATOR_KEYS if scheme == "emulator" else set())
-    unknown = sorted(set(query) - allowed)
-    if unknown:
-        raise BadUrl(text, f"unknown option(s) {', '.join(unknown)}; known: {sorted(allowed)}")
+    driver_keys = _DRIVER_KEYS | _URBI_KEYS
+    query = _query(text, parts, driver_keys if scheme == "urbi" else None)
 
     opts: dict[str, object] = {}
     if "expiry" in query:
@@ -124,45 +213,61 @@ def parse_url(text: str) -> RobotUrl:
         if not 0.1 <= fps <= 31.25:
             raise BadUrl(text, "fps must be between 0.1 and 31.25 (one frame per 32 ms cycle)")
         opts["fps"] = float(fps)
-    lockstep = _flag(text, "lockstep", query["lockstep"]) if "lockstep" in query else False
+    lockstep = parse_flag(text, "lockstep", query["lockstep"]) if "lockstep" in query else False
     if "pipeline" in query:
-        opts["pipeline"] = _flag(text, "pipeline", query["pipeline"])
+        opts["pipeline"] = parse_flag(text, "pipeline", query["pipeline"])
         if opts["pipeline"] and not lockstep:
             raise BadUrl(text, "pipeline=1 needs lockstep=1")
 
     if scheme == "urbi":
-        if not parts.hostname:
-            raise BadUrl(text, "no host")
-        try:
-            port = parts.port or URBI_PORT
-        except ValueError:
-            raise BadUrl(text, "bad port") from None
-        if parts.path not in ("", "/"):
-            raise BadUrl(text, f"unexpected path {parts.path!r}")
-        return RobotUrl(text, scheme, parts.hostname, port, lockstep, **opts)
+        host, port = _host_port(text, parts, URBI_PORT)
+        return RobotUrl(text, scheme, host, port, lockstep, **opts)
 
     if parts.netloc or parts.path not in ("", "/"):
         raise BadUrl(text, "emulator:// takes no host or path, only ?options")
     process = opts.get("pipeline", False)
     if "process" in query:
-        process = _flag(text, "process", query["process"])
-    emu: dict[str, object] = {"lockstep": lockstep}
-    if "seed" in query:
-        emu["seed"] = int(_number(text, "seed", query["seed"], int))
-    if "light" in query:
-        if query["light"] not in ("bright", "dim"):
-            raise BadUrl(text, f"light={query['light']!r}; use bright or dim")
-        emu["light"] = query["light"]
-    if "speed" in query:
-        speed = _number(text, "speed", query["speed"], float)
-        if speed <= 0:
-            raise BadUrl(text, "speed must be > 0")
-        emu["speed"] = float(speed)
-    if "bandwidth" in query:  # bits per second, a link impairment knob for fault tests
-        emu["bandwidth"] = float(_number(text, "bandwidth", query["bandwidth"], float))
-    if "small_write_delay" in query:
-        delay = query["small_write_delay"]
-        emu["small_write_delay"] = float(_number(text, "small_write_delay", delay, float))
+        process = parse_flag(text, "process", query["process"])
+    emu = {k: v for k, v in query.items() if k not in driver_keys and k != "process"}
     return RobotUrl(
         text, scheme, "127.0.0.1", 0, lockstep, emulator=emu, process=bool(process), **opts
     )
+
+
+def parse_link_url(text: str) -> LinkUrl:
+    """Parse a ``link://`` URL.
+
+    Raises :class:`BadUrl` saying what is wrong.
+    """
+    parts = urlsplit(text) if isinstance(text, str) else None
+    if parts is None or parts.scheme.lower() != "link":
+        raise BadUrl(str(text), f"not a link:// URL; {_LINK_HELP}")
+    host, port = _host_port(text, parts, LINK_PORT, _LINK_HELP)
+    query = _query(text, parts, _LINK_KEYS, _LINK_HELP)
+    keys = Path(query["keys"]).expanduser() if query.get("keys") else None
+    client = query.get("client") or CLIENT_KEY
+    return LinkUrl(text, host, port, keys, client, query.get("name", ""))
+
+
+def parse_replay_url(text: str) -> ReplayUrl:
+    """Parse a ``replay://PATH[?speed=1|max|X]`` URL (``max``: as fast as the caller advances).
+
+    Raises :class:`BadUrl` saying what is wrong.
+    """
+    parts = urlsplit(text) if isinstance(text, str) else None
+    if parts is None or parts.scheme.lower() != "replay":
+        raise BadUrl(str(text), "not a replay:// URL")
+    path = os.path.expanduser(unquote(parts.netloc + parts.path))
+    if not path:
+        raise BadUrl(text, f"no file; {_REPLAY_HELP}")
+    query = _query(text, parts, {"speed"}, "replay:// knows speed")
+    speed_text = query.get("speed", "1")
+    if speed_text.lower() == "max":
+        return ReplayUrl(text, path, None)
+    try:
+        speed = float(speed_text)
+    except ValueError:
+        speed = math.nan
+    if not (math.isfinite(speed) and 0 < speed <= _REPLAY_MAX_SPEED):
+        raise BadUrl(text, f"speed={speed_text!r}; {_REPLAY_HELP}")
+    return ReplayUrl(text, path, speed)

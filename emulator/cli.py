@@ -17,6 +17,7 @@ import sys
 import threading
 from collections.abc import Sequence
 
+from emulator.options import EmulatorOptions, add_arguments
 from emulator.urbi.server import DEFAULT_PORT, Emulator
 
 __all__ = ["add_parser", "build_parser", "main", "run"]
@@ -38,38 +39,7 @@ def _configure(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
         help="allow binding a non-loopback address (anyone on the network can "
         "then drive the emulated robot)",
     )
-    parser.add_argument(
-        "--light",
-        choices=("bright", "dim"),
-        default="bright",
-        help="room lighting (default bright)",
-    )
-    clock = parser.add_mutually_exclusive_group()
-    clock.add_argument(
-        "--speed",
-        type=float,
-        default=1.0,
-        help="robot time per wall time (default 1.0 = real time)",
-    )
-    clock.add_argument(
-        "--lockstep", action="store_true", help="robot time moves only on emulator.advance(ms);"
-    )
-    parser.add_argument("--seed", type=int, default=0, help="world seed (default 0)")
-    parser.add_argument(
-        "--bandwidth",
-        type=float,
-        default=None,
-        metavar="BPS",
-        help="link cap in bits/s (an 802.11b Aibo: about 2000000)",
-    )
-    parser.add_argument(
-        "--small-write-delay",
-        type=float,
-        default=0.0,
-        metavar="S",
-        help="extra delay in seconds on writes under 1024 bytes (Nagle-like, "
-        "up to 0.2 on a real Aibo)",
-    )
+    add_arguments(parser)  # seed, light, speed | lockstep, the link impairments
     parser.add_argument(
         "--print-port",
         action="store_true",
@@ -111,16 +81,9 @@ def run(args: argparse.Namespace) -> int:
             format="%(asctime)s %(levelname)s %(name)s: %(message)s",
         )
     try:
+        options = EmulatorOptions.from_args(args)
         emulator = Emulator(
-            seed=args.seed,
-            light=args.light,
-            port=args.port,
-            host=args.host,
-            speed=args.speed,
-            lockstep=args.lockstep,
-            bandwidth=args.bandwidth,
-            small_write_delay=args.small_write_delay,
-            allow_remote=args.allow_remote,
+            port=args.port, host=args.host, allow_remote=args.allow_remote, **options.kwargs()
         )
         emulator.start()
     except (ValueError, OSError) as exc:

@@ -20,9 +20,11 @@ from pathlib import Path
 
 import zmq
 
+from aibo_driver.url import LINK_PORT
+
 __all__ = ["add_keys_parser", "add_serve_parser", "make_keys", "run_keys", "run_serve"]
 
-_DEFAULT_BIND = "tcp://127.0.0.1:5555"
+_DEFAULT_BIND = f"tcp://127.0.0.1:{LINK_PORT}"
 
 
 def _say(text: str) -> None:

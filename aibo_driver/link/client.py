@@ -54,13 +54,15 @@ from aibo_driver.errors import (
     Timeout,
     Unsupported,
 )
+from aibo_driver.link.keys import CLIENT_KEY, ClientKeys
 from aibo_driver.link.requests import RequestPool, remote_error, request_frame
 from aibo_driver.link.subscriber import StreamReceiver
-from aibo_driver.link.url import CLIENT_KEY, DEFAULT_PORT, ClientKeys, LinkUrl, parse_link_url
 from aibo_driver.observing import ObservationFeeder
 from aibo_driver.robot import Robot
 from aibo_driver.safety import Backoff, check_sound, clamp_joints, clamp_led
 from aibo_driver.types import CameraFrame, LinkStats, SensorFrame
+from aibo_driver.url import LINK_PORT as DEFAULT_PORT
+from aibo_driver.url import LinkUrl, parse_link_url
 from protocols.link import (
     MAJOR,
     MAX_BODY,

@@ -13,7 +13,18 @@ from urllib.parse import urlsplit
 
 import zmq.auth
 
-__all__ = ["ALLOWED_DIR", "SERVER_KEY", "ServerKeys", "check_bind", "is_loopback"]
+from aibo_driver.url import CLIENT_KEY
+from protocols.errors import BadArgument
+
+__all__ = [
+    "ALLOWED_DIR",
+    "CLIENT_KEY",
+    "SERVER_KEY",
+    "ClientKeys",
+    "ServerKeys",
+    "check_bind",
+    "is_loopback",
+]
 
 SERVER_KEY = "server"  # DIR/server.key (public) and DIR/server.key_secret
 ALLOWED_DIR = "allowed"  # DIR/allowed/*.key: the public keys of the clients let in
@@ -67,3 +78,28 @@ class ServerKeys:
         if not allow.is_dir():
             raise ValueError(f"no allow-list directory {allow} (client public keys, *.key)")
         return cls(public, secret, allow)
+
+
+@dataclass(frozen=True, slots=True)
+class ClientKeys:
+    """CURVE keys of a client: its keypair and the server's public key."""
+
+    public: bytes
+    secret: bytes
+    server: bytes
+
+    @classmethod
+    def load(cls, directory: str | Path, client: str = CLIENT_KEY) -> ClientKeys:
+        """Read ``DIR/<client>.key_secret`` and ``DIR/server.key`` (``aibo keys DIR``).
+
+        Raises ``OSError`` if a file cannot be read and
+        :class:`~protocols.errors.BadArgument` if the client file holds no secret key.
+        """
+        base = Path(directory)
+        public, secret = zmq.auth.load_certificate(base / f"{client}.key_secret")
+        server, _ = zmq.auth.load_certificate(base / f"{SERVER_KEY}.key")
+        if secret is None:
+            raise BadArgument(
+                f"{base / client}.key_secret holds no secret key; make keys with `aibo keys DIR`"
+            )
+        return cls(public, secret, server)

@@ -18,7 +18,8 @@ import zmq
 
 from aibo_driver import errors
 from aibo_driver.errors import AiboError, LinkServerLost, Timeout
-from aibo_driver.link.url import ClientKeys, LinkUrl
+from aibo_driver.link.keys import ClientKeys
+from aibo_driver.url import LinkUrl
 from protocols.link import MAX_FRAME, Envelope, ErrorInfo, MessageType, Request, pack
 from protocols.link.control import encode_control
 from protocols.link.envelope import encode

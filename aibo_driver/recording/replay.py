@@ -32,7 +32,6 @@ import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
-from urllib.parse import parse_qsl, unquote, urlsplit
 
 import numpy as np
 import zstandard
@@ -44,7 +43,7 @@ from mcap.stream_reader import breakup_chunk
 from mcap.writer import Writer
 
 from aibo_driver.clock import RobotClock
-from aibo_driver.errors import BadUrl, InvalidCommand, Timeout, Unsupported
+from aibo_driver.errors import InvalidCommand, Timeout, Unsupported
 from aibo_driver.observing import ObservationFeeder
 from aibo_driver.recording.writer import (
     AUDIO_TOPIC,
@@ -62,7 +61,7 @@ from aibo_driver.recording.writer import (
 from aibo_driver.safety import DEFAULT_EXPIRY
 from aibo_driver.streams import AudioStream, LatestSlot
 from aibo_driver.types import AudioChunk, CameraFrame, LinkStats, SensorFrame
-from aibo_driver.url import RobotUrl
+from aibo_driver.url import RobotUrl, parse_replay_url
 
 if TYPE_CHECKING:
     from aibo_driver.perception.perceiver import Observation
@@ -305,30 +304,6 @@ class _LogTimeOrder:
 # ---------------------------------------------------------------------------- the robot
 
 
-def _parse_url(url: str) -> tuple[str, float | None]:
-    """``replay://PATH[?speed=1|max|X]`` -> (path, speed; None = max)."""
-    parts = urlsplit(url)
-    if parts.scheme.lower() != "replay":
-        raise BadUrl(url, "not a replay:// URL")
-    path = os.path.expanduser(unquote(parts.netloc + parts.path))
-    if not path:
-        raise BadUrl(url, "no file; use replay://PATH.mcap[?speed=1|max|X]")
-    query = dict(parse_qsl(parts.query, keep_blank_values=True))
-    unknown = sorted(set(query) - {"speed"})
-    if unknown:
-        raise BadUrl(url, f"unknown option(s) {', '.join(unknown)}; replay:// knows speed")
-    text = query.get("speed", "1")
-    if text.lower() == "max":
-        return path, None
-    try:
-        speed = float(text)
-    except ValueError:
-        speed = math.nan
-    if not (math.isfinite(speed) and 0 < speed <= 1000):
-        raise BadUrl(url, f"speed={text!r}; use replay://PATH?speed=1|max|X with 0 < X <= 1000")
-    return path, speed
-
-
 def connect(
     url: str,
     *,
@@ -338,8 +313,8 @@ def connect(
 ) -> ReplayRobot:
     """Open ``replay://PATH[?speed=...]`` (called by :func:`aibo_driver.connect`). A replay
     never reconnects, so ``on_reconnect`` is never called; ``timeout`` is not needed."""
-    path, speed = _parse_url(url)
-    return ReplayRobot(path, speed=speed, url=url, expiry=expiry)
+    parsed = parse_replay_url(url)
+    return ReplayRobot(parsed.path, speed=parsed.speed, url=url, expiry=expiry)
 
 
 class ReplayRobot:

@@ -23,39 +23,56 @@ import sys
 import time
 from pathlib import Path
 
-from aibo_driver.errors import LinkLost
+from aibo_driver.errors import BadUrl, LinkLost
 from aibo_driver.urbi.backend import UrbiBackend
 from aibo_driver.url import RobotUrl
+from emulator.options import BadOption, EmulatorOptions
+from protocols.errors import UnknownName
 
-__all__ = ["EmulatorBackend", "EmulatorProcess"]
+__all__ = ["EmulatorBackend", "EmulatorProcess", "emulator_options"]
 
 log = logging.getLogger(__name__)
 START_TIMEOUT = 60.0  # s for the child to import numpy and OpenCV and listen (a busy machine)
 STOP_TIMEOUT = 5.0  # s the child may take to stop after its stdin closed, before it is killed
 
 
+def emulator_options(url: RobotUrl) -> EmulatorOptions:
+    """The emulator options an ``emulator://`` URL's query gives (:mod:`emulator.options`).
+
+    Raises :class:`~aibo_driver.errors.BadUrl` naming the option and what it takes for an unknown
+    option or a bad value.
+    """
+    try:
+        return EmulatorOptions.from_text(url.emulator, lockstep=url.lockstep)
+    except (UnknownName, BadOption) as err:
+        raise BadUrl(url.text, str(err)) from None
+
+
 class EmulatorBackend(UrbiBackend):
-    """Starts ``Emulator(**url.emulator)`` on an ephemeral loopback port; stops it on close."""
+    """Starts an emulator with the URL's options on an ephemeral loopback port; stops it on close.
+
+    Raises :class:`~aibo_driver.errors.BadUrl` for bad emulator options in the URL.
+    """
 
     def __init__(self, url: RobotUrl) -> None:
+        options = emulator_options(url)
         super().__init__(url)
         self.emulator = None
         self.process: EmulatorProcess | None = None
         if url.process:
-            self.process = EmulatorProcess(url.emulator, url.text)
+            self.process = EmulatorProcess(options, url.text)
             self._port = self.process.port
         else:
             from emulator import Emulator  # only emulator:// users load the emulator
 
-            self.emulator = Emulator(port=0, **url.emulator)
+            self.emulator = Emulator(port=0, **options.kwargs())
             self.emulator.start()
-        speed = float(url.emulator.get("speed", 1.0))
-        self.rate = 1.0 if url.lockstep else speed
+        self.rate = 1.0 if url.lockstep else options.speed
         log.info(
             "%s emulator on 127.0.0.1:%d (%s)",
             "child-process" if self.process else "embedded",
             self.address[1],
-            url.emulator,
+            options,
         )
 
     @property
@@ -71,21 +88,6 @@ class EmulatorBackend(UrbiBackend):
             self.process.stop()
 
 
-def _cli_args(options: dict[str, object]) -> list[str]:
-    """``Emulator`` keyword arguments (as url.py makes them) -> ``emulator.cli`` arguments."""
-    args = ["--port", "0", "--seed", str(options.get("seed", 0))]
-    args += ["--light", str(options.get("light", "bright"))]
-    if options.get("lockstep"):
-        args.append("--lockstep")
-    else:
-        args += ["--speed", repr(float(options.get("speed", 1.0)))]
-    if options.get("bandwidth") is not None:
-        args += ["--bandwidth", repr(float(options["bandwidth"]))]  # type: ignore[arg-type]
-    if options.get("small_write_delay"):
-        args += ["--small-write-delay", repr(float(options["small_write_delay"]))]  # type: ignore[arg-type]
-    return args
-
-
 class EmulatorProcess:
     """``python -m emulator.cli`` as a child process on a free loopback port.
 
@@ -95,7 +97,7 @@ class EmulatorProcess:
 
     def __init__(
         self,
-        options: dict[str, object],
+        options: EmulatorOptions,
         url: str = "emulator://",
         start_timeout: float = START_TIMEOUT,
     ) -> None:
@@ -107,7 +109,7 @@ class EmulatorProcess:
         env = dict(os.environ)
         env["PYTHONPATH"] = os.pathsep.join(p for p in (root, env.get("PYTHONPATH")) if p)
         cmd = [sys.executable, "-m", "emulator.cli", "--print-port", "--exit-on-eof", "--quiet"]
-        self.command = cmd + _cli_args(options)
+        self.command = [*cmd, "--port", "0", *options.argv()]
         self.popen = subprocess.Popen(
             self.command, stdin=subprocess.PIPE, stdout=subprocess.PIPE, env=env
         )

@@ -147,7 +147,8 @@ def test_the_child_ends_when_its_parent_dies():
         """
         import os
         from aibo_driver.urbi.embedded import EmulatorProcess
-        child = EmulatorProcess({"lockstep": True, "seed": 1})
+        from emulator.options import EmulatorOptions
+        child = EmulatorProcess(EmulatorOptions(lockstep=True, seed=1))
         print(child.pid, flush=True)
         os._exit(0)
         """

@@ -1,9 +1,20 @@
 """Robot URLs: what users type, and clear errors for what they get wrong."""
 
+from pathlib import Path
+
 import pytest
 
 from aibo_driver.errors import BadUrl, PersistentError
-from aibo_driver.url import URBI_PORT, parse_url, scheme_of
+from aibo_driver.urbi.embedded import emulator_options
+from aibo_driver.url import (
+    LINK_PORT,
+    URBI_PORT,
+    parse_link_url,
+    parse_replay_url,
+    parse_url,
+    scheme_of,
+)
+from emulator.options import EmulatorOptions
 
 
 def test_urbi_url_defaults_to_port_54000():
@@ -20,15 +31,40 @@ def test_urbi_url_with_port_and_options():
     assert (url.expiry, url.camera, url.resolution, url.fps) == (0.3, "YCbCr", 2, 10.0)
 
 
-def test_emulator_url_options_become_emulator_arguments():
-    url = parse_url("emulator://?light=dim&seed=3&speed=2.5&lockstep=1")
+def test_emulator_url_options_become_emulator_options():
+    url = parse_url("emulator://?light=dim&seed=3&speed=2.5&lockstep=1&small_write_delay=0.1")
     assert url.scheme == "emulator" and url.lockstep
-    assert url.emulator == {"lockstep": True, "light": "dim", "seed": 3, "speed": 2.5}
+    assert url.emulator == {"light": "dim", "seed": "3", "speed": "2.5", "small_write_delay": "0.1"}
+    assert emulator_options(url) == EmulatorOptions(
+        seed=3, light="dim", speed=2.5, lockstep=True, small_write_delay=0.1
+    )
+    assert emulator_options(parse_url("emulator://?bandwidth=2e6")).bandwidth == 2e6
 
 
 def test_bare_emulator_url():
     url = parse_url("emulator://")
-    assert url.emulator == {"lockstep": False} and url.expiry == 0.5 and url.camera == "jpeg"
+    assert url.emulator == {} and url.expiry == 0.5 and url.camera == "jpeg"
+    assert emulator_options(url) == EmulatorOptions()
+
+
+@pytest.mark.parametrize(
+    ("text", "words"),
+    [
+        ("emulator://?light=purple", "light='purple'; use bright or dim"),
+        ("emulator://?seed=x", "seed='x' is not an integer >= 0"),
+        ("emulator://?seed=-1", "seed must be an integer >= 0"),
+        ("emulator://?speed=0", "speed must be a number > 0"),
+        ("emulator://?speed=nan", "speed must be a number > 0"),
+        ("emulator://?bandwidth=0", "bandwidth must be a number > 0"),
+        ("emulator://?small_write_delay=11", "small_write_delay must be a number >= 0 and <= 10"),
+        ("emulator://?colour=red", "unknown option(s) colour; known: ['bandwidth'"),
+    ],
+)
+def test_bad_emulator_options_are_bad_urls_naming_the_option(text, words):
+    url = parse_url(text)  # the driver's part is fine; the emulator's is checked when it starts
+    with pytest.raises(BadUrl) as info:
+        emulator_options(url)
+    assert words in str(info.value)
 
 
 @pytest.mark.parametrize(
@@ -40,11 +76,7 @@ def test_bare_emulator_url():
         ("urbi://host:notaport", "bad port"),
         ("urbi://host/path", "unexpected path"),
         ("emulator://host", "no host or path"),
-        ("emulator://?light=purple", "light"),
-        ("emulator://?seed=x", "not a number"),
-        ("emulator://?speed=0", "speed must be > 0"),
         ("emulator://?lockstep=maybe", "not 0 or 1"),
-        ("emulator://?colour=red", "unknown option"),
         ("urbi://host?seed=3", "unknown option"),  # emulator knobs make no sense on a robot
         ("emulator://?seed=1&seed=2", "given twice"),
         ("urbi://h?expiry=100", "expiry"),
@@ -85,3 +117,51 @@ def test_an_unknown_scheme_is_a_bad_url(text):
 def test_parse_url_sends_link_and_replay_urls_to_connect(text):
     with pytest.raises(BadUrl, match=r"not an URBI robot; aibo_driver.connect\(\) opens it"):
         parse_url(text)
+
+
+def test_link_urls():
+    url = parse_link_url("link://aibo.local?keys=~/k&client=alice&name=lab")
+    assert (url.host, url.port, url.client, url.name) == ("aibo.local", LINK_PORT, "alice", "lab")
+    assert url.keys == Path("~/k").expanduser() and url.endpoint == "tcp://aibo.local:5555"
+    bare = parse_link_url("link://[::1]:6000")
+    assert (bare.keys, bare.client, bare.endpoint) == (None, "client", "tcp://[::1]:6000")
+
+
+@pytest.mark.parametrize(
+    ("text", "words"),
+    [
+        ("urbi://h", "not a link:// URL"),
+        ("link://", "no host"),
+        ("link://h:port", "bad port"),
+        ("link://h/x", "unexpected path"),
+        ("link://h?colour=red", "unknown option(s) colour; known: ['client', 'keys', 'name']"),
+        ("link://h?name=a&name=b", "name given twice"),
+    ],
+)
+def test_bad_link_urls(text, words):
+    with pytest.raises(BadUrl) as info:
+        parse_link_url(text)
+    assert words in str(info.value) and "link://HOST[:PORT][?keys=DIR" in str(info.value)
+
+
+def test_replay_urls():
+    assert parse_replay_url("replay://a%20dir/run.mcap").path == "a dir/run.mcap"
+    assert parse_replay_url("replay:///tmp/run.mcap?speed=max").speed is None
+    assert parse_replay_url("replay:///tmp/run.mcap?speed=4").speed == 4.0
+    assert parse_replay_url("replay:///tmp/run.mcap").speed == 1.0
+
+
+@pytest.mark.parametrize(
+    ("text", "words"),
+    [
+        ("urbi://h", "not a replay:// URL"),
+        ("replay://", "no file"),
+        ("replay://run.mcap?speed=fast", "speed='fast'"),
+        ("replay://run.mcap?speed=2000", "0 < X <= 1000"),
+        ("replay://run.mcap?loop=1", "unknown option(s) loop; known: ['speed']"),
+    ],
+)
+def test_bad_replay_urls(text, words):
+    with pytest.raises(BadUrl) as info:
+        parse_replay_url(text)
+    assert words in str(info.value)
