@@ -69,6 +69,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
 
 
 def build_parser() -> argparse.ArgumentParser:
+    """The stand-alone ``aibo emulator`` parser (:func:`main` uses it)."""
     return _configure(argparse.ArgumentParser(prog="aibo emulator", description=__doc__))
 
 
@@ -119,6 +120,8 @@ def _watch_stdin(stop: threading.Event) -> None:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    """Parse ``argv`` and run; the exit status. A bad flag is argparse's usage error
+    (``SystemExit`` with status 2) naming the flag and what it takes."""
     return run(build_parser().parse_args(argv))
 
 

@@ -81,7 +81,7 @@ class Option:
 
         Raises :class:`BadOption` naming the option and what it takes if it does not.
         """
-        if value is None and (self.optional or self.default is None):
+        if value is None and self.optional:
             return None
         if self.kind is bool:
             if not isinstance(value, bool):

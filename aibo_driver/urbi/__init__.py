@@ -3,7 +3,7 @@
 * ``urbi://host[:port]``: a real ERS-7 running the URBI 1.0 memory stick (or any server that
   speaks the same bytes, e.g. ``aibo emulator``).
 * ``emulator://``: starts an embedded emulator on loopback and connects to it over URBI, the
-  same code path as a real robot (:mod:`.emulator`, the one module that starts ``emulator``),
+  same code path as a real robot (:mod:`.embedded`, the one module that imports ``emulator``),
   in a thread or (``?process=1``) a child process.
 
 Both take ``?lockstep=1&pipeline=1``: the connection keeps the robot one advance ahead of the

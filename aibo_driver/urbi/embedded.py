@@ -93,6 +93,9 @@ class EmulatorProcess:
 
     :attr:`port` is known once the constructor returns; :meth:`stop` closes the child's stdin
     (it stops by itself), then kills it if it has not ended within ``STOP_TIMEOUT`` s.
+
+    Raises :class:`~aibo_driver.errors.LinkLost` (not reconnecting) if the emulator package is
+    not installed, or the child exits or names no port within ``start_timeout`` s.
     """
 
     def __init__(

@@ -24,7 +24,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from aibo_driver.errors import ProtocolVersionError
+from aibo_driver.errors import InvalidCommand, ProtocolVersionError
 from aibo_driver.types import CameraFrame, SensorFrame, cycle_seq
 from protocols import ers7
 from protocols.errors import ProtocolError
@@ -204,7 +204,11 @@ class UrbiSession:
         self._walks: dict[tuple[WalkPlan, int, str], bytes] = {}  # walk_commands' results
 
     def check_version(self, url: str) -> None:
-        """:class:`ProtocolVersionError` unless the banner names an URBI 1.x kernel (or none)."""
+        """Check the kernel version the banner named.
+
+        Raises :class:`~aibo_driver.errors.ProtocolVersionError` unless the banner names an URBI
+        1.x kernel (or none).
+        """
         if self.kernel_version is not None and self.kernel_version[0] != 1:
             major, minor = self.kernel_version
             raise ProtocolVersionError(url, f"the banner names kernel {major}.{minor}, not 1.x")
@@ -331,7 +335,7 @@ class UrbiSession:
 
     def _frame(self, t: float, values, received: float) -> SensorFrame:
         """A frame from the SENSOR_ORDER values (wire units): each as ``ers7.to_si`` gives it."""
-        if len(values) != len(SENSOR_ORDER):
+        if len(values) != len(SENSOR_ORDER):  # invariant: both callers check the count first
             raise ValueError(f"{len(values)} sensor values, expected {len(SENSOR_ORDER)}")
         return SensorFrame(
             robot_time=t,
@@ -370,9 +374,16 @@ class UrbiSession:
     @staticmethod
     def camera_settings(fmt: CameraFormat, resolution: int) -> bytes:
         """Camera format and resolution, then two noops so that they take effect (liburbi's
-        syncGetImage does the same)."""
+        syncGetImage does the same).
+
+        Raises :class:`~aibo_driver.errors.InvalidCommand` (a ``ValueError``) for a format other
+        than jpeg or YCbCr or a resolution not in ``ers7.CAMERA.resolutions``.
+        """
         if fmt not in _FORMAT_CODE or resolution not in ers7.CAMERA.resolutions:
-            raise ValueError(f"unsupported camera format {fmt!r} / resolution {resolution!r}")
+            raise InvalidCommand(
+                f"unsupported camera format {fmt!r} / resolution {resolution!r}; use one of "
+                f"{sorted(_FORMAT_CODE)} and {sorted(ers7.CAMERA.resolutions)}"
+            )
         return b"".join(
             (
                 commands.assign("camera.format", _FORMAT_CODE[fmt]),

@@ -8,7 +8,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from aibo_driver.errors import ProtocolVersionError
+from aibo_driver.errors import InvalidCommand, ProtocolVersionError
 from aibo_driver.safety import clamp_joints
 from aibo_driver.types import CameraFrame, SensorFrame
 from aibo_driver.urbi import session as us
@@ -247,6 +247,9 @@ def test_stream_commands_are_valid_urbi():
     ):
         parses(data)
     assert s.camera_settings("jpeg", 1).startswith(b"camera.format = 1;\ncamera.resolution = 1;")
+    for fmt, res in (("png", 0), ("jpeg", 7)):
+        with pytest.raises(InvalidCommand, match="unsupported camera format"):
+            s.camera_settings(fmt, res)
 
 
 def test_motion_commands_are_valid_urbi_and_in_wire_units():

@@ -47,51 +47,59 @@ def test_bare_emulator_url():
     assert emulator_options(url) == EmulatorOptions()
 
 
-@pytest.mark.parametrize(
-    ("text", "words"),
-    [
-        ("emulator://?light=purple", "light='purple'; use bright or dim"),
-        ("emulator://?seed=x", "seed='x' is not an integer >= 0"),
-        ("emulator://?seed=-1", "seed must be an integer >= 0"),
-        ("emulator://?speed=0", "speed must be a number > 0"),
-        ("emulator://?speed=nan", "speed must be a number > 0"),
-        ("emulator://?bandwidth=0", "bandwidth must be a number > 0"),
-        ("emulator://?small_write_delay=11", "small_write_delay must be a number >= 0 and <= 10"),
-        ("emulator://?colour=red", "unknown option(s) colour; known: ['bandwidth'"),
-    ],
-)
-def test_bad_emulator_options_are_bad_urls_naming_the_option(text, words):
-    url = parse_url(text)  # the driver's part is fine; the emulator's is checked when it starts
-    with pytest.raises(BadUrl) as info:
-        emulator_options(url)
-    assert words in str(info.value)
+def _emulator(text):
+    # The driver's part of an emulator:// URL is checked by parse_url, the emulator's options
+    # when it starts: both are BadUrl errors.
+    return emulator_options(parse_url(text))
 
 
 @pytest.mark.parametrize(
-    ("text", "words"),
+    ("parse", "text", "words"),
     [
-        ("", "empty"),
-        ("tcp://host", "unknown scheme"),
-        ("urbi://", "no host"),
-        ("urbi://host:notaport", "bad port"),
-        ("urbi://host/path", "unexpected path"),
-        ("emulator://host", "no host or path"),
-        ("emulator://?lockstep=maybe", "not 0 or 1"),
-        ("urbi://host?seed=3", "unknown option"),  # emulator knobs make no sense on a robot
-        ("emulator://?seed=1&seed=2", "given twice"),
-        ("urbi://h?expiry=100", "expiry"),
-        ("urbi://h?resolution=7", "resolution"),
-        ("urbi://h?camera=png", "camera"),
-        ("urbi://h?fps=60", "fps"),
+        (parse_url, "", "empty"),
+        (parse_url, "tcp://host", "unknown scheme"),
+        (parse_url, "urbi://", "no host"),
+        (parse_url, "urbi://host:notaport", "bad port"),
+        (parse_url, "urbi://host/path", "unexpected path"),
+        (parse_url, "emulator://host", "no host or path"),
+        (parse_url, "emulator://?lockstep=maybe", "not 0 or 1"),
+        # emulator knobs make no sense on a robot
+        (parse_url, "urbi://host?seed=3", "unknown option"),
+        (parse_url, "emulator://?seed=1&seed=2", "given twice"),
+        (parse_url, "urbi://h?expiry=100", "expiry"),
+        (parse_url, "urbi://h?resolution=7", "resolution"),
+        (parse_url, "urbi://h?camera=png", "camera"),
+        (parse_url, "urbi://h?fps=60", "fps"),
+        (_emulator, "emulator://?light=purple", "light='purple'; use bright or dim"),
+        (_emulator, "emulator://?seed=x", "seed='x' is not an integer >= 0"),
+        (_emulator, "emulator://?seed=-1", "seed must be an integer >= 0"),
+        (_emulator, "emulator://?speed=0", "speed must be a number > 0"),
+        (_emulator, "emulator://?speed=nan", "speed must be a number > 0"),
+        (_emulator, "emulator://?bandwidth=0", "bandwidth must be a number > 0"),
+        (_emulator, "emulator://?small_write_delay=11", "small_write_delay must be a number >= 0"),
+        (_emulator, "emulator://?colour=red", "unknown option(s) colour; known: ['bandwidth'"),
+        (parse_link_url, "urbi://h", "not a link:// URL"),
+        (parse_link_url, "link://", "no host"),
+        (parse_link_url, "link://h:port", "bad port"),
+        (parse_link_url, "link://h/x", "unexpected path"),
+        (parse_link_url, "link://h?colour=red", "colour; known: ['client', 'keys', 'name']"),
+        (parse_link_url, "link://h?name=a&name=b", "name given twice"),
+        (parse_replay_url, "urbi://h", "not a replay:// URL"),
+        (parse_replay_url, "replay://", "no file"),
+        (parse_replay_url, "replay://run.mcap?speed=fast", "speed='fast'"),
+        (parse_replay_url, "replay://run.mcap?speed=2000", "0 < X <= 1000"),
+        (parse_replay_url, "replay://run.mcap?loop=1", "unknown option(s) loop; known: ['speed']"),
     ],
 )
-def test_bad_urls_raise_a_persistent_error_saying_what_to_fix(text, words):
+def test_bad_urls_raise_a_persistent_error_saying_what_to_fix(parse, text, words):
     with pytest.raises(BadUrl) as info:
-        parse_url(text)
+        parse(text)
     assert isinstance(info.value, PersistentError)
     assert words in str(info.value)
     for scheme in ("urbi://HOST", "emulator://", "link://HOST", "replay://FILE"):
         assert scheme in str(info.value)  # the hint names every kind of robot URL
+    if parse is parse_link_url:
+        assert "link://HOST[:PORT][?keys=DIR" in str(info.value)
 
 
 @pytest.mark.parametrize(
@@ -127,41 +135,8 @@ def test_link_urls():
     assert (bare.keys, bare.client, bare.endpoint) == (None, "client", "tcp://[::1]:6000")
 
 
-@pytest.mark.parametrize(
-    ("text", "words"),
-    [
-        ("urbi://h", "not a link:// URL"),
-        ("link://", "no host"),
-        ("link://h:port", "bad port"),
-        ("link://h/x", "unexpected path"),
-        ("link://h?colour=red", "unknown option(s) colour; known: ['client', 'keys', 'name']"),
-        ("link://h?name=a&name=b", "name given twice"),
-    ],
-)
-def test_bad_link_urls(text, words):
-    with pytest.raises(BadUrl) as info:
-        parse_link_url(text)
-    assert words in str(info.value) and "link://HOST[:PORT][?keys=DIR" in str(info.value)
-
-
 def test_replay_urls():
     assert parse_replay_url("replay://a%20dir/run.mcap").path == "a dir/run.mcap"
     assert parse_replay_url("replay:///tmp/run.mcap?speed=max").speed is None
     assert parse_replay_url("replay:///tmp/run.mcap?speed=4").speed == 4.0
     assert parse_replay_url("replay:///tmp/run.mcap").speed == 1.0
-
-
-@pytest.mark.parametrize(
-    ("text", "words"),
-    [
-        ("urbi://h", "not a replay:// URL"),
-        ("replay://", "no file"),
-        ("replay://run.mcap?speed=fast", "speed='fast'"),
-        ("replay://run.mcap?speed=2000", "0 < X <= 1000"),
-        ("replay://run.mcap?loop=1", "unknown option(s) loop; known: ['speed']"),
-    ],
-)
-def test_bad_replay_urls(text, words):
-    with pytest.raises(BadUrl) as info:
-        parse_replay_url(text)
-    assert words in str(info.value)
