@@ -12,6 +12,7 @@ from emulator.world.camera import Camera, encode_jpeg, to_ycbcr
 from emulator.world.room import cast
 from emulator.world.simulation import World
 from protocols import ers7
+from tests.emulator.test_world import capture
 
 
 def pink_fraction(bgr: np.ndarray) -> float:
@@ -53,11 +54,7 @@ def test_pink_fraction_falls_with_distance_and_is_lower_in_dim_light() -> None:
 
 def test_captured_ball_shows_low_in_the_frame_when_the_head_looks_down() -> None:
     w = World(seed=2)
-    w.place_robot(0.3, 0.61, 0.0)
-    w.place_ball(0.3 + w.config.capture_offset + 0.004, 0.61)
-    w.walk(0.3, period=4.0)
-    w.step(300)
-    assert w.ball_captured
+    capture(w, 0.3, 0.61, 0.0)
     w.step(500)  # head level: the ball under the chin is out of view
     assert pink_fraction(w.camera()) == 0.0
     w.set_joint("neck", -0.6)  # Check Ball: neck down, head tilted down

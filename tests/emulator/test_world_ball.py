@@ -7,6 +7,7 @@ import math
 import pytest
 
 from emulator.world.simulation import World
+from tests.emulator.test_world import capture
 
 SEEDS = range(10)
 
@@ -43,11 +44,7 @@ def test_fast_approach_knocks_the_ball_away_slow_approach_captures_it() -> None:
 def carry(seed: int, walk_period: float | None, turn_period: float | None) -> bool:
     """Capture the ball, then walk and/or turn for 6 s; True if the ball was lost."""
     w = World(seed=seed)
-    w.place_robot(0.3, 0.61, 0.0)
-    w.place_ball(0.3 + w.config.capture_offset + 0.004, 0.61)
-    w.walk(0.3, period=4.0)
-    w.step(300)
-    assert w.ball_captured
+    capture(w, 0.3, 0.61, 0.0)
     if walk_period is not None:
         w.walk(6.0, period=walk_period)
     if turn_period is not None:
@@ -72,11 +69,7 @@ def test_captured_ball_is_lost_sometimes_walking_more_often_turning_never_standi
 
 def test_captured_ball_moves_with_the_robot() -> None:
     w = World(seed=1)
-    w.place_robot(0.3, 0.61, 0.0)
-    w.place_ball(0.3 + w.config.capture_offset + 0.004, 0.61)
-    w.walk(0.3, period=4.0)
-    w.step(300)
-    assert w.ball_captured
+    capture(w, 0.3, 0.61, 0.0)
     w.place_robot(0.6, 0.4, math.pi / 2)
     bx, by = w.ball_position
     assert bx == pytest.approx(0.6, abs=1e-9)
