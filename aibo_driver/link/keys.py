@@ -14,8 +14,17 @@ from urllib.parse import urlsplit
 import zmq.auth
 
 from aibo_driver.errors import BadArgument
+from aibo_driver.url import CLIENT_KEY
 
-__all__ = ["ALLOWED_DIR", "SERVER_KEY", "ServerKeys", "check_bind", "is_loopback"]
+__all__ = [
+    "ALLOWED_DIR",
+    "CLIENT_KEY",
+    "SERVER_KEY",
+    "ClientKeys",
+    "ServerKeys",
+    "check_bind",
+    "is_loopback",
+]
 
 SERVER_KEY = "server"  # DIR/server.key (public) and DIR/server.key_secret
 ALLOWED_DIR = "allowed"  # DIR/allowed/*.key: the public keys of the clients let in
@@ -91,3 +100,32 @@ class ServerKeys:
                 f"*.key); {make} or pass --allow DIR"
             )
         return cls(public, secret, allow)
+
+
+@dataclass(frozen=True, slots=True)
+class ClientKeys:
+    """CURVE keys of a client: its keypair and the server's public key."""
+
+    public: bytes
+    secret: bytes
+    server: bytes
+
+    @classmethod
+    def load(cls, directory: str | Path, client: str = CLIENT_KEY) -> ClientKeys:
+        """Read ``DIR/<client>.key_secret`` and ``DIR/server.key`` (``aibo keys DIR``).
+
+        Raises :class:`~aibo_driver.errors.BadArgument` if a file is missing, is not a ZeroMQ
+        certificate, or the client file holds no secret key.
+        """
+        base = Path(directory)
+        make = f"make them with `aibo keys {base}`"
+        try:
+            public, secret = zmq.auth.load_certificate(base / f"{client}.key_secret")
+            server, _ = zmq.auth.load_certificate(base / f"{SERVER_KEY}.key")
+        except (OSError, ValueError) as err:  # missing or unreadable; no public key in it
+            raise BadArgument(
+                f"cannot read the client's keys from {base} ({err}); {make}"
+            ) from None
+        if secret is None:
+            raise BadArgument(f"{base / client}.key_secret holds no secret key; {make}")
+        return cls(public, secret, server)

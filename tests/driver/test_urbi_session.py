@@ -8,7 +8,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from aibo_driver.errors import ProtocolVersionError
+from aibo_driver.errors import InvalidCommand, ProtocolVersionError
 from aibo_driver.safety import clamp_joints
 from aibo_driver.types import CameraFrame, SensorFrame
 from aibo_driver.urbi import session as us
@@ -247,6 +247,9 @@ def test_stream_commands_are_valid_urbi():
     ):
         parses(data)
     assert s.camera_settings("jpeg", 1).startswith(b"camera.format = 1;\ncamera.resolution = 1;")
+    for fmt, res in (("png", 0), ("jpeg", 7)):
+        with pytest.raises(InvalidCommand, match="unsupported camera format"):
+            s.camera_settings(fmt, res)
 
 
 def test_motion_commands_are_valid_urbi_and_in_wire_units():
@@ -296,8 +299,8 @@ def test_the_speed_model_realises_the_requested_speed(forward, turn):
 
 def test_the_speed_model_caps_at_the_maximum_and_ignores_creeping():
     fast = us.walk_plan(1.0, 10.0)
-    assert fast.forward == pytest.approx(us.WALK_MAX_FORWARD)
-    assert fast.turn == pytest.approx(us.TURN_MAX)
-    assert fast.walk_period == us.MIN_PERIOD
+    assert fast.forward == pytest.approx(ers7.WALK.max_forward)
+    assert fast.turn == pytest.approx(ers7.WALK.max_turn)
+    assert fast.walk_period == ers7.WALK.min_period
     crawl = us.walk_plan(0.001, 0.0)
     assert crawl.walk_dir == 0 and crawl.forward == 0.0
