@@ -17,27 +17,16 @@ import contextlib
 import dataclasses
 import importlib
 import logging
-import math
-import threading
 import time
-from collections.abc import Callable, Iterator
-from typing import TYPE_CHECKING
+from collections.abc import Callable
 
 import numpy as np
 
 from aibo_driver.api import RobotAPI
+from aibo_driver.base import StreamingRobot
 from aibo_driver.clock import RobotClock
-from aibo_driver.errors import (
-    AiboError,
-    CorruptFrame,
-    InvalidCommand,
-    LinkLost,
-    Timeout,
-    Unsupported,
-)
-from aibo_driver.observing import ObservationFeeder
-from aibo_driver.safety import Backoff, MotionAction, Safety, check_sound, clamp_joints, clamp_led
-from aibo_driver.streams import AudioStream, LatestSlot
+from aibo_driver.errors import AiboError, CorruptFrame, InvalidCommand, LinkLost, Unsupported
+from aibo_driver.safety import MotionAction, Safety
 from aibo_driver.types import CameraFrame, LinkStats, SensorFrame
 from aibo_driver.urbi import Backend, open_backend
 from aibo_driver.urbi.backend import Pending, UrbiConnection, pong_time
@@ -53,9 +42,6 @@ from aibo_driver.urbi.session import (
 from aibo_driver.url import RobotUrl, parse_url, scheme_of
 from protocols import ers7
 from protocols.urbi import Message, NumberMessage
-
-if TYPE_CHECKING:
-    from aibo_driver.perception.perceiver import Observation
 
 __all__ = ["Robot", "connect"]
 
@@ -101,8 +87,10 @@ def connect(
     return robot
 
 
-class Robot:
+class Robot(StreamingRobot):
     """A connected ERS-7. Use :func:`connect`; a Robot is a context manager."""
+
+    _ADVANCE_NEEDS = "advance() needs a lockstep emulator (emulator://?lockstep=1), not {url}"
 
     def __init__(
         self,
@@ -114,6 +102,7 @@ class Robot:
         ping_interval: float = 1.0,
         link_timeout: float = 3.0,
     ) -> None:
+        super().__init__(url.text, RobotClock(rate=backend.rate), on_corrupt=self._corrupt_frame)
         self.url = url
         self.lockstep = url.lockstep
         self._backend = backend
@@ -121,56 +110,35 @@ class Robot:
         self._ping_interval = ping_interval
         self._link_timeout = link_timeout
         self.safety = Safety(expiry=expiry if expiry is not None else url.expiry)
-        self.clock = RobotClock(rate=backend.rate)
-        self.on_reconnect: list[Callable[[int], None]] = []
         self._stats = LinkStats()
-        self._sensors: LatestSlot[SensorFrame] = LatestSlot()
-        self._camera: LatestSlot[CameraFrame] = LatestSlot()
-        self._audio = AudioStream()
-        self._audio_sub = self._audio.subscribe()
         self._conn: UrbiConnection | None = None
         self._down_reason: str | None = None
-        self._closing = False
-        self._wake = threading.Condition()
-        self._robot_now = 0.0  # lockstep: robot time after the last advance
         self._advancing = False
         self._ping: Pending | None = None
-        self._backoff = Backoff()
-        self._supervisor: threading.Thread | None = None
-        self._feeder = ObservationFeeder(
-            self._sensors, self._camera, self._audio, on_corrupt=self._corrupt_frame
-        )
 
     # ------------------------------------------------------------------------ lifecycle
 
     def open(self) -> None:
-        """Make the first connection (errors propagate) and start the supervisor thread."""
+        """Make the first connection and start the supervisor thread. Raises what connecting
+        raises (:class:`~aibo_driver.errors.LinkLost`, :class:`~aibo_driver.errors.Timeout`,
+        :class:`~aibo_driver.errors.ProtocolError`)."""
         self._conn = self._establish()
         self._stats.connected = True
-        self._supervisor = threading.Thread(
-            target=self._supervise, name="aibo-supervisor", daemon=True
-        )
-        self._supervisor.start()
+        self._spawn("aibo-supervisor", self._supervise)
         if self.lockstep:
             self.advance(ers7.TIMING.cycle)  # one cycle, so that every stream has data
 
     def close(self) -> None:
         """Stop walking, stop the streams and disconnect (idempotent)."""
-        if self._closing:
-            return
-        self._closing = True
-        with self._wake:
-            self._wake.notify_all()
-        if self._supervisor is not None:
-            self._supervisor.join(timeout=5.0)
+        super().close()
+
+    def _shut_down(self) -> None:
         conn, self._conn = self._conn, None
         if conn is not None:
             with contextlib.suppress(AiboError):
                 conn.stop_motion()
                 conn.stop_streams()
             conn.close()
-        self._audio_sub.close()
-        self._feeder.close()
         self._backend.close()
         self._stats.connected = False
         log.info("disconnected from %s", self.url.text)
@@ -178,17 +146,11 @@ class Robot:
     def __enter__(self) -> Robot:
         return self
 
-    def __exit__(self, *exc: object) -> None:
-        self.close()
-
     @property
     def connected(self) -> bool:
+        """The connection is up (not dropped, not closed)."""
         conn = self._conn
         return conn is not None and conn.alive and self._down_reason is None
-
-    @property
-    def reconnects(self) -> int:
-        return self._stats.reconnects
 
     @property
     def emulator(self):
@@ -197,7 +159,8 @@ class Robot:
 
     @property
     def command_expiry(self) -> float:
-        """Seconds a walk command lasts unless renewed."""
+        """Seconds a walk command lasts unless renewed. Setting it raises
+        :class:`~aibo_driver.errors.InvalidCommand` outside 0.05..10 s."""
         return self.safety.expiry
 
     @command_expiry.setter
@@ -210,84 +173,34 @@ class Robot:
 
     # ------------------------------------------------------------------------ streams
 
-    def sensors(self, timeout: float = 2.0) -> SensorFrame:
-        """The latest sensor frame (waits up to ``timeout`` s for the very first one). While
-        the link is down this stays the last frame received: check ``robot_time`` or
-        :attr:`connected`."""
-        frame = self._sensors.get()
-        if frame is None:
-            frame = self._sensors.wait_newer(0, timeout)
-            if frame is None:
-                raise Timeout("the first sensor frame", timeout, self.url.text)
-        return frame
-
-    def camera(self) -> CameraFrame | None:
-        """The latest camera frame (latest wins), None if none arrived yet."""
-        return self._camera.get()
-
     def configure_camera(self, fmt: str = "jpeg", resolution: int = 0) -> None:
         """Switch the camera stream to ``fmt`` ("jpeg" | "YCbCr") at ``resolution`` (0: 208x160,
-        1: 104x80, 2: 52x40); frames already in flight keep the old setting."""
+        1: 104x80, 2: 52x40); frames already in flight keep the old setting. Raises
+        :class:`~aibo_driver.errors.InvalidCommand` for another format or resolution and
+        :class:`~aibo_driver.errors.LinkLost` while the link is down."""
         if fmt not in ("jpeg", "YCbCr") or resolution not in ers7.CAMERA.resolutions:
             raise InvalidCommand(
                 f"camera format must be jpeg or YCbCr and resolution one of "
                 f"{sorted(ers7.CAMERA.resolutions)}: {fmt!r}, {resolution!r}"
             )
-        conn = self._connection()
-        self.safety.admit("configure_camera", self._now(), motion=False)
+        conn = self._admitted("configure_camera", motion=False)
         conn.configure_camera(fmt, resolution, self.url.fps)
         self.url = dataclasses.replace(self.url, camera=fmt, resolution=resolution)
-
-    def wait_camera(self, timeout: float = 1.0) -> CameraFrame | None:
-        """The next camera frame that arrives after this call, None on timeout."""
-        return self._camera.wait_newer(self._camera.version, timeout)
-
-    def wait_sensors(self, timeout: float = 1.0) -> SensorFrame | None:
-        """The next sensor frame that arrives after this call, None on timeout."""
-        return self._sensors.wait_newer(self._sensors.version, timeout)
-
-    def audio(self, timeout: float = 1.0) -> Iterator:
-        """Iterate over the microphone chunks, oldest first: those queued since the last call,
-        then each new one as it arrives. The iterator ends when no chunk arrives within
-        ``timeout`` s (0: only what is queued now), so in real time it runs for as long as the
-        robot streams. Chunks are never dropped silently: see :attr:`AudioChunk.gap`."""
-        return self._audio_sub.iterate(timeout)
-
-    def observe(self) -> Observation:
-        """Feed the latest streams to the Robot's Perception and return its observation."""
-        return self._feeder.observe()
 
     def _corrupt_frame(self, err: CorruptFrame) -> None:
         self._stats.protocol_errors += 1
 
     # ------------------------------------------------------------------------ time
 
-    def time(self) -> float:
-        """The current robot time (s): after the last advance in lockstep, else estimated."""
-        if self.lockstep:
-            return self._robot_now
-        now = self.clock.now()
+    def _time_before_clock(self) -> float:
         conn = self._conn
-        if now is None:
-            return conn.session.latest_time if conn is not None else 0.0
-        return now
+        return conn.session.latest_time if conn is not None else 0.0
 
-    def ping(self, timeout: float = 2.0) -> float:
-        """One round trip to the robot (s); also refines :attr:`clock`."""
-        sent, robot_time, received = self._connection().ping(timeout)
-        self.clock.add_sample(sent, robot_time, received)
-        return received - sent
+    def _round_trip(self, timeout: float) -> tuple[float, float, float]:
+        return self._connection().ping(timeout)
 
-    def advance(self, dt: float) -> float:
-        """Lockstep only: advance robot time by ``dt`` s (whole ms) and wait until every stream
-        message stamped up to then is in. Returns the new robot time."""
-        if not self.lockstep:
-            raise Unsupported(
-                f"advance() needs a lockstep emulator (emulator://?lockstep=1), not {self.url.text}"
-            )
+    def _step(self, dt: float) -> float:
         ms = round(dt * 1000)
-        if not (isinstance(dt, int | float) and math.isfinite(dt)) or ms <= 0:
-            raise InvalidCommand(f"advance() needs dt >= 0.001 s: {dt!r}")
         conn = self._connection()
         with self.safety.lock:
             action = self.safety.deadman.poll(self._robot_now, horizon=ms / 1000.0)
@@ -295,10 +208,9 @@ class Robot:
                 conn.walk(action)
         self._advancing = True
         try:
-            self._robot_now = conn.advance(ms, timeout=10.0 + 5.0 * ms / 1000.0)
+            return conn.advance(ms, timeout=10.0 + 5.0 * ms / 1000.0)
         finally:
             self._advancing = False
-        return self._robot_now
 
     def _now(self) -> float:
         """The safety clock: robot time (lockstep: of the last advance)."""
@@ -312,55 +224,24 @@ class Robot:
             raise LinkLost(self.url.text, self._down_reason or "not connected")
         return conn
 
-    def motors_on(self) -> None:
-        """Power the joints (``motor on``). Refused while the e-stop is latched."""
+    def _admitted(self, command: str, motion: bool = True) -> UrbiConnection:
+        """The connection, once the safety rules admit ``command`` now."""
         conn = self._connection()
-        self.safety.admit("motors_on", self._now())
-        conn.motors(True)
+        self.safety.admit(command, self._now(), motion=motion)
+        return conn
 
-    def motors_off(self) -> None:
-        """Relax every joint (``motor off``). Always allowed."""
-        conn = self._connection()
-        self.safety.admit("motors_off", self._now(), motion=False)
-        conn.motors(False)
+    def _send_motors(self, on: bool) -> None:
+        self._admitted("motors_on" if on else "motors_off", motion=on).motors(on)
 
-    def set_joints(self, targets: dict[str, float], duration: float | None = 0.5) -> None:
-        """Move joints (rad) to targets, clamped to the body model's limits, reaching them in
-        ``duration`` s (None: as fast as the robot goes)."""
-        if duration is not None and not (math.isfinite(duration) and duration >= 0):
-            raise InvalidCommand(f"duration must be >= 0 s or None: {duration!r}")
-        safe = clamp_joints(targets)
-        conn = self._connection()
-        self.safety.admit("set_joints", self._now())
-        conn.set_joints(safe, duration)
+    def _send_joints(self, targets: dict[str, float], duration: float | None) -> None:
+        self._admitted("set_joints").set_joints(targets, duration)
 
-    def head(
-        self,
-        pan: float | None = None,
-        tilt: float | None = None,
-        neck: float | None = None,
-        duration: float | None = 0.3,
-    ) -> None:
-        """Point the head (rad): ``pan`` (+ left), ``tilt`` (the nod joint), ``neck`` tilt."""
-        targets = {
-            name: value
-            for name, value in (("headPan", pan), ("headTilt", tilt), ("neck", neck))
-            if value is not None
-        }
-        if targets:
-            self.set_joints(targets, duration)
-
-    def walk(self, forward: float = 0.0, turn: float = 0.0) -> tuple[float, float]:
-        """Walk at ``forward`` m/s and ``turn`` rad/s (+ counter-clockwise) until
-        :attr:`command_expiry` s after the last call. Returns the speeds the walk realises."""
-        for name, value in (("forward", forward), ("turn", turn)):
-            if not isinstance(value, int | float) or not math.isfinite(value):
-                raise InvalidCommand(f"walk {name} must be a finite number: {value!r}")
+    def _send_walk(self, forward: float, turn: float) -> tuple[float, float]:
         conn = self._connection()
         with self.safety.lock:
             now = self._now()
             self.safety.admit("walk", now)
-            fwd, trn = conn.quantize_walk(float(forward), float(turn))
+            fwd, trn = conn.quantize_walk(forward, turn)
             action = self.safety.deadman.command(fwd, trn, now)
             conn.walk(action)
         if not self.lockstep:  # in lockstep advance() runs the deadman, not the supervisor
@@ -368,23 +249,16 @@ class Robot:
                 self._wake.notify_all()
         return fwd, trn
 
-    def stop(self) -> None:
-        """Stop walking and turning now (always allowed)."""
+    def _send_stop(self) -> None:
         conn = self._connection()
         with self.safety.lock:
             self.safety.deadman.clear()
             conn.walk(MotionAction("stop"))
 
-    def set_led(self, name: str, value: float) -> None:
-        """Set an LED (0..1; on/off LEDs round)."""
-        safe = clamp_led(name, value)
-        conn = self._connection()
-        self.safety.admit("set_led", self._now(), motion=False)
-        conn.set_led(name, safe)
+    def _send_led(self, name: str, value: float) -> None:
+        self._admitted("set_led", motion=False).set_led(name, value)
 
-    def play_sound(self, samples: np.ndarray, rate: int = 16000) -> float:
-        """Queue mono int16 samples on the robot's speaker; returns the duration (s)."""
-        mono = check_sound(samples, rate)
+    def _send_sound(self, mono: np.ndarray, rate: int) -> float:
         target = ers7.SPEAKER.rate
         if rate != target:  # the ERS-7 speaker plays 16 kHz
             from aibo_driver.pcaudio.sound import (
@@ -392,15 +266,14 @@ class Robot:
             )
 
             mono = to_robot_speaker(mono, rate)
-        conn = self._connection()
-        self.safety.admit("play_sound", self._now(), motion=False)
+        conn = self._admitted("play_sound", motion=False)
         conn.play(np.repeat(mono[:, None], 2, axis=1))  # URBI's speaker takes stereo
         return mono.size / target
 
     def estop(self) -> None:
         """Latch the e-stop: stop all motion and cut motor power; motion is refused until
         :meth:`release_estop`. The latch holds even if the link is down (and is re-applied on
-        reconnect)."""
+        reconnect). Never raises for a lost link."""
         self.safety.latch_estop()
         log.warning("e-stop latched")
         conn = self._conn
@@ -417,16 +290,22 @@ class Robot:
 
     @property
     def estop_active(self) -> bool:
+        """The e-stop is latched."""
         return self.safety.estop.latched
 
     # ------------------------------------------------------------------------ diagnostics
 
     def request(self, expr: str, timeout: float = 2.0) -> Message:
-        """Evaluate one raw URBI expression and return the reply (for tools and tests)."""
+        """Evaluate one raw URBI expression and return the reply (for tools and tests).
+        Raises :class:`~aibo_driver.errors.LinkLost` while the link is down and
+        :class:`~aibo_driver.errors.Timeout` without a reply within ``timeout`` s."""
         return self._connection().request(expr, timeout)
 
     def read(self, device: str, timeout: float = 2.0) -> float:
-        """Read ``device.val`` now and convert it to SI (rad, m, m/s^2, raw)."""
+        """Read ``device.val`` now and convert it to SI (rad, m, m/s^2, raw). Raises
+        :class:`~aibo_driver.errors.InvalidCommand` for a device the ERS-7 lacks,
+        :class:`~aibo_driver.errors.Unsupported` if the robot answers no number, and what
+        :meth:`request` raises."""
         try:
             ers7.device(device)
         except KeyError as err:
@@ -436,22 +315,14 @@ class Robot:
             raise Unsupported(f"{device}.val is not a number: {msg!r}")
         return ers7.to_si(device, msg.value)
 
-    @property
-    def stats(self) -> LinkStats:
-        """A snapshot of the link counters."""
+    def _counters(self) -> LinkStats:
         s = self._stats
         conn = self._conn
         snap = LinkStats(**{k: getattr(s, k) for k in s.__slots__})
         snap.banner = list(s.banner)
-        snap.connected = self.connected
         if conn is not None and self._down_reason is None:  # a dropped one is counted in s
             snap.bytes_received = s.bytes_received + conn.bytes_received
             snap.messages = s.messages + conn.messages
-        snap.audio_gaps = self._audio.gaps
-        snap.audio_overflows = self._audio.overflows
-        snap.camera_frames = self._camera.version
-        snap.sensor_frames = self._sensors.version
-        snap.audio_chunks = self._audio.chunks
         return snap
 
     # ------------------------------------------------------------------------ internals
@@ -533,9 +404,7 @@ class Robot:
             except Exception:  # never let the supervisor die: it is the deadman
                 log.exception("supervisor error")
                 wait = 0.1
-            with self._wake:
-                if not self._closing:
-                    self._wake.wait(wait)
+            self._pause(wait)
 
     def _service_walk(self) -> float:
         """Renew or expire the walk; returns seconds (PC) until this is needed again."""
@@ -581,38 +450,20 @@ class Robot:
             old.close()
         self._ping = None
         reason = self._down_reason
-        attempt = 0
-        while not self._closing:
-            delay = self._backoff.next_delay()
-            with self._wake:
-                self._wake.wait(delay)
-            if self._closing:
-                return
-            attempt += 1
-            try:
-                conn = self._establish()
-            except AiboError as err:
-                log.info("reconnect attempt %d to %s failed: %s", attempt, self.url.text, err)
-                continue
+
+        def attempt_once(attempt: int) -> UrbiConnection | None:
+            conn = self._establish()
             if self._closing:
                 conn.close()
-                return
-            self._backoff.reset()
-            self._conn = conn
-            self._down_reason = None
-            self._stats.connected = True
-            self._stats.reconnects += 1
-            log.warning(
-                "reconnected to %s after %d attempt(s) (reconnect #%d; link had dropped: %s); "
-                "motion stays stopped until a fresh command",
-                self.url.text,
-                attempt,
-                self._stats.reconnects,
-                reason,
-            )
-            for callback in list(self.on_reconnect):
-                try:
-                    callback(self._stats.reconnects)
-                except Exception:
-                    log.exception("on_reconnect callback failed")
+                return None
+            return conn
+
+        done = self._retry(attempt_once)
+        if done is None:
             return
+        self._conn, attempt = done
+        self._down_reason = None
+        self._stats.connected = True
+        self._announce_reconnect(
+            attempt, reason, "; motion stays stopped until a fresh command"
+        )

@@ -30,16 +30,15 @@ import math
 import os
 import secrets
 import socket
-import threading
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import zmq
 import zmq.auth
-from zmq.utils.monitor import recv_monitor_message
 
+from aibo_driver.base import StreamingRobot
 from aibo_driver.clock import RobotClock
 from aibo_driver.errors import (
     AiboError,
@@ -48,19 +47,14 @@ from aibo_driver.errors import (
     InvalidCommand,
     LeaseHeld,
     LinkLost,
-    LinkRefused,
     LinkServerLost,
     LinkVersionError,
     Timeout,
-    Unsupported,
 )
 from aibo_driver.link.requests import RequestPool, remote_error, request_frame
 from aibo_driver.link.subscriber import StreamReceiver
 from aibo_driver.link.url import CLIENT_KEY, DEFAULT_PORT, ClientKeys, LinkUrl, parse_link_url
-from aibo_driver.observing import ObservationFeeder
-from aibo_driver.robot import Robot
-from aibo_driver.safety import Backoff, check_sound, clamp_joints, clamp_led
-from aibo_driver.types import CameraFrame, LinkStats, SensorFrame
+from aibo_driver.types import LinkStats
 from protocols.link import (
     MAJOR,
     MAX_BODY,
@@ -74,7 +68,6 @@ from protocols.link import (
     Refused,
     Reply,
     Status,
-    VersionMismatch,
     Welcome,
     digest,
     pack,
@@ -100,12 +93,6 @@ log = logging.getLogger(__name__)
 _SOFTWARE = f"aibo-imrl link client (Aibo Link {MAJOR}.{MINOR})"
 _CLOCK_SEED_PINGS = 5
 _EVENTS, _POLLIN = int(zmq.EVENTS), int(zmq.POLLIN)  # plain ints: enum flag arithmetic is slow
-_BATCH = 64  # messages read from one socket before looking at the other (= camera RCVHWM)
-_HANDSHAKE_FAILED = (
-    zmq.EVENT_HANDSHAKE_FAILED_AUTH
-    | zmq.EVENT_HANDSHAKE_FAILED_PROTOCOL
-    | zmq.EVENT_HANDSHAKE_FAILED_NO_DETAIL
-)
 
 
 def connect(
@@ -141,15 +128,17 @@ def connect(
 # ---------------------------------------------------------------------------- the robot
 
 
-class LinkRobot:
+class LinkRobot(StreamingRobot):
     """A robot served by ``aibo serve``. Use :func:`connect`; a LinkRobot is a context manager.
 
     Beyond :class:`~aibo_driver.api.RobotAPI` it offers :meth:`read`, :meth:`configure_camera`,
     the lease (:meth:`take_lease`, :meth:`release_lease`, :attr:`has_lease`), :attr:`info` (the
     server's welcome) and :attr:`stream_gaps` (Link messages each stream lost or skipped).
+    The safety rules (clamping aside) are the served Robot's: this client only refuses motion
+    while its own e-stop press is not yet confirmed by the server.
     """
 
-    emulator = None  # a link:// robot cannot restart the server's emulator
+    _ADVANCE_NEEDS = "advance() needs a lockstep robot; {url} serves real time"
 
     def __init__(
         self,
@@ -161,6 +150,16 @@ class LinkRobot:
         heartbeat: float = 0.25,
         link_timeout: float = 3.0,
     ) -> None:
+        clock = RobotClock()
+        self._ctx = zmq.Context()
+        self._requests = RequestPool(self._ctx, url, keys, self._decode)
+        self._liveness = Liveness(link_timeout)
+        self._rx = StreamReceiver(
+            self._ctx, self._requests.secure, self._decode, clock, self._liveness
+        )
+        super().__init__(
+            url.text, clock, sensors=self._rx.sensors, camera=self._rx.camera, audio=self._rx.audio
+        )
         self.link_url = url
         self.url = url.text
         self.name = url.name or f"{socket.gethostname()}:{os.getpid()}"
@@ -169,21 +168,13 @@ class LinkRobot:
         self.heartbeat = heartbeat
         self.link_timeout = link_timeout
         self.lockstep = False
-        self.clock = RobotClock()
-        self.on_reconnect: list[Callable[[int], None]] = []
         self._connect_timeout = timeout
         self._id = secrets.token_hex(8)
         self._seq = itertools.count(1)
-        self._ctx = zmq.Context()
         self._welcome: Welcome | None = None
         self._session = ""
         self._down_reason: str | None = "not connected"
-        self._closing = False
-        self._wake = threading.Condition()
-        self._backoff = Backoff()
-        self._reconnects = 0
         # commands
-        self._requests = RequestPool(self._ctx, url, keys, self._decode)
         self._hb: zmq.Socket | None = None
         self._lease = "free"
         self._holder = ""
@@ -191,26 +182,18 @@ class LinkRobot:
         self._estop_server = False
         self._estop_pending = False  # pressed here, not yet confirmed by the server
         self._expiry = 0.5
-        self._robot_now = 0.0  # lockstep: robot time after the last advance
-        # streams
-        self._liveness = Liveness(link_timeout)
-        self._rx = StreamReceiver(
-            self._ctx, self._requests.secure, self._decode, self.clock, self._liveness
-        )
-        self._sensors, self._camera = self._rx.sensors, self._rx.camera
-        self._audio = self._rx.audio
-        self._audio_sub = self._audio.subscribe()
         self._observation_ok = True
-        self._feeder = ObservationFeeder(self._sensors, self._camera, self._audio)
         self._protocol_errors = 0
         self._last_error = ""
-        self._threads: list[threading.Thread] = []
         self._supervising = False
 
     # ------------------------------------------------------------------------ lifecycle
 
     def open(self) -> None:
-        """Hello, welcome, subscriptions, clock and the latest state; errors propagate."""
+        """Hello, welcome, subscriptions, clock and the latest state. Raises
+        :class:`~aibo_driver.errors.LinkServerLost` if the server does not answer,
+        :class:`~aibo_driver.errors.LinkRefused` if it refuses this client and
+        :class:`~aibo_driver.errors.LinkVersionError` if it speaks another Link version."""
         deadline = time.monotonic() + self._connect_timeout
         self._hb, welcome, robot_time = self._handshake(self._connect_timeout)
         self._adopt(welcome, robot_time)
@@ -232,16 +215,13 @@ class LinkRobot:
         if self._lease == "you" and self._down_reason is None:
             with contextlib.suppress(AiboError):
                 self._call("stop", timeout=1.0)
-        self._closing = self._requests.closing = True
-        with self._wake:
-            self._wake.notify_all()
-        for thread in self._threads:
-            thread.join(timeout=5.0)
+        self._requests.closing = True
+        super().close()
+
+    def _shut_down(self) -> None:
         if self._hb is not None and not self._supervising:  # open() failed before it started
             self._hb.close(linger=0)
         self._requests.drain()
-        self._audio_sub.close()
-        self._feeder.close()
         self._ctx.term()
         if self._supervising:
             log.info("disconnected from %s", self.url)
@@ -249,73 +229,28 @@ class LinkRobot:
     def __enter__(self) -> LinkRobot:
         return self
 
-    def __exit__(self, *exc: object) -> None:
-        self.close()
-
     @property
     def connected(self) -> bool:
         """The server answers and its robot is connected."""
         return self._down_reason is None and not self._closing and self._robot_connected
 
     @property
-    def reconnects(self) -> int:
-        return self._reconnects
-
-    @property
     def info(self) -> Welcome | None:
         """The server's welcome: versions, robot, body model, stream catalogue, clock."""
         return self._welcome
 
-    @property
-    def stats(self) -> LinkStats:
+    def _counters(self) -> LinkStats:
         welcome = self._welcome
         return LinkStats(
-            connected=self.connected,
-            reconnects=self._reconnects,
             bytes_received=self._rx.bytes,
             messages=self._rx.messages,
             protocol_errors=self._protocol_errors,
-            camera_frames=self._camera.version,
-            sensor_frames=self._sensors.version,
-            audio_chunks=self._audio.chunks,
-            audio_gaps=self._audio.gaps,
-            audio_overflows=self._audio.overflows,
             last_error=self._last_error,
             kernel_id=welcome.kernel_id if welcome else "",
             banner=list(welcome.banner) if welcome else [],
         )
 
-    def _spawn(self, name: str, target: Callable[[], None]) -> None:
-        thread = threading.Thread(target=target, name=name, daemon=True)
-        thread.start()
-        self._threads.append(thread)
-
     # ------------------------------------------------------------------------ streams
-
-    def sensors(self, timeout: float = 2.0) -> SensorFrame:
-        """The latest sensor frame (waits up to ``timeout`` s for the very first one)."""
-        frame = self._sensors.get()
-        if frame is None:
-            frame = self._sensors.wait_newer(0, timeout)
-            if frame is None:
-                raise Timeout("the first sensor frame", timeout, self.url)
-        return frame
-
-    def wait_sensors(self, timeout: float = 1.0) -> SensorFrame | None:
-        """The next sensor frame that arrives after this call, None on timeout."""
-        return self._sensors.wait_newer(self._sensors.version, timeout)
-
-    def camera(self) -> CameraFrame | None:
-        """The latest camera frame (latest wins), None if none arrived yet."""
-        return self._camera.get()
-
-    def wait_camera(self, timeout: float = 1.0) -> CameraFrame | None:
-        """The next camera frame that arrives after this call, None on timeout."""
-        return self._camera.wait_newer(self._camera.version, timeout)
-
-    def audio(self, timeout: float = 1.0) -> Iterator:
-        """Microphone chunks, oldest first, never dropped silently (see ``AudioChunk.gap``)."""
-        return self._audio_sub.iterate(timeout)
 
     def observe(self) -> Observation:
         """The served robot's latest observation (computed there, from the same streams). Until
@@ -325,86 +260,48 @@ class LinkRobot:
 
         values = self._rx.observation.get()
         if values is None or not self._observation_ok:
-            return self._feeder.observe()
+            return super().observe()
         return Observation.from_vector(values)
 
     # ------------------------------------------------------------------------ time
 
-    def time(self) -> float:
-        """Robot time (s): after the last advance in lockstep, else the clock estimate."""
-        if self.lockstep:
-            return self._robot_now
-        now = self.clock.now()
-        if now is None:
-            frame = self._sensors.get()
-            return frame.robot_time if frame is not None else 0.0
-        return now
-
-    def ping(self, timeout: float = 2.0) -> float:
-        """One round trip to the server (s), stamped with the served robot's time; refines
-        :attr:`clock`."""
+    def _round_trip(self, timeout: float) -> tuple[float, float, float]:
+        """Stamped with the served robot's time."""
         sent = time.monotonic()
         robot_time, _ = self._exchange("ping", timeout=timeout)
-        received = time.monotonic()
-        if math.isfinite(robot_time):
-            self.clock.add_sample(sent, robot_time, received)
-        return received - sent
+        return sent, robot_time, time.monotonic()
 
-    def advance(self, dt: float) -> float:
-        """Lockstep only: advance the served robot by ``dt`` s and wait until the messages it
-        published up to then are in. Returns the new robot time."""
-        if not self.lockstep:
-            raise Unsupported(f"advance() needs a lockstep robot; {self.url} serves real time")
-        if not (isinstance(dt, int | float) and math.isfinite(dt)):
-            raise InvalidCommand(f"advance() needs dt >= 0.001 s: {dt!r}")
-        wait = self.call_timeout + 10.0 + 5.0 * max(0.0, dt)  # the served robot's own bound
-        result = self._command("advance", {"dt": float(dt)}, timeout=wait, motion=False)
+    def _step(self, dt: float) -> float:
+        """Wait also until the messages the server published up to then are in."""
+        wait = self.call_timeout + 10.0 + 5.0 * dt  # the served robot's own bound
+        result = self._command("advance", {"dt": dt}, timeout=wait, motion=False)
         if not self._rx.wait_marks(result.get("marks", {}), timeout=2.0):
             log.warning("advance: some stream messages did not arrive within 2 s")
-        self._robot_now = float(result["robot_time"])
-        return self._robot_now
+        return float(result["robot_time"])
 
     # ------------------------------------------------------------------------ commands
 
-    def motors_on(self) -> None:
-        """Power the joints. Refused while the e-stop is latched."""
-        self._command("motors_on")
+    def _send_motors(self, on: bool) -> None:
+        if on:
+            self._command("motors_on")
+        else:  # with or without the lease
+            self._command("motors_off", motion=False)
 
-    def motors_off(self) -> None:
-        """Relax every joint. Always allowed, with or without the lease."""
-        self._command("motors_off", motion=False)
+    def _send_joints(self, targets: dict[str, float], duration: float | None) -> None:
+        # clamped here too, so that the wire carries clean finite floats
+        self._command("set_joints", {"targets": targets, "duration": duration})
 
-    def set_joints(self, targets: dict[str, float], duration: float | None = 0.5) -> None:
-        """Move joints (rad) to targets, clamped to the body model's limits, in ``duration``."""
-        if duration is not None and not (
-            isinstance(duration, int | float) and math.isfinite(duration) and duration >= 0
-        ):
-            raise InvalidCommand(f"duration must be >= 0 s or None: {duration!r}")
-        safe = clamp_joints(targets)  # here too, so that the wire carries clean finite floats
-        self._command("set_joints", {"targets": safe, "duration": duration})
-
-    head = Robot.head  # the same mapping of pan/tilt/neck onto set_joints
-
-    def walk(self, forward: float = 0.0, turn: float = 0.0) -> tuple[float, float]:
-        """Walk at ``forward`` m/s and ``turn`` rad/s until :attr:`command_expiry` s after the
-        last call. Returns the speeds the walk realises."""
-        for name, value in (("forward", forward), ("turn", turn)):
-            if not isinstance(value, int | float) or not math.isfinite(value):
-                raise InvalidCommand(f"walk {name} must be a finite number: {value!r}")
-        result = self._command("walk", {"forward": float(forward), "turn": float(turn)})
+    def _send_walk(self, forward: float, turn: float) -> tuple[float, float]:
+        result = self._command("walk", {"forward": forward, "turn": turn})
         return float(result["forward"]), float(result["turn"])
 
-    def stop(self) -> None:
-        """Stop walking and turning now (always allowed)."""
+    def _send_stop(self) -> None:
         self._command("stop", motion=False)
 
-    def set_led(self, name: str, value: float) -> None:
-        """Set an LED (0..1; on/off LEDs round)."""
-        self._command("set_led", {"name": name, "value": clamp_led(name, value)}, motion=False)
+    def _send_led(self, name: str, value: float) -> None:
+        self._command("set_led", {"name": name, "value": value}, motion=False)
 
-    def play_sound(self, samples: np.ndarray, rate: int = 16000) -> float:
-        """Queue mono int16 samples on the robot's speaker; returns the duration (s)."""
-        mono = check_sound(samples, rate)
+    def _send_sound(self, mono: np.ndarray, rate: int) -> float:
         blob = np.ascontiguousarray(mono, dtype="<i2").tobytes()
         if len(blob) > MAX_BODY - 4096:
             seconds = (MAX_BODY - 4096) // 2 / rate
@@ -414,7 +311,8 @@ class LinkRobot:
 
     def estop(self) -> None:
         """Latch the e-stop on the served robot (any client may). While the link is down the
-        latch holds here and is pressed on the server as soon as it is back."""
+        latch holds here and is pressed on the server as soon as it is back. Never raises for
+        a lost link or a late answer."""
         self._estop_pending = True
         log.warning("e-stop pressed")
         try:
@@ -426,18 +324,23 @@ class LinkRobot:
         self._estop_pending = False
 
     def release_estop(self) -> None:
-        """Unlatch the e-stop (needs the lease). Motors stay off until :meth:`motors_on`."""
+        """Unlatch the e-stop (needs the lease). Motors stay off until :meth:`motors_on`.
+        Raises :class:`~aibo_driver.errors.LeaseHeld` while another client commands and
+        :class:`~aibo_driver.errors.LinkLost` while the link is down."""
         self._command("release_estop", motion=False)
         self._estop_server = self._estop_pending = False
         log.warning("e-stop released")
 
     @property
     def estop_active(self) -> bool:
+        """The e-stop is latched (on the server, or pressed here and not yet confirmed)."""
         return self._estop_pending or self._estop_server
 
     @property
     def command_expiry(self) -> float:
-        """Seconds a walk command lasts unless renewed (the served robot's setting)."""
+        """Seconds a walk command lasts unless renewed (the served robot's setting). Setting
+        it raises what the served robot raises (:class:`~aibo_driver.errors.InvalidCommand`
+        outside 0.05..10 s) and :class:`~aibo_driver.errors.LeaseHeld`."""
         return self._expiry
 
     @command_expiry.setter
@@ -446,20 +349,25 @@ class LinkRobot:
         self._expiry = float(result["expiry"])
 
     def read(self, device: str, timeout: float = 2.0) -> float:
-        """Read one device of the served robot now, in SI (rad, m, m/s^2, raw)."""
+        """Read one device of the served robot now, in SI (rad, m, m/s^2, raw). Raises what
+        the served robot raises (:class:`~aibo_driver.errors.InvalidCommand` for a device the
+        ERS-7 lacks) and :class:`~aibo_driver.errors.LinkLost` while the link is down."""
         return float(self._call("read", {"device": device}, timeout=timeout)["value"])
 
     def configure_camera(self, fmt: str = "jpeg", resolution: int = 0) -> None:
-        """Switch the served camera (for every client) to ``fmt`` at ``resolution``."""
+        """Switch the served camera (for every client) to ``fmt`` at ``resolution``. Raises
+        what the served robot raises (:class:`~aibo_driver.errors.InvalidCommand`)."""
         self._command("configure_camera", {"format": fmt, "resolution": resolution}, motion=False)
 
     def take_lease(self) -> None:
-        """Take the command lease over explicitly (the previous commander's walk stops)."""
+        """Take the command lease over explicitly (the previous commander's walk stops).
+        Raises :class:`~aibo_driver.errors.LinkLost` while the link is down."""
         self._call("take_lease")
         self._lease = "you"
 
     def release_lease(self) -> None:
-        """Give the command lease back (the walk stops); this client keeps observing."""
+        """Give the command lease back (the walk stops); this client keeps observing.
+        Raises :class:`~aibo_driver.errors.LinkLost` while the link is down."""
         self._call("release_lease")
         self._lease = "free"
 
@@ -470,6 +378,7 @@ class LinkRobot:
 
     @property
     def has_lease(self) -> bool:
+        """This client holds the command lease."""
         return self._lease == "you"
 
     @property
@@ -550,57 +459,8 @@ class LinkRobot:
     # ------------------------------------------------------------------------ handshake
 
     def _handshake(self, timeout: float) -> tuple[zmq.Socket, Welcome, float]:
-        """Hello on a fresh socket; the welcome, or a clear error (another version, a key the
-        server does not allow, nobody answering)."""
-        sock = self._requests.dealer(immediate=False, connect=False)
-        monitor = sock.get_monitor_socket(_HANDSHAKE_FAILED)  # before connecting: no event lost
-        try:
-            sock.connect(self.link_url.endpoint)
-            hello = pack(Hello(self._id, self.name, _SOFTWARE), seq=next(self._seq))
-            poller = zmq.Poller()
-            poller.register(sock, zmq.POLLIN)
-            poller.register(monitor, zmq.POLLIN)
-            deadline = time.monotonic() + timeout
-            while (remaining := deadline - time.monotonic()) > 0:
-                if hello is not None:  # a failed handshake leaves no pipe to queue it on
-                    with contextlib.suppress(zmq.Again):
-                        sock.send(hello, zmq.NOBLOCK)
-                        hello = None
-                events = dict(poller.poll(min(100, int(1000 * remaining) + 1)))
-                if monitor in events:
-                    _handshake_failed(self.url, recv_monitor_message(monitor))
-                if sock in events:
-                    welcome, robot_time = self._answer_to_hello(sock.recv())
-                    if welcome is not None:
-                        return sock, welcome, robot_time
-            raise LinkServerLost(self.url, f"no answer to hello within {timeout:.1f} s")
-        except BaseException:
-            monitor.close(linger=0)
-            sock.close(linger=0)
-            raise
-        finally:
-            if not sock.closed:
-                sock.disable_monitor()
-                monitor.close(linger=0)
-
-    def _answer_to_hello(self, data: bytes) -> tuple[Welcome | None, float]:
-        try:
-            envelope, body = unpack(data)
-        except VersionMismatch as err:
-            raise LinkVersionError(
-                self.url,
-                f"the server speaks Aibo Link {err.peer_major}.x, this client {MAJOR}.{MINOR}",
-            ) from None
-        except ProtocolError as err:
-            self._protocol_error(err)
-            return None, math.nan
-        if isinstance(body, Refused):
-            if body.code == "version":
-                raise LinkVersionError(self.url, body.reason)
-            raise LinkRefused(self.url, body.reason)
-        if isinstance(body, Welcome):
-            return body, envelope.robot_time
-        return None, math.nan  # a stale answer from before
+        hello = pack(Hello(self._id, self.name, _SOFTWARE), seq=next(self._seq))
+        return self._requests.hello(hello, timeout, self._protocol_error)
 
     def _adopt(self, welcome: Welcome, robot_time: float) -> None:
         """Take the server's description: version, layouts, clock, stream ports."""
@@ -732,48 +592,31 @@ class LinkRobot:
     def _reconnect(self, old: zmq.Socket) -> zmq.Socket:
         old.close(linger=0)
         reason = self._down_reason
-        attempt = 0
-        while not self._closing:
-            with self._wake:
-                self._wake.wait(self._backoff.next_delay())
-            if self._closing:
-                break
-            attempt += 1
-            try:
-                sock, welcome, robot_time = self._handshake(self.link_timeout)
-            except AiboError as err:
-                log.info("reconnect attempt %d to %s failed: %s", attempt, self.url, err)
-                continue
+
+        def attempt_once(attempt: int) -> zmq.Socket | None:
+            sock, welcome, robot_time = self._handshake(self.link_timeout)
             try:
                 self._adopt(welcome, robot_time)
             except AiboError as err:  # e.g. a server of another version came up there
                 sock.close(linger=0)
                 log.warning("reconnect attempt %d to %s refused: %s", attempt, self.url, err)
-                continue
-            self._requests.drain()  # its sockets may sit in a long reconnect backoff
-            self._backoff.reset()
-            self._down_reason = None
-            if self._estop_pending:
-                with contextlib.suppress(AiboError):
-                    self.estop()
-            with contextlib.suppress(AiboError):
-                self._rx.ready.wait(self.link_timeout)
-                self._sync(self.link_timeout)
-            self._reconnects += 1
-            log.warning(
-                "reconnected to %s after %d attempt(s) (reconnect #%d; link had dropped: %s)",
-                self.url,
-                attempt,
-                self._reconnects,
-                reason,
-            )
-            for callback in list(self.on_reconnect):
-                try:
-                    callback(self._reconnects)
-                except Exception:
-                    log.exception("on_reconnect callback failed")
+                return None
             return sock
-        return self._ctx.socket(zmq.DEALER)  # closing: a placeholder the loop closes
+
+        done = self._retry(attempt_once)
+        if done is None:
+            return self._ctx.socket(zmq.DEALER)  # closing: a placeholder the loop closes
+        sock, attempt = done
+        self._requests.drain()  # its sockets may sit in a long reconnect backoff
+        self._down_reason = None
+        if self._estop_pending:
+            with contextlib.suppress(AiboError):
+                self.estop()
+        with contextlib.suppress(AiboError):
+            self._rx.ready.wait(self.link_timeout)
+            self._sync(self.link_timeout)
+        self._announce_reconnect(attempt, reason)
+        return sock
 
     def _protocol_error(self, err: ProtocolError) -> None:
         self._protocol_errors += 1
@@ -781,22 +624,3 @@ class LinkRobot:
         count = self._protocol_errors
         if count <= 20 or count % 100 == 0:  # a noisy link must not flood the log
             log.warning("malformed Link message from %s: %s (%d so far)", self.url, err, count)
-
-
-# ---------------------------------------------------------------------------- helpers
-
-
-def _handshake_failed(url: str, event: dict[str, Any]) -> None:
-    if event["event"] == zmq.EVENT_HANDSHAKE_FAILED_AUTH:
-        raise LinkRefused(
-            url,
-            f"it does not allow this client's CURVE key (status {event['value']}). Copy the "
-            "client's public key file (DIR/client.key) into the server's allow-list "
-            "directory (DIR/allowed/) and restart `aibo serve`.",
-        )
-    raise LinkRefused(
-        url,
-        "the security handshake failed: either the server uses CURVE and this URL names no "
-        "keys (add ?keys=DIR), or this URL names keys and the server runs without them, or "
-        "DIR/server.key is not this server's key",
-    )

@@ -1,5 +1,8 @@
 """Requests of a ``link://`` robot: on a small pool of DEALER sockets, one call per socket.
 
+The first request of a connection is the hello (:meth:`RequestPool.hello`), on a socket of
+its own that then carries the heartbeats.
+
 A call takes a socket from the pool (so an e-stop never queues behind a long ``advance`` on
 another thread), sends one REQUEST and waits for the answer whose ``ref`` is its ``seq``. A
 socket whose call timed out is closed, not reused, so a late request can never be delivered
@@ -8,24 +11,52 @@ after its caller gave up, and late answers are recognised by their ``ref`` (Lazy
 
 from __future__ import annotations
 
+import contextlib
 import functools
+import math
 import threading
 import time
 from collections.abc import Callable
 from typing import Any
 
 import zmq
+from zmq.utils.monitor import recv_monitor_message
 
 from aibo_driver import errors
-from aibo_driver.errors import AiboError, LinkServerLost, Timeout
+from aibo_driver.errors import (
+    AiboError,
+    LinkRefused,
+    LinkServerLost,
+    LinkVersionError,
+    Timeout,
+)
 from aibo_driver.link.url import ClientKeys, LinkUrl
-from protocols.link import MAX_FRAME, Envelope, ErrorInfo, MessageType, Request, pack
+from protocols.link import (
+    MAJOR,
+    MAX_FRAME,
+    MINOR,
+    Envelope,
+    ErrorInfo,
+    MessageType,
+    ProtocolError,
+    Refused,
+    Request,
+    VersionMismatch,
+    Welcome,
+    pack,
+    unpack,
+)
 from protocols.link.control import encode_control
 from protocols.link.envelope import encode
 
 __all__ = ["RequestPool", "remote_error", "request_frame"]
 
 _POOL_SIZE = 8
+_HANDSHAKE_FAILED = (
+    zmq.EVENT_HANDSHAKE_FAILED_AUTH
+    | zmq.EVENT_HANDSHAKE_FAILED_PROTOCOL
+    | zmq.EVENT_HANDSHAKE_FAILED_NO_DETAIL
+)
 
 
 class RequestPool:
@@ -77,6 +108,47 @@ class RequestPool:
                 sock.setsockopt(zmq.RCVTIMEO, max(1, int(1000 * remaining)))
         finally:
             self._put(sock, healthy)
+
+    def hello(
+        self, hello: bytes, timeout: float, on_malformed: Callable[[ProtocolError], None]
+    ) -> tuple[zmq.Socket, Welcome, float]:
+        """Send the ``hello`` frame on a fresh socket and return the socket, the server's
+        welcome and its robot time. ``on_malformed(err)`` hears of an answer that does not
+        decode. Raises :class:`~aibo_driver.errors.LinkVersionError` for a server of another
+        version, :class:`~aibo_driver.errors.LinkRefused` if it refuses this client (its
+        CURVE key, say) and :class:`~aibo_driver.errors.LinkServerLost` if nobody answers
+        within ``timeout`` s."""
+        url = self._url.text
+        sock = self.dealer(immediate=False, connect=False)
+        monitor = sock.get_monitor_socket(_HANDSHAKE_FAILED)  # before connecting: no event lost
+        try:
+            sock.connect(self._url.endpoint)
+            poller = zmq.Poller()
+            poller.register(sock, zmq.POLLIN)
+            poller.register(monitor, zmq.POLLIN)
+            deadline = time.monotonic() + timeout
+            pending: bytes | None = hello
+            while (remaining := deadline - time.monotonic()) > 0:
+                if pending is not None:  # a failed handshake leaves no pipe to queue it on
+                    with contextlib.suppress(zmq.Again):
+                        sock.send(pending, zmq.NOBLOCK)
+                        pending = None
+                events = dict(poller.poll(min(100, int(1000 * remaining) + 1)))
+                if monitor in events:
+                    _handshake_failed(url, recv_monitor_message(monitor))
+                if sock in events:
+                    welcome, robot_time = _answer_to_hello(url, sock.recv(), on_malformed)
+                    if welcome is not None:
+                        return sock, welcome, robot_time
+            raise LinkServerLost(url, f"no answer to hello within {timeout:.1f} s")
+        except BaseException:
+            monitor.close(linger=0)
+            sock.close(linger=0)
+            raise
+        finally:
+            if not sock.closed:
+                sock.disable_monitor()
+                monitor.close(linger=0)
 
     def drain(self) -> None:
         """Close every pooled socket (a reconnect, or closing)."""
@@ -156,3 +228,40 @@ def remote_error(info: ErrorInfo) -> AiboError:
         if key.isidentifier() and not key.startswith("_"):
             setattr(err, key, value)
     return err
+
+
+def _answer_to_hello(
+    url: str, data: bytes, on_malformed: Callable[[ProtocolError], None]
+) -> tuple[Welcome | None, float]:
+    try:
+        envelope, body = unpack(data)
+    except VersionMismatch as err:
+        raise LinkVersionError(
+            url, f"the server speaks Aibo Link {err.peer_major}.x, this client {MAJOR}.{MINOR}"
+        ) from None
+    except ProtocolError as err:
+        on_malformed(err)
+        return None, math.nan
+    if isinstance(body, Refused):
+        if body.code == "version":
+            raise LinkVersionError(url, body.reason)
+        raise LinkRefused(url, body.reason)
+    if isinstance(body, Welcome):
+        return body, envelope.robot_time
+    return None, math.nan  # a stale answer from before
+
+
+def _handshake_failed(url: str, event: dict[str, Any]) -> None:
+    if event["event"] == zmq.EVENT_HANDSHAKE_FAILED_AUTH:
+        raise LinkRefused(
+            url,
+            f"it does not allow this client's CURVE key (status {event['value']}). Copy the "
+            "client's public key file (DIR/client.key) into the server's allow-list "
+            "directory (DIR/allowed/) and restart `aibo serve`.",
+        )
+    raise LinkRefused(
+        url,
+        "the security handshake failed: either the server uses CURVE and this URL names no "
+        "keys (add ?keys=DIR), or this URL names keys and the server runs without them, or "
+        "DIR/server.key is not this server's key",
+    )

@@ -43,9 +43,9 @@ from mcap.records import Channel, Chunk, Message, Metadata, Schema
 from mcap.stream_reader import breakup_chunk
 from mcap.writer import Writer
 
+from aibo_driver.base import StreamingRobot
 from aibo_driver.clock import RobotClock
-from aibo_driver.errors import BadUrl, InvalidCommand, Timeout, Unsupported
-from aibo_driver.observing import ObservationFeeder
+from aibo_driver.errors import BadUrl
 from aibo_driver.recording.writer import (
     AUDIO_TOPIC,
     CAMERA_JPEG_TOPIC,
@@ -60,12 +60,11 @@ from aibo_driver.recording.writer import (
     sensors_from_message,
 )
 from aibo_driver.safety import DEFAULT_EXPIRY
-from aibo_driver.streams import AudioStream, LatestSlot
-from aibo_driver.types import AudioChunk, CameraFrame, LinkStats, SensorFrame
+from aibo_driver.types import LinkStats
 from aibo_driver.url import RobotUrl
 
 if TYPE_CHECKING:
-    from aibo_driver.perception.perceiver import Observation
+    pass
 
 __all__ = ["RecordedMessage", "RecordingReader", "ReplayRobot", "connect", "repair"]
 
@@ -342,8 +341,16 @@ def connect(
     return ReplayRobot(path, speed=speed, url=url, expiry=expiry)
 
 
-class ReplayRobot:
-    """A recording behind the Robot API (see the module docstring). Use :func:`connect`."""
+class ReplayRobot(StreamingRobot):
+    """A recording behind the Robot API (see the module docstring). Use :func:`connect`.
+
+    Its clock runs at the replay speed from the recording's start; in lockstep (``speed=max``)
+    its time is that of the last :meth:`advance`."""
+
+    _read_only = (
+        "a replay is read-only (only stop() and estop() are accepted, and they do nothing)"
+    )
+    _ADVANCE_NEEDS = "advance() needs replay://...?speed=max, not {url}"
 
     def __init__(
         self,
@@ -353,14 +360,15 @@ class ReplayRobot:
         url: str | None = None,
         expiry: float | None = None,
     ) -> None:
+        """Open the recording at ``path``. Raises :class:`BadRecording` if it cannot be read or
+        is not an MCAP file."""
         self.path = os.fspath(path)
+        text = url or f"replay://{self.path}"
+        super().__init__(text, RobotClock(rate=speed or 1.0))
         self.speed = speed  # None: max (lockstep)
         self.lockstep = speed is None
         self._expiry = DEFAULT_EXPIRY if expiry is None else float(expiry)
-        self.url = RobotUrl(
-            url or f"replay://{self.path}", "replay", "", 0, self.lockstep, self._expiry
-        )
-        self.clock = RobotClock(rate=speed or 1.0)
+        self.url = RobotUrl(text, "replay", "", 0, self.lockstep, self._expiry)
         self._reader = RecordingReader(self.path)
         try:
             self._open()
@@ -379,16 +387,9 @@ class ReplayRobot:
             start_ns = first.log_time if first is not None else 0
         self._start_ns = start_ns
         self.start_time = start_ns / _NS
-        self._sensors: LatestSlot[SensorFrame] = LatestSlot()
-        self._camera: LatestSlot[CameraFrame] = LatestSlot()
-        self._audio = AudioStream()
-        self._audio_sub = self._audio.subscribe()
         self._recorded_obs: np.ndarray | None = None
         self._deliver_lock = threading.Lock()
-        self._feeder = ObservationFeeder(self._sensors, self._camera, self._audio)
         self._estop = False
-        self._closed = False
-        self._stop = threading.Event()
         self._bytes = 0
         self._messages = 0
         self._bad = 0
@@ -396,10 +397,8 @@ class ReplayRobot:
         self._deliver_until(start_ns)  # the state the recording started in
         self._t0 = time.monotonic()
         self.clock.add_sample(self._t0, self.start_time, self._t0)
-        self._player: threading.Thread | None = None
         if not self.lockstep:
-            self._player = threading.Thread(target=self._play, name="aibo-replay", daemon=True)
-            self._player.start()
+            self._spawn("aibo-replay", self._play)
         log.info("replaying %s from %.3f s (%s)", self.path, self.start_time, self._mode())
 
     def _mode(self) -> str:
@@ -440,7 +439,7 @@ class ReplayRobot:
         """Real time: hand out each message when its (scaled) robot time comes."""
         speed = self.speed or 1.0
         start_ns = self._start_ns
-        while not self._stop.is_set():
+        while not self._closing:
             with self._deliver_lock:
                 msg = self._order.peek()
             if msg is None:
@@ -448,7 +447,7 @@ class ReplayRobot:
             due = self._t0 + (msg.log_time - start_ns) / _NS / speed
             wait = due - time.monotonic()
             if wait > 0:
-                self._stop.wait(min(wait, 0.5))
+                self._pause(min(wait, 0.5))
                 continue
             with self._deliver_lock:
                 self._deliver(self._order.pop())
@@ -469,152 +468,70 @@ class ReplayRobot:
 
     def close(self) -> None:
         """Stop playing and close the file (idempotent)."""
-        if self._closed:
-            return
-        self._closed = True
-        self._stop.set()
-        if self._player is not None:
-            self._player.join(timeout=5.0)
-        self._audio_sub.close()
-        self._feeder.close()
+        super().close()
+
+    def _shut_down(self) -> None:
         with self._deliver_lock:
             self._reader.close()
 
     def __enter__(self) -> ReplayRobot:
         return self
 
-    def __exit__(self, *exc: object) -> None:
-        self.close()
-
     @property
     def connected(self) -> bool:
-        return not self._closed
+        """Until :meth:`close`."""
+        return not self._closing
 
-    @property
-    def reconnects(self) -> int:
-        return 0
-
-    @property
-    def stats(self) -> LinkStats:
-        """Counters of the playback (bytes and messages are the recording's JSON payloads)."""
+    def _counters(self) -> LinkStats:
+        """Bytes and messages are the recording's JSON payloads."""
         return LinkStats(
-            connected=self.connected,
             bytes_received=self._bytes,
             messages=self._messages,
             protocol_errors=self._bad,
-            camera_frames=self._camera.version,
-            sensor_frames=self._sensors.version,
-            audio_chunks=self._audio.chunks,
-            audio_gaps=self._audio.gaps,
-            audio_overflows=self._audio.overflows,
             kernel_id="replay",
             banner=[f"replay of {self.path}", f"recorded from {self.recording.get('url', '?')}"],
         )
 
     @property
     def command_expiry(self) -> float:
+        """The expiry the URL or :func:`connect` gave (nothing walks in a replay)."""
         return self._expiry
-
-    # ------------------------------------------------------------------------ streams
-
-    def sensors(self, timeout: float = 2.0) -> SensorFrame:
-        """The latest recorded sensor frame played so far (waits up to ``timeout`` s for one)."""
-        frame = self._sensors.get()
-        if frame is None:
-            frame = self._sensors.wait_newer(0, timeout)
-            if frame is None:
-                raise Timeout("the first sensor frame", timeout, self.url.text)
-        return frame
-
-    def wait_sensors(self, timeout: float = 1.0) -> SensorFrame | None:
-        return self._sensors.wait_newer(self._sensors.version, timeout)
-
-    def camera(self) -> CameraFrame | None:
-        return self._camera.get()
-
-    def wait_camera(self, timeout: float = 1.0) -> CameraFrame | None:
-        return self._camera.wait_newer(self._camera.version, timeout)
-
-    def audio(self, timeout: float = 1.0) -> Iterator[AudioChunk]:
-        """The recorded microphone chunks played so far and then as they play (gaps kept)."""
-        return self._audio_sub.iterate(timeout)
-
-    def observe(self) -> Observation:
-        """The observation recomputed from the replayed streams, exactly as a live Robot computes
-        it (latest sensors, latest camera, every audio chunk since the previous call)."""
-        return self._feeder.observe()
 
     # ------------------------------------------------------------------------ time
 
-    def time(self) -> float:
-        """Replay time: robot time of the recording (max: after the last advance)."""
-        if self.lockstep:
-            return self._now_ns / _NS
-        return self.start_time + (time.monotonic() - self._t0) * (self.speed or 1.0)
+    @property
+    def _robot_now(self) -> float:
+        """Lockstep replay time (kept in ns, as the recording stamps)."""
+        return self._now_ns / _NS
 
-    def ping(self, timeout: float = 2.0) -> float:
-        """A replay has no link: the round trip is 0 s."""
-        return 0.0
+    @_robot_now.setter
+    def _robot_now(self, seconds: float) -> None:
+        self._now_ns = round(seconds * _NS)
 
-    def advance(self, dt: float) -> float:
-        """``speed=max`` only: move replay time on by ``dt`` s (whole ms, as on a robot) and play
-        every message stamped up to then. Returns the new replay time."""
-        if not self.lockstep:
-            raise Unsupported(f"advance() needs replay://...?speed=max, not {self.url.text}")
-        ms = round(dt * 1000) if isinstance(dt, int | float) and math.isfinite(dt) else 0
-        if ms <= 0:
-            raise InvalidCommand(f"advance() needs dt >= 0.001 s: {dt!r}")
-        self._now_ns += ms * 1_000_000
+    def _round_trip(self, timeout: float) -> tuple[float, float, float]:
+        """A replay has no link: the round trip is 0 s and teaches the clock nothing."""
+        now = time.monotonic()
+        return now, math.nan, now
+
+    def _step(self, dt: float) -> float:
+        """Play every message stamped up to ``dt`` (whole ms, as on a robot) from now."""
+        self._now_ns += round(dt * 1000) * 1_000_000
         self._deliver_until(self._now_ns)
         return self._now_ns / _NS
 
     # ------------------------------------------------------------------------ commands
-
-    def _read_only(self, command: str) -> Unsupported:
-        return Unsupported(
-            f"{command}() cannot run on {self.url.text}: a replay is read-only "
-            "(only stop() and estop() are accepted, and they do nothing)"
-        )
-
-    def motors_on(self) -> None:
-        raise self._read_only("motors_on")
-
-    def motors_off(self) -> None:
-        raise self._read_only("motors_off")
-
-    def set_joints(self, targets: dict[str, float], duration: float | None = 0.5) -> None:
-        raise self._read_only("set_joints")
-
-    def head(
-        self,
-        pan: float | None = None,
-        tilt: float | None = None,
-        neck: float | None = None,
-        duration: float | None = 0.3,
-    ) -> None:
-        raise self._read_only("head")
-
-    def walk(self, forward: float = 0.0, turn: float = 0.0) -> tuple[float, float]:
-        raise self._read_only("walk")
-
-    def set_led(self, name: str, value: float) -> None:
-        raise self._read_only("set_led")
-
-    def play_sound(self, samples: np.ndarray, rate: int = 16000) -> float:
-        raise self._read_only("play_sound")
-
-    def stop(self) -> None:
-        """Nothing moves in a replay: accepted, does nothing."""
 
     def estop(self) -> None:
         """Latches :attr:`estop_active` (nothing to stop in a replay)."""
         self._estop = True
 
     def release_estop(self) -> None:
+        """Clears :attr:`estop_active`."""
         self._estop = False
 
     @property
     def estop_active(self) -> bool:
+        """:meth:`estop` was called (and not released since)."""
         return self._estop
 
 
