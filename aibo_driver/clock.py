@@ -26,15 +26,21 @@ import threading
 import time
 from collections import deque
 
+from aibo_driver.errors import BadArgument
+
 __all__ = ["RobotClock"]
 
 
 class RobotClock:
-    """Offset (robot - PC, s) and RTT (s) estimated from ping samples. Thread-safe."""
+    """Offset (robot - PC, s) and RTT (s) estimated from ping samples. Thread-safe. Raises
+    :class:`~protocols.errors.BadArgument` unless ``rate`` is positive."""
 
     def __init__(self, window: int = 32, rate: float = 1.0, bound_window: float = 5.0) -> None:
-        if rate <= 0:
-            raise ValueError("rate must be > 0")
+        if not rate > 0:
+            raise BadArgument(
+                f"the robot clock rate (robot s per PC s) must be > 0: {rate!r}; check the "
+                "emulator's speed= option"
+            )
         self.rate = rate
         self._bound_window = bound_window  # s of PC time the causal bound looks back
         self._bounds: deque[tuple[float, float]] = deque()  # (received, bound), bound decreasing
@@ -45,10 +51,14 @@ class RobotClock:
         self._last_robot_time: float | None = None
 
     def add_sample(self, t_sent: float, robot_time: float, t_received: float) -> None:
-        """Record one ping: PC monotonic send/receive times and the robot's time (s)."""
+        """Record one ping: PC monotonic send/receive times and the robot's time (s). Raises
+        :class:`~protocols.errors.BadArgument` if it was received before it was sent."""
         rtt = t_received - t_sent
         if rtt < 0:
-            raise ValueError("a ping cannot be received before it was sent")
+            raise BadArgument(
+                f"a ping cannot be received ({t_received!r}) before it was sent ({t_sent!r}); "
+                "pass PC monotonic times in that order"
+            )
         with self._lock:
             if self._last_robot_time is not None and robot_time < self._last_robot_time - 1.0:
                 self._samples.clear()  # the robot restarted: its clock started again

@@ -24,7 +24,7 @@ from typing import Literal
 
 import numpy as np
 
-from aibo_driver.errors import EStopActive, InvalidCommand, RobotBusy
+from aibo_driver.errors import BadArgument, EStopActive, InvalidCommand, RobotBusy
 from protocols import ers7
 
 __all__ = [
@@ -43,7 +43,9 @@ DEFAULT_EXPIRY = 0.5  # s
 
 
 def clamp_joints(targets: dict[str, float]) -> dict[str, float]:
-    """Clamp SI joint targets to ``ers7`` limits; :class:`InvalidCommand` on bad names/values."""
+    """Clamp SI joint targets to ``ers7`` limits (the ears' bimotor rounds to 0 or 1). Raises
+    :class:`InvalidCommand` unless ``targets`` is a non-empty dict of ERS-7 joint names to
+    finite numbers."""
     if not isinstance(targets, dict) or not targets:
         raise InvalidCommand(f"joint targets must be a non-empty dict name -> rad: {targets!r}")
     out: dict[str, float] = {}
@@ -62,7 +64,8 @@ def clamp_joints(targets: dict[str, float]) -> dict[str, float]:
 
 
 def clamp_led(name: str, value: float) -> float:
-    """An LED value clamped to 0..1 (on/off LEDs rounded); :class:`InvalidCommand` if unknown."""
+    """An LED value clamped to 0..1 (on/off LEDs rounded). Raises :class:`InvalidCommand` if
+    ``name`` is no ERS-7 LED or ``value`` no finite number."""
     try:
         led = ers7.device(name)
     except KeyError:
@@ -74,8 +77,9 @@ def clamp_led(name: str, value: float) -> float:
 
 
 def check_sound(samples: np.ndarray, rate: int) -> np.ndarray:
-    """The mono int16 samples ``play_sound`` was given, as a 1-D array; :class:`InvalidCommand`
-    for anything else (a (n, 1) array counts as mono)."""
+    """The mono int16 samples ``play_sound`` was given, as a 1-D array (a (n, 1) array counts
+    as mono). Raises :class:`InvalidCommand` for anything else, or unless ``rate`` is a
+    positive int (Hz)."""
     if not isinstance(samples, np.ndarray) or samples.dtype != np.int16:
         raise InvalidCommand("play_sound needs a numpy int16 array")
     mono = samples.reshape(-1) if samples.ndim == 2 and samples.shape[1] == 1 else samples
@@ -113,23 +117,29 @@ class EStop:
         self._latched = False
 
     def check(self, command: str) -> None:
+        """Raises :class:`EStopActive` (naming ``command``) while latched."""
         if self._latched:
             raise EStopActive(command)
 
 
 class RateLimiter:
-    """Token bucket: ``rate`` commands per second sustained, ``burst`` at once."""
+    """Token bucket: ``rate`` commands per second sustained, ``burst`` at once. Raises
+    :class:`~protocols.errors.BadArgument` unless ``rate > 0`` and ``burst >= 1``."""
 
     def __init__(self, rate: float, burst: int) -> None:
-        if rate <= 0 or burst < 1:
-            raise ValueError("rate must be > 0 and burst >= 1")
+        if not (rate > 0 and burst >= 1):
+            raise BadArgument(
+                f"a rate limit needs rate > 0 commands/s and burst >= 1: rate={rate!r}, "
+                f"burst={burst!r}"
+            )
         self.rate = rate
         self.burst = burst
         self._tokens = float(burst)
         self._stamp: float | None = None
 
     def take(self, now: float, kind: str = "motion") -> None:
-        """Spend one token at time ``now`` (s); :class:`RobotBusy` when the bucket is empty."""
+        """Spend one token at time ``now`` (s). Raises :class:`RobotBusy` when the bucket is
+        empty."""
         if self._stamp is not None and now > self._stamp:
             self._tokens = min(self.burst, self._tokens + (now - self._stamp) * self.rate)
         if self._stamp is None or now > self._stamp:
@@ -179,12 +189,13 @@ class WalkDeadman:
 
     The robot is always told to walk for a bounded time, so the robot stops by itself at
     ``robot_until``; :meth:`poll` renews that bound shortly before it runs out, but never past
-    the brain's deadline ``until`` (last walk command + expiry).
+    the brain's deadline ``until`` (last walk command + expiry). Raises
+    :class:`~protocols.errors.BadArgument` unless ``expiry`` is positive.
     """
 
     def __init__(self, expiry: float = DEFAULT_EXPIRY, lead: float = 0.2) -> None:
-        if expiry <= 0:
-            raise ValueError("expiry must be > 0")
+        if not expiry > 0:
+            raise BadArgument(f"the walk command expiry must be > 0 s: {expiry!r}")
         self.expiry = expiry
         self.lead = min(lead, expiry / 2)  # renew this long before the robot-side bound ends
         self.forward = 0.0
@@ -259,7 +270,8 @@ class Safety:
         return self.deadman.expiry
 
     def admit(self, command: str, now: float, motion: bool = True) -> None:
-        """Refuse a command while e-stopped (motion only) or over the rate limit."""
+        """Admit ``command`` at ``now`` (s). Raises :class:`EStopActive` for a motion command
+        while the e-stop is latched and :class:`RobotBusy` over the rate limit."""
         with self.lock:
             if motion:
                 self.estop.check(command)

@@ -51,7 +51,8 @@ class CameraFrame:
     received: float = 0.0
 
     def bgr(self) -> np.ndarray:
-        """Decode to an (H, W, 3) uint8 BGR array; :class:`CorruptFrame` if it does not decode."""
+        """Decode to an (H, W, 3) uint8 BGR array. Raises :class:`CorruptFrame` if it does not
+        decode or its size differs from the header's."""
         import cv2  # imported here: only callers that look at pixels pay for OpenCV
 
         if self.format == "jpeg":
