@@ -1,9 +1,17 @@
 """The Robot API every backend offers, as a typing Protocol.
 
-:class:`~aibo_driver.robot.Robot` (``urbi://``, ``emulator://``) implements it directly; the Aibo
-Link client (``link://``) and the recording player (``replay://``) implement the same methods, so
-brains, recorders, the Gymnasium env and the conformance suite are written once against this.
+:class:`~aibo_driver.base.StreamingRobot` implements it once for every backend:
+:class:`~aibo_driver.robot.Robot` (``urbi://``, ``emulator://``), the Aibo Link client
+(``link://``) and the recording player (``replay://``) supply only their transport. Brains,
+recorders, the Gymnasium env and the conformance suite are written once against this.
 Units are SI and radians; times are robot time in seconds.
+
+Errors are those of :mod:`aibo_driver.errors`: bad arguments raise
+:class:`~aibo_driver.errors.InvalidCommand`, motion under a latched e-stop
+:class:`~aibo_driver.errors.EStopActive`, a command while the link is down
+:class:`~aibo_driver.errors.LinkLost`, ``advance()`` in real time and any command on a replay
+(but ``stop()`` and ``estop()``) :class:`~aibo_driver.errors.Unsupported`; each method of
+:class:`~aibo_driver.base.StreamingRobot` says which it raises.
 """
 
 from __future__ import annotations

@@ -1,8 +1,9 @@
 """``observe()`` for every backend: a Perception fed from a robot's own streams.
 
-:class:`~aibo_driver.robot.Robot`, the recording player and, when its server sends no usable
-observation vectors, the Link client all compute the observation the same way: the latest
-sensor frame, the latest camera frame, and every microphone chunk since the previous call.
+:class:`~aibo_driver.base.StreamingRobot` owns one, so every backend (the Robot, the recording
+player and, when its server sends no usable observation vectors, the Link client) computes the
+observation the same way: the latest sensor frame, the latest camera frame, and every
+microphone chunk since the previous call.
 Each frame is fed once, however often ``observe()`` is called. The feeder follows the audio
 from its creation (the last 64 chunks, 2 s), so the first observation already hears the room.
 """

@@ -48,10 +48,9 @@ from aibo_driver.errors import (
     LeaseHeld,
     LinkLost,
     LinkServerLost,
-    LinkVersionError,
     Timeout,
 )
-from aibo_driver.link.requests import RequestPool, remote_error, request_frame
+from aibo_driver.link.requests import RequestPool, check_welcome, remote_error, request_frame
 from aibo_driver.link.subscriber import StreamReceiver
 from aibo_driver.link.url import CLIENT_KEY, DEFAULT_PORT, ClientKeys, LinkUrl, parse_link_url
 from aibo_driver.types import LinkStats
@@ -60,7 +59,6 @@ from protocols.link import (
     MAX_BODY,
     MINOR,
     OPS,
-    SENSOR_FIELDS,
     Bye,
     Heartbeat,
     Hello,
@@ -69,7 +67,6 @@ from protocols.link import (
     Reply,
     Status,
     Welcome,
-    digest,
     pack,
     unpack,
 )
@@ -464,34 +461,7 @@ class LinkRobot(StreamingRobot):
 
     def _adopt(self, welcome: Welcome, robot_time: float) -> None:
         """Take the server's description: version, layouts, clock, stream ports."""
-        if not welcome.version.startswith(f"{MAJOR}."):
-            raise LinkVersionError(self.url, f"the server speaks Aibo Link {welcome.version}")
-        streams = {s.name: s for s in welcome.streams}
-        sensors = streams.get("sensors")
-        if sensors is None or sensors.fields != SENSOR_FIELDS:
-            raise LinkVersionError(
-                self.url,
-                f"the server's sensor layout differs from this client's body model "
-                f"(server {welcome.body.get('digest')}, here {digest()})",
-            )
-        if welcome.body.get("digest") != digest():
-            log.warning(
-                "%s has another ERS-7 body model (%s, here %s): limits may differ",
-                self.url,
-                welcome.body.get("digest"),
-                digest(),
-            )
-        from aibo_driver.perception.perceiver import Observation
-
-        observation = streams.get("observation")
-        self._observation_ok = observation is not None and observation.fields == Observation.FIELDS
-        if not self._observation_ok:
-            log.warning(
-                "%s sends no observation vectors of this client's layout (v%d): computing "
-                "them here from the streams",
-                self.url,
-                Observation.VERSION,
-            )
+        self._observation_ok = check_welcome(self.url, welcome)
         new_session = welcome.session != self._session
         self._welcome = welcome
         self._session = welcome.session

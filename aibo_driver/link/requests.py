@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import contextlib
 import functools
+import logging
 import math
 import threading
 import time
@@ -35,6 +36,7 @@ from protocols.link import (
     MAJOR,
     MAX_FRAME,
     MINOR,
+    SENSOR_FIELDS,
     Envelope,
     ErrorInfo,
     MessageType,
@@ -43,13 +45,16 @@ from protocols.link import (
     Request,
     VersionMismatch,
     Welcome,
+    digest,
     pack,
     unpack,
 )
 from protocols.link.control import encode_control
 from protocols.link.envelope import encode
 
-__all__ = ["RequestPool", "remote_error", "request_frame"]
+__all__ = ["RequestPool", "check_welcome", "remote_error", "request_frame"]
+
+log = logging.getLogger(__name__)
 
 _POOL_SIZE = 8
 _HANDSHAKE_FAILED = (
@@ -228,6 +233,42 @@ def remote_error(info: ErrorInfo) -> AiboError:
         if key.isidentifier() and not key.startswith("_"):
             setattr(err, key, value)
     return err
+
+
+def check_welcome(url: str, welcome: Welcome) -> bool:
+    """Whether this client can use the observation vectors of the server that sent
+    ``welcome`` (else it computes them from the streams; both cases are logged). Raises
+    :class:`~aibo_driver.errors.LinkVersionError` for a server of another major version or
+    another sensor layout."""
+    if not welcome.version.startswith(f"{MAJOR}."):
+        raise LinkVersionError(url, f"the server speaks Aibo Link {welcome.version}")
+    streams = {s.name: s for s in welcome.streams}
+    sensors = streams.get("sensors")
+    if sensors is None or sensors.fields != SENSOR_FIELDS:
+        raise LinkVersionError(
+            url,
+            f"the server's sensor layout differs from this client's body model "
+            f"(server {welcome.body.get('digest')}, here {digest()})",
+        )
+    if welcome.body.get("digest") != digest():
+        log.warning(
+            "%s has another ERS-7 body model (%s, here %s): limits may differ",
+            url,
+            welcome.body.get("digest"),
+            digest(),
+        )
+    from aibo_driver.perception.perceiver import Observation
+
+    observation = streams.get("observation")
+    usable = observation is not None and observation.fields == Observation.FIELDS
+    if not usable:
+        log.warning(
+            "%s sends no observation vectors of this client's layout (v%d): computing "
+            "them here from the streams",
+            url,
+            Observation.VERSION,
+        )
+    return usable
 
 
 def _answer_to_hello(
