@@ -27,7 +27,7 @@ import math
 import threading
 from abc import ABC, abstractmethod
 from collections.abc import Callable, Iterator
-from typing import TYPE_CHECKING, TypeVar
+from typing import TYPE_CHECKING, Self, TypeVar
 
 import numpy as np
 
@@ -92,7 +92,9 @@ class StreamingRobot(ABC):
     # ------------------------------------------------------------------------ lifecycle
 
     def close(self) -> None:
-        """Stop the backend's threads, the streams and the transport (idempotent)."""
+        """Stop the backend's threads, the streams and the transport (idempotent): a robot
+        stops walking and disconnects, a Link client leaves its server, a replay closes its
+        file."""
         if self._closing:
             return
         self._closing = True
@@ -104,7 +106,7 @@ class StreamingRobot(ABC):
         self._audio_sub.close()
         self._feeder.close()
 
-    def __enter__(self) -> StreamingRobot:
+    def __enter__(self) -> Self:
         return self
 
     def __exit__(self, *exc: object) -> None:
@@ -340,6 +342,9 @@ class StreamingRobot(ABC):
         return self._send_sound(check_sound(samples, rate), rate)
 
     # ------------------------------------------------------------------------ transport hooks
+
+    # A backend supplies the commands it can send; one without a command transport refuses
+    # them (Unsupported), and a read-only one (``_read_only``) refuses before any check.
 
     def _refused(self, command: str) -> Unsupported:
         return Unsupported(f"{command}() cannot run on {self._where}: it takes no commands")

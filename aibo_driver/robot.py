@@ -128,11 +128,8 @@ class Robot(StreamingRobot):
         if self.lockstep:
             self.advance(ers7.TIMING.cycle)  # one cycle, so that every stream has data
 
-    def close(self) -> None:
-        """Stop walking, stop the streams and disconnect (idempotent)."""
-        super().close()
-
     def _shut_down(self) -> None:
+        """Stop walking, stop the streams and disconnect (the supervisor has stopped)."""
         conn, self._conn = self._conn, None
         if conn is not None:
             with contextlib.suppress(AiboError):
@@ -142,9 +139,6 @@ class Robot(StreamingRobot):
         self._backend.close()
         self._stats.connected = False
         log.info("disconnected from %s", self.url.text)
-
-    def __enter__(self) -> Robot:
-        return self
 
     @property
     def connected(self) -> bool:

@@ -223,9 +223,6 @@ class LinkRobot(StreamingRobot):
         if self._supervising:
             log.info("disconnected from %s", self.url)
 
-    def __enter__(self) -> LinkRobot:
-        return self
-
     @property
     def connected(self) -> bool:
         """The server answers and its robot is connected."""

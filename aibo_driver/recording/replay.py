@@ -466,16 +466,10 @@ class ReplayRobot(StreamingRobot):
 
     # ------------------------------------------------------------------------ lifecycle
 
-    def close(self) -> None:
-        """Stop playing and close the file (idempotent)."""
-        super().close()
-
     def _shut_down(self) -> None:
+        """Stop playing (the player has stopped) and close the file."""
         with self._deliver_lock:
             self._reader.close()
-
-    def __enter__(self) -> ReplayRobot:
-        return self
 
     @property
     def connected(self) -> bool:
