@@ -10,8 +10,11 @@ import logging
 import math
 import time
 from collections.abc import Callable
+from numbers import Real
 
+from emulator.errors import ConfigError
 from protocols import ers7
+from protocols.errors import BadArgument
 
 __all__ = [
     "CYCLE_MS",
@@ -28,9 +31,12 @@ CYCLE_MS: int = ers7.TIMING.cycle_ms  # the URBI work cycle = one OPEN-R sensor 
 
 
 def check_speed(speed: float) -> float:
-    """``speed`` if it is a real-time factor robot time can run at (> 0); else ValueError."""
-    if not speed > 0:
-        raise ValueError(f"speed must be > 0, got {speed!r}")
+    """``speed`` if it is a real-time factor robot time can run at (> 0).
+
+    Raises :class:`~emulator.errors.ConfigError` (a ``ValueError``) if it is not a number > 0.
+    """
+    if not isinstance(speed, Real) or not speed > 0:
+        raise ConfigError(f"speed must be > 0, got {speed!r}")
     return speed
 
 
@@ -40,9 +46,13 @@ def valid_advance(ms: float) -> bool:
 
 
 def check_advance(ms: float) -> float:
-    """``ms`` if a lockstep advance may ask for it (:func:`valid_advance`); else ValueError."""
-    if not valid_advance(ms):
-        raise ValueError(f"advance needs a finite number of ms >= 0, got {ms!r}")
+    """``ms`` if a lockstep advance may ask for it (:func:`valid_advance`).
+
+    Raises :class:`~protocols.errors.BadArgument` (a ``ValueError``) if it is not a finite number
+    of ms >= 0.
+    """
+    if not isinstance(ms, Real) or not valid_advance(ms):
+        raise BadArgument(f"advance needs a finite number of ms >= 0, got {ms!r}")
     return ms
 
 

@@ -20,6 +20,9 @@ import asyncio
 import contextlib
 import logging
 from collections import deque
+from numbers import Real
+
+from emulator.errors import ConfigError
 
 __all__ = ["SEND_QUEUE_MAX", "SMALL_WRITE", "Link", "check_bandwidth", "check_small_write_delay"]
 
@@ -31,16 +34,22 @@ MAX_SMALL_WRITE_DELAY = 10.0  # s
 
 
 def check_bandwidth(bandwidth: float | None) -> float | None:
-    """``bandwidth`` if it is a link cap (> 0 bits/s) or None (no cap); else ValueError."""
-    if bandwidth is not None and not bandwidth > 0:
-        raise ValueError(f"bandwidth must be > 0 bits/s, got {bandwidth!r}")
+    """``bandwidth`` if it is a link cap (> 0 bits/s) or None (no cap).
+
+    Raises :class:`~emulator.errors.ConfigError` (a ``ValueError``) if it is neither.
+    """
+    if bandwidth is not None and (not isinstance(bandwidth, Real) or not bandwidth > 0):
+        raise ConfigError(f"bandwidth must be > 0 bits/s, got {bandwidth!r}")
     return bandwidth
 
 
 def check_small_write_delay(delay: float) -> float:
-    """``delay`` if it is a small-write delay of 0..10 s; else ValueError."""
-    if not 0.0 <= delay <= MAX_SMALL_WRITE_DELAY:
-        raise ValueError(f"small_write_delay must be 0..10 s, got {delay!r}")
+    """``delay`` if it is a small-write delay of 0..10 s.
+
+    Raises :class:`~emulator.errors.ConfigError` (a ``ValueError``) if it is not.
+    """
+    if not isinstance(delay, Real) or not 0.0 <= delay <= MAX_SMALL_WRITE_DELAY:
+        raise ConfigError(f"small_write_delay must be 0..10 s, got {delay!r}")
     return delay
 
 

@@ -21,6 +21,8 @@ import math
 from dataclasses import dataclass
 from typing import Literal
 
+from protocols.errors import UnknownName
+
 __all__ = [
     "AUDIO",
     "BUTTONS",
@@ -360,18 +362,26 @@ _ALIASES = {"distanceFar": "distance"}
 
 
 def device(name: str) -> Joint | Led | Sensor | Button:
-    """Look a device up by its URBI name (``headPan``, ``ledF3``, ``accelX``, ``backSensorM``)."""
+    """Look a device up by its URBI name (``headPan``, ``ledF3``, ``accelX``, ``backSensorM``).
+
+    Raises :class:`~protocols.errors.UnknownName` (a ``KeyError``) if no ERS-7 device has that
+    name (``name`` not a string included).
+    """
     try:
         return _DEVICES[_ALIASES.get(name, name)]
-    except KeyError:
-        raise KeyError(f"no ERS-7 device named {name!r}") from None
+    except (KeyError, TypeError):  # TypeError: an unhashable name
+        raise UnknownName(f"no ERS-7 device named {name!r}") from None
 
 
 def joint(name: str) -> Joint:
-    """Look a joint up by its URBI name; ``KeyError`` if it is not a joint."""
+    """Look a joint up by its URBI name.
+
+    Raises :class:`~protocols.errors.UnknownName` (a ``KeyError``) if ``name`` is not an ERS-7
+    joint.
+    """
     dev = device(name)
     if not isinstance(dev, Joint):
-        raise KeyError(f"{name!r} is not an ERS-7 joint")
+        raise UnknownName(f"{name!r} is not an ERS-7 joint")
     return dev
 
 

@@ -16,6 +16,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from emulator.errors import EmulatorError
 from emulator.world.camera import encode_jpeg, to_ycbcr
 from protocols import ers7
 from protocols.urbi import SAMPLE_SIGNED, SAMPLE_UNSIGNED
@@ -29,8 +30,9 @@ if TYPE_CHECKING:
 __all__ = ["CallResult", "DeviceError", "Devices", "ImageValue", "SoundValue", "Value"]
 
 
-class DeviceError(Exception):
-    """A device access the robot would refuse; ``str(err)`` is the text after ``!!! ``."""
+class DeviceError(EmulatorError):
+    """A device access the robot would refuse; ``str(err)`` is the text after ``!!! ``. The kernel
+    always answers it as that line; it never reaches a caller of the emulator."""
 
 
 @dataclass(frozen=True, slots=True)

@@ -21,9 +21,11 @@ from collections.abc import Callable
 from typing import Any, TypeVar
 
 from emulator.clock import LockstepClock, RealTimeClock, check_advance, check_speed
+from emulator.errors import ConfigError
 from emulator.impairments import SEND_QUEUE_MAX, Link, check_bandwidth, check_small_write_delay
 from emulator.urbi.kernel import Kernel, Session
-from emulator.world.simulation import World
+from emulator.world.simulation import World, check_light, check_seed
+from protocols.errors import WrongState
 
 __all__ = ["DEFAULT_PORT", "Emulator"]
 
@@ -253,6 +255,9 @@ class Emulator:
     ``emulator.advance(ms);``) moves it; otherwise robot time runs at ``speed`` x real time.
     ``bandwidth`` (bits/s) and ``small_write_delay`` (s, for writes under 1024 bytes) impair the
     link. Binding anything but a loopback address needs ``allow_remote=True``.
+
+    Raises :class:`~emulator.errors.ConfigError` (a ``ValueError``) for a bad seed, light, speed,
+    port, host, ``bandwidth`` or ``small_write_delay``, before any thread starts.
     """
 
     def __init__(
@@ -271,13 +276,17 @@ class Emulator:
         send_queue: int = SEND_QUEUE_MAX,
     ) -> None:
         # The clock and the links check these again; checking here fails before the thread starts.
+        check_seed(seed)
+        check_light(light)
         check_speed(speed)
         check_bandwidth(bandwidth)
         check_small_write_delay(small_write_delay)
-        if not 0 <= port <= 65535:
-            raise ValueError(f"port must be 0..65535, got {port!r}")
+        if isinstance(port, bool) or not isinstance(port, int) or not 0 <= port <= 65535:
+            raise ConfigError(f"port must be an integer 0..65535, got {port!r}")
+        if not isinstance(host, str):
+            raise ConfigError(f"host must be a string (an address or a host name), got {host!r}")
         if not allow_remote and not _is_loopback(host):
-            raise ValueError(f"{host!r} is not a loopback address; pass allow_remote=True")
+            raise ConfigError(f"{host!r} is not a loopback address; pass allow_remote=True")
         self.seed, self.light, self.host = seed, light, host
         self.speed, self.lockstep = speed, lockstep
         self.bandwidth, self.small_write_delay = bandwidth, small_write_delay
@@ -291,9 +300,13 @@ class Emulator:
     # -- life cycle -------------------------------------------------------------------
 
     def start(self) -> Emulator:
-        """Listen and start the clock; returns once clients can connect."""
+        """Listen and start the clock; returns once clients can connect.
+
+        Raises :class:`~protocols.errors.WrongState` (a ``RuntimeError``) if it is already
+        started, and ``OSError`` if the port cannot be bound.
+        """
         if self._thread is not None:
-            raise RuntimeError("emulator already started")
+            raise WrongState("emulator already started; stop() it first, or use restart()")
         ready = threading.Event()
         failure: list[BaseException] = []
 
@@ -360,8 +373,10 @@ class Emulator:
 
     @property
     def port(self) -> int:
+        """The port clients connect to. Raises :class:`~protocols.errors.WrongState` (a
+        ``RuntimeError``) before :meth:`start`."""
         if self._port is None:
-            raise RuntimeError("emulator not started")
+            raise WrongState("emulator not started: call start() or use it as a context manager")
         return self._port
 
     @property
@@ -371,7 +386,7 @@ class Emulator:
     def _call(self, fn: Callable[[_Core], T], timeout: float | None = 30.0) -> T:
         """Run ``fn(core)`` in the emulator thread and return its result."""
         if self._loop is None or self._core is None:
-            raise RuntimeError("emulator not started")
+            raise WrongState("emulator not started: call start() or use it as a context manager")
         core = self._core
 
         async def run() -> T:
@@ -383,9 +398,14 @@ class Emulator:
         return asyncio.run_coroutine_threadsafe(run(), self._loop).result(timeout)
 
     def advance(self, ms: float, timeout: float | None = 600.0) -> int:
-        """Lockstep: run robot time ``ms`` further; returns the robot time (ms) after it."""
+        """Lockstep: run robot time ``ms`` further; returns the robot time (ms) after it.
+
+        Raises :class:`~protocols.errors.WrongState` (a ``RuntimeError``) unless the emulator is
+        started in lockstep, :class:`~protocols.errors.BadArgument` (a ``ValueError``) if ``ms``
+        is not a finite number >= 0.
+        """
         if not self.lockstep:
-            raise RuntimeError("advance() needs Emulator(lockstep=True)")
+            raise WrongState("advance() needs Emulator(lockstep=True)")
         check_advance(ms)
         return self._call(lambda core: core.advance(ms), timeout)
 

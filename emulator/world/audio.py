@@ -21,6 +21,7 @@ import numpy as np
 
 from emulator.world.room import RoomConfig
 from protocols import ers7
+from protocols.errors import BadArgument
 
 __all__ = ["RATE", "Clip", "Listener", "Soundscape", "clap", "whistle"]
 
@@ -82,14 +83,18 @@ class Soundscape:
 
     def play(self, now: int, samples: np.ndarray, rate: int) -> None:
         """Queue samples (int16 mono, or (n, 2) mixed down) on the robot's loudspeaker at sample
-        ``now``; they play after whatever is already queued."""
+        ``now``; they play after whatever is already queued.
+
+        Raises :class:`~protocols.errors.BadArgument` (a ``ValueError``) for samples that are not
+        numbers shaped (n,) or (n, 2), or are not finite, or a rate outside 1000..48000 Hz.
+        """
         data = np.asarray(samples)
         if data.ndim == 2 and data.shape[1] == 2:
             data = data.mean(axis=1)
         if data.ndim != 1 or not (
             np.issubdtype(data.dtype, np.integer) or np.issubdtype(data.dtype, np.floating)
         ):
-            raise ValueError(
+            raise BadArgument(
                 f"expected int16 samples shaped (n,) or (n, 2), got {data.dtype} "
                 f"{np.shape(samples)}"
             )
@@ -98,9 +103,9 @@ class Soundscape:
             or not isinstance(rate, int | np.integer)
             or not 1000 <= rate <= 48000
         ):
-            raise ValueError(f"sample rate must be an integer 1000..48000 Hz, got {rate!r}")
+            raise BadArgument(f"sample rate must be an integer 1000..48000 Hz, got {rate!r}")
         if not np.all(np.isfinite(data)):
-            raise ValueError("samples must be finite")
+            raise BadArgument("samples must be finite")
         data = data.astype(np.float64)
         if rate != RATE and len(data):
             n_out = max(1, round(len(data) * RATE / rate))

@@ -22,6 +22,7 @@ from collections.abc import Iterable
 import cv2
 import numpy as np
 
+from emulator.errors import ConfigError
 from emulator.world.room import (
     Lighting,
     RoomConfig,
@@ -34,6 +35,7 @@ from emulator.world.room import (
     wall_exit,
 )
 from protocols import ers7
+from protocols.errors import BadArgument
 
 __all__ = ["MAX_SIZE", "Camera", "encode_jpeg", "to_ycbcr"]
 
@@ -502,7 +504,7 @@ class Camera:
         key = (width, height)
         if key not in self._rays:
             if not (1 <= width <= MAX_SIZE[0] and 1 <= height <= MAX_SIZE[1]):
-                raise ValueError(
+                raise BadArgument(
                     f"camera size {width}x{height} outside 1x1..{MAX_SIZE[0]}x{MAX_SIZE[1]}"
                 )
             self._rays[key] = _Rays(width, height)
@@ -512,7 +514,7 @@ class Camera:
         try:
             return self._cfg.lights[light]
         except KeyError:
-            raise ValueError(
+            raise ConfigError(
                 f"unknown light {light!r}; known: {sorted(self._cfg.lights)}"
             ) from None
 
@@ -544,14 +546,18 @@ class Camera:
 
 
 def encode_jpeg(bgr: np.ndarray, quality: int) -> bytes:
-    """JPEG bytes of a BGR frame; ``quality`` is URBI's ``camera.jpegfactor`` (0..100)."""
+    """JPEG bytes of a BGR frame; ``quality`` is URBI's ``camera.jpegfactor`` (0..100).
+
+    Raises :class:`~protocols.errors.BadArgument` (a ``ValueError``) for a frame that is not
+    (H, W, 3) uint8 or a quality outside 0..100.
+    """
     _check_frame(bgr)
     if (
         isinstance(quality, bool)
         or not isinstance(quality, int | np.integer)
         or not 0 <= quality <= 100
     ):
-        raise ValueError(f"JPEG quality must be an integer 0..100, got {quality!r}")
+        raise BadArgument(f"JPEG quality must be an integer 0..100, got {quality!r}")
     ok, buf = cv2.imencode(".jpg", bgr, [cv2.IMWRITE_JPEG_QUALITY, int(quality)])
     if not ok:  # pragma: no cover - OpenCV only fails on invalid input, checked above
         raise RuntimeError("OpenCV failed to encode the frame")
@@ -559,7 +565,11 @@ def encode_jpeg(bgr: np.ndarray, quality: int) -> bytes:
 
 
 def to_ycbcr(bgr: np.ndarray) -> bytes:
-    """The frame as interleaved Y, Cb, Cr bytes (URBI ``camera.format`` 0), row by row."""
+    """The frame as interleaved Y, Cb, Cr bytes (URBI ``camera.format`` 0), row by row.
+
+    Raises :class:`~protocols.errors.BadArgument` (a ``ValueError``) for a frame that is not
+    (H, W, 3) uint8.
+    """
     _check_frame(bgr)
     ycrcb = cv2.cvtColor(bgr, cv2.COLOR_BGR2YCrCb)
     return np.ascontiguousarray(ycrcb[:, :, (0, 2, 1)]).tobytes()
@@ -573,4 +583,6 @@ def _check_frame(bgr: np.ndarray) -> None:
         or bgr.shape[2] != 3
     ):
         shape = getattr(bgr, "shape", None)
-        raise ValueError(f"expected an (H, W, 3) uint8 BGR frame, got {type(bgr).__name__} {shape}")
+        raise BadArgument(
+            f"expected an (H, W, 3) uint8 BGR frame, got {type(bgr).__name__} {shape}"
+        )

@@ -17,6 +17,8 @@ from enum import IntEnum
 
 import numpy as np
 
+from emulator.errors import ConfigError
+
 __all__ = [
     "Box",
     "Cylinder",
@@ -52,7 +54,11 @@ class Lighting:
 
 @dataclass(frozen=True)
 class RoomConfig:
-    """Every physical constant of the emulated room, in SI units. Override any with keywords."""
+    """Every physical constant of the emulated room, in SI units. Override any with keywords.
+
+    Raises :class:`~emulator.errors.ConfigError` (a ``ValueError``) for a room the robot cannot
+    live in (too small, a start outside it, a tone outside the mic's band, no lights).
+    """
 
     # --- the room: the paper's 4 ft x 4 ft play pen with low walls
     size: float = 1.22
@@ -159,18 +165,18 @@ class RoomConfig:
 
     def __post_init__(self) -> None:
         if not self.size > 2 * self.nose_reach:
-            raise ValueError(f"room size {self.size} m is too small for the robot")
+            raise ConfigError(f"room size {self.size} m is too small for the robot")
         for name in ("robot_start", "ball_start", "speaker_position"):
             x, y = getattr(self, name)[:2]
             if not (0.0 < x < self.size and 0.0 < y < self.size):
-                raise ValueError(f"{name} {getattr(self, name)} is outside the room")
+                raise ConfigError(f"{name} {getattr(self, name)} is outside the room")
         if not 0.0 < self.tone_hz < 8000.0:
-            raise ValueError(f"tone_hz {self.tone_hz} must be within the 16 kHz mic's band")
+            raise ConfigError(f"tone_hz {self.tone_hz} must be within the 16 kHz mic's band")
         if not self.lights:
-            raise ValueError("at least one lighting preset is needed")
+            raise ConfigError("at least one lighting preset is needed")
         if not (self.free_ball_after > 0.0 and self.free_ball_distance > 0.0):
-            raise ValueError(f"free_ball_after ({self.free_ball_after} s) and free_ball_distance "
-                             f"({self.free_ball_distance} m) must be > 0")
+            raise ConfigError(f"free_ball_after ({self.free_ball_after} s) and free_ball_distance "
+                              f"({self.free_ball_distance} m) must be > 0")
 
     @property
     def capture_offset(self) -> float:

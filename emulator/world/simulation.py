@@ -42,13 +42,15 @@ import struct
 
 import numpy as np
 
+from emulator.errors import ConfigError
 from emulator.world.audio import RATE, Listener, Soundscape
 from emulator.world.camera import Camera
 from emulator.world.experimenter import Experimenter
 from emulator.world.room import Room, RoomConfig, body_frame, cast, head_frame, rot_pitch
 from protocols import ers7
+from protocols.errors import BadArgument, UnknownName
 
-__all__ = ["SIT", "STAND", "World"]
+__all__ = ["SIT", "STAND", "World", "check_light", "check_seed"]
 
 log = logging.getLogger(__name__)
 
@@ -109,14 +111,41 @@ _POSE = struct.Struct("8d")  # World._pose: the floats the frames are made of
 _BALL = struct.Struct("3d")
 
 
+def check_seed(seed: int) -> int:
+    """``seed`` if a World can be seeded with it (an integer >= 0).
+
+    Raises :class:`~emulator.errors.ConfigError` (a ``ValueError``) if it is not.
+    """
+    if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0:
+        raise ConfigError(f"seed must be an integer >= 0, got {seed!r}")
+    return seed
+
+
+def check_light(light: str, config: RoomConfig | None = None) -> str:
+    """``light`` if it names one of the lighting presets of ``config`` (default: RoomConfig()).
+
+    Raises :class:`~emulator.errors.ConfigError` (a ``ValueError``) if it does not.
+    """
+    lights = (config if config is not None else RoomConfig()).lights
+    if not isinstance(light, str) or light not in lights:
+        raise ConfigError(f"unknown light {light!r}; known: {sorted(lights)}")
+    return light
+
+
 class World:
-    """One ERS-7 in the play room. See the module docstring and ``notes/world_api.md``."""
+    """One ERS-7 in the play room. See the module docstring and ``notes/world_api.md``.
+
+    Raises :class:`~emulator.errors.ConfigError` (a ``ValueError``) for a bad ``seed`` or
+    ``light`` (see :func:`check_seed`, :func:`check_light`). Its methods raise
+    :class:`~protocols.errors.UnknownName` (a ``KeyError``) for a name that is not a device of the
+    right kind, and :class:`~protocols.errors.BadArgument` (a ``ValueError``) for a bad value.
+    """
 
     def __init__(
         self, seed: int = 0, light: str = "bright", config: RoomConfig | None = None
     ) -> None:
         self.config = cfg = config if config is not None else RoomConfig()
-        root = np.random.default_rng(seed)
+        root = np.random.default_rng(check_seed(seed))
         # Independent streams, so that reading the camera more or less often leaves physics alone.
         physics, people, camera, audio, sensors = root.spawn(5)
         self._sensor_rng = sensors
@@ -179,7 +208,7 @@ class World:
     def step(self, dt_ms: int = _FRAME_MS) -> None:
         """Advance robot time by ``dt_ms`` in OPEN-R frames of 8 ms (a remainder is a short one)."""
         if isinstance(dt_ms, bool) or not isinstance(dt_ms, int | np.integer) or dt_ms <= 0:
-            raise ValueError(
+            raise BadArgument(
                 f"dt_ms must be a positive integer number of milliseconds, got {dt_ms!r}"
             )
         remaining = int(dt_ms)
@@ -308,9 +337,9 @@ class World:
         joint = ers7.joint(name)
         target = float(target_rad)
         if not math.isfinite(target):
-            raise ValueError(f"{name} target must be finite, got {target_rad!r}")
+            raise BadArgument(f"{name} target must be finite, got {target_rad!r}")
         if duration is not None and speed is not None:
-            raise ValueError("give either duration or speed, not both")
+            raise BadArgument("give either duration or speed, not both")
         if joint.kind == "bimotor":
             self._ears[name] = 1.0 if target >= 0.5 else 0.0
             return
@@ -320,7 +349,7 @@ class World:
         if duration is not None:
             duration = float(duration)
             if not 0.0 <= duration < math.inf:
-                raise ValueError(
+                raise BadArgument(
                     f"duration must be a finite number of seconds >= 0, got {duration!r}"
                 )
             distance = abs(target - self._angle[i])
@@ -332,7 +361,7 @@ class World:
         elif speed is not None:
             rate = float(speed)
             if not rate > 0.0:
-                raise ValueError(f"speed must be > 0 rad/s, got {speed!r}")
+                raise BadArgument(f"speed must be > 0 rad/s, got {speed!r}")
             rate = min(rate, max_speed)
         else:
             rate = max_speed
@@ -365,17 +394,17 @@ class World:
     def set_led(self, name: str, value: float) -> None:
         led = ers7.device(name)
         if not isinstance(led, ers7.Led):
-            raise KeyError(f"{name!r} is not an ERS-7 LED")
+            raise UnknownName(f"{name!r} is not an ERS-7 LED")
         value = float(value)
         if not math.isfinite(value):
-            raise ValueError(f"{name} value must be finite, got {value!r}")
+            raise BadArgument(f"{name} value must be finite, got {value!r}")
         value = min(max(value, 0.0), 1.0)
         self._leds[name] = float(value >= 0.5) if led.kind == "biled" else value
 
     def led(self, name: str) -> float:
         led = ers7.device(name)
         if not isinstance(led, ers7.Led):
-            raise KeyError(f"{name!r} is not an ERS-7 LED")
+            raise UnknownName(f"{name!r} is not an ERS-7 LED")
         return self._leds[name]
 
     def walk(self, duration: float, *, period: float = 1.0) -> None:
@@ -406,9 +435,9 @@ class World:
     def _gait_command(self, duration: float, period: float) -> tuple[float, float, float] | None:
         duration, period = float(duration), float(period)
         if math.isnan(duration):
-            raise ValueError("walk/turn duration must be a number of seconds, got NaN")
+            raise BadArgument("walk/turn duration must be a number of seconds, got NaN")
         if not (period > 0.0 and math.isfinite(period)):
-            raise ValueError(f"period must be a positive number of seconds, got {period!r}")
+            raise BadArgument(f"period must be a positive number of seconds, got {period!r}")
         if duration == 0.0:
             return None
         return (self._time_ms / 1000.0 + abs(duration), math.copysign(1.0, duration), period)
@@ -422,7 +451,10 @@ class World:
             self.set_joint(name, value, duration=_POSTURE_TIME)
 
     def play(self, samples: np.ndarray, rate: int) -> None:
-        """Queue int16 samples (mono, or (n, 2) mixed down) on the robot's loudspeaker."""
+        """Queue int16 samples (mono, or (n, 2) mixed down) on the robot's loudspeaker.
+
+        Raises :class:`~protocols.errors.BadArgument` as :meth:`Soundscape.play` does.
+        """
         self._sound.play(self._time_ms * RATE // 1000, samples, rate)
 
     @property
@@ -435,16 +467,16 @@ class World:
         a firm touch (well above Sony's on-threshold) or 1 for switches."""
         button = ers7.device(name)
         if not isinstance(button, ers7.Button):
-            raise KeyError(f"{name!r} is not an ERS-7 touch sensor or switch")
+            raise UnknownName(f"{name!r} is not an ERS-7 touch sensor or switch")
         duration = float(duration)
         if not 0.0 <= duration < math.inf:
-            raise ValueError(f"duration must be a finite number of seconds >= 0, got {duration!r}")
+            raise BadArgument(f"duration must be a finite number of seconds >= 0, got {duration!r}")
         if value is None:
             firm = min(button.on_threshold + 15.0, button.wire_range[1])
             value = 1.0 if button.kind == "switch" else firm
         lo, hi = button.wire_range
         if not lo <= float(value) <= hi:
-            raise ValueError(f"{name} reads {lo}..{hi}, got {value!r}")
+            raise BadArgument(f"{name} reads {lo}..{hi}, got {value!r}")
         self._presses[name] = (self._time_ms / 1000.0 + duration, float(value))
         self._snapshot = None
 
@@ -458,9 +490,9 @@ class World:
             return self._readings()[known]
         dev = ers7.device(name)
         if isinstance(dev, ers7.Joint):
-            raise KeyError(f"{name!r} is a joint: use World.joint()")
+            raise UnknownName(f"{name!r} is a joint: use World.joint()")
         if isinstance(dev, ers7.Led):
-            raise KeyError(f"{name!r} is an LED: use World.led()")
+            raise UnknownName(f"{name!r} is an LED: use World.led()")
         return self._readings()[dev.name]
 
     def read_many(self, names: tuple[str, ...]) -> list[float]:
@@ -578,7 +610,7 @@ class World:
         """A fresh (height, width, 3) uint8 BGR frame from the head camera."""
         for v in (width, height):
             if isinstance(v, bool) or not isinstance(v, int | np.integer):
-                raise ValueError(f"camera size must be integers, got {width!r}x{height!r}")
+                raise BadArgument(f"camera size must be integers, got {width!r}x{height!r}")
         origin, rotation = self._pose()[2]
         return self._camera.render(
             origin, rotation, self._ball_xyz(), self._light, int(width), int(height)
@@ -605,9 +637,7 @@ class World:
 
     @light.setter
     def light(self, name: str) -> None:
-        if name not in self.config.lights:
-            raise ValueError(f"unknown light {name!r}; known: {sorted(self.config.lights)}")
-        self._light = name
+        self._light = check_light(name, self.config)
 
     @property
     def robot_pose(self) -> tuple[float, float, float]:

@@ -16,7 +16,7 @@ import struct
 from dataclasses import dataclass, field
 from typing import Any
 
-from protocols.errors import ProtocolError
+from protocols.errors import BadArgument, ProtocolError
 from protocols.link.envelope import HEADER, MAJOR, MAX_BODY, MINOR
 
 __all__ = [
@@ -455,19 +455,26 @@ Control = Hello | Welcome | Refused | Request | Reply | Heartbeat | Bye | Status
 
 
 def encode_control(message: Control) -> bytes:
-    """The body bytes of a control message (ValueError if it is not strict JSON or too big)."""
-    text = _ENCODER.encode(message.to_json()).encode("utf-8")
+    """The body bytes of a control message.
+
+    Raises :class:`~protocols.errors.BadArgument` (a ``ValueError``) if it is not strict JSON
+    (NaN, infinity) or over the size caps.
+    """
+    try:
+        text = _ENCODER.encode(message.to_json()).encode("utf-8")
+    except ValueError as err:  # json's "Out of range float values are not JSON compliant"
+        raise BadArgument(f"{type(message).__name__} is not strict JSON: {err}") from None
     if len(text) > MAX_JSON:
-        raise ValueError(f"control JSON of {len(text)} bytes is over the {MAX_JSON}-byte cap")
+        raise BadArgument(f"control JSON of {len(text)} bytes is over the {MAX_JSON}-byte cap")
     blob = message.blob if isinstance(message, Request) else b""
     body = _LENGTH.pack(len(text)) + text + blob
     if len(body) > MAX_BODY:
-        raise ValueError(f"request of {len(body)} bytes is over the {MAX_BODY}-byte cap")
+        raise BadArgument(f"request of {len(body)} bytes is over the {MAX_BODY}-byte cap")
     return body
 
 
-def _no_constants(name: str) -> float:
-    raise ValueError(f"{name} is not strict JSON")
+def _no_constants(name: str) -> float:  # decode_control turns it into a ProtocolError
+    raise BadArgument(f"{name} is not strict JSON")
 
 
 # Made once: json.dumps/loads with options build a new encoder/decoder on every call.

@@ -13,7 +13,7 @@ import struct
 from enum import IntEnum
 from typing import NamedTuple
 
-from protocols.errors import ProtocolError
+from protocols.errors import BadArgument, ProtocolError
 
 __all__ = [
     "HEADER",
@@ -112,11 +112,15 @@ def topic(stream: Stream) -> bytes:
 
 
 def encode(envelope: Envelope, body: bytes | bytearray | memoryview = b"") -> bytes:
-    """One Link frame: the header for ``envelope`` and ``body``; ValueError if out of range."""
+    """One Link frame: the header for ``envelope`` and ``body``.
+
+    Raises :class:`~protocols.errors.BadArgument` (a ``ValueError``) if a field is out of range or
+    the body is over :data:`MAX_BODY`.
+    """
     e = envelope
     _check(e)
     if len(body) > MAX_BODY:
-        raise ValueError(f"body of {len(body)} bytes is over the {MAX_BODY}-byte cap")
+        raise BadArgument(f"body of {len(body)} bytes is over the {MAX_BODY}-byte cap")
     header = HEADER.pack(
         MAGIC,
         MAJOR,
@@ -134,15 +138,15 @@ def encode(envelope: Envelope, body: bytes | bytearray | memoryview = b"") -> by
 
 def _check(e: Envelope) -> None:
     if not isinstance(e.type, MessageType) or not isinstance(e.stream, Stream):
-        raise ValueError(f"type and stream must be MessageType and Stream: {e!r}")
+        raise BadArgument(f"type and stream must be MessageType and Stream: {e!r}")
     if (e.type == MessageType.DATA) != (e.stream != Stream.NONE):
-        raise ValueError(f"DATA messages, and only they, carry a stream: {e!r}")
+        raise BadArgument(f"DATA messages, and only they, carry a stream: {e!r}")
     if not (0 <= e.seq < _U64 and 0 <= e.ref < _U64 and 0 <= e.minor < 256):
-        raise ValueError(f"seq and ref must be u64, minor u8: {e!r}")
+        raise BadArgument(f"seq and ref must be u64, minor u8: {e!r}")
     if not (-(2**63) <= e.send_time < 2**63):
-        raise ValueError(f"send_time must fit an i64: {e!r}")
+        raise BadArgument(f"send_time must fit an i64: {e!r}")
     if not (math.isnan(e.robot_time) or (math.isfinite(e.robot_time) and e.robot_time >= 0)):
-        raise ValueError(f"robot_time must be >= 0 s or NaN: {e!r}")
+        raise BadArgument(f"robot_time must be >= 0 s or NaN: {e!r}")
 
 
 def decode(frame: bytes | bytearray | memoryview) -> Frame:

@@ -15,7 +15,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 from protocols import ers7
-from protocols.errors import ProtocolError
+from protocols.errors import BadArgument, ProtocolError, WrongType
 from protocols.link.envelope import HEADER, MAX_BODY, Stream
 
 __all__ = [
@@ -93,7 +93,7 @@ class Vector:
 
 
 DataBody = SensorSample | CameraImage | AudioBlock | Vector
-_Raise = Callable[[str], Exception]  # ValueError when encoding, ProtocolError when decoding
+_Raise = Callable[[str], Exception]  # BadArgument when encoding, ProtocolError when decoding
 _STREAM_OF = {SensorSample: Stream.SENSORS, CameraImage: Stream.CAMERA, AudioBlock: Stream.AUDIO}
 
 
@@ -106,26 +106,32 @@ def stream_of(body: DataBody) -> Stream:
 
 
 def encode_data(body: DataBody) -> bytes:
-    """The body bytes of one stream message; ValueError if it does not fit its layout."""
+    """The body bytes of one stream message.
+
+    Raises :class:`~protocols.errors.BadArgument` (a ``ValueError``) if the body does not fit its
+    layout, :class:`~protocols.errors.WrongType` if ``body`` is not a stream body.
+    """
     if body.seq < 0 or body.seq >= 2**63:
-        raise ValueError(f"seq must be 0..2**63-1: {body.seq}")
+        raise BadArgument(f"seq must be 0..2**63-1: {body.seq}")
     if isinstance(body, SensorSample):
         return _encode_sensors(body)
     if isinstance(body, CameraImage):
         if body.format not in CAMERA_FORMATS:
-            raise ValueError(f"camera format must be one of {CAMERA_FORMATS}: {body.format!r}")
-        _check_image(body.format, body.width, body.height, len(body.data), ValueError)
+            raise BadArgument(f"camera format must be one of {CAMERA_FORMATS}: {body.format!r}")
+        _check_image(body.format, body.width, body.height, len(body.data), BadArgument)
         code = CAMERA_FORMATS.index(body.format)
         return _CAMERA.pack(body.seq, body.width, body.height, code) + bytes(body.data)
     if isinstance(body, AudioBlock):
-        _check_audio(body.rate, body.channels, len(body.data), ValueError)
+        _check_audio(body.rate, body.channels, len(body.data), BadArgument)
         return _AUDIO.pack(body.seq, body.rate, body.channels, 16) + bytes(body.data)
     if isinstance(body, Vector):
         if not (0 <= body.version < 2**16 and len(body.values) <= MAX_VECTOR):
-            raise ValueError(f"vector version must be u16 and at most {MAX_VECTOR} values")
+            raise BadArgument(f"vector version must be u16 and at most {MAX_VECTOR} values")
         n = len(body.values)
         return _VECTOR.pack(body.seq, body.version, n) + struct.pack(f"<{n}d", *body.values)
-    raise TypeError(f"not a Link stream body: {body!r}")
+    raise WrongType(
+        f"not a Link stream body (SensorSample, CameraImage, AudioBlock, Vector): {body!r}"
+    )
 
 
 def _encode_sensors(s: SensorSample) -> bytes:
@@ -139,11 +145,11 @@ def _encode_sensors(s: SensorSample) -> bytes:
             math.nan if s.battery is None else s.battery,
         ]
     except KeyError as err:
-        raise ValueError(f"sensor sample lacks {err.args[0]!r}") from None
+        raise BadArgument(f"sensor sample lacks {err.args[0]!r}") from None
     if len(values) != len(SENSOR_FIELDS):
-        raise ValueError(f"sensor sample has {len(s.accel)} accelerometer axes, not 3")
+        raise BadArgument(f"sensor sample has {len(s.accel)} accelerometer axes, not 3")
     if any(math.isinf(v) for v in values):
-        raise ValueError("sensor values must be finite (NaN: not read)")
+        raise BadArgument("sensor values must be finite (NaN: not read)")
     return _SENSORS.pack(s.seq, *values)
 
 

@@ -11,6 +11,7 @@ import math
 import re
 from decimal import Decimal
 
+from protocols.errors import BadArgument
 from protocols.urbi.decoder import NUMBER_RE
 from protocols.urbi.messages import SAMPLE_SIGNED, SAMPLE_UNSIGNED, Message, SystemMessage
 
@@ -32,8 +33,9 @@ KEYWORDS = frozenset(_KERNEL_WORDS.split())
 _PONG = "pong time="
 
 
-class CommandError(ValueError):
-    """A command that cannot be built (bad identifier, tag, value or terminator)."""
+class CommandError(BadArgument):
+    """A command that cannot be built (bad identifier, tag, value or terminator); a
+    :class:`~protocols.errors.BadArgument`, so also a ``ValueError``."""
 
 
 def check_identifier(name: str, what: str = "identifier") -> str:

@@ -21,7 +21,7 @@ import re
 import struct
 from collections.abc import Iterator
 
-from protocols.errors import ProtocolError
+from protocols.errors import BadArgument, ProtocolError
 from protocols.urbi.messages import (
     IMAGE_FORMATS,
     SAMPLE_SIGNED,
@@ -64,13 +64,16 @@ _NL = 0x0A
 _LBRACKET = 0x5B
 
 
-class PayloadError(Exception):
-    """A malformed payload; `index` is relative to the payload start."""
+class PayloadError(ProtocolError):
+    """A malformed payload; `index` is relative to the payload start (the decoder reraises it as a
+    plain :class:`ProtocolError` at the stream offset, so its ``offset`` is None)."""
 
     def __init__(self, reason: str, index: int) -> None:
         super().__init__(reason)
-        self.reason = reason
         self.index = index
+
+    def __reduce__(self):
+        return (type(self), (self.reason, self.index))
 
 
 def is_bin_header(payload: bytes) -> bool:
@@ -224,9 +227,9 @@ class UrbiDecoder:
 
     def __init__(self, *, max_line: int = 65536, max_binary: int = 1_048_576) -> None:
         if not isinstance(max_line, int) or max_line < 128:
-            raise ValueError(f"max_line must be an int >= 128, got {max_line!r}")
+            raise BadArgument(f"max_line must be an int >= 128, got {max_line!r}")
         if not isinstance(max_binary, int) or max_binary < 0:
-            raise ValueError(f"max_binary must be an int >= 0, got {max_binary!r}")
+            raise BadArgument(f"max_binary must be an int >= 0, got {max_binary!r}")
         self.max_line = max_line
         self.max_binary = max_binary
         self._buf = bytearray()

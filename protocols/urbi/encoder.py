@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import re
 
+from protocols.errors import BadArgument
 from protocols.urbi.decoder import PayloadError, is_bin_header, parse_payload
 from protocols.urbi.messages import (
     IMAGE_FORMATS,
@@ -30,8 +31,9 @@ _MAX_TIME_MS = 10**20 - 1  # the decoder reads at most 20 digits
 _ESCAPES = str.maketrans({"\\": "\\\\", '"': '\\"', "\n": "\\n"})
 
 
-class EncodeError(ValueError):
-    """A message that cannot be put on the wire as it is."""
+class EncodeError(BadArgument):
+    """A message that cannot be put on the wire as it is; a
+    :class:`~protocols.errors.BadArgument`, so also a ``ValueError``."""
 
 
 def format_number(value: float) -> bytes:
