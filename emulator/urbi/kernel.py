@@ -10,22 +10,24 @@ The kernel owns no sockets, event loop or threads: bytes come in through :meth:`
 out through each session's :class:`Outbox`, and whoever runs the kernel (``emulator.urbi.server``)
 calls :meth:`Kernel.cycle` and serves :attr:`Kernel.advances`. Every byte sent is written by
 ``protocols.urbi.encode``. What it does not implement is listed in ``emulator/ERRORS.md`` with the
-``!!!`` line it answers.
+``!!!`` line it answers. Expressions are evaluated by :mod:`emulator.urbi.evaluator`; the session
+and job records are :mod:`emulator.urbi.jobs`' (:class:`Session` and :class:`Outbox` are
+importable from here too).
 """
 
 from __future__ import annotations
 
 import logging
 import math
-import operator
 import random
 from collections import deque
-from collections.abc import Callable, Generator
-from dataclasses import dataclass, field
-from typing import Any, Protocol
+from collections.abc import Callable
+from typing import Any
 
 from emulator.clock import CYCLE_MS, valid_advance
 from emulator.urbi.devices import CallResult, DeviceError, Devices, ImageValue, SoundValue, Value
+from emulator.urbi.evaluator import Evaluator, format_value, number, truthy
+from emulator.urbi.jobs import NEXT_CYCLE, AdvanceWait, Barrier, Job, JobGen, Outbox, Session
 from protocols.urbi import (
     EncodeError,
     ErrorMessage,
@@ -41,7 +43,6 @@ from protocols.urbi import (
 from protocols.urbi.script import (
     Assign,
     Binary,
-    BinOp,
     Block,
     Call,
     DeviceSwitch,
@@ -50,21 +51,15 @@ from protocols.urbi.script import (
     ExprStatement,
     If,
     Keyword,
-    ListLit,
     Loop,
     LoopN,
-    Name,
     Node,
-    Number,
     Parallel,
     ScriptError,
-    ScriptParser,
     Stop,
     Strict,
-    String,
     Tagged,
     Timeout,
-    Unary,
     Unsupported,
     While,
 )
@@ -86,72 +81,6 @@ BANNER = (
 MOTORON_TEXT = 'This command is no longer valid. Please use "motor {}" instead'
 
 
-class Outbox(Protocol):
-    """Where a session's bytes go (the server's :class:`~emulator.impairments.Link`): whole
-    messages."""
-
-    def send(self, data: bytes) -> bool: ...
-
-    def close(self) -> None: ...
-
-
-# --------------------------------------------------------------------------- jobs
-
-_NEXT_CYCLE = object()  # a job yields this to wait for the next work cycle
-
-
-@dataclass(eq=False)
-class _Advance:
-    """Yielded by ``emulator.advance(ms)``: the job sleeps until the cycles have run."""
-
-    ms: float
-
-
-# A job generator yields _NEXT_CYCLE, a robot time to wait for (float), a list of jobs to join,
-# or an _Advance.
-JobGen = Generator[Any, None, None]
-
-
-@dataclass(eq=False)
-class _Barrier:
-    """Holds a connection's later statements until an out-of-band advance has run."""
-
-    done: bool = False
-    error: ErrorMessage | None = None  # a refused advance, reported in stream order
-
-
-@dataclass(eq=False)
-class _Job:
-    """A statement that takes time, run as a generator and resumed by the work cycle."""
-
-    gen: JobGen
-    session: Session
-    tags: tuple[str, ...]
-    on_stop: Callable[[], None] | None = None
-    done: bool = False
-    killed: bool = False
-    running: bool = False
-    wake_cycle: int | None = None
-    wake_time: float | None = None
-    joining: set[_Job] | None = None
-    waiters: list[_Job] = field(default_factory=list)
-    on_done: list[Callable[[_Job], None]] = field(default_factory=list)
-
-
-@dataclass(eq=False)
-class Session:
-    """One client connection as the kernel sees it."""
-
-    number: int
-    ident: str
-    link: Outbox
-    parser: ScriptParser = field(default_factory=ScriptParser)
-    pending: deque = field(default_factory=deque)
-    foreground: _Job | None = None
-    current_power: float = math.inf  # CLIENT.INI's battery monitor
-    closed: bool = False
-
-
 class Kernel:
     """The URBI interpreter and work cycle over one World, shared by all connections."""
 
@@ -166,9 +95,9 @@ class Kernel:
         self.sessions: list[Session] = []
         self.advances: deque[tuple[float, Callable[[], None]]] = deque()
         self.on_advance: Callable[[], None] | None = None  # the server's "requests waiting" hook
-        self._jobs: list[_Job] = []
+        self._jobs: list[Job] = []
         self._ids = random.Random(f"urbi-ident-{seed}")
-        self._lists: dict[int, tuple[ListLit, Callable[[], tuple[float, ...]] | None]] = {}
+        self._eval = Evaluator(self.devices).eval
         self._numbers = 0
 
     @property
@@ -220,10 +149,10 @@ class Kernel:
         """A top-level ``emulator.advance(ms);`` starts at once, even behind a blocked statement
         (``headPan.val = 0 time:500; emulator.advance(1000);`` must not wait for itself). The
         statements after it wait until its cycles have run; its reply follows their output."""
-        marker = _Barrier()
+        marker = Barrier()
         session.pending.append(marker)
         try:
-            ms = _num(self._eval(arg))
+            ms = number(self._eval(arg))
         except DeviceError as err:
             ms = math.nan
             reason = str(err)
@@ -246,7 +175,7 @@ class Kernel:
         pending = session.pending
         while session.foreground is None and pending and not session.closed:
             item = pending[0]
-            if type(item) is _Barrier:
+            if type(item) is Barrier:
                 if not item.done:
                     return
                 pending.popleft()
@@ -358,13 +287,13 @@ class Kernel:
         session: Session,
         tags: tuple[str, ...],
         on_stop: Callable[[], None] | None = None,
-    ) -> _Job:
-        job = _Job(gen, session, tags, on_stop)
+    ) -> Job:
+        job = Job(gen, session, tags, on_stop)
         self._jobs.append(job)
         self._run(job)
         return job
 
-    def _run(self, job: _Job) -> None:
+    def _run(self, job: Job) -> None:
         """Resume ``job`` until it waits or ends."""
         job.wake_cycle = job.wake_time = None
         while True:
@@ -390,7 +319,7 @@ class Kernel:
             if job.killed:
                 self._finish(job)
                 return
-            if cond is _NEXT_CYCLE:
+            if cond is NEXT_CYCLE:
                 job.wake_cycle = self.cycle_no + 1
                 return
             if isinstance(cond, float):
@@ -398,7 +327,7 @@ class Kernel:
                     continue
                 job.wake_time = cond
                 return
-            if isinstance(cond, _Advance):
+            if isinstance(cond, AdvanceWait):
                 job.joining = {job}  # parked (the cycle skips joining jobs) until the advance ends
                 self.request_advance(cond.ms, lambda j=job: self._wake(j))
                 return
@@ -410,12 +339,12 @@ class Kernel:
                 child.waiters.append(job)
             return
 
-    def _wake(self, job: _Job) -> None:
+    def _wake(self, job: Job) -> None:
         job.joining = None
         if not job.done:
             self._run(job)
 
-    def _finish(self, job: _Job) -> None:
+    def _finish(self, job: Job) -> None:
         if job.done:
             return
         job.done = True
@@ -431,7 +360,7 @@ class Kernel:
                     waiter.joining = None
                     self._run(waiter)
 
-    def _kill(self, jobs: list[_Job]) -> None:
+    def _kill(self, jobs: list[Job]) -> None:
         for job in jobs:  # mark first, so that no victim is resumed by another victim's end
             job.killed = True
         for job in jobs:
@@ -484,7 +413,7 @@ class Kernel:
             if head is None:
                 return None
             if kind is LoopN:
-                count = _num(head)
+                count = number(head)
                 if not math.isfinite(count):
                     raise DeviceError("loopn needs a finite count")
                 return self._loop(node.body, session, tags, int(count))
@@ -493,10 +422,10 @@ class Kernel:
             period = self._eval_or_report(node.period, session, tags)
             if period is None:
                 return None
-            if not _num(period) > 0:
+            if not number(period) > 0:
                 self._error(session, tags, "every needs a period > 0 ms")
                 return None
-            return self._every(_num(period), node.body, session, tags)
+            return self._every(number(period), node.body, session, tags)
         if kind is Timeout:
             duration = self._eval_or_report(node.duration, session, tags)
             if duration is None:
@@ -504,12 +433,12 @@ class Kernel:
             gen = self._start(node.body, session, tags)
             if gen is None:
                 return None
-            return self._timeout(self._spawn(gen, session, tags), _num(duration))
+            return self._timeout(self._spawn(gen, session, tags), number(duration))
         if kind is If:
             cond = self._eval_or_report(node.cond, session, tags)
             if cond is None:
                 return None
-            branch = node.then if _truthy(cond) else node.orelse
+            branch = node.then if truthy(cond) else node.orelse
             return None if branch is None else self._start(branch, session, tags)
         if kind is Stop:
             self.stop_tag(node.tag)
@@ -523,7 +452,7 @@ class Kernel:
         if kind is Echo:
             value = self._eval_or_report(node.expr, session, tags)
             if value is not None:
-                self._info(session, tags, _format_value(value))
+                self._info(session, tags, format_value(value))
             return None
         if kind is Keyword:
             return self._keyword(node.word, session, tags)
@@ -566,12 +495,12 @@ class Kernel:
                 return None
             args.append(value)
         if name == "wait" and len(args) == 1:
-            return self._sleep(_num(args[0]))
+            return self._sleep(number(args[0]))
         if name == "emulator.advance" and len(args) == 1:
             if not self.lockstep:
                 self._error(session, tags, "Unknown identifier: emulator.advance (not in lockstep)")
                 return None
-            ms = _num(args[0])
+            ms = number(args[0])
             if not valid_advance(ms):
                 self._error(session, tags, "emulator.advance needs a number of ms >= 0")
                 return None
@@ -607,7 +536,7 @@ class Kernel:
                 value = self._eval(node.value)
                 if isinstance(value, float) and not math.isfinite(value):
                     raise DeviceError("cannot assign an infinite or undefined number")
-            mods = {name: _num(self._eval(expr)) for name, expr in node.modifiers}
+            mods = {name: number(self._eval(expr)) for name, expr in node.modifiers}
             wait_ms = self.devices.assign(node.target, value, mods)
         except DeviceError as err:
             self._error(session, tags, str(err))
@@ -621,7 +550,7 @@ class Kernel:
             raise DeviceError("wait needs a number of ms")
         yield float(self.world.time_ms + ms)
 
-    def _join(self, children: list[_Job]) -> JobGen:
+    def _join(self, children: list[Job]) -> JobGen:
         yield children
 
     def _block(self, items: list, session: Session, tags: tuple[str, ...]) -> JobGen | None:
@@ -649,17 +578,17 @@ class Kernel:
             if gen is not None:
                 yield from gen
             done += 1
-            yield _NEXT_CYCLE
+            yield NEXT_CYCLE
 
     def _while(self, node: While, session: Session, tags: tuple) -> JobGen:
         while True:
             cond = self._eval_or_report(node.cond, session, tags)
-            if cond is None or not _truthy(cond):
+            if cond is None or not truthy(cond):
                 return
             gen = self._start(node.body, session, tags)
             if gen is not None:
                 yield from gen
-            yield _NEXT_CYCLE
+            yield NEXT_CYCLE
 
     def _every(self, period: float, body: Node, session: Session, tags: tuple) -> JobGen:
         due = float(self.world.time_ms)
@@ -672,10 +601,10 @@ class Kernel:
                 due += period
             yield due
 
-    def _timeout(self, child: _Job, ms: float) -> JobGen:
+    def _timeout(self, child: Job, ms: float) -> JobGen:
         deadline = self.world.time_ms + ms
         while not child.done and self.world.time_ms < deadline:
-            yield _NEXT_CYCLE
+            yield NEXT_CYCLE
         if not child.done:
             self._kill([child])
 
@@ -683,14 +612,14 @@ class Kernel:
         def wait() -> JobGen:
             while True:
                 value = self._eval_or_report(cond, session, tags)
-                if value is None or _truthy(value):
+                if value is None or truthy(value):
                     return
-                yield _NEXT_CYCLE
+                yield NEXT_CYCLE
 
         return wait()
 
     def _advance(self, ms: float, session: Session, tags: tuple) -> JobGen:
-        yield _Advance(ms)
+        yield AdvanceWait(ms)
         # Sent after everything the cycles produced, so the client has all data up to now.
         self._send_advanced(session, tags)
 
@@ -707,89 +636,6 @@ class Kernel:
             self._error(session, tags, f"internal error: {exc}")
         return None
 
-    def _eval(self, expr: Any) -> Value | tuple:
-        kind = type(expr)
-        if kind is Number:
-            return expr.value
-        if kind is Name:
-            if expr.path in _CONSTANTS:
-                return _CONSTANTS[expr.path]
-            return self.devices.read(expr.path)
-        if kind is String:
-            return expr.value
-        if kind is BinOp:
-            return self._binop(expr)
-        if kind is Unary:
-            value = self._eval(expr.operand)
-            return -_num(value) if expr.op == "-" else float(not _truthy(value))
-        if kind is Call:
-            name = ".".join(expr.path)
-            if name in ("wait", "waituntil", "emulator.advance"):
-                raise DeviceError(f"{name} can only be used as a statement")
-            result = self.devices.call(expr.path, [self._eval(a) for a in expr.args])
-            if result.value is None:
-                raise DeviceError(f"{name} has no value")
-            return result.value
-        if kind is ListLit:
-            read = self._list_reader(expr)
-            if read is not None:
-                return read()
-            return tuple([self._eval(item) for item in expr.items])
-        if kind is Binary:
-            raise DeviceError("a binary value can only be assigned (speaker.val = BIN ...)")
-        raise DeviceError(f"cannot evaluate {expr!r}")
-
-    def _list_reader(self, expr: ListLit) -> Callable[[], tuple[float, ...]] | None:
-        """A sensor loop's list (``[legLF1.val, ..., accelZ.val]``, evaluated every cycle) as
-        the devices' reader of all its items at once, found once per list; None unless every
-        item is a joint's or sensor's ``val``."""
-        known = self._lists.get(id(expr))
-        if known is not None and known[0] is expr:  # the very node (ids are reused)
-            return known[1]
-        names = all(type(item) is Name and item.path not in _CONSTANTS for item in expr.items)
-        reader = self.devices.quick_list([item.path for item in expr.items]) if names else None
-        if len(self._lists) >= _LISTS_MAX:  # scripts keep a few loops; clients may send many
-            self._lists.clear()
-        self._lists[id(expr)] = (expr, reader)
-        return reader
-
-    def _binop(self, expr: BinOp) -> Value:
-        op = expr.op
-        left = self._eval(expr.left)
-        if op == "&&":
-            return float(_truthy(left) and _truthy(self._eval(expr.right)))
-        if op == "||":
-            return float(_truthy(left) or _truthy(self._eval(expr.right)))
-        right = self._eval(expr.right)
-        if op == "+" and (isinstance(left, str) or isinstance(right, str)):
-            return _format_value(left) + _format_value(right)
-        if op in ("==", "!="):
-            same = left == right
-            return float(same if op == "==" else not same)
-        a, b = _num(left), _num(right)
-        if op in ("/", "%") and b == 0:
-            raise DeviceError("Division by zero")
-        try:
-            return float(_ARITHMETIC[op](a, b))
-        except (OverflowError, ValueError, TypeError) as exc:  # 1e308 ^ 2, (-1) ^ 0.5
-            raise DeviceError(f"EXPR evaluation failed ({exc})") from None
-
-
-_CONSTANTS: dict[tuple[str, ...], float] = {("pi",): math.pi, ("inf",): math.inf}
-_LISTS_MAX = 256  # list nodes whose readers Kernel._list_reader remembers
-_ARITHMETIC: dict[str, Callable[[float, float], Any]] = {
-    "+": operator.add,
-    "-": operator.sub,
-    "*": operator.mul,
-    "/": operator.truediv,
-    "%": operator.mod,
-    "^": operator.pow,
-    "<": operator.lt,
-    ">": operator.gt,
-    "<=": operator.le,
-    ">=": operator.ge,
-}
-
 
 def _top_level_advance(node: Node) -> tuple[tuple[str, ...], Any] | None:
     """``[tag:] emulator.advance(ms)`` as a whole statement: (tags, the ms expression)."""
@@ -802,23 +648,3 @@ def _top_level_advance(node: Node) -> tuple[tuple[str, ...], Any] | None:
         if call.path == ("emulator", "advance") and len(call.args) == 1:
             return tags, call.args[0]
     return None
-
-
-def _num(value: Any) -> float:
-    if isinstance(value, bool) or not isinstance(value, int | float):
-        raise DeviceError("a number was expected")
-    return float(value)
-
-
-def _truthy(value: Any) -> bool:
-    return bool(value) if not isinstance(value, float) else value != 0.0
-
-
-def _format_value(value: Any) -> str:
-    if isinstance(value, float):
-        return f"{value:f}"
-    if isinstance(value, str):
-        return value
-    if isinstance(value, tuple):
-        return "[" + ",".join(_format_value(v) for v in value) + "]"
-    return f"BIN {len(value.data)}"
