@@ -6,7 +6,10 @@ The features are the paper's (Soni & Singh, section III a): how much pink the ca
 whether the ball sits between the fore limbs, the intensity of the speaker's pure tone and of the
 experimenter's whistle and claps at each ear, touch, IR distances, accelerometer and joints.
 ``OBSERVATION.md`` documents every field of :class:`Observation` and of its vector; a change of
-layout or meaning bumps :attr:`Observation.VERSION`.
+layout or meaning bumps :attr:`Observation.VERSION`. The signal processing is in
+:mod:`~aibo_driver.perception.vision` (frame decode, pink segmentation) and
+:mod:`~aibo_driver.perception.hearing` (power spectrum, bands, ILD); their public names are
+importable from here too.
 """
 
 from __future__ import annotations
@@ -15,10 +18,18 @@ import math
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, ClassVar
 
-import cv2
 import numpy as np
 
-from aibo_driver.errors import CorruptFrame
+from aibo_driver.errors import BadArgument, UnknownName
+from aibo_driver.perception.hearing import band_mask, band_power, ild, power_spectrum
+from aibo_driver.perception.vision import (
+    NO_BLOB,
+    REFERENCE_PIXELS,
+    PerceptionError,
+    PinkBlob,
+    frame_image,
+    segment_pink,
+)
 from protocols import ers7
 
 if TYPE_CHECKING:
@@ -41,9 +52,6 @@ __all__ = [
     "segment_pink",
 ]
 
-#: Pixels of the ERS-7's full camera layer (208x160). Pink pixel counts are also given scaled to
-#: this size so that thresholds (the paper's Fig. 8 is in these pixels / 16) hold at any resolution.
-REFERENCE_PIXELS = ers7.CAMERA.width * ers7.CAMERA.height
 
 TOUCH_PADS: tuple[str, ...] = tuple(b.name for b in ers7.BUTTONS if b.kind == "touch")
 BACK_PADS: tuple[str, ...] = tuple(n for n in TOUCH_PADS if n.startswith("back"))
@@ -59,13 +67,6 @@ _TOUCH_THRESHOLDS = {
 _NAN = math.nan
 
 
-class PerceptionError(CorruptFrame, ValueError):
-    """An input that cannot be read (corrupt JPEG, wrong shape or dtype). The state is unchanged.
-
-    A :class:`CorruptFrame` (the next frame usually reads), so the Robot's feeder can skip it.
-    """
-
-
 @dataclass(frozen=True, slots=True)
 class PerceptionConfig:
     """Every threshold of the perception module. Angles in radians, frequencies in Hz, times in s.
@@ -78,6 +79,10 @@ class PerceptionConfig:
     dim light fewer of the ball's pixels fall in the box: that is deliberate (the paper's Fig. 8
     hill-climbs the nearness threshold *because* of it), so no step here normalises brightness.
     OBSERVATION.md gives the calibration.
+
+    Raises :class:`~protocols.errors.BadArgument` (a ``ValueError``) for pink bounds that are not
+    3 values 0..255 with lower <= upper, an empty or negative band, or a negative time constant,
+    hold time or pixel threshold.
     """
 
     pink_lower: tuple[int, int, int] = (24, 145, 124)
@@ -120,7 +125,7 @@ class PerceptionConfig:
             or len(hi) != 3
             or any(not 0 <= a <= b <= 255 for a, b in zip(lo, hi, strict=True))
         ):
-            raise ValueError(f"pink bounds must be 3 ints 0..255 with lower <= upper: {lo}, {hi}")
+            raise BadArgument(f"pink bounds must be 3 ints 0..255 with lower <= upper: {lo}, {hi}")
         bands = {
             "tone": (self.tone_hz - self.tone_halfwidth_hz, self.tone_hz + self.tone_halfwidth_hz),
             "whistle": self.whistle_band_hz,
@@ -128,10 +133,10 @@ class PerceptionConfig:
         }
         for name, (f0, f1) in bands.items():
             if not 0.0 <= f0 < f1:
-                raise ValueError(f"{name} band must satisfy 0 <= low < high Hz, got {f0}..{f1}")
+                raise BadArgument(f"{name} band must satisfy 0 <= low < high Hz, got {f0}..{f1}")
         times = (self.level_time_constant, self.clap_background_time_constant, self.event_hold)
         if min(times) < 0 or self.min_ball_pixels < 0 or self.forelimb_min_pixels < 0:
-            raise ValueError("time constants, hold times and pixel thresholds must be >= 0")
+            raise BadArgument("time constants, hold times and pixel thresholds must be >= 0")
 
 
 # ---------------------------------------------------------------------------- observation
@@ -227,10 +232,14 @@ class Observation:
     joints: dict[str, float]  # rad: the 18 joints in ers7.URBI_JOINT_ORDER
 
     def get(self, name: str) -> float | bool | int:
-        """The value of one vector field by its dotted name (``"ball.x"``, ``"joints.neck"``)."""
+        """The value of one vector field by its dotted name (``"ball.x"``, ``"joints.neck"``).
+
+        Raises :class:`~protocols.errors.UnknownName` (a ``KeyError``) if ``name`` is not one of
+        :attr:`FIELDS`.
+        """
+        if not isinstance(name, str) or name not in _FIELD_SET:
+            raise UnknownName(f"no observation field {name!r}; the fields are Observation.FIELDS")
         part, _, key = name.partition(".")
-        if name not in _FIELD_SET:
-            raise KeyError(f"no observation field {name!r}")
         value = getattr(self, part)
         if not key:
             return value
@@ -245,10 +254,14 @@ class Observation:
 
     @classmethod
     def from_vector(cls, vector: Sequence[float] | np.ndarray) -> Observation:
-        """Rebuild an observation from :meth:`to_vector` output (for the Link, logs and replays)."""
+        """Rebuild an observation from :meth:`to_vector` output (for the Link, logs and replays).
+
+        Raises :class:`~protocols.errors.BadArgument` (a ``ValueError``) if it does not hold
+        exactly the :attr:`FIELDS` of this :attr:`VERSION`.
+        """
         v = np.asarray(vector, dtype=np.float64)
         if v.shape != (len(_FIELDS),):
-            raise ValueError(
+            raise BadArgument(
                 f"observation vector v{cls.VERSION} has {len(_FIELDS)} values, got {v.shape}"
             )
         parts: dict[str, dict[str, float]] = {}
@@ -284,147 +297,6 @@ def _rebuild(klass: type, values: Mapping[str, float]) -> object:
     return klass(**out)
 
 
-# ---------------------------------------------------------------------------- camera
-
-
-@dataclass(frozen=True, slots=True)
-class PinkBlob:
-    """One frame's segmentation: all pink pixels, and the largest 8-connected pink blob."""
-
-    pink_pixels: int
-    frame_pixels: int
-    blob_pixels: int
-    x: float  # blob centroid, -1 (left edge) .. +1 (right edge); NaN without a blob
-    y: float  # -1 (top edge) .. +1 (bottom edge)
-
-    def scaled(self, count: float) -> float:
-        """A pixel count of this frame expressed in 208x160 pixels."""
-        return count * REFERENCE_PIXELS / self.frame_pixels
-
-
-_NO_BLOB = PinkBlob(0, REFERENCE_PIXELS, 0, _NAN, _NAN)
-
-
-def segment_pink(
-    image: np.ndarray,
-    lower: Sequence[int],
-    upper: Sequence[int],
-    mask: np.ndarray | None = None,
-) -> PinkBlob:
-    """Threshold a 3-channel uint8 image into pink with an inclusive box and find the biggest blob.
-
-    ``lower``/``upper`` are in the image's own channel order (YCrCb for decoded JPEGs, YCbCr for
-    the robot's raw frames), so a raw frame is segmented without any colour conversion.
-    ``mask``: an (H, W) uint8 array to threshold into (a caller's reused buffer), else a new one.
-    """
-    h, w = image.shape[:2]
-    lo, hi = np.asarray(lower, np.uint8), np.asarray(upper, np.uint8)
-    mask = cv2.inRange(image, lo, hi, dst=mask)
-    count = cv2.countNonZero(mask)
-    if count == 0:
-        return PinkBlob(0, h * w, 0, _NAN, _NAN)
-    # Label only the pink pixels' bounding box (the labelling's cost is per pixel). Its corner is
-    # rounded down to even coordinates, so OpenCV's 2x2-block scan meets the blobs in the same
-    # order (equal areas resolve alike); the centroids are put back into frame coordinates from
-    # their exact integer sums, i.e. the very division OpenCV does on the whole frame.
-    bx, by, bw, bh = cv2.boundingRect(mask)
-    x0, y0 = bx & ~1, by & ~1
-    n, _, stats, centroids = cv2.connectedComponentsWithStats(
-        mask[y0 : by + bh, x0 : bx + bw], connectivity=8
-    )
-    biggest = 1 + int(np.argmax(stats[1:n, cv2.CC_STAT_AREA]))
-    area = int(stats[biggest, cv2.CC_STAT_AREA])
-    cx, cy = (
-        (round(float(c) * area) + origin * area) / area
-        for c, origin in zip(centroids[biggest], (x0, y0), strict=True)
-    )
-    # OpenCV's centroid is in pixel indices; pixel i spans [i, i+1), so its centre is i + 0.5.
-    return PinkBlob(
-        pink_pixels=count,
-        frame_pixels=h * w,
-        blob_pixels=area,
-        x=float(2.0 * (cx + 0.5) / w - 1.0),
-        y=float(2.0 * (cy + 0.5) / h - 1.0),
-    )
-
-
-def _frame_image(frame: CameraFrame, out: np.ndarray | None = None) -> tuple[np.ndarray, bool]:
-    """The frame as an (H, W, 3) uint8 image and whether its channels are YCbCr (else YCrCb).
-    ``out``: where to put a decoded JPEG's YCrCb pixels (a reused buffer), else a new array."""
-    width, height, data = int(frame.width), int(frame.height), frame.data
-    if width <= 0 or height <= 0:
-        raise PerceptionError(f"camera frame {frame.seq} has no pixels: {width}x{height}")
-    if frame.format == "YCbCr":
-        # URBI's raw frames are interleaved Y, Cb, Cr: threshold them as they are, which saves
-        # the two colour conversions of frame.bgr() (this path runs 30 times a second).
-        if len(data) != width * height * 3:
-            raise PerceptionError(
-                f"camera frame {frame.seq}: {len(data)} YCbCr bytes, expected {width * height * 3}"
-            )
-        return np.frombuffer(data, np.uint8).reshape(height, width, 3), True
-    if not data:  # OpenCV asserts (cv2.error) on an empty buffer instead of returning None
-        raise PerceptionError(f"camera frame {frame.seq}: no image bytes")
-    try:
-        bgr = frame.bgr()
-    except CorruptFrame as err:
-        raise PerceptionError(str(err)) from err
-    return cv2.cvtColor(bgr, cv2.COLOR_BGR2YCrCb, dst=out), False
-
-
-# ---------------------------------------------------------------------------- audio
-
-
-def power_spectrum(samples: np.ndarray, rate: float) -> tuple[np.ndarray, np.ndarray]:
-    """Bin frequencies (Hz) and per-bin mean-square power (re full scale) of int16 (N, C) samples
-    (or of a stack of such windows, (..., N, C): one FFT call, the same numbers as one each).
-
-    Hann-windowed FFT, scaled so that summing the bins of a band gives that band's mean square:
-    a sine of amplitude A (full scale 1) reads A**2 / 2 whatever N.
-    """
-    n = samples.shape[-2]
-    key = (n, float(rate))
-    if key not in _WINDOWS:
-        window = np.hanning(n)
-        # One-sided spectrum: 2x for the negative frequencies; Parseval divides by N; the window's
-        # energy sum(w^2) is divided out so the result is the signal's own mean square.
-        scale = 2.0 / (n * float(np.sum(window**2)))
-        column = window.astype(np.float32)[:, None]  # one weight per frame, for every channel
-        _WINDOWS[key] = (column, scale / 32768.0**2, np.fft.rfftfreq(n, 1.0 / rate))
-    window, scale, freqs = _WINDOWS[key]
-    fx = np.fft.rfft(np.multiply(samples, window, dtype=np.float32), axis=-2)
-    power = np.square(fx.real)  # re^2 + im^2, scaled: in place, in float32 as ever
-    power += np.square(fx.imag)
-    power *= scale
-    return freqs, power
-
-
-_WINDOWS: dict[tuple[int, float], tuple[np.ndarray, float, np.ndarray]] = {}
-
-
-def band_mask(
-    freqs: np.ndarray, band: tuple[float, float], exclude: Sequence[tuple[float, float]] = ()
-) -> np.ndarray:
-    """Bins of ``freqs`` inside ``band`` (inclusive) and outside every ``exclude`` band."""
-    mask = (freqs >= band[0]) & (freqs <= band[1])
-    for lo, hi in exclude:
-        mask &= (freqs < lo) | (freqs > hi)
-    return mask
-
-
-def band_power(samples: np.ndarray, rate: float, band: tuple[float, float]) -> np.ndarray:
-    """Mean-square power (re full scale) of one band of int16 ``samples`` (N, C), per channel."""
-    freqs, power = power_spectrum(samples, rate)
-    return power[band_mask(freqs, band)].sum(axis=0)
-
-
-def _ild(left_power: float, right_power: float, floor_power: float) -> float:
-    """(L - R) / (L + R) of RMS amplitudes; 0 when neither ear is above the floor."""
-    if max(left_power, right_power) <= floor_power:
-        return 0.0
-    left, right = math.sqrt(max(left_power, 0.0)), math.sqrt(max(right_power, 0.0))
-    return (left - right) / (left + right)
-
-
 # ---------------------------------------------------------------------------- perception
 
 
@@ -446,7 +318,7 @@ class Perception:
         lower, upper = np.array(c.pink_lower, np.uint8), np.array(c.pink_upper, np.uint8)
         self._pink = {False: (lower, upper), True: (lower[[0, 2, 1]], upper[[0, 2, 1]])}
         self._camera_buffers: dict[tuple[int, int], tuple[np.ndarray, np.ndarray]] = {}
-        self._blob = _NO_BLOB
+        self._blob = NO_BLOB
         # audio: smoothed mean-square levels (tone, whistle, broadband) x (L, R)
         self._levels: np.ndarray | None = None
         self._last_samples: np.ndarray | None = None
@@ -469,7 +341,7 @@ class Perception:
         if buffers is None:  # reused frame after frame: no fresh 100 kB arrays 30 times a second
             buffers = np.empty((*size, 3), np.uint8), np.empty(size, np.uint8)
             self._camera_buffers = {size: buffers}
-        image, is_ycbcr = _frame_image(frame, out=buffers[0])
+        image, is_ycbcr = frame_image(frame, out=buffers[0])
         lower, upper = self._pink[is_ycbcr]
         self._blob = segment_pink(image, lower, upper, mask=buffers[1])
         self._camera_time = float(frame.robot_time)
@@ -549,7 +421,7 @@ class Perception:
         loud_db = 10.0 * math.log10(max(power, self._floor_power))
         if rise_db >= c.clap_rise_db and loud_db >= c.clap_min_db:
             self._clap_time = t
-            self._clap_direction = _ild(left, right, self._floor_power)
+            self._clap_direction = ild(left, right, self._floor_power)
         else:  # only quiet chunks teach the background, so a clap does not raise its own bar
             tau = c.clap_background_time_constant
             alpha = 1.0 if tau == 0 else 1.0 - math.exp(-dt / tau)
@@ -642,7 +514,7 @@ class Perception:
             SoundLevel(
                 left_db=10.0 * math.log10(floor if floor > left else left),  # max()
                 right_db=10.0 * math.log10(floor if floor > right else right),
-                direction=_ild(left, right, floor),
+                direction=ild(left, right, floor),
             )
             for left, right in self._levels.tolist()  # Python floats
         ]
