@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from protocols.errors import BadArgument, ProtocolError
-from protocols.link.envelope import HEADER, MAJOR, MAX_BODY, MINOR
+from protocols.link.envelope import HEADER, MAJOR, MAX_BODY, MINOR, packing_error
 
 __all__ = [
     "MAX_JSON",
@@ -458,16 +458,21 @@ def encode_control(message: Control) -> bytes:
     """The body bytes of a control message.
 
     Raises :class:`~protocols.errors.BadArgument` (a ``ValueError``) if it is not strict JSON
-    (NaN, infinity) or over the size caps.
+    (NaN, infinity) or over the size caps, :class:`~protocols.errors.WrongType` (a ``TypeError``)
+    if ``message`` is not a control message or holds a value JSON cannot carry.
     """
+    if not isinstance(message, Control):
+        raise packing_error(TypeError("not a control message"), message)
     try:
         text = _ENCODER.encode(message.to_json()).encode("utf-8")
+        blob = message.blob if isinstance(message, Request) else b""
+        body = _LENGTH.pack(len(text)) + text + blob
     except ValueError as err:  # json's "Out of range float values are not JSON compliant"
         raise BadArgument(f"{type(message).__name__} is not strict JSON: {err}") from None
+    except (TypeError, AttributeError) as err:  # a field JSON cannot carry, a blob not bytes
+        raise packing_error(err, message) from None
     if len(text) > MAX_JSON:
         raise BadArgument(f"control JSON of {len(text)} bytes is over the {MAX_JSON}-byte cap")
-    blob = message.blob if isinstance(message, Request) else b""
-    body = _LENGTH.pack(len(text)) + text + blob
     if len(body) > MAX_BODY:
         raise BadArgument(f"request of {len(body)} bytes is over the {MAX_BODY}-byte cap")
     return body

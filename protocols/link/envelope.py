@@ -13,7 +13,7 @@ import struct
 from enum import IntEnum
 from typing import NamedTuple
 
-from protocols.errors import BadArgument, ProtocolError
+from protocols.errors import AiboError, BadArgument, ProtocolError, WrongType
 
 __all__ = [
     "HEADER",
@@ -111,12 +111,31 @@ def topic(stream: Stream) -> bytes:
     return MAGIC + bytes((MAJOR, MessageType.DATA, stream))
 
 
+def packing_error(err: Exception, what: object) -> AiboError:
+    """The hierarchy's error for ``err``, a built-in error that packing ``what`` raised: a field
+    of the wrong type (:class:`~protocols.errors.WrongType`) or value (``BadArgument``). Errors
+    of the hierarchy pass through."""
+    if isinstance(err, AiboError):
+        return err
+    kind = WrongType if isinstance(err, TypeError | AttributeError) else BadArgument
+    shown = repr(what)[:200]  # a camera image's repr holds all its bytes
+    return kind(f"{type(what).__name__} has a field the layout cannot hold ({err}): {shown}")
+
+
 def encode(envelope: Envelope, body: bytes | bytearray | memoryview = b"") -> bytes:
     """One Link frame: the header for ``envelope`` and ``body``.
 
     Raises :class:`~protocols.errors.BadArgument` (a ``ValueError``) if a field is out of range or
-    the body is over :data:`MAX_BODY`.
+    the body is over :data:`MAX_BODY`, :class:`~protocols.errors.WrongType` (a ``TypeError``) if
+    a field or the body is of the wrong type.
     """
+    try:
+        return _encode(envelope, body)
+    except (TypeError, AttributeError, ValueError, OverflowError, struct.error) as err:
+        raise packing_error(err, envelope) from None
+
+
+def _encode(envelope: Envelope, body: bytes | bytearray | memoryview) -> bytes:
     e = envelope
     _check(e)
     if len(body) > MAX_BODY:

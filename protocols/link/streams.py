@@ -16,7 +16,7 @@ from dataclasses import dataclass
 
 from protocols import ers7
 from protocols.errors import BadArgument, ProtocolError, WrongType
-from protocols.link.envelope import HEADER, MAX_BODY, Stream
+from protocols.link.envelope import HEADER, MAX_BODY, Stream, packing_error
 
 __all__ = [
     "CAMERA_FORMATS",
@@ -109,8 +109,20 @@ def encode_data(body: DataBody) -> bytes:
     """The body bytes of one stream message.
 
     Raises :class:`~protocols.errors.BadArgument` (a ``ValueError``) if the body does not fit its
-    layout, :class:`~protocols.errors.WrongType` if ``body`` is not a stream body.
+    layout, :class:`~protocols.errors.WrongType` (a ``TypeError``) if ``body`` is not a stream body
+    or a field is of the wrong type.
     """
+    try:
+        return _encode_data(body)
+    except (TypeError, AttributeError, ValueError, OverflowError, struct.error) as err:
+        raise packing_error(err, body) from None
+
+
+def _encode_data(body: DataBody) -> bytes:
+    if not isinstance(body, SensorSample | CameraImage | AudioBlock | Vector):
+        raise WrongType(
+            f"not a Link stream body (SensorSample, CameraImage, AudioBlock, Vector): {body!r}"
+        )
     if body.seq < 0 or body.seq >= 2**63:
         raise BadArgument(f"seq must be 0..2**63-1: {body.seq}")
     if isinstance(body, SensorSample):
@@ -129,9 +141,7 @@ def encode_data(body: DataBody) -> bytes:
             raise BadArgument(f"vector version must be u16 and at most {MAX_VECTOR} values")
         n = len(body.values)
         return _VECTOR.pack(body.seq, body.version, n) + struct.pack(f"<{n}d", *body.values)
-    raise WrongType(
-        f"not a Link stream body (SensorSample, CameraImage, AudioBlock, Vector): {body!r}"
-    )
+    raise AssertionError("cannot happen: the body's type was checked above")
 
 
 def _encode_sensors(s: SensorSample) -> bytes:

@@ -39,7 +39,10 @@ class CommandError(BadArgument):
 
 
 def check_identifier(name: str, what: str = "identifier") -> str:
-    """Return `name` if it is a plain URBI identifier that is not a keyword."""
+    """Return `name` if it is a plain URBI identifier that is not a keyword.
+
+    Raises :class:`CommandError` if it is not.
+    """
     if not isinstance(name, str) or not IDENTIFIER_RE.fullmatch(name):
         raise CommandError(f"{what} must match [A-Za-z_][A-Za-z0-9_]*: {name!r}")
     if name in KEYWORDS:
@@ -48,7 +51,10 @@ def check_identifier(name: str, what: str = "identifier") -> str:
 
 
 def check_tag(tag: str) -> str:
-    """Return `tag` if it is a valid command tag (an identifier of at most 64 characters)."""
+    """Return `tag` if it is a valid command tag (an identifier of at most 64 characters).
+
+    Raises :class:`CommandError` if it is not.
+    """
     check_identifier(tag, "tag")
     if len(tag) > MAX_TAG_LENGTH:
         raise CommandError(f"tag longer than {MAX_TAG_LENGTH} characters: {tag!r}")
@@ -56,7 +62,10 @@ def check_tag(tag: str) -> str:
 
 
 def format_number(value: float) -> str:
-    """A finite number in a form the kernel's lexer reads: shortest exact digits, no exponent."""
+    """A finite number in a form the kernel's lexer reads: shortest exact digits, no exponent.
+
+    Raises :class:`CommandError` for a bool, a non-number or a non-finite float.
+    """
     if isinstance(value, bool) or not isinstance(value, int | float):
         raise CommandError(f"not a number: {value!r}")
     if isinstance(value, int):
@@ -70,7 +79,10 @@ def format_number(value: float) -> str:
 
 
 def format_string(text: str) -> str:
-    """A double-quoted string literal; backslash, quote and newline escaped."""
+    """A double-quoted string literal; backslash, quote and newline escaped.
+
+    Raises :class:`CommandError` for a non-str, non-ASCII text or a control character.
+    """
     if not isinstance(text, str) or not text.isascii():
         raise CommandError(f"URBI strings must be ASCII str: {text!r}")
     if any(ord(c) < 0x20 and c != "\n" for c in text):
@@ -80,12 +92,18 @@ def format_string(text: str) -> str:
 
 
 def format_value(value: float | str) -> str:
-    """A number or a string as an URBI literal."""
+    """A number or a string as an URBI literal.
+
+    Raises :class:`CommandError` as :func:`format_number` and :func:`format_string` do.
+    """
     return format_string(value) if isinstance(value, str) else format_number(value)
 
 
 def statement(text: str, tag: str | None = None, terminator: str = ";") -> bytes:
-    """`tag: text;\\n` (or `text;\\n`): one statement of free URBI text."""
+    """`tag: text;\\n` (or `text;\\n`): one statement of free URBI text.
+
+    Raises :class:`CommandError` for an argument it cannot put on the wire.
+    """
     if terminator not in TERMINATORS:
         raise CommandError(f"terminator must be one of {TERMINATORS}: {terminator!r}")
     code = _code(text, "statement")
@@ -108,6 +126,8 @@ def assign(
 
     time_ms reaches the target in that many milliseconds; speed goes to the kernel's `speed:`
     modifier unchanged. Use at most one of them.
+
+    Raises :class:`CommandError` for an argument it cannot put on the wire.
     """
     text = f"{_device(device)} = {format_value(value)}"
     if time_ms is not None and speed is not None:
@@ -120,40 +140,61 @@ def assign(
 
 
 def read(device: str, tag: str) -> bytes:
-    """`tag: device.val;`: ask for a value; the reply carries `tag`."""
+    """`tag: device.val;`: ask for a value; the reply carries `tag`.
+
+    Raises :class:`CommandError` for an argument it cannot put on the wire.
+    """
     return statement(_device(device), check_tag(tag))
 
 
 def motor(on: bool, *, tag: str | None = None) -> bytes:
-    """`motor on;` / `motor off;` (the kernel 1.0 rev 153 no longer accepts `motoron`)."""
+    """`motor on;` / `motor off;` (the kernel 1.0 rev 153 no longer accepts `motoron`).
+
+    Raises :class:`CommandError` for an argument it cannot put on the wire.
+    """
     if not isinstance(on, bool):
         raise CommandError(f"motor() takes a bool: {on!r}")
     return statement("motor on" if on else "motor off", tag)
 
 
 def loop(tag: str, body: str) -> bytes:
-    """`tag: loop {body},`: a background loop, stopped with `stop(tag)`."""
+    """`tag: loop {body},`: a background loop, stopped with `stop(tag)`.
+
+    Raises :class:`CommandError` for an argument it cannot put on the wire.
+    """
     return statement(f"loop {{{_code(body, 'loop body')}}}", check_tag(tag), ",")
 
 
 def every(tag: str, period_ms: float, body: str) -> bytes:
-    """`tag: every (period) {body},`: run `body` every period_ms milliseconds, in background."""
+    """`tag: every (period) {body},`: run `body` every period_ms milliseconds, in background.
+
+    Raises :class:`CommandError` for an argument it cannot put on the wire.
+    """
     period = format_number(_positive(period_ms, "period_ms"))
     return statement(f"every ({period}) {{{_code(body, 'every body')}}}", check_tag(tag), ",")
 
 
 def stop(tag: str) -> bytes:
-    """`stop tag;`: stop every command carrying `tag` (loops included)."""
+    """`stop tag;`: stop every command carrying `tag` (loops included).
+
+    Raises :class:`CommandError` for an argument it cannot put on the wire.
+    """
     return statement(f"stop {check_tag(tag)}")
 
 
 def ping(tag: str) -> bytes:
-    """`tag: ping;`: the server answers `*** pong time=<server time>` (see parse_pong)."""
+    """`tag: ping;`: the server answers `*** pong time=<server time>` (see parse_pong).
+
+    Raises :class:`CommandError` for an argument it cannot put on the wire.
+    """
     return statement("ping", check_tag(tag))
 
 
 def call(func: str, *args: float | str, tag: str | None = None, terminator: str = ";") -> bytes:
-    """`func(arg, ...);` for a function or method such as `robot.walk`."""
+    """`func(arg, ...);` for a function or method such as `robot.walk`.
+
+    Raises :class:`CommandError` for an argument it cannot put on the wire.
+    """
     if not isinstance(func, str):
         raise CommandError(f"function name must be a str: {func!r}")
     for part in func.split("."):
@@ -176,8 +217,15 @@ def upload(
 
     fmt="wav" sends `BIN <n> wav;` and `data` must be a whole RIFF/WAVE file. The data follow
     the `;` directly: the kernel reads exactly n bytes after it.
+
+    Raises :class:`CommandError` for an argument it cannot put on the wire.
     """
-    data = bytes(data)
+    if isinstance(data, int | str):  # bytes() would make zeros of an int, and wants an encoding
+        raise CommandError(f"upload data must be bytes: {type(data).__name__}")
+    try:
+        data = bytes(data)
+    except (TypeError, ValueError) as err:
+        raise CommandError(f"upload data must be bytes: {err}") from None
     if not data:
         raise CommandError("upload needs at least one data byte")
     if fmt == "raw":

@@ -37,14 +37,25 @@ class EncodeError(BadArgument):
 
 
 def format_number(value: float) -> bytes:
-    """A number as the kernel prints it: C `%f` (6 decimals; `nan`, `inf`, `-inf`)."""
+    """A number as the kernel prints it: C `%f` (6 decimals; `nan`, `inf`, `-inf`).
+
+    Raises :class:`EncodeError` if ``value`` is not an int or float (or an int too big for one).
+    """
     if isinstance(value, bool) or not isinstance(value, int | float):
         raise EncodeError(f"not a number: {value!r}")
-    return b"%f" % value  # Python's %f is C's for finite values; nan/inf print as C prints them
+    try:
+        return b"%f" % value  # Python's %f is C's for finite values; nan/inf print as C prints them
+    except (OverflowError, TypeError):  # an int beyond float range
+        raise EncodeError(f"number out of the float range: {value!r}") from None
 
 
 def quote_string(text: str) -> bytes:
-    """`"text"` with backslash, double quote and newline escaped."""
+    """`"text"` with backslash, double quote and newline escaped.
+
+    Raises :class:`EncodeError` if ``text`` is not a str of Latin-1 characters.
+    """
+    if not isinstance(text, str):
+        raise EncodeError(f"string value must be a str: {text!r}")
     return b'"' + _latin1(text.translate(_ESCAPES), "string") + b'"'
 
 
@@ -53,6 +64,10 @@ def encode(message: Message, *, legacy_bin_spacing: bool = False) -> bytes:
 
     legacy_bin_spacing=True writes the Dec-2005 kernel's BIN header, which has a space
     after every word (`BIN 5 jpeg 2 2 \\n`).
+
+    Raises :class:`EncodeError` (a :class:`~protocols.errors.BadArgument`) if the message cannot
+    be written so that it reads back as itself (a field of the wrong type or out of range, a
+    newline in a line's text).
     """
     if not isinstance(message, Message):
         raise EncodeError(f"not an URBI message: {message!r}")
@@ -82,9 +97,13 @@ def encode(message: Message, *, legacy_bin_spacing: bool = False) -> bytes:
         numbers = (message.channels, message.rate, message.bits, message.sample_format)
         words = [message.format, *(_uint(n) for n in numbers)]
     elif isinstance(message, BinaryMessage):
+        if not isinstance(message.params, tuple | list):
+            raise EncodeError(f"BIN parameters must be a tuple of words: {message.params!r}")
         words = [_param(p) for p in message.params]
     else:
         raise EncodeError(f"not an URBI message: {message!r}")
+    if not isinstance(message.data, bytes | bytearray | memoryview):
+        raise EncodeError(f"binary data must be bytes: {type(message.data).__name__}")
     return prefix + _bin_header(len(message.data), words, legacy_bin_spacing) + message.data
 
 
