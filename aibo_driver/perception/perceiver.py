@@ -119,6 +119,16 @@ class PerceptionConfig:
     event_hold: float = 0.3
 
     def __post_init__(self) -> None:
+        try:
+            self._check()
+        except (TypeError, ValueError) as err:
+            if isinstance(err, BadArgument):
+                raise
+            raise BadArgument(
+                f"PerceptionConfig has a value of the wrong type or shape: {err}"
+            ) from None
+
+    def _check(self) -> None:
         lo, hi = self.pink_lower, self.pink_upper
         if (
             len(lo) != 3
@@ -259,7 +269,10 @@ class Observation:
         Raises :class:`~protocols.errors.BadArgument` (a ``ValueError``) if it does not hold
         exactly the :attr:`FIELDS` of this :attr:`VERSION`.
         """
-        v = np.asarray(vector, dtype=np.float64)
+        try:
+            v = np.asarray(vector, dtype=np.float64)
+        except (TypeError, ValueError) as err:
+            raise BadArgument(f"observation vector must be numbers: {err}") from None
         if v.shape != (len(_FIELDS),):
             raise BadArgument(
                 f"observation vector v{cls.VERSION} has {len(_FIELDS)} values, got {v.shape}"

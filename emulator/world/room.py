@@ -164,6 +164,14 @@ class RoomConfig:
     )
 
     def __post_init__(self) -> None:
+        try:
+            self._check()
+        except (TypeError, ValueError, IndexError, AttributeError) as err:
+            if isinstance(err, ConfigError):
+                raise
+            raise ConfigError(f"RoomConfig has a value of the wrong type or shape: {err}") from None
+
+    def _check(self) -> None:
         if not self.size > 2 * self.nose_reach:
             raise ConfigError(f"room size {self.size} m is too small for the robot")
         for name in ("robot_start", "ball_start", "speaker_position"):

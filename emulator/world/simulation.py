@@ -48,7 +48,7 @@ from emulator.world.camera import Camera
 from emulator.world.experimenter import Experimenter
 from emulator.world.room import Room, RoomConfig, body_frame, cast, head_frame, rot_pitch
 from protocols import ers7
-from protocols.errors import BadArgument, UnknownName
+from protocols.errors import BadArgument, UnknownName, WrongType
 
 __all__ = ["SIT", "STAND", "World", "check_light", "check_seed"]
 
@@ -109,6 +109,16 @@ _MOTOR, _EAR, _SENSOR = object(), object(), object()  # World.read_many's source
 _READ_PLANS_MAX = 64  # name lists whose plans World.read_many remembers
 _POSE = struct.Struct("8d")  # World._pose: the floats the frames are made of
 _BALL = struct.Struct("3d")
+
+
+def _number(value: float, *what: str) -> float:
+    """``float(value)``, or the hierarchy's error naming ``what`` for what is not a number."""
+    try:
+        return float(value)
+    except TypeError:
+        raise WrongType(f"{' '.join(what)} must be a number, got {value!r}") from None
+    except ValueError:  # a string that is not a number
+        raise BadArgument(f"{' '.join(what)} must be a number, got {value!r}") from None
 
 
 def check_seed(seed: int) -> int:
@@ -335,7 +345,7 @@ class World:
         """Move a joint toward ``target_rad`` (clamped to its safe range), at its maximum speed, at
         ``speed`` rad/s, or so as to arrive after ``duration`` s; never faster than the maximum."""
         joint = ers7.joint(name)
-        target = float(target_rad)
+        target = _number(target_rad, name, "target")
         if not math.isfinite(target):
             raise BadArgument(f"{name} target must be finite, got {target_rad!r}")
         if duration is not None and speed is not None:
@@ -347,7 +357,7 @@ class World:
         target = joint.clamp(target)
         max_speed = self._max_speed[i]
         if duration is not None:
-            duration = float(duration)
+            duration = _number(duration, "duration")
             if not 0.0 <= duration < math.inf:
                 raise BadArgument(
                     f"duration must be a finite number of seconds >= 0, got {duration!r}"
@@ -359,7 +369,7 @@ class World:
                 else min(distance / duration, max_speed)
             )
         elif speed is not None:
-            rate = float(speed)
+            rate = _number(speed, "speed")
             if not rate > 0.0:
                 raise BadArgument(f"speed must be > 0 rad/s, got {speed!r}")
             rate = min(rate, max_speed)
@@ -395,7 +405,7 @@ class World:
         led = ers7.device(name)
         if not isinstance(led, ers7.Led):
             raise UnknownName(f"{name!r} is not an ERS-7 LED")
-        value = float(value)
+        value = _number(value, name, "value")
         if not math.isfinite(value):
             raise BadArgument(f"{name} value must be finite, got {value!r}")
         value = min(max(value, 0.0), 1.0)
@@ -433,7 +443,7 @@ class World:
         self._posture(STAND)
 
     def _gait_command(self, duration: float, period: float) -> tuple[float, float, float] | None:
-        duration, period = float(duration), float(period)
+        duration, period = _number(duration, "duration"), _number(period, "period")
         if math.isnan(duration):
             raise BadArgument("walk/turn duration must be a number of seconds, got NaN")
         if not (period > 0.0 and math.isfinite(period)):
@@ -468,14 +478,14 @@ class World:
         button = ers7.device(name)
         if not isinstance(button, ers7.Button):
             raise UnknownName(f"{name!r} is not an ERS-7 touch sensor or switch")
-        duration = float(duration)
+        duration = _number(duration, "duration")
         if not 0.0 <= duration < math.inf:
             raise BadArgument(f"duration must be a finite number of seconds >= 0, got {duration!r}")
         if value is None:
             firm = min(button.on_threshold + 15.0, button.wire_range[1])
             value = 1.0 if button.kind == "switch" else firm
         lo, hi = button.wire_range
-        if not lo <= float(value) <= hi:
+        if not lo <= _number(value, name, "value") <= hi:
             raise BadArgument(f"{name} reads {lo}..{hi}, got {value!r}")
         self._presses[name] = (self._time_ms / 1000.0 + duration, float(value))
         self._snapshot = None

@@ -14,6 +14,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from aibo_driver.errors import BadArgument, UnknownName
 from aibo_driver.perception.perceiver import (
     REFERENCE_PIXELS,
     Observation,
@@ -671,3 +672,43 @@ def test_a_whistle_raises_the_whistle_band_not_the_tone() -> None:
     tone_change = abs(during[-1].tone.left_db - quiet[-1].tone.left_db)
     assert whistle_rise > 15 and tone_change < 3
     assert not any(o.clap for o in observations)
+
+
+@pytest.mark.parametrize(
+    "kwargs",
+    [
+        {"pink_lower": (0, 0, 0, 0)},
+        {"pink_lower": (200, 0, 0), "pink_upper": (100, 255, 255)},
+        {"pink_upper": None},
+        {"whistle_band_hz": (3000.0, 2000.0)},
+        {"whistle_band_hz": 2000.0},
+        {"broadband_hz": (1.0, 2.0, 3.0)},
+        {"tone_hz": "1 kHz"},
+        {"event_hold": -0.1},
+        {"min_ball_pixels": None},
+    ],
+)
+def test_bad_perception_configs_are_bad_arguments(kwargs) -> None:
+    with pytest.raises(BadArgument) as info:
+        PerceptionConfig(**kwargs)
+    assert isinstance(info.value, ValueError)
+
+
+def test_observation_lookups_and_vectors_give_typed_errors() -> None:
+    o = full_observation()
+    for name in ("ball.colour", "", ["ball.x"]):
+        with pytest.raises(UnknownName, match=r"Observation\.FIELDS"):
+            o.get(name)  # type: ignore[arg-type]
+    for vector in (np.zeros(3), ["x"] * len(Observation.FIELDS), [{}], None):
+        with pytest.raises(BadArgument):
+            Observation.from_vector(vector)  # type: ignore[arg-type]
+
+
+def test_the_split_modules_and_the_package_export_the_same_objects() -> None:
+    import aibo_driver.perception as package
+    from aibo_driver.perception import hearing, perceiver, vision
+
+    for name in ("REFERENCE_PIXELS", "PerceptionError", "PinkBlob", "segment_pink"):
+        assert getattr(perceiver, name) is getattr(vision, name) is getattr(package, name)
+    for name in ("band_mask", "band_power", "power_spectrum"):
+        assert getattr(perceiver, name) is getattr(hearing, name) is getattr(package, name)
