@@ -392,11 +392,12 @@ _ALIASES = {"distanceFar": "distance"}
 def device(name: str) -> Joint | Led | Sensor | Button:
     """Look a device up by its URBI name (``headPan``, ``ledF3``, ``accelX``, ``backSensorM``).
 
-    Raises :class:`~protocols.errors.UnknownName` (a ``KeyError``) if there is no such device.
+    Raises :class:`~protocols.errors.UnknownName` (a ``KeyError``) if no ERS-7 device has that
+    name (``name`` not a string included).
     """
     try:
         return _DEVICES[_ALIASES.get(name, name)]
-    except KeyError:
+    except (KeyError, TypeError):  # TypeError: an unhashable name
         raise UnknownName(
             f"no ERS-7 device named {name!r}; see protocols.ers7 (JOINTS, LEDS, SENSORS, BUTTONS)"
         ) from None
