@@ -63,7 +63,7 @@ def test_an_unknown_device_name_is_an_unknown_name(name):
     with pytest.raises(UnknownName) as info:
         ers7.device(name)
     assert isinstance(info.value, KeyError)
-    assert str(info.value) == f"no ERS-7 device named {name!r}"  # not KeyError's quoted repr
+    assert str(info.value).startswith(f"no ERS-7 device named {name!r};")  # not a quoted repr
 
 
 @pytest.mark.parametrize("name", ["ledF1", "accelX", "headSensor", "nope"])
