@@ -1,8 +1,8 @@
 """The URBI backend's I/O: one TCP socket, one reader thread, request/reply matching.
 
-All protocol logic lives in :mod:`.urbi_session` (sans-I/O); this module only moves bytes:
-connect, send under a lock, receive in a thread, resolve pending requests by tag and hand every
-other event to the Robot. A connection is used once: after the link drops the Robot builds a
+All protocol logic lives in :mod:`aibo_driver.urbi.session` (sans-I/O); this module only moves
+bytes: connect, send under a lock, receive in a thread, resolve pending requests by tag and hand
+every other event to the Robot. A connection is used once: after the link drops the Robot builds a
 new one (see :class:`aibo_driver.robot.Robot`).
 """
 
