@@ -19,5 +19,5 @@ class EmulatorError(PersistentError):
 
 class ConfigError(EmulatorError, BadArgument):
     """A setting the emulator cannot run with (``Emulator(...)``'s seed, light, speed, port or link
-    impairments, or a :class:`~emulator.world.room.RoomConfig` value); the message names the
+    impairments, or a :class:`~emulator.world.config.RoomConfig` value); the message names the
     setting and what it accepts. Also a ``ValueError``, as before."""

@@ -19,7 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from emulator.world.room import RoomConfig
+from emulator.world.config import RoomConfig
 from protocols import ers7
 from protocols.errors import BadArgument
 

@@ -5,7 +5,7 @@ arrays, one matrix product turns the rays into world rays, and a small colour ta
 x brightness level, the lighting already applied) turns brightness-table indices into BGR in one
 lookup. The bare room (walls, carpet tiles, the lab beyond) is classified in place, only in the rows
 that can see more than a wall; the objects (speaker, experimenter, ball) are ray cast only inside
-their image footprints. Every pixel comes out as a full :func:`emulator.world.room.cast` of the
+their image footprints. Every pixel comes out as a full :func:`emulator.world.geometry.cast` of the
 frame would make it (``tests/emulator/test_fast_paths.py`` checks). Sensor noise comes from a
 pre-drawn bank read at a random offset each frame. A robot standing still sees the same scene frame
 after frame, so the last noise-free frame is kept and only its noise is drawn anew.
@@ -23,17 +23,8 @@ import cv2
 import numpy as np
 
 from emulator.errors import ConfigError
-from emulator.world.room import (
-    Lighting,
-    RoomConfig,
-    Solid,
-    Sphere,
-    Surface,
-    Vec3,
-    closer,
-    scenery,
-    wall_exit,
-)
+from emulator.world.config import Lighting, RoomConfig, Vec3
+from emulator.world.geometry import Solid, Sphere, Surface, closer, scenery, wall_exit
 from protocols import ers7
 from protocols.errors import BadArgument
 
@@ -258,9 +249,9 @@ class Camera:
         region: Rect | None,
     ) -> np.ndarray:
         """Brightness-table indices of the bare room at every pixel (``rays.levels``): the lab
-        over the walls, the walls, carpet tiles on the floor. The same sums as
-        :func:`emulator.world.room.room_hit` and the tiles' (so the same pixels), done in place and
-        only where they can matter: rows that may see over the walls, the floor or an object
+        over the walls, the walls, carpet tiles on the floor. The same sums as the tiles' and
+        :func:`emulator.world.geometry.room_hit` (so the same pixels), done in place and only
+        where they can matter: rows that may see over the walls, the floor or an object
         (``region``, where the world rays ``rays.d`` and the room distances are left for
         :meth:`_trace`); every other pixel sees a wall."""
         cfg = self._cfg
@@ -325,9 +316,10 @@ class Camera:
         objects: tuple[Solid, ...],
         rects: dict[Surface, Rect],
     ) -> tuple[np.ndarray, np.ndarray]:
-        """:func:`emulator.world.room.cast` for the pixels of ``region`` (rays ``d``, (3, h, w)),
-        from the room distances :meth:`_room_levels` left, testing each object only inside its
-        footprint ``rects`` (relative to ``region``; most of the frame never sees an object)."""
+        """:func:`emulator.world.geometry.cast` for the pixels of ``region`` (rays ``d``,
+        (3, h, w)), from the room distances :meth:`_room_levels` left, testing each object only
+        inside its footprint ``rects`` (relative to ``region``; most of the frame never sees an
+        object)."""
         floor = rays.floor[region]
         t = rays.exit[region].copy()
         surface = np.full(t.shape, Surface.WALL, dtype=np.uint8)
@@ -413,7 +405,7 @@ class Camera:
         np.copyto(level[rect], lit, where=on_ball)
 
     def _objects(self, ball: Vec3) -> tuple[Solid, ...]:
-        """:func:`emulator.world.room.solids`, the fixed ones made once."""
+        """:func:`emulator.world.geometry.solids`, the fixed ones made once."""
         return (*self._scenery, Sphere(ball, self._cfg.ball_radius))
 
     def _footprints(

@@ -18,7 +18,8 @@ import math
 import numpy as np
 
 from emulator.world.audio import RATE, Clip, Soundscape, clap, whistle
-from emulator.world.room import Room, RoomConfig
+from emulator.world.config import RoomConfig
+from emulator.world.room import Room
 
 __all__ = ["Experimenter"]
 

@@ -5,7 +5,7 @@ reads sensors, camera and microphones; the same seed and the same calls give the
 Device names are the URBI names of :mod:`protocols.ers7`; values are SI (radians, metres, m/s^2),
 touch pads raw AD units, switches 0/1.
 
-Models (constants in :class:`~emulator.world.room.RoomConfig`):
+Models (constants in :class:`~emulator.world.config.RoomConfig`):
 
 * Joints move toward their targets at a constant speed: the ERS-7 maximum, or slower when given
   ``speed`` or a ``duration`` (URBI ``time:``). Unloaded joints (``motor off``) stay where they are.
@@ -45,8 +45,10 @@ import numpy as np
 from emulator.errors import ConfigError
 from emulator.world.audio import RATE, Listener, Soundscape
 from emulator.world.camera import Camera
+from emulator.world.config import RoomConfig
 from emulator.world.experimenter import Experimenter
-from emulator.world.room import Room, RoomConfig, body_frame, cast, head_frame, rot_pitch
+from emulator.world.geometry import body_frame, cast, head_frame, rot_pitch
+from emulator.world.room import Room
 from protocols import ers7
 from protocols.errors import BadArgument, UnknownName, WrongType
 

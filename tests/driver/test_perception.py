@@ -29,7 +29,7 @@ from aibo_driver.perception.perceiver import (
 from aibo_driver.types import AudioChunk, CameraFrame, SensorFrame
 from emulator.world.audio import clap
 from emulator.world.camera import encode_jpeg
-from emulator.world.room import RoomConfig
+from emulator.world.config import RoomConfig
 from emulator.world.simulation import World
 from protocols import ers7
 

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from emulator.world.camera import Camera, encode_jpeg, to_ycbcr
-from emulator.world.room import cast
+from emulator.world.geometry import cast
 from emulator.world.simulation import World
 from protocols import ers7
 from tests.emulator.test_world import capture

@@ -16,7 +16,7 @@ from emulator.urbi.devices import DeviceError
 from emulator.urbi.kernel import Kernel
 from emulator.urbi.server import Emulator
 from emulator.world.camera import encode_jpeg, to_ycbcr
-from emulator.world.room import RoomConfig
+from emulator.world.config import RoomConfig
 from emulator.world.simulation import World, check_light, check_seed
 from protocols.errors import (
     BadArgument,

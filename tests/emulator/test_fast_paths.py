@@ -15,7 +15,8 @@ from emulator.impairments import check_bandwidth, check_small_write_delay
 from emulator.urbi.server import Emulator
 from emulator.world import camera as cam_mod
 from emulator.world.camera import Camera
-from emulator.world.room import RoomConfig, Surface, cast, closer, room_hit, solids
+from emulator.world.config import RoomConfig
+from emulator.world.geometry import Surface, cast, closer, room_hit, solids
 from emulator.world.simulation import World
 
 

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from emulator.world.room import RoomConfig
+from emulator.world.config import RoomConfig
 from emulator.world.simulation import SIT, World
 from protocols import ers7
 
