@@ -14,9 +14,7 @@ import sys
 import time
 from pathlib import Path
 
-from brain.aibo.cli import ProgressBar
-from brain.aibo.experiments import DEFAULT_ROBOT, ExperimentError, run_experiment
-from brain.aibo.plots import PlotError, make_plots
+from brain.aibo.cli import ProgressBar, write_plots
 
 __all__ = ["add_parser", "run"]
 
@@ -41,6 +39,9 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    # Imported here, not at the top: `aibo demo --help` must not wait for numpy and OpenCV.
+    from brain.aibo.experiments import DEFAULT_ROBOT, ExperimentError, run_experiment
+
     url = DEFAULT_ROBOT.format(seed=args.seed, light=args.light)
     print(
         f"aibo demo: experiment 2 (intrinsic + extrinsic reward) for {args.minutes:g} robot "
@@ -76,10 +77,7 @@ def run(args: argparse.Namespace) -> int:
         f"  Approach Ball threshold: {m['final_ball_threshold']:.0f} pink pixels "
         f"after {m['captures']} captures"
     )
-    try:
-        for path in make_plots(args.out):
-            print(f"  wrote {path}")
-    except PlotError as err:
-        print(f"  no plots: {err}", file=sys.stderr)
+    write_plots(args.out, indent="  ")
+    return 0
     print(f"results, event log and learned options in {args.out}/")
     return 0

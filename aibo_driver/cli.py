@@ -12,12 +12,14 @@ pair (wired into the ``aibo`` command by ``aibo_cli``):
 from __future__ import annotations
 
 import argparse
+import os
 import statistics
 import sys
 import time
 from pathlib import Path
 
-import numpy as np
+# Only stdlib at the top: building the parser (and --help) must not wait for numpy, the driver
+# or pytest; each command imports what it runs.
 
 __all__ = ["add_check_parser", "add_status_parser", "run_check", "run_status"]
 
@@ -73,18 +75,35 @@ def _first_line(report) -> str:
     return text.strip().splitlines()[0][:100] if text.strip() else ""
 
 
+def _suite_args(suite: Path, url: str) -> list[str]:
+    """pytest's arguments for the conformance suite in ``suite`` against ``url``, wherever the
+    suite is installed and whatever the current directory holds.
+
+    No configuration file (``-c`` the null device) and the suite itself as rootdir and
+    confcutdir: a pytest.ini, pyproject.toml or conftest.py of the user's directory (or of the
+    project around a virtual environment) can neither change the run nor hide the suite's own
+    conftest, which adds ``--robot``.
+    """
+    home = str(suite.resolve())
+    return [home, "--robot", url, "-c", os.devnull, "--rootdir", home, "--confcutdir", home]
+
+
 def run_check(args: argparse.Namespace) -> int:
+    """``aibo check``: 0 if every test passed, 1 if one did not, 2 on a usage error (no suite,
+    no test matching ``-k``, or pytest, the ``[check]`` extra, not installed)."""
+    from protocols.extras import MissingExtra
+
     try:
         import pytest
-    except ImportError:
-        print("aibo check needs pytest: pip install 'aibo-imrl[test]'", file=sys.stderr)
+    except ModuleNotFoundError:
+        print(f"aibo check: {MissingExtra('check', 'pytest', 'aibo check')}", file=sys.stderr)
         return 2
     suite = Path(args.suite)
     if not suite.is_dir():
         print(f"aibo check: no conformance suite at {suite} (use --suite)", file=sys.stderr)
         return 2
-    argv = [str(suite), "--robot", args.url, "-p", "no:cacheprovider"]
-    argv += ["-p", "no:terminal", "-o", "addopts="]  # our table replaces pytest's report
+    argv = [*_suite_args(suite, args.url), "-p", "no:cacheprovider"]
+    argv += ["-p", "no:terminal"]  # our table replaces pytest's report
     if args.keyword:
         argv += ["-k", args.keyword]
     if args.exitfirst:
@@ -126,6 +145,8 @@ def add_status_parser(subparsers) -> argparse.ArgumentParser:
 
 
 def _percentile(values: list[float], q: float) -> float:
+    import numpy as np
+
     return float(np.percentile(values, q)) if values else float("nan")
 
 
@@ -163,6 +184,8 @@ def run_status(args: argparse.Namespace) -> int:
 
 
 def _print_status(robot, stats, sensors, camera, chunks, rtts, ages, span, cam0) -> None:
+    import numpy as np
+
     ms = 1000.0
     print(f"robot     {robot.url.text}  kernel id {stats.kernel_id or '?'}")
     version = next((line for line in stats.banner if "Kernel version" in line), "?")

@@ -28,6 +28,9 @@
 * **Seeding.** ``reset(seed=...)`` seeds the env's RNG, but no reset can rewind a robot's world,
   so the env is registered (and describes itself) as nondeterministic.
 * ``close()`` closes the robot if the env opened it from a URL.
+
+The module needs the ``[gym]`` extra: importing it without gymnasium raises
+:class:`~protocols.extras.MissingExtra`, which names it.
 """
 
 from __future__ import annotations
@@ -38,10 +41,7 @@ import time
 from collections.abc import Callable
 from typing import Any, ClassVar, Literal
 
-import gymnasium
 import numpy as np
-from gymnasium import spaces
-from gymnasium.envs.registration import EnvSpec
 
 from aibo_driver.api import RobotAPI
 from aibo_driver.errors import AiboError, CorruptFrame, InvalidCommand
@@ -49,6 +49,14 @@ from aibo_driver.perception.perceiver import REFERENCE_PIXELS, Observation, Perc
 from aibo_driver.types import CameraFrame
 from aibo_driver.urbi.session import TURN_MAX, WALK_MAX_FORWARD
 from protocols import ers7
+from protocols.extras import MissingExtra
+
+try:
+    import gymnasium
+    from gymnasium import spaces
+    from gymnasium.envs.registration import EnvSpec
+except ModuleNotFoundError as err:  # the [gym] extra
+    raise MissingExtra("gym", "gymnasium", "aibo_driver.gym") from err
 
 __all__ = [
     "ACTION_FIELDS",

@@ -7,7 +7,7 @@ microphone in the play room.
 * ``say`` sends a WAV file or a recording from the PC microphone to the robot's speaker.
 
 Exit codes: 0 done, 1 the robot link failed, 2 bad usage, an unreadable WAV file or no audio on
-this PC (PortAudio missing, no device). Errors are one line on stderr, never a traceback.
+this PC (sounddevice or PortAudio missing, no device). Errors are one line on stderr, never a traceback.
 """
 
 from __future__ import annotations
@@ -23,6 +23,7 @@ import numpy as np
 from aibo_driver.errors import AiboError
 from aibo_driver.pcaudio import sound as audio
 from aibo_driver.perception.perceiver import PerceptionConfig
+from protocols.extras import MissingExtra
 
 __all__ = ["COMMANDS", "add_parser", "listen", "main", "run", "say", "tone"]
 
@@ -191,7 +192,7 @@ def run(args: argparse.Namespace) -> int:
     """Run the parsed audio subcommand; every expected failure is one line and an exit code."""
     try:
         return args.audio_command(args)
-    except (audio.AudioUnavailable, audio.AudioFormatError) as err:
+    except (audio.AudioUnavailable, audio.AudioFormatError, MissingExtra) as err:
         _report(f"aibo {args.command}: {err}")
         return 2
     except AiboError as err:

@@ -2,9 +2,11 @@
 sounddevice (PortAudio), WAV files with the stdlib ``wave`` module, and conversion to what the
 ERS-7 speaker takes (16 kHz mono int16).
 
-sounddevice is imported on first use, so this module loads on machines without PortAudio; every
-PortAudio problem (library missing, no device, device refuses the format) is raised as
-:class:`AudioUnavailable` with a one-line reason.
+sounddevice (the ``[audio]`` extra) is imported on first use, so this module loads without it
+and on machines without PortAudio. Without the package, playback and recording raise
+:class:`~protocols.extras.MissingExtra`, which names the extra; every PortAudio problem (library
+missing, no device, device refuses the format) is raised as :class:`AudioUnavailable` with a
+one-line reason.
 """
 
 from __future__ import annotations
@@ -22,6 +24,7 @@ import numpy as np
 
 from aibo_driver.errors import PersistentError
 from protocols import ers7
+from protocols.extras import MissingExtra
 
 __all__ = [
     "ROBOT_RATE",
@@ -55,9 +58,15 @@ class AudioFormatError(PersistentError, ValueError):
 
 
 def sounddevice() -> ModuleType:
-    """The sounddevice module, or :class:`AudioUnavailable` if PortAudio cannot be loaded."""
+    """The sounddevice module.
+
+    Raises :class:`~protocols.extras.MissingExtra` if sounddevice is not installed (the
+    ``[audio]`` extra) and :class:`AudioUnavailable` if PortAudio cannot be loaded.
+    """
     try:
         import sounddevice as sd
+    except ModuleNotFoundError as err:
+        raise MissingExtra("audio", "sounddevice", "PC audio (aibo tone, listen, say)") from err
     except OSError as err:  # sounddevice raises OSError when libportaudio is not found
         raise AudioUnavailable(
             f"PortAudio is not installed ({err}); install it with "

@@ -20,18 +20,12 @@ import logging
 import sys
 import time
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from brain.aibo.agent import RunRecord
-from brain.aibo.experiments import (
-    ExperimentError,
-    acceptance,
-    run_experiment,
-    run_lighting,
-    run_seeds,
-    summarise,
-)
-from brain.aibo.plots import PlotError, make_plots
+# The experiments (numpy, OpenCV, the driver) and the plots (matplotlib, the [plots] extra) are
+# imported by the commands that run them, so parsing arguments and --help stay instant.
+if TYPE_CHECKING:
+    from brain.aibo.agent import RunRecord
 
 __all__ = [
     "ProgressBar",
@@ -42,6 +36,7 @@ __all__ = [
     "print_summary",
     "run",
     "run_plot",
+    "write_plots",
 ]
 
 def _experiment_parser(parser: argparse.ArgumentParser) -> None:
@@ -81,7 +76,15 @@ def add_plot_parser(subparsers: Any) -> None:
 
 
 def run_plot(args: argparse.Namespace) -> int:
-    """``aibo plot``: write every figure the directory supports; 2 if there is none."""
+    """``aibo plot``: write every figure the directory supports; 2 if there is none or
+    matplotlib (the ``[plots]`` extra) is not installed."""
+    from protocols.extras import MissingExtra
+
+    try:
+        from brain.aibo.plots import PlotError, make_plots
+    except MissingExtra as err:
+        print(f"aibo plot: {err}", file=sys.stderr)
+        return 2
     try:
         written = make_plots(args.dir, args.out)
     except PlotError as err:
@@ -142,6 +145,8 @@ def print_summary(summary: dict[str, Any]) -> None:
 
 def _run_one(which: str, args: argparse.Namespace, out: Path,
              options_from: Path | None, bright_from: Path | None = None) -> dict[str, Any]:
+    from brain.aibo.experiments import run_experiment, run_lighting, run_seeds
+
     seeds = list(range(args.seed, args.seed + args.seeds))
     if args.seeds > 1:
         def done(seed: int, result: dict[str, Any]) -> None:
@@ -172,10 +177,14 @@ def _run_one(which: str, args: argparse.Namespace, out: Path,
 
 def _single(result: dict[str, Any], which: str) -> dict[str, Any]:
     """A one-seed result as a summary, so acceptance() can read it."""
+    from brain.aibo.experiments import summarise
+
     return summarise(which, [result]) if "per_seed" not in result else result
 
 
 def _run_all(args: argparse.Namespace, out: Path) -> int:
+    from brain.aibo.experiments import acceptance
+
     results = {}
     for which in ("1", "2", "3", "lighting"):
         sub = out / ("lighting" if which == "lighting" else f"exp{which}")
@@ -190,12 +199,26 @@ def _run_all(args: argparse.Namespace, out: Path) -> int:
     for claim, held, figures in acceptance(results["1"], results["2"], results["3"],
                                            results["lighting"], args.minutes):
         print(f"  [{'PASS' if held else 'FAIL'}] {claim}\n         {figures}")
-    try:
-        for path in make_plots(out):
-            print(f"wrote {path}")
-    except PlotError as err:
-        print(f"no plots: {err}", file=sys.stderr)
+    write_plots(out)
     return 0
+
+
+def write_plots(directory: Path, indent: str = "") -> list[Path]:
+    """Draw the figures of ``directory`` and print their paths (each line after ``indent``);
+    when there are none, or matplotlib (the ``[plots]`` extra) is missing, say why on stderr and
+    carry on: the results are written already."""
+    from protocols.extras import MissingExtra
+
+    try:
+        from brain.aibo.plots import PlotError, make_plots
+
+        written = make_plots(directory)
+    except (PlotError, MissingExtra) as err:
+        print(f"{indent}no plots: {err}", file=sys.stderr)
+        return []
+    for path in written:
+        print(f"{indent}wrote {path}")
+    return written
 
 
 def run(args: argparse.Namespace) -> int:
@@ -205,6 +228,8 @@ def run(args: argparse.Namespace) -> int:
         print("aibo experiment: --seeds and --jobs must be >= 1", file=sys.stderr)
         return 2
     out = args.out or Path("results") / (which if which in ("lighting", "all") else f"exp{which}")
+    from brain.aibo.experiments import ExperimentError
+
     try:
         if which == "all":
             return _run_all(args, out)

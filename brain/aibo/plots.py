@@ -11,6 +11,9 @@
 :func:`make_plots` finds what a directory holds: one run (``results.json``), many seeds
 (``seed_<S>/results.json``), a lighting study (``bright/``, ``dim/``), or the layout
 ``aibo experiment all`` writes (``exp1/``, ``exp2/``, ``exp3/``, ``lighting/``).
+
+The module needs the ``[plots]`` extra: importing it without matplotlib raises
+:class:`~protocols.extras.MissingExtra`, which names it.
 """
 
 from __future__ import annotations
@@ -21,12 +24,15 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-import matplotlib
+from brain.aibo.state import ACQUIRE_BALL, ARRIVE_AT_SOUND, ARRIVE_WITH_BALL, EVENTS
+from protocols.extras import MissingExtra
 
+try:
+    import matplotlib
+except ModuleNotFoundError as err:  # the [plots] extra
+    raise MissingExtra("plots", "matplotlib", "brain.aibo.plots (the figures)") from err
 matplotlib.use("Agg")  # files only; never a window
 import matplotlib.pyplot as plt  # after use(): the backend must be chosen first
-
-from brain.aibo.state import ACQUIRE_BALL, ARRIVE_AT_SOUND, ARRIVE_WITH_BALL, EVENTS
 
 __all__ = [
     "PlotError",

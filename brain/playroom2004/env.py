@@ -18,6 +18,9 @@ monkey. The reward is ``monkey_reward`` when the monkey cries, else 0. The run n
 itself unless ``terminate_on_monkey``; ``max_steps`` truncates it. The objects' cells come from
 the ``layout`` seed (one fixed room, so skills learned in it transfer to a fresh run in it);
 ``reset(seed=...)`` places the eye, hand and marker.
+
+The module needs the ``[gym]`` extra: importing it without gymnasium raises
+:class:`~protocols.extras.MissingExtra`, which names it.
 """
 
 from __future__ import annotations
@@ -25,11 +28,16 @@ from __future__ import annotations
 import operator
 from typing import Any, ClassVar, NamedTuple
 
-import gymnasium as gym
 import numpy as np
-from gymnasium import spaces
 
 from brain.core.imrl import IMRLParams
+from protocols.extras import MissingExtra
+
+try:
+    import gymnasium as gym
+    from gymnasium import spaces
+except ModuleNotFoundError as err:  # the [gym] extra
+    raise MissingExtra("gym", "gymnasium", "brain.playroom2004") from err
 
 ACTIONS = (
     "eye_to_hand", "eye_to_marker", "eye_north", "eye_south", "eye_east", "eye_west",
