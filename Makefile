@@ -1,5 +1,6 @@
-# Every target sets itself up: a .venv with the project and its test extras, and the Debian
-# packages the project needs (PortAudio for sounddevice) when we are root with apt.
+# Every target sets itself up: a .venv with the project, all its extras and the test tools, and
+# the Debian packages the project needs (PortAudio for sounddevice) when we are root with apt.
+# `make test` runs `make lint` first (ruff, then the import contracts), then the tests.
 PYTHON ?= python3
 VENV := .venv
 PY := $(VENV)/bin/python
@@ -14,7 +15,7 @@ $(STAMP): pyproject.toml
 	@$(MAKE) --no-print-directory system-deps
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
-	$(PY) -m pip install --quiet -e '.[test]'
+	$(PY) -m pip install --quiet -e '.[all,test]'
 	@touch $(STAMP)
 
 system-deps:
@@ -39,6 +40,7 @@ bench: $(STAMP)
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check .
+	$(VENV)/bin/lint-imports --no-cache
 
 clean:
 	rm -rf $(VENV) .pytest_cache .ruff_cache .hypothesis

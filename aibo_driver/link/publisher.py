@@ -14,7 +14,7 @@ import math
 import threading
 import time
 from collections.abc import Callable
-from typing import TYPE_CHECKING
+from dataclasses import dataclass, field
 
 import numpy as np
 import zmq
@@ -24,14 +24,27 @@ from aibo_driver.errors import AiboError
 from aibo_driver.types import cycle_seq
 from protocols.link import AudioBlock, CameraImage, SensorSample, Stream, Vector, pack, stream_of
 
-if TYPE_CHECKING:
-    from aibo_driver.link.server import ServerStats
-
-__all__ = ["STREAM_NAMES", "StreamPublisher"]
+__all__ = ["STREAM_NAMES", "ServerStats", "StreamPublisher"]
 
 log = logging.getLogger(__name__)
 
 STREAM_NAMES = {s: s.name.lower() for s in Stream if s != Stream.NONE}
+
+
+# Here, not in the server: the publisher counts what it publishes, per stream name.
+@dataclass(slots=True)
+class ServerStats:
+    """Counters of a LinkServer (for logs, ``aibo status`` and the tests)."""
+
+    published: dict[str, int] = field(
+        default_factory=lambda: dict.fromkeys(STREAM_NAMES.values(), 0)
+    )
+    requests: int = 0
+    refused: int = 0
+    malformed: int = 0
+    dropped_late: int = 0  # requests that waited past their timeout and were not run
+    lease_changes: int = 0
+    quiet_commanders: int = 0
 
 
 class StreamPublisher:

@@ -38,7 +38,7 @@ import secrets
 import threading
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 import zmq
@@ -48,7 +48,7 @@ from aibo_driver.api import RobotAPI
 from aibo_driver.errors import AiboError, LeaseHeld, Timeout
 from aibo_driver.link.keys import ALLOWED_DIR, SERVER_KEY, ServerKeys, check_bind, is_loopback
 from aibo_driver.link.ops import HANDLERS
-from aibo_driver.link.publisher import STREAM_NAMES, StreamPublisher
+from aibo_driver.link.publisher import ServerStats, StreamPublisher
 from protocols import ers7
 from protocols.link import (
     MAJOR,
@@ -97,21 +97,6 @@ assert not set(HANDLERS) & _FAST_OPS and set(HANDLERS) | _FAST_OPS == set(OPS), 
 STAND_IN_AFTER = 0.02
 _ESTOP_WAIT = 0.1  # s the I/O thread waits for the robot's estop() before answering anyway
 _EVENTS, _POLLIN = int(zmq.EVENTS), int(zmq.POLLIN)  # plain ints: enum flag arithmetic is slow
-
-
-@dataclass(slots=True)
-class ServerStats:
-    """Counters of a LinkServer (for logs, ``aibo status`` and the tests)."""
-
-    published: dict[str, int] = field(
-        default_factory=lambda: dict.fromkeys(STREAM_NAMES.values(), 0)
-    )
-    requests: int = 0
-    refused: int = 0
-    malformed: int = 0
-    dropped_late: int = 0  # requests that waited past their timeout and were not run
-    lease_changes: int = 0
-    quiet_commanders: int = 0
 
 
 @dataclass(frozen=True, slots=True)

@@ -7,7 +7,8 @@ microphone in the play room.
 * ``say`` sends a WAV file or a recording from the PC microphone to the robot's speaker.
 
 Exit codes: 0 done, 1 the robot link failed, 2 bad usage, an unreadable WAV file or no audio on
-this PC (sounddevice or PortAudio missing, no device). Errors are one line on stderr, never a traceback.
+this PC (sounddevice, the ``[audio]`` extra, or PortAudio missing; no device). Errors are one
+line on stderr, never a traceback.
 """
 
 from __future__ import annotations
