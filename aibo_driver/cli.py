@@ -96,7 +96,8 @@ def run_check(args: argparse.Namespace) -> int:
     try:
         import pytest
     except ModuleNotFoundError:
-        print(f"aibo check: {MissingExtra('check', 'pytest', 'aibo check')}", file=sys.stderr)
+        missing = MissingExtra("check", "pytest", "the conformance suite")
+        print(f"aibo check: {missing}", file=sys.stderr)
         return 2
     suite = Path(args.suite)
     if not suite.is_dir():
