@@ -132,7 +132,13 @@ def _span(value: float, limits: tuple[float, float]) -> float:
 
 
 class AiboEnv(gymnasium.Env[np.ndarray, np.ndarray]):
-    """A robot as a Gymnasium env (see the module docstring)."""
+    """A robot as a Gymnasium env (see the module docstring).
+
+    Raises :class:`~aibo_driver.errors.InvalidCommand` if ``control_period`` is not whole
+    milliseconds between 0.032 and 10 s, ``tilt_joint`` or ``render_mode`` is not one of its
+    choices, or ``max_forward`` or ``max_turn`` is not positive; connecting to a URL raises what
+    :func:`~aibo_driver.connect` raises.
+    """
 
     metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"], "render_fps": 1 / 0.096}
 
@@ -222,7 +228,11 @@ class AiboEnv(gymnasium.Env[np.ndarray, np.ndarray]):
         return vector, info
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
-        """Send the walk and head commands, let one control period pass, observe."""
+        """Send the walk and head commands, let one control period pass, observe.
+
+        Raises :class:`~aibo_driver.errors.InvalidCommand` if ``action`` is not four finite
+        numbers.
+        """
         a = np.asarray(action, dtype=np.float64).reshape(-1)
         if a.shape != (len(ACTION_FIELDS),) or not np.all(np.isfinite(a)):
             raise InvalidCommand(f"action must be {len(ACTION_FIELDS)} finite numbers: {action!r}")

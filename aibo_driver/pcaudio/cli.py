@@ -21,7 +21,7 @@ from collections.abc import Callable, Sequence
 
 import numpy as np
 
-from aibo_driver.errors import AiboError
+from aibo_driver.errors import AiboError, InvalidCommand
 from aibo_driver.pcaudio import sound as audio
 from aibo_driver.perception.perceiver import PerceptionConfig
 from protocols.extras import MissingExtra
@@ -196,12 +196,15 @@ def run(args: argparse.Namespace) -> int:
     except (audio.AudioUnavailable, audio.AudioFormatError, MissingExtra) as err:
         _report(f"aibo {args.command}: {err}")
         return 2
+    except InvalidCommand as err:  # the robot refused what was sent: a robot-side failure
+        _report(f"aibo {args.command}: {err}")
+        return 1
+    except ValueError as err:  # a bad value for the audio, e.g. a tone above the device's Nyquist
+        _report(f"aibo {args.command}: {err}")
+        return 2
     except AiboError as err:
         _report(f"aibo {args.command}: {err}")
         return 1
-    except ValueError as err:  # e.g. a tone above the device's Nyquist frequency
-        _report(f"aibo {args.command}: {err}")
-        return 2
 
 
 def main(argv: Sequence[str] | None = None) -> int:

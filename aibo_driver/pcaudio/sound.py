@@ -22,7 +22,7 @@ from typing import Any
 
 import numpy as np
 
-from aibo_driver.errors import PersistentError
+from aibo_driver.errors import BadArgument, PersistentError
 from protocols import ers7
 from protocols.extras import MissingExtra
 
@@ -77,7 +77,11 @@ def sounddevice() -> ModuleType:
 
 def require_device(kind: str, device: int | str | None = None) -> dict[str, Any]:
     """PortAudio's description of the ``"input"`` or ``"output"`` device to use (None: the
-    system default), or :class:`AudioUnavailable` when there is none."""
+    system default).
+
+    Raises :class:`AudioUnavailable` when there is none or PortAudio is missing, and
+    :class:`~protocols.extras.MissingExtra` without sounddevice.
+    """
     sd = sounddevice()
     try:
         return dict(sd.query_devices(device, kind))
@@ -91,16 +95,23 @@ def require_device(kind: str, device: int | str | None = None) -> dict[str, Any]
 
 def _check_tone(freq_hz: float, volume: float, rate: int) -> None:
     if not 0.0 < freq_hz < rate / 2:
-        raise ValueError(f"tone frequency must be between 0 and {rate / 2:g} Hz, got {freq_hz}")
+        raise BadArgument(
+            f"tone frequency must be between 0 and {rate / 2:g} Hz (half the sample rate "
+            f"{rate} Hz), got {freq_hz}"
+        )
     if not 0.0 <= volume <= 1.0:
-        raise ValueError(f"volume must be 0..1 (fraction of full scale), got {volume}")
+        raise BadArgument(f"volume must be 0..1 (fraction of full scale), got {volume}")
 
 
 def tone(freq_hz: float, seconds: float, volume: float = 0.5, rate: int = ROBOT_RATE) -> np.ndarray:
-    """A pure tone, int16 mono, amplitude ``volume`` x full scale, 10 ms fades (no clicks)."""
+    """A pure tone, int16 mono, amplitude ``volume`` x full scale, 10 ms fades (no clicks).
+
+    Raises :class:`~protocols.errors.BadArgument` if ``freq_hz`` is not between 0 and half of
+    ``rate``, ``volume`` is not 0..1 or ``seconds`` is not positive.
+    """
     _check_tone(freq_hz, volume, rate)
     if not seconds > 0:
-        raise ValueError(f"seconds must be > 0, got {seconds}")
+        raise BadArgument(f"tone duration (seconds) must be > 0, got {seconds}")
     n = round(seconds * rate)
     t = np.arange(n) / rate
     wave_ = np.sin(2 * np.pi * freq_hz * t)
@@ -115,7 +126,11 @@ def tone(freq_hz: float, seconds: float, volume: float = 0.5, rate: int = ROBOT_
 def tone_blocks(
     freq_hz: float, volume: float, rate: int, block: int = 1024
 ) -> Iterator[np.ndarray]:
-    """An endless tone as int16 mono blocks with continuous phase (for streaming any duration)."""
+    """An endless tone as int16 mono blocks with continuous phase (for streaming any duration).
+
+    Raises :class:`~protocols.errors.BadArgument` (on the first block) if ``freq_hz`` is not
+    between 0 and half of ``rate`` or ``volume`` is not 0..1.
+    """
     _check_tone(freq_hz, volume, rate)
     step = 2 * np.pi * freq_hz / rate
     phase = 0.0
@@ -129,7 +144,10 @@ def tone_blocks(
 
 
 def load_wav(path: str | Path) -> tuple[np.ndarray, int]:
-    """Read a PCM WAV file: (samples (N, channels) int16, rate). 8/16/24/32-bit PCM is accepted."""
+    """Read a PCM WAV file: (samples (N, channels) int16, rate). 8/16/24/32-bit PCM is accepted.
+
+    Raises :class:`AudioFormatError` if the file cannot be read or is not such a WAV file.
+    """
     try:
         with wave.open(str(path), "rb") as w:
             channels, width, rate = w.getnchannels(), w.getsampwidth(), w.getframerate()
@@ -159,10 +177,12 @@ def resample(samples: np.ndarray, rate_in: int, rate_out: int) -> np.ndarray:
 
     Mirror padding at both ends keeps the FFT's wrap-around from smearing the start into the end.
     Meant for clips (the whole signal is transformed at once).
+
+    Raises :class:`~protocols.errors.BadArgument` if a rate is not positive.
     """
     x = np.asarray(samples, dtype=np.float64)
     if rate_in <= 0 or rate_out <= 0:
-        raise ValueError(f"rates must be > 0, got {rate_in} -> {rate_out}")
+        raise BadArgument(f"sample rates must be > 0 Hz, got {rate_in} -> {rate_out}")
     if rate_in == rate_out or x.shape[0] == 0:
         return x.copy()
     n = x.shape[0]
@@ -182,7 +202,11 @@ def resample(samples: np.ndarray, rate_in: int, rate_out: int) -> np.ndarray:
 
 
 def to_robot_speaker(samples: np.ndarray, rate: int) -> np.ndarray:
-    """Any int16 (N,) or (N, C) sound at ``rate`` -> int16 mono at 16 kHz for play_sound()."""
+    """Any int16 (N,) or (N, C) sound at ``rate`` -> int16 mono at 16 kHz for play_sound().
+
+    Raises :class:`AudioFormatError` if ``samples`` is not int16 (N,) or (N, C), and
+    :class:`~protocols.errors.BadArgument` if ``rate`` is not positive.
+    """
     x = np.asarray(samples)
     if x.dtype != np.int16 or x.ndim not in (1, 2):
         raise AudioFormatError(f"expected int16 samples (N,) or (N, C), got {x.dtype} {x.shape}")
@@ -195,7 +219,11 @@ def to_robot_speaker(samples: np.ndarray, rate: int) -> np.ndarray:
 
 
 def play(samples: np.ndarray, rate: int, device: int | str | None = None) -> None:
-    """Play int16 (N,) or (N, C) samples on the PC and wait until they are done."""
+    """Play int16 (N,) or (N, C) samples on the PC and wait until they are done.
+
+    Raises :class:`~protocols.extras.MissingExtra` without sounddevice and
+    :class:`AudioUnavailable` without PortAudio or a usable output device.
+    """
     x = np.asarray(samples)
     channels = 1 if x.ndim == 1 else x.shape[1]
     with Player(rate, channels, device) as out:
@@ -207,10 +235,13 @@ def play_tone(
 ) -> float:
     """Play a pure tone at the device's own rate for ``seconds`` (streamed, any length).
 
-    Returns the seconds written.
+    Returns the seconds written. Raises :class:`~protocols.errors.BadArgument` if ``seconds``
+    is not positive, ``freq_hz`` is not below half the device's rate or ``volume`` is not 0..1,
+    :class:`~protocols.extras.MissingExtra` without sounddevice and :class:`AudioUnavailable`
+    without PortAudio or a usable output device.
     """
     if not seconds > 0:
-        raise ValueError(f"seconds must be > 0, got {seconds}")
+        raise BadArgument(f"tone duration (seconds) must be > 0, got {seconds}")
     rate = round(require_device("output", device)["default_samplerate"])
     total = round(seconds * rate)
     written = 0
@@ -227,9 +258,14 @@ def play_tone(
 def record(
     seconds: float, device: int | str | None = None, channels: int = 1
 ) -> tuple[np.ndarray, int]:
-    """Record from the PC microphone at the device's own rate: (int16 (N, channels), rate)."""
+    """Record from the PC microphone at the device's own rate: (int16 (N, channels), rate).
+
+    Raises :class:`~protocols.errors.BadArgument` if ``seconds`` is not positive,
+    :class:`~protocols.extras.MissingExtra` without sounddevice and :class:`AudioUnavailable`
+    without PortAudio or a usable input device.
+    """
     if not seconds > 0:
-        raise ValueError(f"seconds must be > 0, got {seconds}")
+        raise BadArgument(f"recording length (seconds) must be > 0, got {seconds}")
     sd = sounddevice()
     rate = round(require_device("input", device)["default_samplerate"])
     try:
@@ -247,7 +283,11 @@ def record(
 
 
 class Player:
-    """A blocking int16 output stream: ``with Player(16000, 2) as out: out.write(block)``."""
+    """A blocking int16 output stream: ``with Player(16000, 2) as out: out.write(block)``.
+
+    Entering raises :class:`~protocols.extras.MissingExtra` without sounddevice and
+    :class:`AudioUnavailable` without PortAudio or an output device that takes the format.
+    """
 
     def __init__(self, rate: int, channels: int, device: int | str | None = None) -> None:
         self.rate, self.channels = int(rate), int(channels)
