@@ -78,6 +78,5 @@ def run(args: argparse.Namespace) -> int:
         f"after {m['captures']} captures"
     )
     write_plots(args.out, indent="  ")
-    return 0
     print(f"results, event log and learned options in {args.out}/")
     return 0

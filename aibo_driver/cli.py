@@ -18,8 +18,10 @@ import sys
 import time
 from pathlib import Path
 
-# Only stdlib at the top: building the parser (and --help) must not wait for numpy, the driver
-# or pytest; each command imports what it runs.
+from protocols.extras import MissingExtra
+
+# Nothing heavy at the top: building the parser (and --help) must not wait for numpy or pytest;
+# each command imports what it runs.
 
 __all__ = ["add_check_parser", "add_status_parser", "run_check", "run_status"]
 
@@ -91,8 +93,6 @@ def _suite_args(suite: Path, url: str) -> list[str]:
 def run_check(args: argparse.Namespace) -> int:
     """``aibo check``: 0 if every test passed, 1 if one did not, 2 on a usage error (no suite,
     no test matching ``-k``, or pytest, the ``[check]`` extra, not installed)."""
-    from protocols.extras import MissingExtra
-
     try:
         import pytest
     except ModuleNotFoundError:

@@ -22,6 +22,8 @@ import time
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from protocols.extras import MissingExtra
+
 # The experiments (numpy, OpenCV, the driver) and the plots (matplotlib, the [plots] extra) are
 # imported by the commands that run them, so parsing arguments and --help stay instant.
 if TYPE_CHECKING:
@@ -78,8 +80,6 @@ def add_plot_parser(subparsers: Any) -> None:
 def run_plot(args: argparse.Namespace) -> int:
     """``aibo plot``: write every figure the directory supports; 2 if there is none or
     matplotlib (the ``[plots]`` extra) is not installed."""
-    from protocols.extras import MissingExtra
-
     try:
         from brain.aibo.plots import PlotError, make_plots
     except MissingExtra as err:
@@ -207,8 +207,6 @@ def write_plots(directory: Path, indent: str = "") -> list[Path]:
     """Draw the figures of ``directory`` and print their paths (each line after ``indent``);
     when there are none, or matplotlib (the ``[plots]`` extra) is missing, say why on stderr and
     carry on: the results are written already."""
-    from protocols.extras import MissingExtra
-
     try:
         from brain.aibo.plots import PlotError, make_plots
 
