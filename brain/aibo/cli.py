@@ -209,9 +209,12 @@ def write_plots(directory: Path, indent: str = "") -> list[Path]:
     carry on: the results are written already."""
     try:
         from brain.aibo.plots import PlotError, make_plots
-
+    except MissingExtra as err:
+        print(f"{indent}no plots: {err}", file=sys.stderr)
+        return []
+    try:
         written = make_plots(directory)
-    except (PlotError, MissingExtra) as err:
+    except PlotError as err:
         print(f"{indent}no plots: {err}", file=sys.stderr)
         return []
     for path in written:

@@ -61,6 +61,17 @@ def test_aibo_plot_without_matplotlib_says_which_extra(tmp_path):
     assert "aibo plot:" in out.stderr and "pip install 'aibo-imrl[plots]'" in out.stderr
 
 
+def test_experiments_without_matplotlib_skip_their_figures_and_say_why(tmp_path):
+    # What `aibo demo` and `aibo experiment all` do after the results are written.
+    code = (
+        "import sys\nfrom pathlib import Path\nfrom brain.aibo.cli import write_plots\n"
+        "assert write_plots(Path(sys.argv[1]), indent='  ') == []"
+    )
+    out = without("matplotlib", code, str(tmp_path))
+    assert out.returncode == 0, out.stderr
+    assert out.stderr.startswith("  no plots: ") and "aibo-imrl[plots]" in out.stderr
+
+
 def test_aibo_check_without_pytest_says_which_extra():
     out = without("pytest", MAIN, "check", "emulator://")
     assert out.returncode == 2
