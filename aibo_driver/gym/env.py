@@ -28,6 +28,9 @@
 * **Seeding.** ``reset(seed=...)`` seeds the env's RNG, but no reset can rewind a robot's world,
   so the env is registered (and describes itself) as nondeterministic.
 * ``close()`` closes the robot if the env opened it from a URL.
+
+The module needs the ``[gym]`` extra: importing it without gymnasium raises
+:class:`~protocols.extras.MissingExtra`, which names it.
 """
 
 from __future__ import annotations
@@ -38,16 +41,21 @@ import time
 from collections.abc import Callable
 from typing import Any, ClassVar, Literal
 
-import gymnasium
 import numpy as np
-from gymnasium import spaces
-from gymnasium.envs.registration import EnvSpec
 
 from aibo_driver.api import RobotAPI
 from aibo_driver.errors import AiboError, CorruptFrame, InvalidCommand
 from aibo_driver.perception.perceiver import REFERENCE_PIXELS, Observation, PerceptionConfig
 from aibo_driver.types import CameraFrame
 from protocols import ers7
+from protocols.extras import MissingExtra
+
+try:
+    import gymnasium
+    from gymnasium import spaces
+    from gymnasium.envs.registration import EnvSpec
+except ModuleNotFoundError as err:  # the [gym] extra
+    raise MissingExtra("gym", "gymnasium", "aibo_driver.gym") from err
 
 __all__ = [
     "ACTION_FIELDS",
@@ -123,7 +131,13 @@ def _span(value: float, limits: tuple[float, float]) -> float:
 
 
 class AiboEnv(gymnasium.Env[np.ndarray, np.ndarray]):
-    """A robot as a Gymnasium env (see the module docstring)."""
+    """A robot as a Gymnasium env (see the module docstring).
+
+    Raises :class:`~aibo_driver.errors.InvalidCommand` if ``control_period`` is not whole
+    milliseconds between 0.032 and 10 s, ``tilt_joint`` or ``render_mode`` is not one of its
+    choices, or ``max_forward`` or ``max_turn`` is not positive; connecting to a URL raises what
+    :func:`~aibo_driver.connect` raises.
+    """
 
     metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"], "render_fps": 1 / 0.096}
 
@@ -213,7 +227,11 @@ class AiboEnv(gymnasium.Env[np.ndarray, np.ndarray]):
         return vector, info
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
-        """Send the walk and head commands, let one control period pass, observe."""
+        """Send the walk and head commands, let one control period pass, observe.
+
+        Raises :class:`~aibo_driver.errors.InvalidCommand` if ``action`` is not four finite
+        numbers.
+        """
         a = np.asarray(action, dtype=np.float64).reshape(-1)
         if a.shape != (len(ACTION_FIELDS),) or not np.all(np.isfinite(a)):
             raise InvalidCommand(f"action must be {len(ACTION_FIELDS)} finite numbers: {action!r}")
