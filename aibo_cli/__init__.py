@@ -47,7 +47,7 @@ def _build_parser(argv: Sequence[str]) -> argparse.ArgumentParser:
     if wanted in _COMMANDS:
         module, _, name = _COMMANDS[wanted][0].partition(":")
         mod = importlib.import_module(module)
-        # One module may add several commands (audio_cli: tone, listen, say).
+        # One module may add several commands (aibo_driver.pcaudio.cli: tone, listen, say).
         getattr(mod, f"add_{name}_parser" if name else "add_parser")(sub)
         parser.set_defaults(func=getattr(mod, f"run_{name}" if name else "run"))
     for name, (_, help_text) in _COMMANDS.items():
