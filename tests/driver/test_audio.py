@@ -175,18 +175,23 @@ def null_home(tmp_path: Path) -> Path:
     return tmp_path
 
 
-def aibo(home: Path, *args: str, prelude: str = "") -> subprocess.CompletedProcess[str]:
-    """Run the audio CLI in a subprocess (PortAudio reads the ALSA config when it starts)."""
-    code = f"{prelude}\nimport sys\nfrom aibo_driver.pcaudio.cli import main\n"
-    code += f"sys.exit(main({list(args)!r}))"
+def python(home: Path, script: str) -> subprocess.CompletedProcess[str]:
+    """Run ``script`` in a fresh interpreter with ``home`` as HOME (see :func:`_env`)."""
     return subprocess.run(
-        [sys.executable, "-c", code],
+        [sys.executable, "-c", script],
         env=_env(home),
         cwd=REPO,
         capture_output=True,
         text=True,
         timeout=60,
     )
+
+
+def aibo(home: Path, *args: str, prelude: str = "") -> subprocess.CompletedProcess[str]:
+    """Run the audio CLI in a subprocess (PortAudio reads the ALSA config when it starts)."""
+    code = f"{prelude}\nimport sys\nfrom aibo_driver.pcaudio.cli import main\n"
+    code += f"sys.exit(main({list(args)!r}))"
+    return python(home, code)
 
 
 @pytest.fixture
@@ -212,17 +217,6 @@ def test_aibo_tone_plays_the_tone_on_the_pc_speaker(speaker_file: tuple[Path, Pa
     assert rate in (44100, 48000, 16000, 22050, 32000, 96000)
     assert peak_hz(x[rate // 4 : rate // 4 + 2048], rate) == pytest.approx(1500, abs=rate / 2048)
     assert np.abs(x).max() == pytest.approx(0.2 * 32767, rel=0.01)
-
-
-def python(home: Path, script: str) -> subprocess.CompletedProcess[str]:
-    return subprocess.run(
-        [sys.executable, "-c", script],
-        env=_env(home),
-        cwd=REPO,
-        capture_output=True,
-        text=True,
-        timeout=60,
-    )
 
 
 @pytest.fixture
