@@ -147,12 +147,7 @@ class OptionModel:
 
         next_row = self.transition.get(s_next) if cont else None
         target = [(x, cont * px) for x, px in next_row.items()] if next_row else []
-        row = self.transition.get(s)
-        if row is None:
-            row = self.transition[s] = {}
-        keep = 1.0 - alpha
-        for x in row:
-            row[x] *= keep
+        row = _decayed_row(self.transition, s, alpha)
         for x, tx in target:
             row[x] = row.get(x, 0.0) + alpha * tx
         if beta_next:
@@ -171,12 +166,7 @@ class OptionModel:
             raise BadArgument(f"an option execution lasts at least one step, got k={k}")
         r_old = self.reward.get(s, 0.0)
         self.reward[s] = r_old + alpha * (ret - r_old)
-        row = self.transition.get(s)
-        if row is None:
-            row = self.transition[s] = {}
-        keep = 1.0 - alpha
-        for x in row:
-            row[x] *= keep
+        row = _decayed_row(self.transition, s, alpha)
         row[s_end] = row.get(s_end, 0.0) + alpha * gamma**k
 
     def backup(
@@ -233,6 +223,20 @@ def _learn_reward(
     r_old = table.get(s, 0.0)
     r_next = table.get(s_next, 0.0) if cont else 0.0
     table[s] = r_old + alpha * (reward + cont * r_next - r_old)
+
+
+def _decayed_row(
+    table: dict[State, dict[State, float]], s: State, alpha: float
+) -> dict[State, float]:
+    """``s``'s row of P^o (made if new) with every entry scaled by ``1 - alpha``: the "scale"
+    half of a model update, before its target is added in."""
+    row = table.get(s)
+    if row is None:
+        row = table[s] = {}
+    keep = 1.0 - alpha
+    for x in row:
+        row[x] *= keep
+    return row
 
 
 # ---------------------------------------------------------------------------------------------
