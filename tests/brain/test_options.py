@@ -57,6 +57,19 @@ def sample(transitions, s, a, rng):
     return outcomes[-1][1], outcomes[-1][2]
 
 
+GOAL = 5  # corridor()'s right end
+
+
+def go_right(s: int) -> str:
+    """The policy of the option "walk right to the goal"."""
+    return "R"
+
+
+def at_goal(s: int) -> float:
+    """That option's termination: certain at the goal, never before."""
+    return 1.0 if s == GOAL else 0.0
+
+
 # -- primitive and chain models ----------------------------------------------------------------
 
 
@@ -91,30 +104,22 @@ def test_chain_of_length_k_gives_gamma_power_k_and_discounted_reward_sum():
 def test_smdp_and_intra_option_model_learning_agree_with_the_true_model():
     """SPS-98 Fig. 9 setting: executions of one option, learned both ways from the same data."""
     mdp = corridor(slip=0.2)
-    goal = 5
-
-    def policy(s):
-        return "R"
-
-    def beta(s):
-        return 1.0 if s == goal else 0.0
-
-    truth = exact_option_model(mdp, policy, beta, GAMMA)
+    truth = exact_option_model(mdp, go_right, at_goal, GAMMA)
     smdp, intra = OptionModel(), OptionModel()
     rng = np.random.default_rng(4)
     for n in range(1, 3001):
         s, ret, k = 0, 0.0, 0
-        while s != goal:
+        while s != GOAL:
             x, r = sample(mdp, s, "R", rng)
-            intra.intra_option_update(s, r, x, beta(x), alpha=0.05, gamma=GAMMA)
+            intra.intra_option_update(s, r, x, at_goal(x), alpha=0.05, gamma=GAMMA)
             ret += GAMMA**k * r
             k += 1
             s = x
-        smdp.smdp_update(0, ret, k, goal, alpha=1.0 / n, gamma=GAMMA)  # sample average
+        smdp.smdp_update(0, ret, k, GOAL, alpha=1.0 / n, gamma=GAMMA)  # sample average
     for model in (smdp, intra):
-        assert model.p(goal, 0) == pytest.approx(truth.p(goal, 0), abs=0.02)
+        assert model.p(GOAL, 0) == pytest.approx(truth.p(GOAL, 0), abs=0.02)
         assert model.r(0) == pytest.approx(truth.r(0), abs=0.02)
-    assert set(smdp.row(0)) == set(intra.row(0)) == {goal}
+    assert set(smdp.row(0)) == set(intra.row(0)) == {GOAL}
 
 
 # -- pitfalls ----------------------------------------------------------------------------------
@@ -230,19 +235,11 @@ def test_pitfall5_smdp_first_visit_is_not_zero_and_sample_average_is_exact():
 
 def test_off_policy_model_learning_matches_on_policy_and_the_true_model():
     mdp = corridor()
-    goal = 5
-
-    def policy(s):
-        return "R"
-
-    def beta(s):
-        return 1.0 if s == goal else 0.0
-
-    truth = exact_option_model(mdp, policy, beta, GAMMA)
+    truth = exact_option_model(mdp, go_right, at_goal, GAMMA)
     learned = {}
     for mode in ("on", "off"):
         kb = SkillKB(["L", "R"], GAMMA)
-        opt = Option("right", initiation=None, policy=policy, beta=beta)
+        opt = Option("right", initiation=None, policy=go_right, beta=at_goal)
         kb.add(opt)
         rng = np.random.default_rng(1)
         s = 0
@@ -250,13 +247,13 @@ def test_off_policy_model_learning_matches_on_policy_and_the_true_model():
             a = "R" if mode == "on" or rng.random() < 0.5 else "L"
             x, r = sample(mdp, s, a, rng)
             kb.update_models(s, kb.action_index(a), r, x, alpha=0.05)
-            s = 0 if x == goal and mode == "on" else x
+            s = 0 if x == GOAL and mode == "on" else x
         learned[mode] = opt.model
-    for s in range(goal):
+    for s in range(GOAL):
         for mode in ("on", "off"):
-            assert learned[mode].p(goal, s) == pytest.approx(truth.p(goal, s), abs=0.05)
+            assert learned[mode].p(GOAL, s) == pytest.approx(truth.p(GOAL, s), abs=0.05)
             assert learned[mode].r(s) == pytest.approx(truth.r(s), abs=0.05)
-        assert learned["on"].p(goal, s) == pytest.approx(learned["off"].p(goal, s), abs=0.06)
+        assert learned["on"].p(GOAL, s) == pytest.approx(learned["off"].p(GOAL, s), abs=0.06)
 
 
 def test_exact_model_of_a_primitive_is_gamma_times_transition():
