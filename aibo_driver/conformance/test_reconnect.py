@@ -9,17 +9,9 @@ import pytest
 
 import aibo_driver
 from aibo_driver import LinkLost
+from aibo_driver.conformance import wait_for
 
 pytestmark = pytest.mark.emulator_only
-
-
-def wait_for(predicate, timeout):
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        if predicate():
-            return True
-        time.sleep(0.02)
-    return False
 
 
 def leg_frames(robot, seconds):

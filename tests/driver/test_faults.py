@@ -8,16 +8,8 @@ import pytest
 
 import aibo_driver
 from aibo_driver import LinkLost
+from aibo_driver.conformance import wait_for
 from aibo_driver.conformance.faultpeer import ALL_FAULTS, CorruptingProxy
-
-
-def wait_for(predicate, timeout):
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        if predicate():
-            return True
-        time.sleep(0.02)
-    return False
 
 
 def leg_spread(robot, seconds):

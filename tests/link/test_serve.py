@@ -18,6 +18,7 @@ import pytest
 import zmq
 
 import aibo_driver
+from aibo_driver.conformance import wait_for
 from aibo_driver.errors import (
     EStopActive,
     InvalidCommand,
@@ -47,15 +48,6 @@ from protocols.link.envelope import decode
 
 CYCLE = 0.032
 ROOT = Path(__file__).resolve().parents[2]
-
-
-def wait_for(predicate, timeout: float) -> bool:
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        if predicate():
-            return True
-        time.sleep(0.02)
-    return predicate()
 
 
 @pytest.fixture

@@ -11,27 +11,18 @@ in it.)
 from __future__ import annotations
 
 import threading
-import time
 
 import numpy as np
 import pytest
 
 import aibo_driver
+from aibo_driver.conformance import wait_for
 from aibo_driver.conformance.faultpeer import CorruptingProxy
 from aibo_driver.errors import AiboError, Timeout
 from aibo_driver.link.server import LinkServer
 from emulator import Emulator
 from protocols.link import Heartbeat, Status
 from tests.link.test_serve import RawPeer
-
-
-def wait_for(predicate, timeout: float) -> bool:
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        if predicate():
-            return True
-        time.sleep(0.01)
-    return predicate()
 
 
 @pytest.fixture
@@ -88,8 +79,8 @@ def test_a_wedged_robot_link_delays_neither_heartbeats_nor_the_estop(wedged):
         proxy.resume()
         uploader.join(10.0)
         assert not uploader.is_alive()
-        assert wait_for(lambda: server.stats.dropped_late >= 1, 5.0)
-        assert wait_for(lambda: served.connected, 10.0)
+        assert wait_for(lambda: server.stats.dropped_late >= 1, 5.0, interval=0.01)
+        assert wait_for(lambda: served.connected, 10.0, interval=0.01)
         commander.release_estop()
         commander.motors_on()  # the robot takes commands again
         commander.set_led("ledF1", 1.0)
