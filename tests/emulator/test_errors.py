@@ -25,6 +25,7 @@ from protocols.errors import (
     WrongState,
     WrongType,
 )
+from tests.emulator.test_server import Recorder
 
 
 def test_the_emulator_errors_are_in_the_hierarchy():
@@ -181,23 +182,11 @@ def test_frame_encoders_refuse_bad_frames_and_qualities():
             encode_jpeg(frame, quality)  # type: ignore[arg-type]
 
 
-class _Outbox:
-    def __init__(self) -> None:
-        self.data = bytearray()
-
-    def send(self, data: bytes) -> bool:
-        self.data += data
-        return True
-
-    def close(self) -> None:
-        pass
-
-
 def test_the_kernel_answers_bad_script_with_the_same_lines():
     """The errors the kernel turns into ``!!!`` lines keep their text (these are the bytes a
     robot's client sees; emulator/ERRORS.md lists them)."""
     kernel = Kernel(World(seed=3), lockstep=True, battery_monitor=False)
-    out = _Outbox()
+    out = Recorder()
     session = kernel.connect(out)
     del out.data[:]
     kernel.receive(

@@ -554,7 +554,7 @@ def test_cli_as_a_child_reports_its_port_and_ends_when_stdin_closes() -> None:
 # ----------------------------------------------------------------------------- fuzz, sans sockets
 
 
-class _Recorder:
+class Recorder:
     """A link that keeps every byte the kernel sends."""
 
     queue_limit = SEND_QUEUE_MAX
@@ -588,7 +588,7 @@ _FUZZ_PIECES = [
 )
 def test_any_input_gives_well_formed_output_and_no_exception(pieces, cuts) -> None:
     kernel = _fuzz_kernel()
-    link = _Recorder()
+    link = Recorder()
     session = kernel.connect(link)
     data = b"".join(pieces)
     bounds = [0, *sorted(c % (len(data) + 1) for c in cuts), len(data)]
