@@ -66,6 +66,16 @@ def check_bind(bind: str, keys: ServerKeys | None) -> tuple[str, int]:
     return parts.hostname, port
 
 
+def _certificate(path: Path, what: str, make: str) -> tuple[bytes, bytes | None]:
+    """The (public, secret) keys of a ZeroMQ certificate file; ``secret`` is None in a public
+    ``.key`` file. Raises :class:`~aibo_driver.errors.BadArgument` ("cannot read {what} ...;
+    {make}") if the file is missing, unreadable or holds no public key."""
+    try:
+        return zmq.auth.load_certificate(path)
+    except (OSError, ValueError) as err:  # missing or unreadable; no public key in it
+        raise BadArgument(f"cannot read {what} ({err}); {make}") from None
+
+
 @dataclass(frozen=True, slots=True)
 class ServerKeys:
     """CURVE keys of a server: its keypair and the directory of allowed client public keys."""
@@ -85,12 +95,7 @@ class ServerKeys:
         base = Path(directory)
         path = base / f"{SERVER_KEY}.key_secret"
         make = f"make them with `aibo keys {base}`"
-        try:
-            public, secret = zmq.auth.load_certificate(path)
-        except (OSError, ValueError) as err:  # missing or unreadable; no public key in it
-            raise BadArgument(
-                f"cannot read the server's keys from {path} ({err}); {make}"
-            ) from None
+        public, secret = _certificate(path, f"the server's keys from {path}", make)
         if secret is None:
             raise BadArgument(f"{path} holds no secret key (is it a public .key file?); {make}")
         allow = Path(allowed) if allowed is not None else base / ALLOWED_DIR
@@ -119,13 +124,9 @@ class ClientKeys:
         """
         base = Path(directory)
         make = f"make them with `aibo keys {base}`"
-        try:
-            public, secret = zmq.auth.load_certificate(base / f"{client}.key_secret")
-            server, _ = zmq.auth.load_certificate(base / f"{SERVER_KEY}.key")
-        except (OSError, ValueError) as err:  # missing or unreadable; no public key in it
-            raise BadArgument(
-                f"cannot read the client's keys from {base} ({err}); {make}"
-            ) from None
+        what = f"the client's keys from {base}"
+        public, secret = _certificate(base / f"{client}.key_secret", what, make)
+        server, _ = _certificate(base / f"{SERVER_KEY}.key", what, make)
         if secret is None:
             raise BadArgument(f"{base / client}.key_secret holds no secret key; {make}")
         return cls(public, secret, server)
