@@ -13,11 +13,16 @@ from decimal import Decimal
 
 from protocols.errors import BadArgument
 from protocols.urbi.decoder import NUMBER_RE
-from protocols.urbi.messages import SAMPLE_SIGNED, SAMPLE_UNSIGNED, Message, SystemMessage
+from protocols.urbi.messages import (
+    MAX_TAG_LENGTH,
+    SAMPLE_SIGNED,
+    SAMPLE_UNSIGNED,
+    Message,
+    SystemMessage,
+)
 
 IDENTIFIER_RE = re.compile(r"[A-Za-z_][A-Za-z0-9_]*")
 _CONTROL_RE = re.compile(r"[\x00-\x08\x0a-\x1f]")  # control characters but tab
-MAX_TAG_LENGTH = 64  # URBI_MAX_TAG_LENGTH; liburbi 1.x reads tags with %64[...]
 TERMINATORS = (";", ",", "|", "&")  # sequence, background, strict sequence, together
 # Words of the kernel 1.0 lexer (utoken.l): a tag or device with one of these names would not
 # parse as a name.

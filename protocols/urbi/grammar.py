@@ -13,6 +13,7 @@ import re
 from dataclasses import dataclass
 
 from protocols.errors import ProtocolError
+from protocols.urbi.messages import MAX_TAG_LENGTH
 from protocols.urbi.syntax import (
     Assign,
     Binary,
@@ -203,8 +204,8 @@ class _Grammar:
         while self.peek().kind == "id" and self.at(":", 1):
             tok = self.next()
             self.next()
-            if len(tok.text) > 64:  # URBI_MAX_TAG_LENGTH
-                raise ScriptError("tag longer than 64 characters", tok.pos)
+            if len(tok.text) > MAX_TAG_LENGTH:
+                raise ScriptError(f"tag longer than {MAX_TAG_LENGTH} characters", tok.pos)
             tags.append(tok.text)
         self.enter()
         node = self.simple()

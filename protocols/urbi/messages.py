@@ -13,6 +13,8 @@ IMAGE_FORMATS = ("jpeg", "YCbCr", "rgb")
 SOUND_FORMATS = ("raw", "wav")
 SAMPLE_SIGNED = 1
 SAMPLE_UNSIGNED = 2
+# URBI_MAX_TAG_LENGTH, in both directions; liburbi 1.x reads tags with %64[...]
+MAX_TAG_LENGTH = 64
 
 
 @dataclass(frozen=True, slots=True)

@@ -39,6 +39,7 @@ from protocols.urbi.grammar import (
     parse_tokens,
     tokenize,
 )
+from protocols.urbi.messages import MAX_TAG_LENGTH
 from protocols.urbi.syntax import (
     Assign,
     Binary,
@@ -128,7 +129,6 @@ _TERMINATORS = frozenset(b";,")
 # longer operator). Clients put a fresh tag on each request (``drvR17: emulator.advance(32);``),
 # so the parse cache keys such statements by ``rest``.
 _TAG_PREFIX = re.compile(r"[ \t\r\n\f\v]*([A-Za-z_][A-Za-z0-9_]*)[ \t\r\n\f\v]*:(.*)", re.DOTALL)
-_MAX_TAG = 64  # URBI_MAX_TAG_LENGTH
 PARSE_CACHE_SIZE = 256  # statements; a client repeats a handful of them every work cycle
 
 
@@ -351,7 +351,7 @@ class ScriptParser:
         tag = None
         if hit is None:
             m = _TAG_PREFIX.fullmatch(text)
-            if m is None or len(m.group(1)) > _MAX_TAG:
+            if m is None or len(m.group(1)) > MAX_TAG_LENGTH:
                 return False
             tag, key = m.group(1), (m.group(2),)
             hit = cache.get(key)
