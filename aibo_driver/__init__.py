@@ -17,6 +17,7 @@ rate limit, reconnect that never resumes motion), the robot clock and lockstep `
 """
 
 from aibo_driver.api import RobotAPI
+from aibo_driver.base import StreamingRobot
 from aibo_driver.clock import RobotClock
 from aibo_driver.errors import (
     AiboError,
@@ -32,6 +33,7 @@ from aibo_driver.errors import (
     LinkRefused,
     LinkServerLost,
     LinkVersionError,
+    MissingExtra,
     PersistentError,
     ProtocolError,
     ProtocolVersionError,
@@ -63,6 +65,7 @@ __all__ = [
     "LinkServerLost",
     "LinkStats",
     "LinkVersionError",
+    "MissingExtra",
     "PersistentError",
     "ProtocolError",
     "ProtocolVersionError",
@@ -72,6 +75,7 @@ __all__ = [
     "RobotBusy",
     "RobotClock",
     "SensorFrame",
+    "StreamingRobot",
     "Timeout",
     "UnknownName",
     "Unsupported",

@@ -22,6 +22,7 @@ from protocols.errors import (
     WrongState,
     WrongType,
 )
+from protocols.extras import MissingExtra
 
 __all__ = [
     "AiboError",
@@ -37,6 +38,7 @@ __all__ = [
     "LinkRefused",
     "LinkServerLost",
     "LinkVersionError",
+    "MissingExtra",
     "PersistentError",
     "ProtocolError",
     "ProtocolVersionError",
