@@ -1,9 +1,10 @@
 """The play room as a pure, seeded simulation stepped in robot time (no sockets, threads or clocks).
 
-:class:`World` (``simulation``) composes the robot's body and the room: its constants
-(``config``), its pose maths and ray casts (``geometry``), the planar physics of the robot and the
-ball (``room``). It renders the camera (``camera``) and the microphones (``audio``), and runs the
-experimenter's script (``experimenter``).
+:class:`World` (``simulation``) composes the robot and the room: the robot's joints, gait and
+postures (``body``) and its sensors (``sensing``); the room's constants (``config``), its pose
+maths and ray casts (``geometry``), the planar physics of the robot and the ball (``room``). It
+renders the camera (``camera``) and the microphones (``audio``), and runs the experimenter's
+script (``experimenter``).
 """
 
 from emulator.world.config import RoomConfig
