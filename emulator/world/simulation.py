@@ -3,7 +3,9 @@
 No sockets, threads or clocks: the URBI server calls :meth:`World.step` (8 ms OPEN-R frames) and
 reads sensors, camera and microphones; the same seed and the same calls give the same outputs.
 Device names are the URBI names of :mod:`protocols.ers7`; values are SI (radians, metres, m/s^2),
-touch pads raw AD units, switches 0/1.
+touch pads raw AD units, switches 0/1. :class:`World` is the facade: it steps and delegates to
+the body's joints, gait and postures (:mod:`emulator.world.body`) and its sensors
+(:mod:`emulator.world.sensing`).
 
 Models (constants in :class:`~emulator.world.config.RoomConfig`):
 
