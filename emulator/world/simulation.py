@@ -83,7 +83,7 @@ def check_light(light: str, config: RoomConfig | None = None) -> str:
 
 
 class World:
-    """One ERS-7 in the play room. See the module docstring and ``notes/world_api.md``.
+    """One ERS-7 in the play room (see the module docstring).
 
     Raises :class:`~emulator.errors.ConfigError` (a ``ValueError``) for a bad ``seed`` or
     ``light`` (see :func:`check_seed`, :func:`check_light`). Its methods raise
