@@ -17,9 +17,10 @@ machine weighs on each alike (default: base and pipeline).
         [--mode base,pipeline | --robot URL] [--json] [--profile]
 
 ``--json`` prints one JSON line per run instead of the text. ``--profile`` runs once under
-cProfile (every thread of this process: the driver and brain, and the emulator too in the
-``base`` mode) and prints the top functions by cumulative and by own time; the emulator child's
-side is profiled by ``bench/bench_emulator.py --record/--replay --profile``.
+cProfile, in each thread's CPU time (every thread of this process: the driver and brain, and the
+emulator too in the ``base`` mode; waits cost nothing), and prints the top functions by
+cumulative and by own time; the emulator child's side is profiled by
+``bench/bench_emulator.py --record/--replay --profile``.
 
 Side by side with another revision (default seed 0, mode ``pipeline``: the experiment's own
 robot):
@@ -116,11 +117,12 @@ def run_once(
 
 @contextlib.contextmanager
 def _thread_profiles(profiles: list[cProfile.Profile]) -> Iterator[None]:
-    """Profile every thread started inside (cProfile sees only the thread that enables it)."""
+    """Profile every thread started inside (cProfile sees only the thread that enables it), in
+    the thread's CPU time: waiting on a lock or a socket costs nothing, as in the CPU budget."""
     run = threading.Thread.run
 
     def profiled_run(self: threading.Thread) -> None:
-        prof = cProfile.Profile()
+        prof = cProfile.Profile(time.thread_time)
         try:
             prof.runcall(run, self)
         finally:
@@ -141,9 +143,9 @@ def print_profile(stats: pstats.Stats, top: int = 20) -> None:
 
 
 def profile_once(minutes: float, seed: int, robot: str, top: int = 20) -> None:
-    """One run under cProfile, every thread of this process."""
+    """One run under cProfile, every thread of this process, in CPU time."""
     module = experiments()
-    main_prof = cProfile.Profile()
+    main_prof = cProfile.Profile(time.thread_time)
     profiles: list[cProfile.Profile] = []
     with tempfile.TemporaryDirectory(prefix="bench-exp-") as out, _thread_profiles(profiles):
         c0, wall0 = _cpu(), time.perf_counter()
@@ -152,7 +154,8 @@ def profile_once(minutes: float, seed: int, robot: str, top: int = 20) -> None:
         main_prof.disable()
         wall, c1 = time.perf_counter() - wall0, _cpu()
     robot_s = result["robot_seconds"]
-    print(f"profiled {robot}: {robot_s:.1f} robot s in {wall:.1f} wall s under cProfile, "
+    print(f"profiled {robot}: {robot_s:.1f} robot s in {wall:.1f} wall s "
+          f"under cProfile (CPU time), "
           f"this process {1000 * (c1[0] - c0[0]) / robot_s:.1f} ms CPU per robot s "
           f"(emulator child {1000 * (c1[1] - c0[1]) / robot_s:.1f}); main thread and "
           f"{len(profiles)} finished threads merged")
@@ -278,6 +281,13 @@ def side_by_side(args: argparse.Namespace, robot: str) -> None:
           f"{b['emulator_cpu_s'] / n['emulator_cpu_s']:.2f}, driver+brain "
           f"{b['driver_cpu_s'] / n['driver_cpu_s']:.2f}); robot/wall new/base "
           f"{n['speed'] / b['speed']:.2f} (> 1: new is faster)")
+    pairs = {key: statistics.median(
+        (rb[key] / rb["robot_s"]) / (rn[key] / rn["robot_s"])
+        for rb, rn in zip(sides["base"], sides["new"], strict=True))
+        for key in ("cpu_s", "emulator_cpu_s", "driver_cpu_s")}
+    print(f"base/new, median of the runs paired by repeat (steadier under a drifting load): CPU "
+          f"{pairs['cpu_s']:.2f} (emulator {pairs['emulator_cpu_s']:.2f}, driver+brain "
+          f"{pairs['driver_cpu_s']:.2f})")
     every = {run["digest"] for runs in sides.values() for run in runs}
     print("events: the same run on both sides" if len(every) == 1 else
           f"events DIFFER: {', '.join(sorted(every))}")
@@ -317,7 +327,10 @@ def main() -> None:
     if args.profile:
         profile_once(args.minutes, args.seed, next(iter(robots.values())))
     elif args.base is not None:
-        side_by_side(args, next(iter(robots.values())))
+        try:
+            side_by_side(args, next(iter(robots.values())))
+        except KeyboardInterrupt:
+            raise SystemExit("interrupted; the temporary worktree is removed") from None
     else:
         local_main(args, robots)
 
