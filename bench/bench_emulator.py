@@ -21,7 +21,8 @@ emulator's side of a lockstep experiment is timed (and profiled) alone and repro
 given, in order (connections, the driver's bytes, work cycles, finished advances), with a digest
 of every byte it sent. ``--replay`` feeds that to a fresh kernel and prints the CPU per robot
 second and the digest of what it sent, which must match the recording's: changes to the
-emulator that keep its output identical keep the digest.
+emulator that keep its output identical keep the digest. With ``--profile`` it replays once more
+under cProfile and prints the top functions by cumulative and by own time.
 """
 
 from __future__ import annotations
@@ -36,6 +37,8 @@ import statistics
 import tempfile
 import time
 from typing import Any
+
+from bench_experiment import print_profile
 
 from emulator.urbi.kernel import Kernel
 from emulator.urbi.server import Emulator
@@ -243,9 +246,10 @@ def replay_main(path: str, repeats: int, profile_it: bool) -> None:
           f"{', '.join(d[:16] for d in sorted(digests))} "
           f"({verdict})")
     if profile_it:
-        prof = cProfile.Profile()
-        replay(trace, prof)
-        pstats.Stats(prof).sort_stats("tottime").print_stats(30)
+        prof = cProfile.Profile()  # one thread: its wall clock costs less than a CPU clock
+        cpu, _ = replay(trace, prof)
+        print(f"replayed under cProfile: {1000 * cpu / robot_s:.1f} ms CPU per robot s")
+        print_profile(pstats.Stats(prof))
 
 
 def main() -> None:
