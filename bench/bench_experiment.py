@@ -34,7 +34,8 @@ measured by this file's ``--json`` mode, not by the tree's own bench: the measur
 on both sides, and a revision from before the refactor of issue 13 (``brain.experiments``, no
 ``--json``) is measured too. It prints each side's CPU ms per robot second, split into the
 emulator child's and the driver and brain's (the run's own process), robot seconds per wall
-second, the events digests (equal digests: the same run) and the ratios base/new.
+second, the events digests (equal digests: the same run) and the ratios base/new (with
+``--mode base`` the emulator runs in the run's process: driver+brain includes it).
 """
 
 from __future__ import annotations
@@ -246,6 +247,11 @@ def run_tree(tree: Path, minutes: float, seed: int, robot: str) -> dict[str, Any
     return json.loads(lines[0])
 
 
+def _ratio(a: float, b: float) -> str:
+    """a/b to two places; "-" without a b (no emulator child in the ``base`` mode)."""
+    return f"{a / b:.2f}" if b else "-"
+
+
 def side_by_side(args: argparse.Namespace, robot: str) -> None:
     sides: dict[str, list[dict[str, Any]]] = {"new": [], "base": []}
     with worktree(args.base) as base_tree:
@@ -277,12 +283,12 @@ def side_by_side(args: argparse.Namespace, robot: str) -> None:
               f"{m['emulator_cpu_s']:.1f}, driver+brain {m['driver_cpu_s']:.1f}); robot/wall "
               f"median {m['speed']:.1f}x; events {', '.join(digests)}")
     b, n = medians["base"], medians["new"]
-    print(f"base/new: CPU {b['cpu_s'] / n['cpu_s']:.2f} (emulator "
-          f"{b['emulator_cpu_s'] / n['emulator_cpu_s']:.2f}, driver+brain "
-          f"{b['driver_cpu_s'] / n['driver_cpu_s']:.2f}); robot/wall new/base "
-          f"{n['speed'] / b['speed']:.2f} (> 1: new is faster)")
+    print(f"base/new: CPU {_ratio(b['cpu_s'], n['cpu_s'])} (emulator "
+          f"{_ratio(b['emulator_cpu_s'], n['emulator_cpu_s'])}, driver+brain "
+          f"{_ratio(b['driver_cpu_s'], n['driver_cpu_s'])}); robot/wall new/base "
+          f"{_ratio(n['speed'], b['speed'])} (> 1: new is faster)")
     pairs = {key: statistics.median(
-        (rb[key] / rb["robot_s"]) / (rn[key] / rn["robot_s"])
+        (rb[key] / rb["robot_s"]) / (rn[key] / rn["robot_s"]) if rn[key] else float("nan")
         for rb, rn in zip(sides["base"], sides["new"], strict=True))
         for key in ("cpu_s", "emulator_cpu_s", "driver_cpu_s")}
     print(f"base/new, median of the runs paired by repeat (steadier under a drifting load): CPU "
