@@ -155,6 +155,12 @@ class _Grammar:
         tok = self.peek(k)
         return tok.kind in ("op", "id") and tok.text == text
 
+    def at_shift(self, k: int) -> bool:
+        """``<<`` at ``k``: two adjacent ``<`` (the lexer has no ``<<``, so that every statement
+        without it lexes as before)."""
+        first, second = self.peek(k), self.peek(k + 1)
+        return self.at("<", k) and self.at("<", k + 1) and second.pos == first.pos + 1
+
     def expect(self, text: str) -> Token:
         tok = self.next()
         if tok.text != text or tok.kind not in ("op", "id"):
@@ -201,9 +207,12 @@ class _Grammar:
 
     def tagged(self) -> Node:
         tags: list[str] = []
-        while self.peek().kind == "id" and self.at(":", 1):
+        while self.peek().kind == "id" and (self.at(":", 1) or self.at_shift(1)):
+            shift = not self.at(":", 1)  # ``tag << stmt`` is another spelling of ``tag: stmt``
             tok = self.next()
             self.next()
+            if shift:
+                self.next()
             if len(tok.text) > MAX_TAG_LENGTH:
                 raise ScriptError(f"tag longer than {MAX_TAG_LENGTH} characters", tok.pos)
             tags.append(tok.text)

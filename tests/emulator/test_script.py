@@ -336,3 +336,15 @@ def test_the_parse_cache_is_bounded() -> None:
     statements = _all(parser, b"".join(b"x%d;" % i for i in range(PARSE_CACHE_SIZE + 50)))
     assert len(statements) == PARSE_CACHE_SIZE + 50
     assert len(parser._cache) == PARSE_CACHE_SIZE
+
+
+def test_tag_shift_is_another_spelling_of_tag_colon() -> None:
+    cam = Tagged("cam", ExprStatement(Name(("camera", "val"))))
+    assert bodies(b"loop cam << camera.val,cam<<camera.val;") == [Loop(cam), cam]
+    assert bodies(b"a: b << c;") == [Tagged("a", Tagged("b", ExprStatement(Name(("c",)))))]
+    # Only two adjacent '<' make the operator; anything else fails as it did before.
+    for text, offset in ((b"a < < b;", 4), (b"a: <b;", 3), (b"a << <b;", 5), (b"a << ;", 5)):
+        (err,) = parse_script(text)
+        assert isinstance(err, ScriptError) and err.offset == offset, text
+    (err,) = parse_script(b"t" * 65 + b" << ping;")
+    assert isinstance(err, ScriptError) and "tag" in err.reason
