@@ -68,3 +68,19 @@ def test_tag_shift_expression_answers_under_the_tag(raw):
     got = raw.tagged("confShift")
     refused(got, "`tag << expr`")
     assert len(got) == 1 and got[0].value == 3.0, got
+
+
+def test_camera_reconstruct_is_accepted_and_read_back(raw):
+    # What image clients send before each session (reference §1.5), then an image.
+    raw.sock.sendall(
+        b"confRc: camera.reconstruct = 0; confRc: camera.format = 1;"
+        b" confRc: camera.resolution = 0; confRc: camera.jpegfactor = 80;\n"
+        b"confR0: camera.reconstruct; confRc: camera.reconstruct = 1; confR1: camera.reconstruct;\n"
+        b"confRc: camera.reconstruct = 0; confImg: camera.val;\n"
+    )
+    replies = {tag: raw.tagged(tag) for tag in ("confR0", "confR1", "confImg")}
+    refused([*raw.messages], "camera.reconstruct")
+    assert [m.value for m in replies["confR0"]] == [0.0], replies
+    assert [m.value for m in replies["confR1"]] == [1.0], replies
+    (img,) = replies["confImg"]
+    assert (img.format, img.width, img.height) == ("jpeg", 208, 160)

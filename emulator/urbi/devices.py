@@ -10,6 +10,7 @@ from the memory stick's ``std.u`` / ``ers7.u``, walk helpers and their blocking 
 from __future__ import annotations
 
 import io
+import math
 import wave
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
@@ -98,7 +99,15 @@ GROUPS = _groups()
 # motion.u: sit/stand move the head in 1 s, then the body in 2 s.
 _POSTURE_MS = 3000.0
 # Camera settings the kernel accepts besides format/jpegfactor/resolution: (default, allowed).
-_CAMERA_KNOBS = {"shutter": (1, (1, 2, 3)), "gain": (3, (1, 2, 3)), "wb": (1, (1, 2, 3))}
+# reconstruct (build the 416x320 Y image from the wavelet bands) is off unless a client sets it.
+_CAMERA_KNOBS = {
+    "shutter": (1, (1, 2, 3)),
+    "gain": (3, (1, 2, 3)),
+    "wb": (1, (1, 2, 3)),
+    "reconstruct": (0, (0, 1)),
+}
+# std.u's camera.xfov / camera.yfov, in degrees like every URBI angle.
+_CAMERA_FOV_DEG = dict(zip(("xfov", "yfov"), map(math.degrees, ers7.CAMERA.fov), strict=True))
 _SOFT_OBJECTS = frozenset(("camera", "micro", "speaker", "robot", "emulator", *GROUPS))
 # std.u: ``foreach dev in group hardware { alias $(dev) $(dev+".val") }``.
 _HARDWARE = frozenset((*_JOINTS, *_LEDS, *_READ_ONLY, "camera", "micro", "speaker"))
@@ -239,6 +248,8 @@ class Devices:
             return float(w if attr == "width" else h)
         if attr in self.camera_knobs:
             return float(self.camera_knobs[attr])
+        if attr in _CAMERA_FOV_DEG:
+            return _CAMERA_FOV_DEG[attr]
         raise DeviceError(f"Unknown identifier: camera.{attr}")
 
     def _camera(self) -> ImageMessage:
@@ -361,8 +372,10 @@ class Devices:
                 raise DeviceError("camera.resolution must be 0, 1 or 2")
             self.camera_resolution = int(number)
         elif attr in self.camera_knobs:
+            allowed = [str(a) for a in _CAMERA_KNOBS[attr][1]]
             if number not in _CAMERA_KNOBS[attr][1]:
-                raise DeviceError(f"camera.{attr} must be 1, 2 or 3")
+                choices = f"{', '.join(allowed[:-1])} or {allowed[-1]}"
+                raise DeviceError(f"camera.{attr} must be {choices}")
             self.camera_knobs[attr] = int(number)  # accepted; the renderer ignores it
         else:
             raise DeviceError(f"Unknown identifier: camera.{attr}")

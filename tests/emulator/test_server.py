@@ -191,6 +191,19 @@ def test_jpeg_frames_decode_at_the_requested_resolution(client, resolution, shap
     assert client.ask("camera.width", "w").value == shape[1]
 
 
+def test_camera_reconstruct_is_read_back_and_leaves_the_images_as_they_were(client) -> None:
+    assert client.ask("camera.reconstruct", "r").value == 0.0
+    before = client.ask("camera.val", "img")
+    client.send(b"camera.reconstruct = 1;")
+    assert client.ask("camera.reconstruct", "r").value == 1.0
+    after = client.ask("camera.val", "img")  # the same robot time (lockstep): the same frame
+    assert isinstance(after, ImageMessage) and (after.width, after.height) == (208, 160)
+    assert after.data == before.data
+    refused = client.ask("camera.reconstruct = 3", "bad")
+    assert isinstance(refused, ErrorMessage) and refused.text == "camera.reconstruct must be 0 or 1"
+    assert client.ask("camera.reconstruct", "r").value == 1.0
+
+
 def test_ycbcr_payload_is_three_bytes_per_pixel(client) -> None:
     assert client.ask("camera.format").value == 1.0  # the kernel's default: JPEG
     client.send(b"camera.format = 0; camera.resolution = 1;")
