@@ -15,16 +15,21 @@ pytestmark = pytest.mark.urbi_only
 class Raw:
     """A raw URBI connection: send script, read messages by tag."""
 
-    def __init__(self, address: tuple[str, int]) -> None:
+    def __init__(self, address: tuple[str, int], tick=None) -> None:
+        self.tick = tick  # lockstep: lets one work cycle of robot time pass
         self.sock = socket.create_connection(address, timeout=3.0)
         self.sock.settimeout(0.2)
         self.decoder = UrbiDecoder()
         self.messages: list[Message] = []
+        self.mark = 0
         self.until(lambda ms: any(m.tag == "ident" for m in ms))
+        self.sock.settimeout(0.2 if tick is None else 0.02)
 
     def until(self, done, timeout: float = 5.0) -> list[Message]:
         end = time.monotonic() + timeout
         while time.monotonic() < end and not done(self.messages):
+            if self.tick is not None:
+                self.tick()
             try:
                 data = self.sock.recv(65536)
             except TimeoutError:
@@ -40,47 +45,80 @@ class Raw:
         timeout)."""
 
         def done(ms: list[Message]) -> bool:
-            mine = [m for m in ms if m.tag == tag]
-            return len(mine) >= count or any(isinstance(m, ErrorMessage) for m in mine)
+            return sum(m.tag == tag for m in ms) >= count or bool(self.errors())
 
         return [m for m in self.until(done, timeout) if m.tag == tag]
+
+    def send(self, data: bytes) -> None:
+        self.mark = len(self.messages)
+        self.sock.sendall(data)
+
+    def errors(self) -> list[ErrorMessage]:
+        """The ``!!!`` lines since the last send (a parse error is tagged ``notag``)."""
+        return [m for m in self.messages[self.mark :] if isinstance(m, ErrorMessage)]
+
+    def refused(self, what: str) -> None:
+        """Skip when the kernel answers ``!!!``: it does not take this form."""
+        for m in self.errors():
+            pytest.skip(f"this kernel refuses {what}: [{m.tag}] !!! {m.text}")
 
     def close(self) -> None:
         self.sock.close()
 
 
 @pytest.fixture
-def raw(address):
-    conn = Raw(address)
+def raw(address, robot):
+    conn = Raw(address, (lambda: robot.advance(0.032)) if robot.lockstep else None)
     yield conn
     conn.close()
 
 
-def refused(messages: list[Message], what: str) -> None:
-    """Skip when the kernel answers ``!!!``: it does not take this form."""
-    for m in messages:
-        if isinstance(m, ErrorMessage):
-            pytest.skip(f"this kernel refuses {what}: !!! {m.text}")
-
-
 def test_tag_shift_expression_answers_under_the_tag(raw):
-    raw.sock.sendall(b"confShift << 1 + 2;\n")
+    raw.send(b"confShift << 1 + 2;\n")
     got = raw.tagged("confShift")
-    refused(got, "`tag << expr`")
+    raw.refused("`tag << expr`")
     assert len(got) == 1 and got[0].value == 3.0, got
 
 
 def test_camera_reconstruct_is_accepted_and_read_back(raw):
     # What image clients send before each session (reference §1.5), then an image.
-    raw.sock.sendall(
+    raw.send(
         b"confRc: camera.reconstruct = 0; confRc: camera.format = 1;"
         b" confRc: camera.resolution = 0; confRc: camera.jpegfactor = 80;\n"
         b"confR0: camera.reconstruct; confRc: camera.reconstruct = 1; confR1: camera.reconstruct;\n"
         b"confRc: camera.reconstruct = 0; confImg: camera.val;\n"
     )
     replies = {tag: raw.tagged(tag) for tag in ("confR0", "confR1", "confImg")}
-    refused([*raw.messages], "camera.reconstruct")
+    raw.refused("camera.reconstruct")
     assert [m.value for m in replies["confR0"]] == [0.0], replies
     assert [m.value for m in replies["confR1"]] == [1.0], replies
     (img,) = replies["confImg"]
     assert (img.format, img.width, img.height) == ("jpeg", 208, 160)
+
+
+def test_a_for_loop_asking_for_nine_images_gets_nine(raw):
+    raw.send(b"for (confI=0; confI<9; confI++) confFor: camera.val| confForEnd: ping;\n")
+    got = raw.tagged("confFor", 9, timeout=10.0)
+    raw.refused("`for`")
+    assert len(got) == 9 and all(m.format in ("jpeg", "YCbCr") for m in got), got
+    assert raw.tagged("confForEnd"), "the statement after the loop never ran"
+
+
+def test_stop_ends_a_tagged_for_loop(raw):
+    raw.send(b"confLoop: for (confJ=0; confJ<1000; confJ++) confTick: confJ,\n")
+    got = raw.tagged("confTick", 3)
+    raw.refused("`for`")
+    assert len(got) >= 3, got
+    raw.send(b"stop confLoop; confAfter: ping;\n")
+    raw.tagged("confAfter")
+    seen = len([m for m in raw.messages if m.tag == "confTick"])
+    raw.send(b"confLate: wait(200); confLate: ping;\n")
+    raw.tagged("confLate", timeout=5.0)
+    assert len([m for m in raw.messages if m.tag == "confTick"]) == seen, "the loop ran on"
+
+
+def test_foreach_visits_each_item_in_order(raw):
+    raw.send(b'foreach confX in [3, "a", 5] confEach: confX;\n')
+    got = raw.tagged("confEach", 3)
+    raw.refused("`foreach`")
+    assert [m.value for m in got] == [3.0, "a", 5.0], got

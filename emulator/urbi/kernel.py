@@ -50,6 +50,8 @@ from protocols.urbi.script import (
     Echo,
     Every,
     ExprStatement,
+    For,
+    Foreach,
     If,
     Keyword,
     Loop,
@@ -408,6 +410,15 @@ class Kernel:
                     raise DeviceError("loopn needs a finite count")
                 return self._loop(node.body, session, tags, int(count))
             return self._while(node, session, tags)
+        if kind is For:
+            return self._for(node, session, tags)
+        if kind is Foreach:
+            items = self._eval_or_report(node.items, session, tags)
+            if items is None:
+                return None
+            if not isinstance(items, tuple):
+                raise DeviceError("foreach needs a list")
+            return self._foreach(node, items, session, tags)
         if kind is Every:
             period = self._eval_or_report(node.period, session, tags)
             if period is None:
@@ -575,6 +586,31 @@ class Kernel:
             cond = self._eval_or_report(node.cond, session, tags)
             if cond is None or not truthy(cond):
                 return
+            gen = self._start(node.body, session, tags)
+            if gen is not None:
+                yield from gen
+            yield NEXT_CYCLE
+
+    def _for(self, node: For, session: Session, tags: tuple) -> JobGen:
+        """``for (init; cond; step) body``: a ``while`` with an init and a step."""
+        for part in (node.init, None):
+            gen = None if part is None else self._start(part, session, tags)
+            if gen is not None:
+                yield from gen
+        while True:
+            cond = self._eval_or_report(node.cond, session, tags)
+            if cond is None or not truthy(cond):
+                return
+            for part in (node.body, node.step):
+                gen = None if part is None else self._start(part, session, tags)
+                if gen is not None:
+                    yield from gen
+            yield NEXT_CYCLE
+
+    def _foreach(self, node: Foreach, items: tuple, session: Session, tags: tuple) -> JobGen:
+        """``foreach x in [list] body``: one item per work cycle at most, like ``loopn``."""
+        for item in items:
+            self.devices.assign(node.var, item, {})
             gen = self._start(node.body, session, tags)
             if gen is not None:
                 yield from gen

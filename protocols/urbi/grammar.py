@@ -25,6 +25,8 @@ from protocols.urbi.syntax import (
     Every,
     Expr,
     ExprStatement,
+    For,
+    Foreach,
     If,
     Keyword,
     ListLit,
@@ -64,12 +66,13 @@ _STANDALONE = frozenset(
 # Statements that start with these words are recognised but not modelled (see emulator/ERRORS.md).
 _UNSUPPORTED = frozenset(
     (
-        "var", "function", "class", "new", "event", "at", "whenever", "onleave", "for", "foreach",
+        "var", "function", "class", "new", "event", "at", "whenever", "onleave",
         "group", "alias", "def", "return", "stopif", "freezeif", "emit", "unblock", "block",
         "unfreeze", "freeze", "killall", "disconnect", "info", "undef", "delete", "load", "exec",
     )
 )
 _SWITCH_WORDS = frozenset(("on", "off", "switch"))
+_STEPS = frozenset(("++", "--", "+=", "-="))  # the step forms of a ``for`` head
 _TIME_UNITS = {"ms": 1.0, "s": 1000.0, "m": 60000.0, "h": 3600000.0}
 
 # ----------------------------------------------------------------------------- lexer
@@ -270,6 +273,25 @@ class _Grammar:
             body = self.tagged()
             kinds = {"loopn": LoopN, "every": Every, "timeout": Timeout, "while": While}
             return kinds[word](head, body)
+        if word == "for":
+            self.next()
+            self.expect("(")
+            init = None if self.at(";") else self.clause()
+            self.expect(";")
+            cond = self.expr()
+            self.expect(";")
+            step = None if self.at(")") else self.clause()
+            self.expect(")")
+            return For(init, cond, step, self.tagged())
+        if word == "foreach":
+            self.next()
+            at = self.peek()
+            var = self.atom()
+            if not isinstance(var, Name):
+                raise ScriptError("foreach needs a variable name", at.pos)
+            self.expect("in")
+            items = self.expr()
+            return Foreach(var.path, items, self.tagged())
         if word == "if":
             self.next()
             cond = self.paren_expr()
@@ -294,6 +316,20 @@ class _Grammar:
         if word in _UNSUPPORTED:
             self.skip_balanced()
             return Unsupported(word)
+        return self.expr_statement()
+
+    def clause(self) -> Node:
+        """A ``for`` head's init or step: a statement, or ``x++`` / ``x--`` / ``x += e`` /
+        ``x -= e`` (taken only here, so that every other statement parses as before)."""
+        start = self.i
+        if self.peek().kind == "id" and self.peek().text not in ("BIN", "bin"):
+            target = self.atom()
+            nxt = self.peek()
+            if isinstance(target, Name) and nxt.kind == "op" and nxt.text in _STEPS:
+                self.next()
+                step = Number(1.0) if nxt.text in ("++", "--") else self.expr()
+                return Assign(target.path, BinOp(nxt.text[0], target, step))
+            self.i = start  # not a step: read it again as a statement
         return self.expr_statement()
 
     def expr_statement(self) -> Node:

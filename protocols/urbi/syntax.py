@@ -20,6 +20,8 @@ __all__ = [
     "Every",
     "Expr",
     "ExprStatement",
+    "For",
+    "Foreach",
     "If",
     "Keyword",
     "ListLit",
@@ -182,6 +184,26 @@ class While:
 
 
 @dataclass(frozen=True, slots=True)
+class For:
+    """``for (init; cond; step) body``; ``init`` and ``step`` are statements (``i = 0``,
+    ``i++``), either may be left out."""
+
+    init: Node | None
+    cond: Expr
+    step: Node | None
+    body: Node
+
+
+@dataclass(frozen=True, slots=True)
+class Foreach:
+    """``foreach x in [list] body``: ``body`` once per item, with ``x`` set to it."""
+
+    var: tuple[str, ...]
+    items: Expr
+    body: Node
+
+
+@dataclass(frozen=True, slots=True)
 class Stop:
     tag: str
 
@@ -207,7 +229,7 @@ class Unsupported:
 
 Node = (
     ExprStatement | Assign | DeviceSwitch | Tagged | Block | Strict | Parallel | Loop | LoopN
-    | Every | Timeout | If | While | Stop | Echo | Keyword | Unsupported
+    | Every | Timeout | If | While | For | Foreach | Stop | Echo | Keyword | Unsupported
 )
 
 

@@ -13,12 +13,16 @@ from protocols.urbi import commands
 from protocols.urbi.script import (
     Assign,
     Binary,
+    BinOp,
     Block,
     Call,
     DeviceSwitch,
     Every,
     ExprStatement,
+    For,
+    Foreach,
     Keyword,
+    ListLit,
     Loop,
     Name,
     Number,
@@ -27,6 +31,7 @@ from protocols.urbi.script import (
     ScriptParser,
     Statement,
     Stop,
+    Strict,
     String,
     Tagged,
     Unsupported,
@@ -229,6 +234,9 @@ _SNIPPETS = [
     b"\n",
     b"stop uimg;",
     b'"unterminated',
+    b"for (i=0; i<3; i++) img: camera.val| noop;",
+    b"foreach x in [1, 2] t: x,",
+    b"loop cam << camera.val,",
 ]
 
 
@@ -348,3 +356,34 @@ def test_tag_shift_is_another_spelling_of_tag_colon() -> None:
         assert isinstance(err, ScriptError) and err.offset == offset, text
     (err,) = parse_script(b"t" * 65 + b" << ping;")
     assert isinstance(err, ScriptError) and "tag" in err.reason
+
+
+def test_for_and_foreach_as_the_urbi_tutorial_writes_them() -> None:
+    i = Name(("i",))
+    img = Tagged("img", ExprStatement(Name(("camera", "val"))))
+    step = Assign(("i",), BinOp("+", i, Number(1.0)))
+    loop = For(Assign(("i",), Number(0.0)), BinOp("<", i, Number(9.0)), step, img)
+    got = bodies(b"for (i=0; i<9; i++) img: camera.val| noop;")
+    assert got == [Strict((loop, Keyword("noop")))]
+    (down,) = bodies(b"for (i = 10; i > 0; i -= 2.5) {a; b},")
+    assert down.step == Assign(("i",), BinOp("-", i, Number(2.5)))
+    assert bodies(b"for (;1;) x;") == [For(None, Number(1.0), None, ExprStatement(Name(("x",))))]
+    (each,) = bodies(b'foreach x in [1, "a"] t: x;')
+    assert each == Foreach(
+        ("x",), ListLit((Number(1.0), String("a"))), Tagged("t", ExprStatement(Name(("x",))))
+    )
+
+
+@pytest.mark.parametrize(
+    ("text", "offset"),
+    [
+        (b"for (i=0; i<3) x;", 13),  # a head needs three parts
+        (b"for (i=0; i<3; 3++) x;", 16),  # only a name steps
+        (b"foreach 3 in x y;", 8),
+        (b"foreach x [1] y;", 10),
+        (b"i++;", 1),  # the step forms are taken in a for head only
+    ],
+)
+def test_bad_for_and_foreach_heads_are_parse_errors(text: bytes, offset: int) -> None:
+    (err,) = parse_script(text)
+    assert isinstance(err, ScriptError) and err.offset == offset

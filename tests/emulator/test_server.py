@@ -204,6 +204,29 @@ def test_camera_reconstruct_is_read_back_and_leaves_the_images_as_they_were(clie
     assert client.ask("camera.reconstruct", "r").value == 1.0
 
 
+@pytest.mark.parametrize("sep", [b",", b";", b"|", b"&"])
+def test_a_client_asking_for_nine_images_with_a_for_loop_gets_nine(client, sep) -> None:
+    # A bandwidth-measuring client's request (URBI 1.0 tutorial, chapter 4), a ping behind it.
+    client.send(b"for (i=0; i<9; i++) img: camera.val" + sep + b" p: ping;")
+    client.send(b"adv: emulator.advance(384);")  # in band: after the request, 12 cycles
+    msgs = client.until("adv")
+    images = [m for m in msgs if m.tag == "img"]
+    assert len(images) == 9 and all(isinstance(m, ImageMessage) for m in images)
+    assert [m.time_ms for m in images] == [32 * k for k in range(9)]  # one per work cycle
+    (pong,) = [m for m in msgs if m.tag == "p"]
+    assert pong.time_ms == (288 if sep in (b";", b"|") else 0)  # after the loop, or with it
+    assert not [m for m in msgs if isinstance(m, ErrorMessage)]
+
+
+def test_stop_ends_a_tagged_for_loop(client) -> None:
+    client.send(b"cam: for (i=0; i<100; i++) img: camera.val, adv: emulator.advance(96);")
+    client.until("adv")
+    client.send(b"stop cam; n: i; adv: emulator.advance(160);")
+    msgs = client.until("adv")
+    assert [m.value for m in msgs if m.tag == "n"] == [4.0]  # passes at 0, 32, 64 and 96 ms
+    assert not [m for m in msgs if m.tag == "img"]
+
+
 def test_ycbcr_payload_is_three_bytes_per_pixel(client) -> None:
     assert client.ask("camera.format").value == 1.0  # the kernel's default: JPEG
     client.send(b"camera.format = 0; camera.resolution = 1;")
@@ -590,7 +613,9 @@ _FUZZ_PIECES = [
     b"legs.val = 10;", b"speaker.val = BIN 4 raw 1 16000 16 1;\x00\x01\x02\x03", b"1/0;",
     b'echo "a\\nb";', b"t: {a; b} & wait(10),", b"if (1) noop else ping;", b"[1, [2, \"c\"]];",
     b"camera.format = 0;", b"camera.resolution = 2;", b"stopall;", b"loopn (3) y: 1,",
-    b"timeout(64) loop z: 2,", b"waituntil(0),", b"}", b'"', b"/*", b"BIN 3;", b"\n",
+    b"timeout(64) loop z: 2,", b"waituntil(0),", b"f: for (i=0; i<5; i++) i,",
+    b"foreach x in [1, 2] x;", b"loop c << camera.val,", b"stop f;",
+    b"}", b'"', b"/*", b"BIN 3;", b"\n",
 ]
 
 
