@@ -122,3 +122,25 @@ def test_foreach_visits_each_item_in_order(raw):
     got = raw.tagged("confEach", 3)
     raw.refused("`foreach`")
     assert [m.value for m in got] == [3.0, "a", 5.0], got
+
+
+def test_at_fires_on_each_change_and_onleave_on_the_way_back(raw):
+    raw.send(b"confV = 0; confAt: at (confV > 1) confHi: confV onleave confLo: confV; confOk: 1;\n")
+    raw.tagged("confOk")
+    raw.refused("`at`")
+    raw.send(b"confV = 2;\n")
+    hi = raw.tagged("confHi")
+    raw.send(b"confV = 0;\n")
+    lo = raw.tagged("confLo")
+    raw.send(b"stop confAt; confEnd: ping;\n")
+    raw.tagged("confEnd")
+    assert [m.value for m in hi] == [2.0] and [m.value for m in lo] == [0.0], raw.messages
+
+
+def test_whenever_runs_while_its_condition_holds(raw):
+    raw.send(b"confW = 1; confWh: whenever (confW) confBody: confW,\n")
+    got = raw.tagged("confBody", 2)
+    raw.refused("`whenever`")
+    raw.send(b"stop confWh; confEnd: ping;\n")
+    raw.tagged("confEnd")
+    assert len(got) >= 2 and all(m.value == 1.0 for m in got), got

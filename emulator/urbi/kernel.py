@@ -43,6 +43,7 @@ from protocols.urbi import (
 )
 from protocols.urbi.script import (
     Assign,
+    At,
     Binary,
     Block,
     Call,
@@ -64,6 +65,7 @@ from protocols.urbi.script import (
     Tagged,
     Timeout,
     Unsupported,
+    Whenever,
     While,
 )
 
@@ -419,6 +421,14 @@ class Kernel:
             if not isinstance(items, tuple):
                 raise DeviceError("foreach needs a list")
             return self._foreach(node, items, session, tags)
+        if kind is At or kind is Whenever:
+            hold = 0.0 if node.hold is None else self._eval_or_report(node.hold, session, tags)
+            if hold is None:
+                return None
+            # Installed in the background: the statement itself ends at once (CLIENT.INI's
+            # ``power:at (...) ...;`` does not hold the connection).
+            self._spawn(self._monitor(node, number(hold), session, tags), session, tags)
+            return None
         if kind is Every:
             period = self._eval_or_report(node.period, session, tags)
             if period is None:
@@ -614,6 +624,31 @@ class Kernel:
             gen = self._start(node.body, session, tags)
             if gen is not None:
                 yield from gen
+            yield NEXT_CYCLE
+
+    def _monitor(self, node: At | Whenever, hold: float, session: Session, tags: tuple) -> JobGen:
+        """``at``/``whenever``: the condition re-evaluated every work cycle, like ``waituntil``;
+        ``at`` acts on each change (its branches run beside it), ``whenever`` runs its body
+        (to its end) while the condition is true. A condition that fails ends the monitor."""
+        was, since = False, None
+        while True:
+            value = self._eval_or_report(node.cond, session, tags)
+            if value is None:
+                return
+            now = float(self.world.time_ms)
+            since = (since if since is not None else now) if truthy(value) else None
+            held = since is not None and now - since >= hold
+            branch = None
+            if type(node) is Whenever:
+                branch = node.body if held else None
+            elif held != was:
+                branch = node.then if held else node.onleave
+            was = held
+            gen = None if branch is None else self._start(branch, session, tags)
+            if gen is not None and type(node) is Whenever:
+                yield from gen
+            elif gen is not None:
+                self._spawn(gen, session, tags)
             yield NEXT_CYCLE
 
     def _every(self, period: float, body: Node, session: Session, tags: tuple) -> JobGen:

@@ -16,6 +16,7 @@ from protocols.errors import ProtocolError
 from protocols.urbi.messages import MAX_TAG_LENGTH
 from protocols.urbi.syntax import (
     Assign,
+    At,
     Binary,
     BinOp,
     Block,
@@ -43,6 +44,7 @@ from protocols.urbi.syntax import (
     Timeout,
     Unary,
     Unsupported,
+    Whenever,
     While,
 )
 
@@ -66,7 +68,7 @@ _STANDALONE = frozenset(
 # Statements that start with these words are recognised but not modelled (see emulator/ERRORS.md).
 _UNSUPPORTED = frozenset(
     (
-        "var", "function", "class", "new", "event", "at", "whenever", "onleave",
+        "var", "function", "class", "new", "event", "onleave",
         "group", "alias", "def", "return", "stopif", "freezeif", "emit", "unblock", "block",
         "unfreeze", "freeze", "killall", "disconnect", "info", "undef", "delete", "load", "exec",
     )
@@ -292,6 +294,23 @@ class _Grammar:
             self.expect("in")
             items = self.expr()
             return Foreach(var.path, items, self.tagged())
+        if word in ("at", "whenever"):
+            self.next()
+            self.expect("(")
+            cond = self.expr()
+            hold = None
+            if self.at("~"):  # the soft test: ``chinSensor ~ 2s``
+                self.next()
+                hold = self.expr()
+            self.expect(")")
+            body = self.tagged()
+            if word == "whenever":
+                return Whenever(cond, hold, body)
+            leave = None
+            if self.at("onleave"):
+                self.next()
+                leave = self.tagged()
+            return At(cond, hold, body, leave)
         if word == "if":
             self.next()
             cond = self.paren_expr()

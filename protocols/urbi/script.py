@@ -42,6 +42,7 @@ from protocols.urbi.grammar import (
 from protocols.urbi.messages import MAX_TAG_LENGTH
 from protocols.urbi.syntax import (
     Assign,
+    At,
     Binary,
     BinOp,
     Block,
@@ -69,6 +70,7 @@ from protocols.urbi.syntax import (
     Timeout,
     Unary,
     Unsupported,
+    Whenever,
     While,
 )
 
@@ -77,6 +79,7 @@ __all__ = [
     "MAX_DEPTH",
     "MAX_STATEMENT",
     "Assign",
+    "At",
     "BinOp",
     "Binary",
     "Block",
@@ -105,6 +108,7 @@ __all__ = [
     "Timeout",
     "Unary",
     "Unsupported",
+    "Whenever",
     "While",
     "drain",
     "parse_script",

@@ -11,6 +11,7 @@ from dataclasses import dataclass
 
 __all__ = [
     "Assign",
+    "At",
     "BinOp",
     "Binary",
     "Block",
@@ -39,6 +40,7 @@ __all__ = [
     "Timeout",
     "Unary",
     "Unsupported",
+    "Whenever",
     "While",
 ]
 
@@ -204,6 +206,26 @@ class Foreach:
 
 
 @dataclass(frozen=True, slots=True)
+class At:
+    """``at (cond [~ hold]) then [onleave leave]``: ``then`` each time ``cond`` becomes true,
+    ``leave`` each time it becomes false; ``~ hold`` (ms): true only once it has held that long."""
+
+    cond: Expr
+    hold: Expr | None
+    then: Node
+    onleave: Node | None
+
+
+@dataclass(frozen=True, slots=True)
+class Whenever:
+    """``whenever (cond [~ hold]) body``: ``body`` again and again while ``cond`` is true."""
+
+    cond: Expr
+    hold: Expr | None
+    body: Node
+
+
+@dataclass(frozen=True, slots=True)
 class Stop:
     tag: str
 
@@ -229,7 +251,8 @@ class Unsupported:
 
 Node = (
     ExprStatement | Assign | DeviceSwitch | Tagged | Block | Strict | Parallel | Loop | LoopN
-    | Every | Timeout | If | While | For | Foreach | Stop | Echo | Keyword | Unsupported
+    | Every | Timeout | If | While | For | Foreach | At | Whenever
+    | Stop | Echo | Keyword | Unsupported
 )
 
 

@@ -12,6 +12,7 @@ from protocols.errors import ProtocolError
 from protocols.urbi import commands
 from protocols.urbi.script import (
     Assign,
+    At,
     Binary,
     BinOp,
     Block,
@@ -34,7 +35,9 @@ from protocols.urbi.script import (
     Strict,
     String,
     Tagged,
+    Unary,
     Unsupported,
+    Whenever,
     drain,
     parse_script,
 )
@@ -194,8 +197,8 @@ def test_oversized_binary_is_skipped_without_storing_it() -> None:
 
 
 def test_unmodelled_keywords_are_recognised_not_misparsed() -> None:
-    got = bodies(b"{at (x > 1) {a; b}; y}; function f(x) {x};")
-    assert got[0] == Block(((Unsupported("at"), ";"), (ExprStatement(Name(("y",))), ";")))
+    got = bodies(b"{stopif (x > 1) {a; b}; y}; function f(x) {x};")
+    assert got[0] == Block(((Unsupported("stopif"), ";"), (ExprStatement(Name(("y",))), ";")))
     assert got[1] == Unsupported("function")
 
 
@@ -237,6 +240,8 @@ _SNIPPETS = [
     b"for (i=0; i<3; i++) img: camera.val| noop;",
     b"foreach x in [1, 2] t: x,",
     b"loop cam << camera.val,",
+    b"m: at (pawLF ~ 1s) {a: 1} onleave b: 2;",
+    b"whenever (x) y,",
 ]
 
 
@@ -387,3 +392,19 @@ def test_for_and_foreach_as_the_urbi_tutorial_writes_them() -> None:
 def test_bad_for_and_foreach_heads_are_parse_errors(text: bytes, offset: int) -> None:
     (err,) = parse_script(text)
     assert isinstance(err, ScriptError) and err.offset == offset
+
+
+def test_at_and_whenever_as_urbi_ini_writes_them() -> None:
+    (switch,) = bodies(b"motorswitch:at ((chinSensor > 0) && (!pawRF) ~ 2s) motors switch;")
+    cond = BinOp("&&", BinOp(">", Name(("chinSensor",)), Number(0.0)), Unary("!", Name(("pawRF",))))
+    at = At(cond, Number(2000.0), DeviceSwitch(("motors",), "switch"), None)
+    assert switch == Tagged("motorswitch", at)
+    (edge,) = bodies(b"at (x > 1) hi: x onleave lo: x;")
+    assert edge.onleave == Tagged("lo", ExprStatement(Name(("x",))))
+    (track,) = bodies(b"w: whenever (ball) {t: 1},")
+    body = Block(((Tagged("t", ExprStatement(Number(1.0))), ";"),))
+    assert track == Tagged("w", Whenever(Name(("ball",)), None, body))
+    assert bodies(b"onleave x;") == [Unsupported("onleave")]  # only after an at
+    for text in (b"at x;", b"at (1) x onleave;", b"whenever (1 ~) x;"):
+        (err,) = parse_script(text)
+        assert isinstance(err, ScriptError), text
