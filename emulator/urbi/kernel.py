@@ -29,6 +29,7 @@ from emulator.clock import CYCLE_MS, valid_advance
 from emulator.urbi.devices import CallResult, DeviceError, Devices, Value
 from emulator.urbi.evaluator import Evaluator, format_value, number, truthy
 from emulator.urbi.jobs import NEXT_CYCLE, AdvanceWait, Barrier, Job, JobGen, Outbox, Session
+from emulator.urbi.repeats import Repeats
 from protocols.urbi import (
     EncodeError,
     ErrorMessage,
@@ -86,8 +87,9 @@ BANNER = (
 MOTORON_TEXT = 'This command is no longer valid. Please use "motor {}" instead'
 
 
-class Kernel:
-    """The URBI interpreter and work cycle over one World, shared by all connections."""
+class Kernel(Repeats):
+    """The URBI interpreter and work cycle over one World, shared by all connections (the
+    generators of the statements that repeat are :class:`~emulator.urbi.repeats.Repeats`')."""
 
     def __init__(
         self, world: Any, *, seed: int = 0, lockstep: bool = False, battery_monitor: bool = True
@@ -580,104 +582,6 @@ class Kernel:
         gen = self._block(rest, session, tags)
         if gen is not None:
             yield from gen
-
-    def _loop(self, body: Node, session: Session, tags: tuple, count: int | None) -> JobGen:
-        """``loop``/``loopn``: one pass per work cycle at most."""
-        done = 0
-        while count is None or done < count:
-            gen = self._start(body, session, tags)
-            if gen is not None:
-                yield from gen
-            done += 1
-            yield NEXT_CYCLE
-
-    def _while(self, node: While, session: Session, tags: tuple) -> JobGen:
-        while True:
-            cond = self._eval_or_report(node.cond, session, tags)
-            if cond is None or not truthy(cond):
-                return
-            gen = self._start(node.body, session, tags)
-            if gen is not None:
-                yield from gen
-            yield NEXT_CYCLE
-
-    def _for(self, node: For, session: Session, tags: tuple) -> JobGen:
-        """``for (init; cond; step) body``: a ``while`` with an init and a step."""
-        for part in (node.init, None):
-            gen = None if part is None else self._start(part, session, tags)
-            if gen is not None:
-                yield from gen
-        while True:
-            cond = self._eval_or_report(node.cond, session, tags)
-            if cond is None or not truthy(cond):
-                return
-            for part in (node.body, node.step):
-                gen = None if part is None else self._start(part, session, tags)
-                if gen is not None:
-                    yield from gen
-            yield NEXT_CYCLE
-
-    def _foreach(self, node: Foreach, items: tuple, session: Session, tags: tuple) -> JobGen:
-        """``foreach x in [list] body``: one item per work cycle at most, like ``loopn``."""
-        for item in items:
-            self.devices.assign(node.var, item, {})
-            gen = self._start(node.body, session, tags)
-            if gen is not None:
-                yield from gen
-            yield NEXT_CYCLE
-
-    def _monitor(self, node: At | Whenever, hold: float, session: Session, tags: tuple) -> JobGen:
-        """``at``/``whenever``: the condition re-evaluated every work cycle, like ``waituntil``;
-        ``at`` acts on each change (its branches run beside it), ``whenever`` runs its body
-        (to its end) while the condition is true. A condition that fails ends the monitor."""
-        was, since = False, None
-        while True:
-            value = self._eval_or_report(node.cond, session, tags)
-            if value is None:
-                return
-            now = float(self.world.time_ms)
-            since = (since if since is not None else now) if truthy(value) else None
-            held = since is not None and now - since >= hold
-            branch = None
-            if type(node) is Whenever:
-                branch = node.body if held else None
-            elif held != was:
-                branch = node.then if held else node.onleave
-            was = held
-            gen = None if branch is None else self._start(branch, session, tags)
-            if gen is not None and type(node) is Whenever:
-                yield from gen
-            elif gen is not None:
-                self._spawn(gen, session, tags)
-            yield NEXT_CYCLE
-
-    def _every(self, period: float, body: Node, session: Session, tags: tuple) -> JobGen:
-        due = float(self.world.time_ms)
-        while True:
-            gen = self._start(body, session, tags)
-            if gen is not None:
-                self._spawn(gen, session, tags)
-            due += period
-            while due <= self.world.time_ms:  # never more than once per cycle, no catch-up burst
-                due += period
-            yield due
-
-    def _timeout(self, child: Job, ms: float) -> JobGen:
-        deadline = self.world.time_ms + ms
-        while not child.done and self.world.time_ms < deadline:
-            yield NEXT_CYCLE
-        if not child.done:
-            self._kill([child])
-
-    def _waituntil(self, cond: Any, session: Session, tags: tuple) -> JobGen | None:
-        def wait() -> JobGen:
-            while True:
-                value = self._eval_or_report(cond, session, tags)
-                if value is None or truthy(value):
-                    return
-                yield NEXT_CYCLE
-
-        return wait()
 
     def _advance(self, ms: float, session: Session, tags: tuple) -> JobGen:
         yield AdvanceWait(ms)
