@@ -29,6 +29,7 @@ from emulator.clock import CYCLE_MS, valid_advance
 from emulator.urbi.devices import CallResult, DeviceError, Devices, Value
 from emulator.urbi.evaluator import Evaluator, format_value, number, truthy
 from emulator.urbi.jobs import NEXT_CYCLE, AdvanceWait, Barrier, Job, JobGen, Outbox, Session
+from emulator.urbi.repeats import Repeats
 from protocols.urbi import (
     EncodeError,
     ErrorMessage,
@@ -43,6 +44,7 @@ from protocols.urbi import (
 )
 from protocols.urbi.script import (
     Assign,
+    At,
     Binary,
     Block,
     Call,
@@ -50,6 +52,8 @@ from protocols.urbi.script import (
     Echo,
     Every,
     ExprStatement,
+    For,
+    Foreach,
     If,
     Keyword,
     Loop,
@@ -62,6 +66,7 @@ from protocols.urbi.script import (
     Tagged,
     Timeout,
     Unsupported,
+    Whenever,
     While,
 )
 
@@ -82,8 +87,9 @@ BANNER = (
 MOTORON_TEXT = 'This command is no longer valid. Please use "motor {}" instead'
 
 
-class Kernel:
-    """The URBI interpreter and work cycle over one World, shared by all connections."""
+class Kernel(Repeats):
+    """The URBI interpreter and work cycle over one World, shared by all connections (the
+    generators of the statements that repeat are :class:`~emulator.urbi.repeats.Repeats`')."""
 
     def __init__(
         self, world: Any, *, seed: int = 0, lockstep: bool = False, battery_monitor: bool = True
@@ -408,6 +414,23 @@ class Kernel:
                     raise DeviceError("loopn needs a finite count")
                 return self._loop(node.body, session, tags, int(count))
             return self._while(node, session, tags)
+        if kind is For:
+            return self._for(node, session, tags)
+        if kind is Foreach:
+            items = self._eval_or_report(node.items, session, tags)
+            if items is None:
+                return None
+            if not isinstance(items, tuple):
+                raise DeviceError("foreach needs a list")
+            return self._foreach(node, items, session, tags)
+        if kind is At or kind is Whenever:
+            hold = 0.0 if node.hold is None else self._eval_or_report(node.hold, session, tags)
+            if hold is None:
+                return None
+            # Installed in the background: the statement itself ends at once (CLIENT.INI's
+            # ``power:at (...) ...;`` does not hold the connection).
+            self._spawn(self._monitor(node, number(hold), session, tags), session, tags)
+            return None
         if kind is Every:
             period = self._eval_or_report(node.period, session, tags)
             if period is None:
@@ -559,54 +582,6 @@ class Kernel:
         gen = self._block(rest, session, tags)
         if gen is not None:
             yield from gen
-
-    def _loop(self, body: Node, session: Session, tags: tuple, count: int | None) -> JobGen:
-        """``loop``/``loopn``: one pass per work cycle at most."""
-        done = 0
-        while count is None or done < count:
-            gen = self._start(body, session, tags)
-            if gen is not None:
-                yield from gen
-            done += 1
-            yield NEXT_CYCLE
-
-    def _while(self, node: While, session: Session, tags: tuple) -> JobGen:
-        while True:
-            cond = self._eval_or_report(node.cond, session, tags)
-            if cond is None or not truthy(cond):
-                return
-            gen = self._start(node.body, session, tags)
-            if gen is not None:
-                yield from gen
-            yield NEXT_CYCLE
-
-    def _every(self, period: float, body: Node, session: Session, tags: tuple) -> JobGen:
-        due = float(self.world.time_ms)
-        while True:
-            gen = self._start(body, session, tags)
-            if gen is not None:
-                self._spawn(gen, session, tags)
-            due += period
-            while due <= self.world.time_ms:  # never more than once per cycle, no catch-up burst
-                due += period
-            yield due
-
-    def _timeout(self, child: Job, ms: float) -> JobGen:
-        deadline = self.world.time_ms + ms
-        while not child.done and self.world.time_ms < deadline:
-            yield NEXT_CYCLE
-        if not child.done:
-            self._kill([child])
-
-    def _waituntil(self, cond: Any, session: Session, tags: tuple) -> JobGen | None:
-        def wait() -> JobGen:
-            while True:
-                value = self._eval_or_report(cond, session, tags)
-                if value is None or truthy(value):
-                    return
-                yield NEXT_CYCLE
-
-        return wait()
 
     def _advance(self, ms: float, session: Session, tags: tuple) -> JobGen:
         yield AdvanceWait(ms)

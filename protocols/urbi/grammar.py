@@ -16,6 +16,7 @@ from protocols.errors import ProtocolError
 from protocols.urbi.messages import MAX_TAG_LENGTH
 from protocols.urbi.syntax import (
     Assign,
+    At,
     Binary,
     BinOp,
     Block,
@@ -25,6 +26,8 @@ from protocols.urbi.syntax import (
     Every,
     Expr,
     ExprStatement,
+    For,
+    Foreach,
     If,
     Keyword,
     ListLit,
@@ -41,6 +44,7 @@ from protocols.urbi.syntax import (
     Timeout,
     Unary,
     Unsupported,
+    Whenever,
     While,
 )
 
@@ -64,12 +68,13 @@ _STANDALONE = frozenset(
 # Statements that start with these words are recognised but not modelled (see emulator/ERRORS.md).
 _UNSUPPORTED = frozenset(
     (
-        "var", "function", "class", "new", "event", "at", "whenever", "onleave", "for", "foreach",
+        "var", "function", "class", "new", "event", "onleave",
         "group", "alias", "def", "return", "stopif", "freezeif", "emit", "unblock", "block",
         "unfreeze", "freeze", "killall", "disconnect", "info", "undef", "delete", "load", "exec",
     )
 )
 _SWITCH_WORDS = frozenset(("on", "off", "switch"))
+_STEPS = frozenset(("++", "--", "+=", "-="))  # the step forms of a ``for`` head
 _TIME_UNITS = {"ms": 1.0, "s": 1000.0, "m": 60000.0, "h": 3600000.0}
 
 # ----------------------------------------------------------------------------- lexer
@@ -155,6 +160,12 @@ class _Grammar:
         tok = self.peek(k)
         return tok.kind in ("op", "id") and tok.text == text
 
+    def at_shift(self, k: int) -> bool:
+        """``<<`` at ``k``: two adjacent ``<`` (the lexer has no ``<<``, so that every statement
+        without it lexes as before)."""
+        first, second = self.peek(k), self.peek(k + 1)
+        return self.at("<", k) and self.at("<", k + 1) and second.pos == first.pos + 1
+
     def expect(self, text: str) -> Token:
         tok = self.next()
         if tok.text != text or tok.kind not in ("op", "id"):
@@ -201,9 +212,12 @@ class _Grammar:
 
     def tagged(self) -> Node:
         tags: list[str] = []
-        while self.peek().kind == "id" and self.at(":", 1):
+        while self.peek().kind == "id" and (self.at(":", 1) or self.at_shift(1)):
+            shift = not self.at(":", 1)  # ``tag << stmt`` is another spelling of ``tag: stmt``
             tok = self.next()
             self.next()
+            if shift:
+                self.next()
             if len(tok.text) > MAX_TAG_LENGTH:
                 raise ScriptError(f"tag longer than {MAX_TAG_LENGTH} characters", tok.pos)
             tags.append(tok.text)
@@ -261,6 +275,42 @@ class _Grammar:
             body = self.tagged()
             kinds = {"loopn": LoopN, "every": Every, "timeout": Timeout, "while": While}
             return kinds[word](head, body)
+        if word == "for":
+            self.next()
+            self.expect("(")
+            init = None if self.at(";") else self.clause()
+            self.expect(";")
+            cond = self.expr()
+            self.expect(";")
+            step = None if self.at(")") else self.clause()
+            self.expect(")")
+            return For(init, cond, step, self.tagged())
+        if word == "foreach":
+            self.next()
+            at = self.peek()
+            var = self.atom()
+            if not isinstance(var, Name):
+                raise ScriptError("foreach needs a variable name", at.pos)
+            self.expect("in")
+            items = self.expr()
+            return Foreach(var.path, items, self.tagged())
+        if word in ("at", "whenever"):
+            self.next()
+            self.expect("(")
+            cond = self.expr()
+            hold = None
+            if self.at("~"):  # the soft test: ``chinSensor ~ 2s``
+                self.next()
+                hold = self.expr()
+            self.expect(")")
+            body = self.tagged()
+            if word == "whenever":
+                return Whenever(cond, hold, body)
+            leave = None
+            if self.at("onleave"):
+                self.next()
+                leave = self.tagged()
+            return At(cond, hold, body, leave)
         if word == "if":
             self.next()
             cond = self.paren_expr()
@@ -285,6 +335,20 @@ class _Grammar:
         if word in _UNSUPPORTED:
             self.skip_balanced()
             return Unsupported(word)
+        return self.expr_statement()
+
+    def clause(self) -> Node:
+        """A ``for`` head's init or step: a statement, or ``x++`` / ``x--`` / ``x += e`` /
+        ``x -= e`` (taken only here, so that every other statement parses as before)."""
+        start = self.i
+        if self.peek().kind == "id" and self.peek().text not in ("BIN", "bin"):
+            target = self.atom()
+            nxt = self.peek()
+            if isinstance(target, Name) and nxt.kind == "op" and nxt.text in _STEPS:
+                self.next()
+                step = Number(1.0) if nxt.text in ("++", "--") else self.expr()
+                return Assign(target.path, BinOp(nxt.text[0], target, step))
+            self.i = start  # not a step: read it again as a statement
         return self.expr_statement()
 
     def expr_statement(self) -> Node:

@@ -42,6 +42,7 @@ from protocols.urbi.grammar import (
 from protocols.urbi.messages import MAX_TAG_LENGTH
 from protocols.urbi.syntax import (
     Assign,
+    At,
     Binary,
     BinOp,
     Block,
@@ -50,6 +51,8 @@ from protocols.urbi.syntax import (
     Echo,
     Every,
     ExprStatement,
+    For,
+    Foreach,
     If,
     Keyword,
     ListLit,
@@ -67,6 +70,7 @@ from protocols.urbi.syntax import (
     Timeout,
     Unary,
     Unsupported,
+    Whenever,
     While,
 )
 
@@ -75,6 +79,7 @@ __all__ = [
     "MAX_DEPTH",
     "MAX_STATEMENT",
     "Assign",
+    "At",
     "BinOp",
     "Binary",
     "Block",
@@ -83,6 +88,8 @@ __all__ = [
     "Echo",
     "Every",
     "ExprStatement",
+    "For",
+    "Foreach",
     "If",
     "Keyword",
     "ListLit",
@@ -101,6 +108,7 @@ __all__ = [
     "Timeout",
     "Unary",
     "Unsupported",
+    "Whenever",
     "While",
     "drain",
     "parse_script",

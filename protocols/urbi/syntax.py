@@ -11,6 +11,7 @@ from dataclasses import dataclass
 
 __all__ = [
     "Assign",
+    "At",
     "BinOp",
     "Binary",
     "Block",
@@ -20,6 +21,8 @@ __all__ = [
     "Every",
     "Expr",
     "ExprStatement",
+    "For",
+    "Foreach",
     "If",
     "Keyword",
     "ListLit",
@@ -37,6 +40,7 @@ __all__ = [
     "Timeout",
     "Unary",
     "Unsupported",
+    "Whenever",
     "While",
 ]
 
@@ -182,6 +186,46 @@ class While:
 
 
 @dataclass(frozen=True, slots=True)
+class For:
+    """``for (init; cond; step) body``; ``init`` and ``step`` are statements (``i = 0``,
+    ``i++``), either may be left out."""
+
+    init: Node | None
+    cond: Expr
+    step: Node | None
+    body: Node
+
+
+@dataclass(frozen=True, slots=True)
+class Foreach:
+    """``foreach x in [list] body``: ``body`` once per item, with ``x`` set to it."""
+
+    var: tuple[str, ...]
+    items: Expr
+    body: Node
+
+
+@dataclass(frozen=True, slots=True)
+class At:
+    """``at (cond [~ hold]) then [onleave leave]``: ``then`` each time ``cond`` becomes true,
+    ``leave`` each time it becomes false; ``~ hold`` (ms): true only once it has held that long."""
+
+    cond: Expr
+    hold: Expr | None
+    then: Node
+    onleave: Node | None
+
+
+@dataclass(frozen=True, slots=True)
+class Whenever:
+    """``whenever (cond [~ hold]) body``: ``body`` again and again while ``cond`` is true."""
+
+    cond: Expr
+    hold: Expr | None
+    body: Node
+
+
+@dataclass(frozen=True, slots=True)
 class Stop:
     tag: str
 
@@ -207,7 +251,8 @@ class Unsupported:
 
 Node = (
     ExprStatement | Assign | DeviceSwitch | Tagged | Block | Strict | Parallel | Loop | LoopN
-    | Every | Timeout | If | While | Stop | Echo | Keyword | Unsupported
+    | Every | Timeout | If | While | For | Foreach | At | Whenever
+    | Stop | Echo | Keyword | Unsupported
 )
 
 

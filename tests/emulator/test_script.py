@@ -12,13 +12,18 @@ from protocols.errors import ProtocolError
 from protocols.urbi import commands
 from protocols.urbi.script import (
     Assign,
+    At,
     Binary,
+    BinOp,
     Block,
     Call,
     DeviceSwitch,
     Every,
     ExprStatement,
+    For,
+    Foreach,
     Keyword,
+    ListLit,
     Loop,
     Name,
     Number,
@@ -27,9 +32,12 @@ from protocols.urbi.script import (
     ScriptParser,
     Statement,
     Stop,
+    Strict,
     String,
     Tagged,
+    Unary,
     Unsupported,
+    Whenever,
     drain,
     parse_script,
 )
@@ -189,8 +197,8 @@ def test_oversized_binary_is_skipped_without_storing_it() -> None:
 
 
 def test_unmodelled_keywords_are_recognised_not_misparsed() -> None:
-    got = bodies(b"{at (x > 1) {a; b}; y}; function f(x) {x};")
-    assert got[0] == Block(((Unsupported("at"), ";"), (ExprStatement(Name(("y",))), ";")))
+    got = bodies(b"{stopif (x > 1) {a; b}; y}; function f(x) {x};")
+    assert got[0] == Block(((Unsupported("stopif"), ";"), (ExprStatement(Name(("y",))), ";")))
     assert got[1] == Unsupported("function")
 
 
@@ -229,6 +237,11 @@ _SNIPPETS = [
     b"\n",
     b"stop uimg;",
     b'"unterminated',
+    b"for (i=0; i<3; i++) img: camera.val| noop;",
+    b"foreach x in [1, 2] t: x,",
+    b"loop cam << camera.val,",
+    b"m: at (pawLF ~ 1s) {a: 1} onleave b: 2;",
+    b"whenever (x) y,",
 ]
 
 
@@ -336,3 +349,62 @@ def test_the_parse_cache_is_bounded() -> None:
     statements = _all(parser, b"".join(b"x%d;" % i for i in range(PARSE_CACHE_SIZE + 50)))
     assert len(statements) == PARSE_CACHE_SIZE + 50
     assert len(parser._cache) == PARSE_CACHE_SIZE
+
+
+def test_tag_shift_is_another_spelling_of_tag_colon() -> None:
+    cam = Tagged("cam", ExprStatement(Name(("camera", "val"))))
+    assert bodies(b"loop cam << camera.val,cam<<camera.val;") == [Loop(cam), cam]
+    assert bodies(b"a: b << c;") == [Tagged("a", Tagged("b", ExprStatement(Name(("c",)))))]
+    # Only two adjacent '<' make the operator; anything else fails as it did before.
+    for text, offset in ((b"a < < b;", 4), (b"a: <b;", 3), (b"a << <b;", 5), (b"a << ;", 5)):
+        (err,) = parse_script(text)
+        assert isinstance(err, ScriptError) and err.offset == offset, text
+    (err,) = parse_script(b"t" * 65 + b" << ping;")
+    assert isinstance(err, ScriptError) and "tag" in err.reason
+
+
+def test_for_and_foreach_as_the_urbi_tutorial_writes_them() -> None:
+    i = Name(("i",))
+    img = Tagged("img", ExprStatement(Name(("camera", "val"))))
+    step = Assign(("i",), BinOp("+", i, Number(1.0)))
+    loop = For(Assign(("i",), Number(0.0)), BinOp("<", i, Number(9.0)), step, img)
+    got = bodies(b"for (i=0; i<9; i++) img: camera.val| noop;")
+    assert got == [Strict((loop, Keyword("noop")))]
+    (down,) = bodies(b"for (i = 10; i > 0; i -= 2.5) {a; b},")
+    assert down.step == Assign(("i",), BinOp("-", i, Number(2.5)))
+    assert bodies(b"for (;1;) x;") == [For(None, Number(1.0), None, ExprStatement(Name(("x",))))]
+    (each,) = bodies(b'foreach x in [1, "a"] t: x;')
+    assert each == Foreach(
+        ("x",), ListLit((Number(1.0), String("a"))), Tagged("t", ExprStatement(Name(("x",))))
+    )
+
+
+@pytest.mark.parametrize(
+    ("text", "offset"),
+    [
+        (b"for (i=0; i<3) x;", 13),  # a head needs three parts
+        (b"for (i=0; i<3; 3++) x;", 16),  # only a name steps
+        (b"foreach 3 in x y;", 8),
+        (b"foreach x [1] y;", 10),
+        (b"i++;", 1),  # the step forms are taken in a for head only
+    ],
+)
+def test_bad_for_and_foreach_heads_are_parse_errors(text: bytes, offset: int) -> None:
+    (err,) = parse_script(text)
+    assert isinstance(err, ScriptError) and err.offset == offset
+
+
+def test_at_and_whenever_as_urbi_ini_writes_them() -> None:
+    (switch,) = bodies(b"motorswitch:at ((chinSensor > 0) && (!pawRF) ~ 2s) motors switch;")
+    cond = BinOp("&&", BinOp(">", Name(("chinSensor",)), Number(0.0)), Unary("!", Name(("pawRF",))))
+    at = At(cond, Number(2000.0), DeviceSwitch(("motors",), "switch"), None)
+    assert switch == Tagged("motorswitch", at)
+    (edge,) = bodies(b"at (x > 1) hi: x onleave lo: x;")
+    assert edge.onleave == Tagged("lo", ExprStatement(Name(("x",))))
+    (track,) = bodies(b"w: whenever (ball) {t: 1},")
+    body = Block(((Tagged("t", ExprStatement(Number(1.0))), ";"),))
+    assert track == Tagged("w", Whenever(Name(("ball",)), None, body))
+    assert bodies(b"onleave x;") == [Unsupported("onleave")]  # only after an at
+    for text in (b"at x;", b"at (1) x onleave;", b"whenever (1 ~) x;"):
+        (err,) = parse_script(text)
+        assert isinstance(err, ScriptError), text
