@@ -37,6 +37,7 @@ __all__ = [
     "LinkLost",
     "LinkRefused",
     "LinkServerLost",
+    "LinkStale",
     "LinkVersionError",
     "MissingExtra",
     "PersistentError",
@@ -65,6 +66,26 @@ class LinkLost(RetryableError):
             "(for emulator:// check the emulator log)."
         )
         self.url = url
+
+
+class LinkStale(LinkLost):
+    """The TCP link is up but nothing has arrived from the robot for longer than the stale
+    bound, although a real-time robot streams every 32 ms: commands would not reach it now.
+    A stale link either comes back by itself or is declared lost (and reconnected) once the
+    keep-alive ping times out; catching :class:`LinkLost` catches both."""
+
+    def __init__(self, url: str, silence: float, bound: float) -> None:
+        RetryableError.__init__(
+            self,
+            f"link to {url} stale: nothing received for {silence:.2f} s (bound {bound:.2f} s), "
+            "so commands would not reach the robot; the driver waits for the stream to come "
+            "back, else reconnects. Check the Wi-Fi signal and that the robot (for emulator:// "
+            "the emulator process) is running and not frozen; on a slow link raise the URL's "
+            "stale= bound.",
+        )
+        self.url = url
+        self.silence = silence
+        self.bound = bound
 
 
 class Timeout(RetryableError):

@@ -6,6 +6,13 @@ supervisor thread pings (clock and keep-alive), renews or expires walking (see
 :mod:`aibo_driver.safety`) and reconnects with backoff when the link drops. User calls send
 directly on the caller's thread.
 
+Stale link: in real time the robot streams a sensor frame every 32 ms, so a link that carried
+nothing for the stale bound (``stale=``, default 0.3 s) is stale long before the ping times out:
+commands raise :class:`~aibo_driver.errors.LinkStale` instead of vanishing into the silence,
+:attr:`Robot.connected` is False, the walk intent is dropped (a stop is queued, which the robot
+runs as soon as it hears again) and nothing renews it. If the stream comes back, commands work
+again on the same connection; if the ping times out first, the link is lost and reconnected.
+
 Time: in real time the safety clock is the robot clock estimate; in lockstep it is the robot
 time of the last :meth:`Robot.advance`, so a brain that thinks for a long PC-time never sees its
 walk expire mid-step, and expiry happens exactly in robot time.
@@ -25,7 +32,14 @@ import numpy as np
 from aibo_driver.api import RobotAPI
 from aibo_driver.base import StreamingRobot
 from aibo_driver.clock import RobotClock
-from aibo_driver.errors import AiboError, CorruptFrame, InvalidCommand, LinkLost, Unsupported
+from aibo_driver.errors import (
+    AiboError,
+    CorruptFrame,
+    InvalidCommand,
+    LinkLost,
+    LinkStale,
+    Unsupported,
+)
 from aibo_driver.safety import MotionAction, Safety
 from aibo_driver.types import CameraFrame, LinkStats, SensorFrame
 from aibo_driver.urbi import Backend, open_backend
@@ -101,6 +115,7 @@ class Robot(StreamingRobot):
         connect_timeout: float = 5.0,
         ping_interval: float = 1.0,
         link_timeout: float = 3.0,
+        stale: float | None = None,
     ) -> None:
         super().__init__(url.text, RobotClock(rate=backend.rate), on_corrupt=self._corrupt_frame)
         self.url = url
@@ -109,7 +124,13 @@ class Robot(StreamingRobot):
         self._connect_timeout = connect_timeout
         self._ping_interval = ping_interval
         self._link_timeout = link_timeout
-        self.safety = Safety(expiry=expiry if expiry is not None else url.expiry)
+        if stale is None:
+            stale = url.stale
+        if url.lockstep or not stale:
+            stale = None
+        elif backend.rate < 1.0:  # a slowed emulator streams every 32 ms of robot time
+            stale /= backend.rate
+        self.safety = Safety(expiry=expiry if expiry is not None else url.expiry, stale=stale)
         self._stats = LinkStats()
         self._conn: UrbiConnection | None = None
         self._down_reason: str | None = None
@@ -142,9 +163,27 @@ class Robot(StreamingRobot):
 
     @property
     def connected(self) -> bool:
-        """The connection is up (not dropped, not closed)."""
+        """The connection is up (not dropped, not closed) and not stale."""
         conn = self._conn
-        return conn is not None and conn.alive and self._down_reason is None
+        return (
+            conn is not None
+            and conn.alive
+            and self._down_reason is None
+            and not self.safety.stale.stale(conn.last_rx, time.monotonic())
+        )
+
+    @property
+    def data_age(self) -> float | None:
+        """Seconds (PC) since anything arrived from the robot; None while not connected."""
+        conn = self._conn
+        if conn is None or not conn.alive or self._down_reason is not None:
+            return None
+        return max(0.0, time.monotonic() - conn.last_rx)
+
+    @property
+    def stale_after(self) -> float | None:
+        """Seconds of silence after which the link is stale; None: never (lockstep)."""
+        return self.safety.stale.bound
 
     @property
     def emulator(self):
@@ -219,10 +258,48 @@ class Robot(StreamingRobot):
         return conn
 
     def _admitted(self, command: str, motion: bool = True) -> UrbiConnection:
-        """The connection, once the safety rules admit ``command`` now."""
-        conn = self._connection()
+        """The connection, once it is fresh and the safety rules admit ``command`` now."""
+        conn = self._fresh()
         self.safety.admit(command, self._now(), motion=motion)
         return conn
+
+    def _fresh(self) -> UrbiConnection:
+        """The connection, unless it is down (:class:`LinkLost`) or stale (:class:`LinkStale`)."""
+        conn = self._connection()
+        if self._notice_stale(conn):
+            bound = self.safety.stale.bound or 0.0
+            raise LinkStale(self.url.text, time.monotonic() - conn.last_rx, bound)
+        return conn
+
+    def _notice_stale(self, conn: UrbiConnection) -> bool:
+        """Any thread: whether ``conn`` carried nothing for longer than the stale bound. The
+        first notice drops the walk intent and queues a stop: the robot cannot be told anything
+        now, but TCP keeps the order, so it stops as soon as it hears again."""
+        watch = self.safety.stale
+        if watch.bound is None:
+            return False
+        heard, now = conn.last_rx, time.monotonic()
+        with self.safety.lock:
+            since = watch.since
+            stale, changed = watch.update(heard, now)
+            if not changed:
+                return stale
+            if not stale:
+                silence = heard - since if since is not None else 0.0
+                log.info("link to %s fresh again after %.2f s of silence", self.url.text, silence)
+                return False
+            walking = self.safety.deadman.walking
+            self.safety.deadman.clear()
+            log.warning(
+                "nothing from %s for %.2f s: link stale%s",
+                self.url.text,
+                now - heard,
+                "; walk stopped" if walking else "",
+            )
+            if walking:
+                with contextlib.suppress(LinkLost):
+                    conn.walk(MotionAction("stop"))
+        return True
 
     def _send_motors(self, on: bool) -> None:
         self._admitted("motors_on" if on else "motors_off", motion=on).motors(on)
@@ -231,7 +308,7 @@ class Robot(StreamingRobot):
         self._admitted("set_joints").set_joints(targets, duration)
 
     def _send_walk(self, forward: float, turn: float) -> tuple[float, float]:
-        conn = self._connection()
+        conn = self._fresh()
         with self.safety.lock:
             now = self._now()
             self.safety.admit("walk", now)
@@ -247,7 +324,8 @@ class Robot(StreamingRobot):
         conn = self._connection()
         with self.safety.lock:
             self.safety.deadman.clear()
-            conn.walk(MotionAction("stop"))
+            conn.walk(MotionAction("stop"))  # even when stale: it runs once the robot hears
+        self._fresh()  # LinkStale: the robot has not heard it yet
 
     def _send_led(self, name: str, value: float) -> None:
         self._admitted("set_led", motion=False).set_led(name, value)
@@ -401,8 +479,14 @@ class Robot(StreamingRobot):
             self._pause(wait)
 
     def _service_walk(self) -> float:
-        """Renew or expire the walk; returns seconds (PC) until this is needed again."""
+        """Renew or expire the walk; returns seconds (PC) until this is needed again. A stale
+        link drops the walk (see :meth:`_notice_stale`): nothing is renewed into the silence."""
         conn = self._conn
+        stale_in = None
+        if conn is not None and conn.alive and not self._notice_stale(conn):
+            bound = self.safety.stale.bound
+            if bound is not None:  # look again just after the newest data would turn stale
+                stale_in = conn.last_rx + bound - time.monotonic() + 0.005
         with self.safety.lock:
             now = self._now()
             action = self.safety.deadman.poll(now)
@@ -412,7 +496,8 @@ class Robot(StreamingRobot):
             wake = self.safety.deadman.next_wakeup()
         if wake is None:
             return 1.0
-        return max(0.0, (wake - now) / self.clock.rate)
+        wait = max(0.0, (wake - now) / self.clock.rate)
+        return wait if stale_in is None else max(0.0, min(wait, stale_in))
 
     def _keepalive(self, next_ping: float) -> float:
         """Ping once a second; a ping unanswered for ``link_timeout`` s means the link is dead."""
@@ -456,6 +541,7 @@ class Robot(StreamingRobot):
         if done is None:
             return
         self._conn, attempt = done
+        self.safety.stale.since = None  # a fresh connection: the old silence is over
         self._down_reason = None
         self._stats.connected = True
         self._announce_reconnect(

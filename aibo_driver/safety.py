@@ -10,6 +10,10 @@
 * **Command expiry** (:class:`WalkDeadman`): walking stops ``expiry`` seconds after the last
   walk command. The robot itself is told to walk for a bounded time (``robot.walk(ms)``), so it
   stops even when the PC dies; the driver renews that bound only up to the brain's deadline.
+* **Stale link** (:class:`StaleWatch`): a real-time robot streams a sensor frame every 32 ms,
+  so a link that carried nothing for ``bound`` seconds is stale: commands are refused rather
+  than sent into the silence, and the walk is not renewed (lockstep has no such bound: robot
+  time stands still between advances).
 * **Reconnect** (:class:`Backoff`): exponential backoff. After a reconnect the walk intent is
   gone (:meth:`WalkDeadman.clear`): motion never resumes without a fresh command.
 """
@@ -33,6 +37,7 @@ __all__ = [
     "MotionAction",
     "RateLimiter",
     "Safety",
+    "StaleWatch",
     "WalkDeadman",
     "check_sound",
     "clamp_joints",
@@ -40,6 +45,7 @@ __all__ = [
 ]
 
 DEFAULT_EXPIRY = 0.5  # s
+DEFAULT_STALE = 0.3  # s of silence: about nine sensor frames of a real-time robot
 
 
 def clamp_joints(targets: dict[str, float]) -> dict[str, float]:
@@ -167,6 +173,34 @@ class Backoff:
         self._next = self.first
 
 
+class StaleWatch:
+    """The age of the newest data from the robot against a bound, in PC seconds.
+
+    ``bound`` None: the link never goes stale (lockstep). Raises
+    :class:`~protocols.errors.BadArgument` unless ``bound`` is None or positive.
+    """
+
+    def __init__(self, bound: float | None = DEFAULT_STALE) -> None:
+        if bound is not None and not (isinstance(bound, int | float) and bound > 0):
+            raise BadArgument(f"the stale-link bound must be > 0 s or None: {bound!r}")
+        self.bound = bound
+        self.since: float | None = None  # when the current silence began, while stale
+
+    def stale(self, heard: float, now: float) -> bool:
+        """Whether data last heard at ``heard`` is older than the bound at ``now``."""
+        return self.bound is not None and now - heard > self.bound
+
+    def update(self, heard: float, now: float) -> tuple[bool, bool]:
+        """(stale now, changed since the last update); remembers when the silence began."""
+        stale = self.stale(heard, now)
+        was = self.since is not None
+        if not stale:
+            self.since = None
+        elif not was:
+            self.since = heard
+        return stale, stale != was
+
+
 @dataclass(frozen=True, slots=True)
 class MotionAction:
     """What the backend must send for the walk: start (or restart), renew, stop, or nothing.
@@ -255,15 +289,21 @@ class WalkDeadman:
 
 
 class Safety:
-    """The Robot's safety state: limits, e-stop, rate limit and walk expiry, behind one lock."""
+    """The Robot's safety state: limits, e-stop, rate limit, walk expiry and the stale-link
+    bound (None: never stale), behind one lock."""
 
     def __init__(
-        self, expiry: float = DEFAULT_EXPIRY, rate: float = 100.0, burst: int = 50
+        self,
+        expiry: float = DEFAULT_EXPIRY,
+        rate: float = 100.0,
+        burst: int = 50,
+        stale: float | None = DEFAULT_STALE,
     ) -> None:
         self.lock = threading.RLock()
         self.estop = EStop()
         self.limiter = RateLimiter(rate, burst)
         self.deadman = WalkDeadman(expiry)
+        self.stale = StaleWatch(stale)
 
     @property
     def expiry(self) -> float:

@@ -10,10 +10,12 @@ The URBI schemes may carry ``lockstep=1`` (an ``urbi://`` URL pointing at a stan
 started with lockstep), with ``pipeline=1`` (lockstep only: the robot computes the next cycle
 while the brain handles this one, so commands take effect one cycle later; ``emulator://`` then
 runs the emulator in a child process, unless ``process=0``), and driver options ``expiry``
-(command expiry, s), ``camera`` (``jpeg``, ``YCbCr`` or ``off``) with ``resolution`` (0, 1, 2)
-and ``fps`` (camera frames per second; default: one per 32 ms work cycle, which an 802.11b link
-may not carry). The other ``emulator://`` query keys are the emulator's options; they are kept
-as text in :attr:`RobotUrl.emulator` and checked by the module that starts the emulator
+(command expiry, s), ``stale`` (real time only: seconds without data from the robot after which
+commands raise :class:`~aibo_driver.errors.LinkStale`, 0 for never; default 0.3), ``camera``
+(``jpeg``, ``YCbCr`` or ``off``) with ``resolution`` (0, 1, 2) and ``fps`` (camera frames per
+second; default: one per 32 ms work cycle, which an 802.11b link may not carry). The other
+``emulator://`` query keys are the emulator's options; they are kept as text in
+:attr:`RobotUrl.emulator` and checked by the module that starts the emulator
 (:mod:`aibo_driver.urbi.embedded`), since the driver imports the emulator nowhere else.
 """
 
@@ -26,6 +28,7 @@ from pathlib import Path
 from urllib.parse import SplitResult, parse_qsl, unquote, urlsplit
 
 from aibo_driver.errors import BadUrl
+from aibo_driver.safety import DEFAULT_STALE
 from protocols import ers7
 
 __all__ = [
@@ -50,7 +53,7 @@ LINK_PORT = 5555  # aibo serve's default
 URBI_SCHEMES = ("urbi", "emulator")
 #: Every scheme :func:`aibo_driver.connect` opens.
 SCHEMES = (*URBI_SCHEMES, "link", "replay")
-_DRIVER_KEYS = {"expiry", "camera", "resolution", "fps"}
+_DRIVER_KEYS = {"expiry", "stale", "camera", "resolution", "fps"}
 _URBI_KEYS = {"lockstep", "pipeline"}
 _LINK_KEYS = {"keys", "client", "name"}
 _LINK_HELP = "use link://HOST[:PORT][?keys=DIR&client=NAME&name=LABEL] (default port 5555)"
@@ -73,6 +76,7 @@ class RobotUrl:
     port: int
     lockstep: bool = False
     expiry: float = 0.5
+    stale: float | None = DEFAULT_STALE  # s of silence before commands raise; None: never
     camera: str = "jpeg"  # "jpeg" | "YCbCr" | "off"
     resolution: int = 0
     fps: float | None = None  # None: one frame per work cycle
@@ -214,6 +218,15 @@ def parse_url(text: str) -> RobotUrl:
             raise BadUrl(text, "fps must be between 0.1 and 31.25 (one frame per 32 ms cycle)")
         opts["fps"] = float(fps)
     lockstep = parse_flag(text, "lockstep", query["lockstep"]) if "lockstep" in query else False
+    if lockstep:  # robot time stands still between advances: silence is normal
+        opts["stale"] = None
+    if "stale" in query:
+        stale = _number(text, "stale", query["stale"], float)
+        if stale and lockstep:
+            raise BadUrl(text, "stale= needs a real-time robot; lockstep=1 never goes stale")
+        if stale and not 0.05 <= stale <= 60.0:
+            raise BadUrl(text, "stale must be 0 (never) or between 0.05 and 60 seconds")
+        opts["stale"] = float(stale) if stale else None
     if "pipeline" in query:
         opts["pipeline"] = parse_flag(text, "pipeline", query["pipeline"])
         if opts["pipeline"] and not lockstep:
