@@ -266,8 +266,9 @@ class StreamingRobot(ABC):
     def motors_on(self) -> None:
         """Power the joints (``motor on``). Raises
         :class:`~aibo_driver.errors.EStopActive` while the e-stop is latched,
-        :class:`~aibo_driver.errors.LinkLost` while the link is down,
-        :class:`~aibo_driver.errors.Unsupported` on a read-only robot."""
+        :class:`~aibo_driver.errors.LinkLost` while the link is down (its subclass
+        :class:`~aibo_driver.errors.LinkStale` while a real-time robot has sent nothing for
+        its stale bound), :class:`~aibo_driver.errors.Unsupported` on a read-only robot."""
         self._writable("motors_on")
         self._send_motors(True)
 
@@ -322,7 +323,9 @@ class StreamingRobot(ABC):
 
     def stop(self) -> None:
         """Stop walking and turning now (always allowed; nothing to do on a read-only robot).
-        Raises :class:`~aibo_driver.errors.LinkLost` while the link is down."""
+        Raises :class:`~aibo_driver.errors.LinkLost` while the link is down, and
+        :class:`~aibo_driver.errors.LinkStale` on a stale link, where the stop is sent all the
+        same and runs as soon as the robot hears again."""
         if self._read_only is None:
             self._send_stop()
 

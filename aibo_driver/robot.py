@@ -102,7 +102,11 @@ def connect(
 
 
 class Robot(StreamingRobot):
-    """A connected ERS-7. Use :func:`connect`; a Robot is a context manager."""
+    """A connected ERS-7. Use :func:`connect`; a Robot is a context manager.
+
+    ``stale`` overrides the URL's stale-link bound (s of silence, 0: never; ignored in
+    lockstep). Raises :class:`~protocols.errors.BadArgument` if it is negative.
+    """
 
     _ADVANCE_NEEDS = "advance() needs a lockstep emulator (emulator://?lockstep=1), not {url}"
 
@@ -126,10 +130,10 @@ class Robot(StreamingRobot):
         self._link_timeout = link_timeout
         if stale is None:
             stale = url.stale
-        if url.lockstep or not stale:
+        if url.lockstep or stale == 0:
             stale = None
-        elif backend.rate < 1.0:  # a slowed emulator streams every 32 ms of robot time
-            stale /= backend.rate
+        elif isinstance(stale, int | float) and backend.rate < 1.0:
+            stale /= backend.rate  # a slowed emulator streams every 32 ms of robot time
         self.safety = Safety(expiry=expiry if expiry is not None else url.expiry, stale=stale)
         self._stats = LinkStats()
         self._conn: UrbiConnection | None = None

@@ -16,6 +16,7 @@ from aibo_driver.errors import BadArgument
 from aibo_driver.robot import Robot
 from aibo_driver.safety import DEFAULT_STALE, StaleWatch
 from aibo_driver.urbi import open_backend
+from aibo_driver.urbi.backend import UrbiBackend
 from aibo_driver.url import parse_url
 
 pytestmark = pytest.mark.skipif(not hasattr(signal, "SIGSTOP"), reason="needs SIGSTOP")
@@ -46,6 +47,31 @@ def test_a_watch_without_a_bound_never_goes_stale():
 def test_a_bad_bound_is_a_bad_argument(bound):
     with pytest.raises(BadArgument, match="stale-link bound"):
         StaleWatch(bound)
+
+
+@pytest.mark.parametrize("bound", [-1.0, math.nan, "0.3"])
+def test_a_robot_with_a_bad_bound_is_refused_before_it_connects(bound):
+    parsed = parse_url("urbi://127.0.0.1:1")
+    with pytest.raises(BadArgument, match="stale-link bound"):
+        Robot(UrbiBackend(parsed), parsed, stale=bound)
+
+
+def test_a_robot_takes_its_bound_from_the_url_or_its_argument():
+    parsed = parse_url("urbi://127.0.0.1:1?stale=0.8")
+    assert Robot(UrbiBackend(parsed), parsed).stale_after == 0.8
+    assert Robot(UrbiBackend(parsed), parsed, stale=0.4).stale_after == 0.4
+    assert Robot(UrbiBackend(parsed), parsed, stale=0).stale_after is None
+
+
+def test_a_slowed_emulator_gets_a_wider_bound_and_stays_fresh():
+    with aibo_driver.connect("emulator://?speed=0.05&camera=off") as robot:
+        assert robot.stale_after == pytest.approx(DEFAULT_STALE / 0.05)
+        robot.motors_on()
+        for _ in range(3):  # a frame every 640 ms of PC time: more than the plain bound
+            robot.wait_sensors(timeout=2.0)
+            time.sleep(0.6)
+            robot.walk(0.05)
+            assert robot.connected
 
 
 def test_the_url_sets_the_bound_and_lockstep_has_none():
