@@ -20,7 +20,7 @@ import zmq
 
 from aibo_driver.api import RobotAPI
 from aibo_driver.errors import AiboError
-from aibo_driver.link.stats import STREAM_NAMES, ServerStats
+from aibo_driver.link.stats import STREAM_NAMES, LogThrottle, ServerStats
 from aibo_driver.types import cycle_seq
 from protocols.link import AudioBlock, CameraImage, SensorSample, Stream, Vector, pack, stream_of
 
@@ -31,7 +31,8 @@ log = logging.getLogger(__name__)
 
 class StreamPublisher:
     """Publishes one robot's streams: sensors, audio and observations on ``streams_sock``,
-    camera frames on ``camera_sock``. Thread-safe; the pumps run until ``stop`` is set."""
+    camera frames on ``camera_sock``. Thread-safe; the pumps run until ``stop`` is set. What it
+    logs per message goes through ``logs`` (the server's throttle; by default one of its own)."""
 
     def __init__(
         self,
@@ -40,12 +41,15 @@ class StreamPublisher:
         camera_sock: zmq.Socket,
         stats: ServerStats,
         stop: threading.Event,
+        *,
+        logs: LogThrottle | None = None,
     ) -> None:
         self.robot = robot
         self._streams_sock = streams_sock
         self._camera_sock = camera_sock
         self._stats = stats
         self._stop = stop
+        self._log = (LogThrottle() if logs is None else logs).bind(log)
         self._new_sensors = threading.Event()
         self._pub_lock = threading.Lock()  # the streams PUB socket and the sequence numbers
         self._cam_lock = threading.Lock()  # the camera PUB socket
@@ -116,8 +120,12 @@ class StreamPublisher:
             publish(*item)
         except (ValueError, AiboError) as err:
             self._stats.malformed += 1
-            if self._stats.malformed <= 10 or self._stats.malformed % 1000 == 0:
-                log.warning("could not publish a %s message: %s", what, err)
+            self._log.warning(
+                "messages that could not be published",
+                "could not publish a %s message: %s",
+                what,
+                err,
+            )
 
     def _pump_latest(
         self,

@@ -20,8 +20,14 @@ lockstep, whose reply tells the commander which messages to wait for).
 
 Modules: this one (sockets, threads, the order of requests), ``sessions`` (the clients, the
 lease and the welcome), ``ops`` (what each operation does on the robot), ``publisher`` (the PUB
-side), ``stats`` (the counters they keep), ``keys`` (bind checks and CURVE keys; re-exported
-here).
+side), ``stats`` (the counters they keep, and the throttle of their per-frame log lines),
+``keys`` (bind checks and CURVE keys; re-exported here).
+
+Bounded: whatever a peer sends, the server knows at most ``max_clients`` clients (forgetting
+those quiet for ``client_timeout``; a new one past that is refused), every per-request check is
+a lookup, and every log line a frame can cause goes through one
+:class:`~aibo_driver.link.stats.LogThrottle` (at most one line of each kind per second, and a
+summary of the rest).
 
 Safety: the served robot clamps and expires commands as it does for a local brain. On top of
 that, one client at a time holds the command lease (taken implicitly when free, or explicitly
@@ -50,8 +56,8 @@ from aibo_driver.errors import AiboError, BadArgument, Timeout
 from aibo_driver.link.keys import ALLOWED_DIR, SERVER_KEY, ServerKeys, check_bind, is_loopback
 from aibo_driver.link.ops import HANDLERS, error_info
 from aibo_driver.link.publisher import StreamPublisher
-from aibo_driver.link.sessions import ClientTable, robot_url, welcome
-from aibo_driver.link.stats import ServerStats
+from aibo_driver.link.sessions import MAX_CLIENTS, ClientTable, robot_url, welcome
+from aibo_driver.link.stats import LogThrottle, ServerStats
 from protocols.link import (
     MAJOR,
     MAX_FRAME,
@@ -110,9 +116,14 @@ class LinkServer:
 
     ``bind`` is ``tcp://HOST:PORT`` (PORT 0: ephemeral ports for all three sockets, for tests).
     A non-loopback HOST needs ``keys`` (CURVE: encrypted, and only clients whose public key is
-    in ``keys.allowed`` get in); keys on loopback turn CURVE on there too. Raises
-    :class:`~aibo_driver.errors.BadArgument` if ``bind`` is malformed, or not loopback without
-    ``keys`` (:func:`~aibo_driver.link.keys.check_bind`).
+    in ``keys.allowed`` get in); keys on loopback turn CURVE on there too.
+
+    ``max_clients``: how many clients it knows at once; a client quiet for ``client_timeout`` s
+    is forgotten, and a new one past the limit is refused (REFUSED ``full``) until there is
+    room again.
+
+    Raises :class:`~aibo_driver.errors.BadArgument` if ``bind`` is malformed, or not loopback
+    without ``keys`` (:func:`~aibo_driver.link.keys.check_bind`), or ``max_clients`` < 1.
     """
 
     def __init__(
@@ -124,6 +135,7 @@ class LinkServer:
         heartbeat: float = 0.25,
         lease_timeout: float = 2.0,
         client_timeout: float = 30.0,
+        max_clients: int = MAX_CLIENTS,
     ) -> None:
         host, port = check_bind(bind, keys)
         self.robot = robot
@@ -135,7 +147,12 @@ class LinkServer:
         self.session = secrets.token_hex(8)
         self.lockstep = bool(getattr(robot, "lockstep", False))
         self.stats = ServerStats()
-        self._clients = ClientTable(lease_timeout, client_timeout, self.stats)
+        self._logs = LogThrottle()  # every line a peer can cause once per frame goes through it
+        self._log = self._logs.bind(log)
+        self._clients = ClientTable(
+            lease_timeout, client_timeout, self.stats, max_clients=max_clients, logs=self._logs
+        )
+        self.max_clients = max_clients
         self._requested_port = port
         self.port = self.stream_port = self.camera_port = 0
         self._ctx: zmq.Context | None = None
@@ -187,7 +204,7 @@ class LinkServer:
             self._replies_out = ctx.socket(zmq.PAIR)
             self._replies_out.connect(f"inproc://link-replies-{self.session}")
             self._streams = StreamPublisher(
-                self.robot, self._pub, self._cam, self.stats, self._stop
+                self.robot, self._pub, self._cam, self.stats, self._stop, logs=self._logs
             )
             self._poller = zmq.Poller()  # of the ROUTER's owner (the I/O thread or the stand-in)
             self._poller.register(self._router, zmq.POLLIN)
@@ -225,6 +242,7 @@ class LinkServer:
         for thread in self._threads:
             thread.join(timeout=5.0)
         self._close_sockets()
+        self._logs.flush(everything=True)  # what was held back, before the last line
         log.info("stopped serving on %s", self.url)
 
     def __enter__(self) -> LinkServer:
@@ -311,9 +329,9 @@ class LinkServer:
             except zmq.ZMQError:
                 if self._stop.is_set():
                     return
-                log.exception("Link server I/O error")
+                self._error("I/O")
             except Exception:  # never let the I/O thread die: it carries the e-stop
-                log.exception("Link server I/O error")
+                self._error("I/O")
 
     def _stand_in(self) -> None:
         """Serve the ROUTER while the I/O thread is stuck in a robot call (a wedged URBI send,
@@ -326,16 +344,18 @@ class LinkServer:
                 with self._router_lock:
                     if self._inline_since is None:  # it returned meanwhile
                         continue
-                    log.debug(
-                        "robot call busy for %.3f s: the stand-in serves", time.monotonic() - since
+                    self._log.debug(
+                        "stand-in turns",
+                        "robot call busy for %.3f s: the stand-in serves",
+                        time.monotonic() - since,
                     )
                     self._serve(stand_in=True)
             except zmq.ZMQError:
                 if self._stop.is_set():
                     return
-                log.exception("Link server stand-in error")
+                self._error("stand-in")
             except Exception:
-                log.exception("Link server stand-in error")
+                self._error("stand-in")
 
     def _serve(self, stand_in: bool) -> _Job | None:
         """Serve the ROUTER (holding ``_router_lock``) until a request should run on the robot
@@ -364,9 +384,10 @@ class LinkServer:
                 self._inline_since = job.received
                 return job
             now = time.monotonic()
-            if now >= self._next_check:
+            if now >= self._next_check:  # at most once per period, however many frames came
                 if self._clients.expire(now):
                     self._enqueue(self._stop_walk)
+                self._logs.flush(now)
                 self._next_check = now + 0.05
         return None
 
@@ -389,7 +410,9 @@ class LinkServer:
             envelope, body = unpack(data)
         except VersionMismatch as err:
             self.stats.refused += 1
-            log.warning("refused a client that speaks Aibo Link %d.x", err.peer_major)
+            self._log.warning(
+                "version refusals", "refused a client that speaks Aibo Link %d.x", err.peer_major
+            )
             self._send(
                 rid,
                 Refused(
@@ -416,13 +439,14 @@ class LinkServer:
                 self._enqueue(self._stop_walk)
         else:
             self.stats.malformed += 1
-            log.debug("ignored a %s message from a client", envelope.type.name)
+            self._log.debug(
+                "ignored messages", "ignored a %s message from a client", envelope.type.name
+            )
         return None
 
     def _malformed(self, rid: bytes, data: bytes, err: ProtocolError) -> None:
         self.stats.malformed += 1
-        if self.stats.malformed <= 20 or self.stats.malformed % 1000 == 0:
-            log.warning("malformed Link message from a client: %s", err)
+        self._log.warning("malformed messages", "malformed Link message from a client: %s", err)
         try:  # answer a request whose envelope is fine, so its caller does not wait in vain
             envelope = decode(data).envelope
         except ProtocolError:
@@ -434,8 +458,10 @@ class LinkServer:
             self._send(rid, Refused("malformed", f"malformed hello: {err}"))
 
     def _hello(self, rid: bytes, hello: Hello) -> None:
-        self._clients.hello(hello.client, hello.name, time.monotonic())
-        self._send(rid, self._welcome())
+        if self._clients.hello(hello.client, hello.name, time.monotonic()):
+            self._send(rid, self._welcome())
+        else:
+            self._send(rid, self._clients.refusal(hello.client))
 
     def _welcome(self) -> Welcome:
         """The answer to a hello (a method of its own, so a subclass may change it)."""
@@ -451,7 +477,7 @@ class LinkServer:
 
     def _known(self, rid: bytes, client: str, session: str, seq: int) -> bool:
         """Check the session (a restarted server refuses its predecessor's clients) and note
-        that the client is alive."""
+        that the client is alive (refusing an unknown one when the server is full)."""
         if session != self.session:
             self._send(
                 rid,
@@ -459,7 +485,9 @@ class LinkServer:
                 ref=seq,
             )
             return False
-        self._clients.seen(client, time.monotonic())
+        if not self._clients.seen(client, time.monotonic()):
+            self._send(rid, self._clients.refusal(client), ref=seq)
+            return False
         return True
 
     def _status(self, client: str) -> Status:
@@ -492,7 +520,9 @@ class LinkServer:
         if req.op == "ping":
             return {}  # the answer's envelope carries the robot time
         if req.op == "estop":
-            log.warning("e-stop pressed by client %s", self._clients.name(req.client))
+            self._log.warning(
+                "e-stop presses", "e-stop pressed by client %s", self._clients.name(req.client)
+            )
             return {"estop": self._press_estop()}
         if req.op == "snapshot":
             return {"marks": self._streams.republish()}
@@ -517,14 +547,17 @@ class LinkServer:
         # else a press still being sent covers this one: answer at once, without waiting on it
         # again on the thread that serves the ROUTER
         if thread.is_alive():
-            log.warning("the served robot's link is busy: its e-stop is latched, still sending")
+            self._log.warning(
+                "e-stops still sending",
+                "the served robot's link is busy: its e-stop is latched, still sending",
+            )
         return bool(self.robot.estop_active)
 
     def _estop_robot(self) -> None:
         try:
             self.robot.estop()
         except AiboError as err:
-            log.warning("e-stop on the served robot: %s", err)
+            self._log.warning("failed e-stops", "e-stop on the served robot: %s", err)
 
     # ------------------------------------------------------------------------ worker
 
@@ -548,12 +581,17 @@ class LinkServer:
             except zmq.ZMQError:
                 if self._stop.is_set():
                     return
-                log.exception("Link server worker error")
+                self._error("worker")
             except Exception:
-                log.exception("Link server worker error")
+                self._error("worker")
             finally:
                 with self._backlog_lock:
                     self._backlog -= 1
+
+    def _error(self, thread: str) -> None:
+        """Log the exception being handled on ``thread`` (it carries on: the next frame may
+        cause the same one)."""
+        self._log.exception(f"{thread} errors", "Link server %s error", thread)
 
     def _stop_walk(self) -> None:
         with contextlib.suppress(AiboError):
@@ -578,7 +616,7 @@ class LinkServer:
         except (TypeError, ValueError) as err:  # a peer that is not our client sent odd args
             return Reply(False, error=ErrorInfo("InvalidCommand", f"{req.op}: {err}"))
         except Exception as err:
-            log.exception("%s failed on the served robot", req.op)
+            self._log.exception("robot failures", "%s failed on the served robot", req.op)
             return Reply(False, error=ErrorInfo("AiboError", f"the server failed: {err!r}"))
         return Reply(True, result)
 

@@ -44,7 +44,7 @@ _ID_RE = re.compile(r"[A-Za-z0-9_.:-]{1,64}")
 _MAX_TEXT = 4096  # names, messages, URLs, banner lines
 _MAX_ITEMS = 256  # list and object entries in a control message
 _LEASES = ("you", "other", "free")
-_REFUSALS = ("version", "malformed", "session", "auth")
+_REFUSALS = ("version", "malformed", "session", "auth", "full")
 
 
 @dataclass(frozen=True, slots=True)
@@ -285,7 +285,8 @@ class Welcome:
 @dataclass(frozen=True, slots=True)
 class Refused:
     """Server -> client: the hello (or a request of an unknown session) is not served.
-    ``code`` is ``version``, ``malformed``, ``session`` or ``auth``; ``reason`` says what to do."""
+    ``code`` is ``version``, ``malformed``, ``session``, ``auth`` or ``full`` (the server knows
+    as many clients as it may); ``reason`` says what to do."""
 
     code: str
     reason: str

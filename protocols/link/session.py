@@ -6,6 +6,7 @@ The rules are protocols/LINK.md §3.5, §5 and §6.5.
 
 from __future__ import annotations
 
+from collections import OrderedDict
 from dataclasses import dataclass
 from typing import NamedTuple
 
@@ -37,16 +38,22 @@ class LeaseTable:
     request is refused until its client calls :meth:`take`. The lease is lost by :meth:`release`,
     :meth:`forget` (bye) and going quiet for ``lease_timeout`` (:meth:`expire`). Every method
     that moves the lease away from a client returns that client, so the caller stops its walk.
+    Every method is O(1) but :meth:`expire`, which is O(1 + the clients it forgets): the
+    clients are kept in the order they were last seen (so callers pass times that do not go
+    back).
     """
 
     def __init__(self, lease_timeout: float, client_timeout: float) -> None:
         self.lease_timeout = lease_timeout
         self.client_timeout = client_timeout
         self.holder: str | None = None
-        self._clients: dict[str, _Client] = {}
+        self._clients: OrderedDict[str, _Client] = OrderedDict()  # the longest quiet first
 
     def __len__(self) -> int:
         return len(self._clients)
+
+    def __contains__(self, client: str) -> bool:
+        return client in self._clients
 
     def seen(self, client: str, now: float, name: str | None = None) -> None:
         """The client said something (hello, heartbeat, request): it is alive."""
@@ -55,6 +62,7 @@ class LeaseTable:
             self._clients[client] = _Client(client, name or "", now)
             return
         entry.last_seen = now
+        self._clients.move_to_end(client)
         if name is not None:
             entry.name = name
 
@@ -108,10 +116,14 @@ class LeaseTable:
             self.holder = None
             entry.cut = now
             quiet = entry.id
-        gone = [c.id for c in self._clients.values() if now - c.last_seen > self.client_timeout]
-        for cid in gone:
+        gone = []
+        for cid, client in self._clients.items():  # from the longest quiet, while quiet enough
+            if now - client.last_seen <= self.client_timeout:
+                break
             if cid != self.holder:
-                del self._clients[cid]
+                gone.append(cid)
+        for cid in gone:
+            del self._clients[cid]
         return quiet
 
     def quiet_for(self, client: str, now: float) -> float:
