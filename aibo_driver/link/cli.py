@@ -20,6 +20,7 @@ from pathlib import Path
 
 import zmq
 
+from aibo_driver.link.sessions import MAX_CLIENTS
 from aibo_driver.url import LINK_PORT
 
 __all__ = ["add_keys_parser", "add_serve_parser", "make_keys", "run_keys", "run_serve"]
@@ -53,6 +54,13 @@ def add_serve_parser(subparsers) -> argparse.ArgumentParser:
         "--allow", type=Path, help="directory of allowed client public keys (default KEYS/allowed)"
     )
     p.add_argument("--expiry", type=float, help="command expiry of the served robot (s)")
+    p.add_argument(
+        "--max-clients",
+        type=int,
+        default=MAX_CLIENTS,
+        help="how many clients it knows at once; past that a new one is refused until one "
+        f"leaves or goes quiet (default {MAX_CLIENTS})",
+    )
     return p
 
 
@@ -77,8 +85,9 @@ def run_serve(args: argparse.Namespace) -> int:
     previous = signal.signal(signal.SIGTERM, lambda *_: done.set())
     try:
         try:
-            server = LinkServer(robot, args.bind, keys=keys).start()
-        except AiboError as err:  # a port taken, an address not this machine's
+            server = LinkServer(robot, args.bind, keys=keys, max_clients=args.max_clients)
+            server.start()
+        except AiboError as err:  # a port taken, an address not this machine's, a bad limit
             sys.stderr.write(f"aibo serve: {err}\n")
             return 2
         _say(

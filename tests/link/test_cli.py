@@ -12,6 +12,8 @@ import aibo_driver
 from aibo_driver.link import cli as link_cli
 from tests.link.serving import aibo_serve
 
+_ANY_PORT = "tcp://127.0.0.1:0"
+
 
 def run(command: str, *argv: str) -> int:
     """``aibo COMMAND ARGV...`` as aibo_cli wires it: add_<command>_parser, run_<command>."""
@@ -64,6 +66,8 @@ def test_serve_and_keys_say_what_to_check_for_bad_input(tmp_path, capsys):
         assert run("serve", "emulator://?lockstep=1", "--bind", f"tcp://127.0.0.1:{port}") == 2
     err = capsys.readouterr().err
     assert err.startswith("aibo serve: cannot listen on 127.0.0.1") and "PORT+1" in err
+    assert run("serve", "emulator://?lockstep=1", "--bind", _ANY_PORT, "--max-clients", "0") == 2
+    assert "max_clients must be at least 1" in capsys.readouterr().err
 
 
 def test_serve_runs_until_sigterm():
