@@ -23,13 +23,20 @@ Figures (bare and Link windows interleaved, so that load changes hit both alike)
 
 Goals: Link throughput >= 0.5 x bare, Link round trip <= 2 x bare.
 
-    python bench/bench_link.py [--seconds 2] [--runs 3] [--pings 1000] [--only camera|rtt]
-                               [--robot-nice 10]
+``--only flood`` measures something else: a server under a flood of ``--hellos`` HELLOs with
+distinct client ids from one raw peer (issue 17), served from its own process with its default
+limits but ``client_timeout`` = ``--idle``: its RSS and the median ``ping`` round trip of a
+``link://`` client that stays connected, before the flood, right after it and after ``--idle``
++ 1 s (the flood's ids quiet by then), and how many hellos were welcomed or refused.
+
+    python bench/bench_link.py [--seconds 2] [--runs 3] [--pings 1000] [--only camera|rtt|flood]
+                               [--robot-nice 10] [--hellos 50000] [--idle 30]
 """
 
 from __future__ import annotations
 
 import argparse
+import inspect
 import statistics
 import struct
 import subprocess
@@ -114,6 +121,8 @@ def child(role: str, payload: str) -> None:
     send ``fps`` frames per second as the lines ``fps N`` on stdin say (0, the start: paused),
     so that the side not being measured does not use the CPU."""
     ctx = zmq.Context()
+    if role == "link-flood":
+        source = FrameSource([b""], "jpeg", 0.0)  # paused: only the control side runs
     if role.endswith("camera"):
         frames = Path(payload).read_bytes().split(b"\0FRAME\0")
         source = FrameSource(frames, Path(payload).stem, 0.0)  # capture_frames names the file
@@ -131,6 +140,14 @@ def child(role: str, payload: str) -> None:
             print(server.url, flush=True)
             while source.fps >= 0:
                 time.sleep(0.1)
+        return
+    if role == "link-flood":  # payload: the client timeout (s)
+        from aibo_driver.link.server import LinkServer
+
+        kwargs = {"client_timeout": float(payload)}
+        with LinkServer(source, "tcp://127.0.0.1:0", **kwargs) as server:
+            print(server.url, flush=True)
+            sys.stdin.read()
         return
     if role == "bare-camera":
         sock = ctx.socket(zmq.PUB)
@@ -179,11 +196,12 @@ def child(role: str, payload: str) -> None:
 
 
 class Child:
-    def __init__(self, role: str, payload: str = ""):
+    def __init__(self, role: str, payload: str = "", stderr=None):
         self.proc = subprocess.Popen(
             [sys.executable, __file__, "--child", role, payload],
             stdin=subprocess.PIPE,
             stdout=subprocess.PIPE,
+            stderr=stderr,
             text=True,
         )
         self.address = self.proc.stdout.readline().strip()
@@ -351,6 +369,73 @@ def round_trips(ctx, count: int, robot_nice: int = 10) -> dict[str, list[float]]
     return out
 
 
+def rss_mb(pid: int) -> float:
+    """Resident memory of process ``pid`` (MB, from /proc)."""
+    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+        if line.startswith("VmRSS:"):
+            return int(line.split()[1]) / 1024
+    return float("nan")
+
+
+def hello_flood(ctx, url: str, count: int) -> tuple[float, int, int]:
+    """``count`` HELLOs with distinct client ids from one DEALER, as fast as the server takes
+    them; waits for every answer. Returns the seconds it took, the welcomes and the refusals."""
+    from protocols.link import Hello, Refused, Welcome, unpack
+
+    sock = ctx.socket(zmq.DEALER)
+    sock.linger = 0
+    sock.connect(url.replace("link://", "tcp://"))
+    answers: list[bytes] = []
+    t0 = time.perf_counter()
+    for i in range(count):
+        sock.send(pack(Hello(f"flood{i:08d}", ""), seq=i + 1))
+        while sock.poll(0):
+            answers.append(sock.recv())
+    while len(answers) < count and sock.poll(10_000):
+        answers.append(sock.recv())
+    took = time.perf_counter() - t0
+    sock.close()
+    bodies = [unpack(a).body for a in answers]
+    welcomed = sum(isinstance(b, Welcome) for b in bodies)
+    return took, welcomed, sum(isinstance(b, Refused) for b in bodies)
+
+
+def flood_figures(ctx, args) -> None:
+    """RSS and ping round trip of a server before a HELLO flood, after it and after the idle
+    timeout (see the module docstring)."""
+    from aibo_driver.link.server import LinkServer
+
+    with tempfile.TemporaryFile("w+") as log:  # the server's log (WARNING and up: the default)
+        with (
+            Child("link-flood", str(args.idle), stderr=log) as server,
+            aibo_driver.connect(server.address) as robot,
+        ):
+            pid = server.proc.pid
+
+            def pings() -> str:
+                times = []
+                for _ in range(args.pings):
+                    t0 = time.perf_counter()
+                    robot.ping()
+                    times.append(time.perf_counter() - t0)
+                return f"ping median {ms(times):7.3f} ms  p90 {ms(times, 0.9):7.3f} ms"
+
+            limit = inspect.signature(LinkServer).parameters.get("max_clients")  # of this tree
+            print(
+                f"HELLO flood: {args.hellos} distinct client ids, client timeout {args.idle:g} "
+                f"s, max_clients {limit.default if limit else 'none'}"
+            )
+            time.sleep(1.0)  # the client's first heartbeats and subscriptions settle
+            print(f"  before      RSS {rss_mb(pid):7.1f} MB  {pings()}")
+            took, welcomed, refused = hello_flood(ctx, server.address, args.hellos)
+            print(f"  flood       {took:.1f} s: {welcomed} welcomed, {refused} refused")
+            print(f"  right after RSS {rss_mb(pid):7.1f} MB  {pings()}")
+            time.sleep(args.idle + 1.0)
+            print(f"  after idle  RSS {rss_mb(pid):7.1f} MB  {pings()}")
+        log.seek(0)
+        print(f"  the server logged {len(log.readlines())} lines")
+
+
 def capture_frames(directory: Path) -> dict[str, Path]:
     """Real camera frames of the emulator, 30 of each format, written for the children."""
     out = {}
@@ -389,7 +474,13 @@ def main() -> None:
     parser.add_argument("--runs", type=int, default=3, help="windows per figure")
     parser.add_argument("--pings", type=int, default=1000, help="round trips of each kind")
     parser.add_argument(
-        "--only", choices=("camera", "rtt"), help="measure only the camera or the round trips"
+        "--only",
+        choices=("camera", "rtt", "flood"),
+        help="measure only the camera, the round trips, or a server under a HELLO flood",
+    )
+    parser.add_argument("--hellos", type=int, default=50_000, help="HELLOs of the flood")
+    parser.add_argument(
+        "--idle", type=float, default=30.0, help="the flooded server's client timeout (s)"
     )
     parser.add_argument(
         "--robot-nice",
@@ -404,6 +495,10 @@ def main() -> None:
         return
 
     ctx = zmq.Context()
+    if args.only == "flood":
+        flood_figures(ctx, args)
+        ctx.term()
+        return
     head = f"{'bare':>9} {'link':>9} {'link/bare':>9} {'bare p90':>9} {'link p90':>9}"
     if args.only != "rtt":
         camera_figures(ctx, args, head)
