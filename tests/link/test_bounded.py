@@ -111,6 +111,7 @@ def test_the_throttle_logs_one_line_and_one_summary_per_interval(caplog):
     assert caplog.records[-1].levelno == logging.WARNING and throttle.held == 999
 
 
+@pytest.mark.realtime  # it compares round trips before and after
 def test_many_distinct_hellos_leave_the_client_table_bounded(served, caplog):
     caplog.set_level(logging.INFO, logger="aibo_driver.link")
     idle = 1.5
