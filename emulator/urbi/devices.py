@@ -21,7 +21,7 @@ from emulator.errors import EmulatorError
 from emulator.world.camera import encode_jpeg, to_ycbcr
 from protocols import ers7
 from protocols.urbi import SAMPLE_SIGNED, SAMPLE_UNSIGNED, ImageMessage, SoundMessage
-from protocols.urbi.script import Binary
+from protocols.urbi.syntax import Binary
 
 if TYPE_CHECKING:
     from collections.abc import Callable

@@ -12,7 +12,7 @@ from collections.abc import Callable
 from typing import Any
 
 from emulator.urbi.devices import DeviceError, Devices, Value
-from protocols.urbi.script import Binary, BinOp, Call, ListLit, Name, Number, String, Unary
+from protocols.urbi.syntax import Binary, BinOp, Call, ListLit, Name, Number, String, Unary
 
 __all__ = ["Evaluator", "format_value", "number", "truthy"]
 

@@ -42,7 +42,8 @@ from protocols.urbi import (
     SystemMessage,
     encode,
 )
-from protocols.urbi.script import (
+from protocols.urbi.script import ScriptError
+from protocols.urbi.syntax import (
     Assign,
     At,
     Binary,
@@ -60,7 +61,6 @@ from protocols.urbi.script import (
     LoopN,
     Node,
     Parallel,
-    ScriptError,
     Stop,
     Strict,
     Tagged,

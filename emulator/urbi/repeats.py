@@ -10,7 +10,7 @@ from typing import Any
 
 from emulator.urbi.evaluator import truthy
 from emulator.urbi.jobs import NEXT_CYCLE, Job, JobGen, Session
-from protocols.urbi.script import At, For, Foreach, Node, Whenever, While
+from protocols.urbi.syntax import At, For, Foreach, Node, Whenever, While
 
 __all__ = ["Repeats"]
 

@@ -22,8 +22,8 @@ Example::
     Tagged(tag='pos', body=ExprStatement(expr=Name(path=('headPan', 'val'))))
 
 This module is the statement scanner (where statements end, BIN payloads, the parse cache); the
-lexer and grammar are :mod:`protocols.urbi.grammar`, the tree's nodes :mod:`protocols.urbi.syntax`
-(every public name of both is importable from here).
+lexer and grammar are :mod:`protocols.urbi.grammar`, the tree's nodes :mod:`protocols.urbi.syntax`,
+which the kernel imports from there.
 """
 
 from __future__ import annotations
@@ -41,75 +41,16 @@ from protocols.urbi.grammar import (
 )
 from protocols.urbi.messages import MAX_TAG_LENGTH
 from protocols.urbi.syntax import (
-    Assign,
-    At,
-    Binary,
-    BinOp,
-    Block,
-    Call,
-    DeviceSwitch,
-    Echo,
-    Every,
-    ExprStatement,
-    For,
-    Foreach,
-    If,
-    Keyword,
-    ListLit,
-    Loop,
-    LoopN,
-    Name,
     Node,
-    Number,
-    Parallel,
     Statement,
-    Stop,
-    Strict,
-    String,
     Tagged,
-    Timeout,
-    Unary,
-    Unsupported,
-    Whenever,
-    While,
 )
 
 __all__ = [
     "MAX_BINARY",
-    "MAX_DEPTH",
     "MAX_STATEMENT",
-    "Assign",
-    "At",
-    "BinOp",
-    "Binary",
-    "Block",
-    "Call",
-    "DeviceSwitch",
-    "Echo",
-    "Every",
-    "ExprStatement",
-    "For",
-    "Foreach",
-    "If",
-    "Keyword",
-    "ListLit",
-    "Loop",
-    "LoopN",
-    "Name",
-    "Number",
-    "Parallel",
     "ScriptError",
     "ScriptParser",
-    "Statement",
-    "Stop",
-    "Strict",
-    "String",
-    "Tagged",
-    "Timeout",
-    "Unary",
-    "Unsupported",
-    "Whenever",
-    "While",
     "drain",
     "parse_script",
 ]

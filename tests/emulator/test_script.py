@@ -10,7 +10,8 @@ from hypothesis import strategies as st
 
 from protocols.errors import ProtocolError
 from protocols.urbi import commands
-from protocols.urbi.script import (
+from protocols.urbi.script import ScriptError, ScriptParser, drain, parse_script
+from protocols.urbi.syntax import (
     Assign,
     At,
     Binary,
@@ -28,8 +29,6 @@ from protocols.urbi.script import (
     Name,
     Number,
     Parallel,
-    ScriptError,
-    ScriptParser,
     Statement,
     Stop,
     Strict,
@@ -38,8 +37,6 @@ from protocols.urbi.script import (
     Unary,
     Unsupported,
     Whenever,
-    drain,
-    parse_script,
 )
 
 
