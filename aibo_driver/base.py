@@ -148,9 +148,7 @@ class StreamingRobot(ABC):
         number of attempts, or None once closing."""
         attempt = 0
         while not self._closing:
-            delay = self._backoff.next_delay()
-            with self._wake:
-                self._wake.wait(delay)
+            self._pause(self._backoff.next_delay())
             if self._closing:
                 return None
             attempt += 1

@@ -292,8 +292,8 @@ class Robot(StreamingRobot):
                 silence = heard - since if since is not None else 0.0
                 log.info("link to %s fresh again after %.2f s of silence", self.url.text, silence)
                 return False
-            walking = self.safety.deadman.walking
-            self.safety.deadman.clear()
+            action = self.safety.deadman.stop()  # the intent goes; a stop if it was walking
+            walking = action.kind == "stop"
             log.warning(
                 "nothing from %s for %.2f s: link stale%s",
                 self.url.text,
@@ -302,7 +302,7 @@ class Robot(StreamingRobot):
             )
             if walking:
                 with contextlib.suppress(LinkLost):
-                    conn.walk(MotionAction("stop"))
+                    conn.walk(action)
         return True
 
     def _send_motors(self, on: bool) -> None:

@@ -284,7 +284,7 @@ class LinkRobot(StreamingRobot):
             self._command("motors_off", motion=False)
 
     def _send_joints(self, targets: dict[str, float], duration: float | None) -> None:
-        # clamped here too, so that the wire carries clean finite floats
+        # the base clamped the targets, so the wire carries clean finite floats
         self._command("set_joints", {"targets": targets, "duration": duration})
 
     def _send_walk(self, forward: float, turn: float) -> tuple[float, float]:
