@@ -372,8 +372,8 @@ class Devices:
                 raise DeviceError("camera.resolution must be 0, 1 or 2")
             self.camera_resolution = int(number)
         elif attr in self.camera_knobs:
-            allowed = [str(a) for a in _CAMERA_KNOBS[attr][1]]
             if number not in _CAMERA_KNOBS[attr][1]:
+                allowed = [str(a) for a in _CAMERA_KNOBS[attr][1]]
                 choices = f"{', '.join(allowed[:-1])} or {allowed[-1]}"
                 raise DeviceError(f"camera.{attr} must be {choices}")
             self.camera_knobs[attr] = int(number)  # accepted; the renderer ignores it

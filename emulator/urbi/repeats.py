@@ -23,13 +23,17 @@ class Repeats:
     world: Any
     devices: Any
 
+    def _inline(self, node: Node, session: Session, tags: tuple) -> JobGen:
+        """Run ``node`` inside the calling job: started now, its passes (if any) to their end."""
+        gen = self._start(node, session, tags)
+        if gen is not None:
+            yield from gen
+
     def _loop(self, body: Node, session: Session, tags: tuple, count: int | None) -> JobGen:
         """``loop``/``loopn``: one pass per work cycle at most."""
         done = 0
         while count is None or done < count:
-            gen = self._start(body, session, tags)
-            if gen is not None:
-                yield from gen
+            yield from self._inline(body, session, tags)
             done += 1
             yield NEXT_CYCLE
 
@@ -38,40 +42,34 @@ class Repeats:
             cond = self._eval_or_report(node.cond, session, tags)
             if cond is None or not truthy(cond):
                 return
-            gen = self._start(node.body, session, tags)
-            if gen is not None:
-                yield from gen
+            yield from self._inline(node.body, session, tags)
             yield NEXT_CYCLE
 
     def _for(self, node: For, session: Session, tags: tuple) -> JobGen:
         """``for (init; cond; step) body``: a ``while`` with an init and a step."""
-        for part in (node.init, None):
-            gen = None if part is None else self._start(part, session, tags)
-            if gen is not None:
-                yield from gen
+        if node.init is not None:
+            yield from self._inline(node.init, session, tags)
         while True:
             cond = self._eval_or_report(node.cond, session, tags)
             if cond is None or not truthy(cond):
                 return
-            for part in (node.body, node.step):
-                gen = None if part is None else self._start(part, session, tags)
-                if gen is not None:
-                    yield from gen
+            yield from self._inline(node.body, session, tags)
+            if node.step is not None:
+                yield from self._inline(node.step, session, tags)
             yield NEXT_CYCLE
 
     def _foreach(self, node: Foreach, items: tuple, session: Session, tags: tuple) -> JobGen:
         """``foreach x in [list] body``: one item per work cycle at most, like ``loopn``."""
         for item in items:
             self.devices.assign(node.var, item, {})
-            gen = self._start(node.body, session, tags)
-            if gen is not None:
-                yield from gen
+            yield from self._inline(node.body, session, tags)
             yield NEXT_CYCLE
 
     def _monitor(self, node: At | Whenever, hold: float, session: Session, tags: tuple) -> JobGen:
         """``at``/``whenever``: the condition re-evaluated every work cycle, like ``waituntil``;
         ``at`` acts on each change (its branches run beside it), ``whenever`` runs its body
         (to its end) while the condition is true. A condition that fails ends the monitor."""
+        whenever = type(node) is Whenever
         was, since = False, None
         while True:
             value = self._eval_or_report(node.cond, session, tags)
@@ -81,13 +79,13 @@ class Repeats:
             since = (since if since is not None else now) if truthy(value) else None
             held = since is not None and now - since >= hold
             branch = None
-            if type(node) is Whenever:
+            if whenever:
                 branch = node.body if held else None
             elif held != was:
                 branch = node.then if held else node.onleave
             was = held
             gen = None if branch is None else self._start(branch, session, tags)
-            if gen is not None and type(node) is Whenever:
+            if gen is not None and whenever:
                 yield from gen
             elif gen is not None:
                 self._spawn(gen, session, tags)

@@ -2,7 +2,7 @@
 
 Immutable nodes without stream offsets (so that :class:`~protocols.urbi.script.ScriptParser` can
 cache a repeated statement's tree); only :class:`Statement` carries where it started.
-:mod:`protocols.urbi.script` re-exports every name, and the emulator's kernel walks these trees.
+The emulator's kernel walks these trees.
 """
 
 from __future__ import annotations
@@ -244,7 +244,7 @@ class Keyword:
 
 @dataclass(frozen=True, slots=True)
 class Unsupported:
-    """A statement that starts with a URBI keyword this parser does not model (``at``...)."""
+    """A statement that starts with a URBI keyword this parser does not model (``stopif``...)."""
 
     word: str
 
