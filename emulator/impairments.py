@@ -23,6 +23,7 @@ from collections import deque
 from numbers import Real
 
 from emulator.errors import ConfigError
+from emulator.options import MAX_SMALL_WRITE_DELAY
 
 __all__ = ["SEND_QUEUE_MAX", "SMALL_WRITE", "Link", "check_bandwidth", "check_small_write_delay"]
 
@@ -30,7 +31,6 @@ log = logging.getLogger(__name__)
 
 SEND_QUEUE_MAX = 1_048_576
 SMALL_WRITE = 1024  # bytes; smaller writes take the Nagle-like delay
-MAX_SMALL_WRITE_DELAY = 10.0  # s
 
 
 def check_bandwidth(bandwidth: float | None) -> float | None:

@@ -19,10 +19,20 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field, fields, replace
 from typing import Any
 
-from emulator.impairments import MAX_SMALL_WRITE_DELAY
 from protocols.errors import BadArgument, UnknownName, WrongType
 
-__all__ = ["OPTIONS", "BadOption", "EmulatorOptions", "Option", "add_arguments"]
+__all__ = [
+    "MAX_SMALL_WRITE_DELAY",
+    "OPTIONS",
+    "BadOption",
+    "EmulatorOptions",
+    "Option",
+    "add_arguments",
+]
+
+# s; the longest small-write (Nagle-like) delay the impairments take. Here, not in impairments,
+# so that reading the options table loads no asyncio.
+MAX_SMALL_WRITE_DELAY = 10.0
 
 
 class BadOption(BadArgument):
