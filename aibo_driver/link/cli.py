@@ -21,7 +21,7 @@ from pathlib import Path
 import zmq
 
 from aibo_driver.link.sessions import MAX_CLIENTS
-from aibo_driver.url import LINK_PORT
+from aibo_driver.url import CLIENT_KEY, LINK_PORT
 
 __all__ = ["add_keys_parser", "add_serve_parser", "make_keys", "run_keys", "run_serve"]
 
@@ -118,7 +118,9 @@ def add_keys_parser(subparsers) -> argparse.ArgumentParser:
         "(owner-only). Run again with --client NAME to add a client to the same server.",
     )
     p.add_argument("dir", type=Path, help="keys directory (created, mode 0700)")
-    p.add_argument("--client", default="client", help="name of the client keypair (client)")
+    p.add_argument(
+        "--client", default=CLIENT_KEY, help=f"name of the client keypair ({CLIENT_KEY})"
+    )
     p.add_argument("--force", action="store_true", help="overwrite existing keys")
     return p
 
@@ -132,15 +134,15 @@ def run_keys(args: argparse.Namespace) -> int:
     for path in written:
         _say(f"wrote {path}")
     _say(
-        f"serve with: aibo serve URL --bind tcp://0.0.0.0:5555 --keys {args.dir}\n"
-        f"connect with: link://HOST:5555?keys={args.dir}"
-        + (f"&client={args.client}" if args.client != "client" else "")
+        f"serve with: aibo serve URL --bind tcp://0.0.0.0:{LINK_PORT} --keys {args.dir}\n"
+        f"connect with: link://HOST:{LINK_PORT}?keys={args.dir}"
+        + (f"&client={args.client}" if args.client != CLIENT_KEY else "")
         + f"  (a client machine needs {args.client}.key_secret and server.key)"
     )
     return 0
 
 
-def make_keys(directory: Path, client: str = "client", *, force: bool = False) -> list[Path]:
+def make_keys(directory: Path, client: str = CLIENT_KEY, *, force: bool = False) -> list[Path]:
     """Write the server keypair (unless it exists), the ``client`` keypair and its allow-list
     entry; every directory 0700 and every file 0600. Returns the files written.
 

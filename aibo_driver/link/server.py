@@ -152,7 +152,6 @@ class LinkServer:
         self._clients = ClientTable(
             lease_timeout, client_timeout, self.stats, max_clients=max_clients, logs=self._logs
         )
-        self.max_clients = max_clients
         self._requested_port = port
         self.port = self.stream_port = self.camera_port = 0
         self._ctx: zmq.Context | None = None
