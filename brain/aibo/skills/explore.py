@@ -5,7 +5,15 @@ from __future__ import annotations
 import math
 from typing import TYPE_CHECKING
 
-from brain.aibo.skills.common import CONTROL_PERIOD, DONE, GAVE_UP, LOOK_AHEAD, LOOK_DOWN, Skill
+from brain.aibo.skills.common import (
+    CONTROL_PERIOD,
+    DONE,
+    GAVE_UP,
+    LOOK_AHEAD,
+    LOOK_DOWN,
+    Skill,
+    point_head,
+)
 from protocols.errors import BadArgument
 
 if TYPE_CHECKING:
@@ -55,7 +63,7 @@ class Explore(Skill):
             self.detail["turned"] = self._turned
             return GAVE_UP
         if not self._near and self._turned >= full / 2:
-            robot.head(pan=0.0, neck=LOOK_DOWN, tilt=0.0, duration=None)
+            point_head(robot, LOOK_DOWN)  # the neck alone reaches it: tilt 0
             self._near = True
         # The turned angle is dead-reckoned from the rate the walk realises (no gyro on the ERS-7).
         _, realised = robot.walk(0.0, -self.turn_rate)
