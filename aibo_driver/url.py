@@ -40,7 +40,6 @@ __all__ = [
     "LinkUrl",
     "ReplayUrl",
     "RobotUrl",
-    "parse_flag",
     "parse_link_url",
     "parse_replay_url",
     "parse_url",
@@ -112,7 +111,7 @@ class ReplayUrl:
     speed: float | None = 1.0
 
 
-def parse_flag(url: str, key: str, value: str) -> bool:
+def _flag(url: str, key: str, value: str) -> bool:
     """A query switch: ``1``/``true``/``yes``/``on`` or ``0``/``false``/``no``/``off``/empty.
 
     Raises :class:`BadUrl` naming ``key`` for anything else.
@@ -217,7 +216,7 @@ def parse_url(text: str) -> RobotUrl:
         if not 0.1 <= fps <= 31.25:
             raise BadUrl(text, "fps must be between 0.1 and 31.25 (one frame per 32 ms cycle)")
         opts["fps"] = float(fps)
-    lockstep = parse_flag(text, "lockstep", query["lockstep"]) if "lockstep" in query else False
+    lockstep = _flag(text, "lockstep", query["lockstep"]) if "lockstep" in query else False
     if lockstep:  # robot time stands still between advances: silence is normal
         opts["stale"] = None
     if "stale" in query:
@@ -228,7 +227,7 @@ def parse_url(text: str) -> RobotUrl:
             raise BadUrl(text, "stale must be 0 (never) or between 0.05 and 60 seconds")
         opts["stale"] = float(stale) if stale else None
     if "pipeline" in query:
-        opts["pipeline"] = parse_flag(text, "pipeline", query["pipeline"])
+        opts["pipeline"] = _flag(text, "pipeline", query["pipeline"])
         if opts["pipeline"] and not lockstep:
             raise BadUrl(text, "pipeline=1 needs lockstep=1")
 
@@ -240,7 +239,7 @@ def parse_url(text: str) -> RobotUrl:
         raise BadUrl(text, "emulator:// takes no host or path, only ?options")
     process = opts.get("pipeline", False)
     if "process" in query:
-        process = parse_flag(text, "process", query["process"])
+        process = _flag(text, "process", query["process"])
     emu = {k: v for k, v in query.items() if k not in driver_keys and k != "process"}
     return RobotUrl(
         text, scheme, "127.0.0.1", 0, lockstep, emulator=emu, process=bool(process), **opts

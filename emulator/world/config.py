@@ -138,9 +138,9 @@ class RoomConfig:
     def __post_init__(self) -> None:
         try:
             self._check()
+        except ConfigError:
+            raise
         except (TypeError, ValueError, IndexError, AttributeError) as err:
-            if isinstance(err, ConfigError):
-                raise
             raise ConfigError(f"RoomConfig has a value of the wrong type or shape: {err}") from None
 
     def _check(self) -> None:
