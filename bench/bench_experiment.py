@@ -101,11 +101,10 @@ def _cpu() -> tuple[float, float]:
 
 
 def run_once(
-    minutes: float, seed: int, robot: str | None, module: ModuleType | None = None
+    minutes: float, seed: int, robot: str | None, module: ModuleType
 ) -> tuple[float, float, float, float, str]:
     """One run: (robot s, wall s, CPU s, of which children's, sha256 of the events after the
     header)."""
-    module = module or experiments()
     with tempfile.TemporaryDirectory(prefix="bench-exp-") as out:
         (own0, kids0), wall0 = _cpu(), time.perf_counter()
         result = module.run_experiment("2", out, seed=seed, minutes=minutes, robot=robot)
@@ -145,20 +144,16 @@ def print_profile(stats: pstats.Stats, top: int = 20) -> None:
 
 def profile_once(minutes: float, seed: int, robot: str, top: int = 20) -> None:
     """One run under cProfile, every thread of this process, in CPU time."""
-    module = experiments()
     main_prof = cProfile.Profile(time.thread_time)
     profiles: list[cProfile.Profile] = []
-    with tempfile.TemporaryDirectory(prefix="bench-exp-") as out, _thread_profiles(profiles):
-        c0, wall0 = _cpu(), time.perf_counter()
-        main_prof.enable()
-        result = module.run_experiment("2", out, seed=seed, minutes=minutes, robot=robot)
-        main_prof.disable()
-        wall, c1 = time.perf_counter() - wall0, _cpu()
-    robot_s = result["robot_seconds"]
+    with _thread_profiles(profiles):
+        robot_s, wall, cpu, kids, _ = main_prof.runcall(
+            run_once, minutes, seed, robot, experiments()
+        )
     print(f"profiled {robot}: {robot_s:.1f} robot s in {wall:.1f} wall s "
           f"under cProfile (CPU time), "
-          f"this process {1000 * (c1[0] - c0[0]) / robot_s:.1f} ms CPU per robot s "
-          f"(emulator child {1000 * (c1[1] - c0[1]) / robot_s:.1f}); main thread and "
+          f"this process {1000 * (cpu - kids) / robot_s:.1f} ms CPU per robot s "
+          f"(emulator child {1000 * kids / robot_s:.1f}); main thread and "
           f"{len(profiles)} finished threads merged")
     print_profile(pstats.Stats(main_prof, *profiles), top)
 
