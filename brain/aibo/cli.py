@@ -77,18 +77,25 @@ def add_plot_parser(subparsers: Any) -> None:
     parser.add_argument("--out", type=Path, default=None, help="where to write (default: DIR)")
 
 
-def run_plot(args: argparse.Namespace) -> int:
-    """``aibo plot``: write every figure the directory supports; 2 if there is none or
-    matplotlib (the ``[plots]`` extra) is not installed."""
+def _draw_plots(directory: Path, out: Path | None = None) -> tuple[list[Path], str | None]:
+    """The figures of ``directory`` written (to ``out``, default ``directory``), or why there are
+    none: matplotlib (the ``[plots]`` extra) missing, or nothing in the directory to draw."""
     try:
         from brain.aibo.plots import PlotError, make_plots
     except MissingExtra as err:
-        print(f"aibo plot: {err}", file=sys.stderr)
-        return 2
+        return [], str(err)
     try:
-        written = make_plots(args.dir, args.out)
+        return make_plots(directory, out), None
     except PlotError as err:
-        print(f"aibo plot: {err}", file=sys.stderr)
+        return [], str(err)
+
+
+def run_plot(args: argparse.Namespace) -> int:
+    """``aibo plot``: write every figure the directory supports; 2 if there is none or
+    matplotlib (the ``[plots]`` extra) is not installed."""
+    written, why = _draw_plots(args.dir, args.out)
+    if why is not None:
+        print(f"aibo plot: {why}", file=sys.stderr)
         return 2
     for path in written:
         print(f"wrote {path}")
@@ -207,15 +214,9 @@ def write_plots(directory: Path, indent: str = "") -> list[Path]:
     """Draw the figures of ``directory`` and print their paths (each line after ``indent``);
     when there are none, or matplotlib (the ``[plots]`` extra) is missing, say why on stderr and
     carry on: the results are written already."""
-    try:
-        from brain.aibo.plots import PlotError, make_plots
-    except MissingExtra as err:
-        print(f"{indent}no plots: {err}", file=sys.stderr)
-        return []
-    try:
-        written = make_plots(directory)
-    except PlotError as err:
-        print(f"{indent}no plots: {err}", file=sys.stderr)
+    written, why = _draw_plots(directory)
+    if why is not None:
+        print(f"{indent}no plots: {why}", file=sys.stderr)
         return []
     for path in written:
         print(f"{indent}wrote {path}")
