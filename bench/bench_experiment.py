@@ -26,6 +26,7 @@ Side by side with another revision (default seed 0, mode ``pipeline``: the exper
 robot):
 
     python bench/bench_experiment.py --base REV [--repeats 3] [--minutes 2] [--seed 0]
+        [--sweep MINUTES]
 
 checks REV out in a temporary git worktree (removed afterwards) and runs the same experiment on
 the current tree and on REV, alternating side by side run by run (ABBA, so that a drifting load
@@ -36,6 +37,8 @@ on both sides, and a revision from before the refactor of issue 13 (``brain.expe
 emulator child's and the driver and brain's (the run's own process), robot seconds per wall
 second, the events digests (equal digests: the same run) and the ratios base/new (with
 ``--mode base`` the emulator runs in the run's process: driver+brain includes it).
+``--sweep MINUTES`` then also times the shell command a researcher runs, ``aibo experiment 1
+--seeds 4 --jobs 2 --minutes MINUTES``, once on each side (new, then base): wall and CPU seconds.
 """
 
 from __future__ import annotations
@@ -242,6 +245,27 @@ def run_tree(tree: Path, minutes: float, seed: int, robot: str) -> dict[str, Any
     return json.loads(lines[0])
 
 
+SWEEP = ("experiment", "1", "--seeds", "4", "--jobs", "2")
+
+
+def time_sweep(tree: Path, minutes: float) -> tuple[float, float]:
+    """``aibo experiment 1 --seeds 4 --jobs 2`` with ``tree``'s code (its own ``aibo`` entry
+    point, called as a module): (wall s, CPU s of the command and all its processes)."""
+    with tempfile.TemporaryDirectory(prefix="bench-sweep-") as out:
+        env = dict(os.environ, PYTHONPATH=str(tree))
+        code = ("import sys, aibo_cli; from pathlib import Path; "
+                f"assert Path(aibo_cli.__file__).resolve().is_relative_to({str(tree)!r}), "
+                "aibo_cli.__file__; sys.exit(aibo_cli.main())")
+        cmd = [sys.executable, "-c", code, *SWEEP, "--minutes", repr(minutes), "--out", out]
+        kids0, wall0 = _cpu()[1], time.perf_counter()
+        done = subprocess.run(cmd, cwd=tree, env=env, capture_output=True, text=True,
+                              timeout=RUN_TIMEOUT)
+        wall, kids1 = time.perf_counter() - wall0, _cpu()[1]
+    if done.returncode != 0:
+        raise SystemExit(f"the sweep on {tree} failed ({done.returncode}):\n{done.stderr[-3000:]}")
+    return wall, kids1 - kids0
+
+
 def _ratio(a: float, b: float) -> str:
     """a/b to two places; "-" without a b (no emulator child in the ``base`` mode)."""
     return f"{a / b:.2f}" if b else "-"
@@ -292,6 +316,15 @@ def side_by_side(args: argparse.Namespace, robot: str) -> None:
     every = {run["digest"] for runs in sides.values() for run in runs}
     print("events: the same run on both sides" if len(every) == 1 else
           f"events DIFFER: {', '.join(sorted(every))}")
+    if args.sweep is not None:
+        with worktree(args.base) as base_tree:
+            timed = {side: time_sweep(tree, args.sweep)
+                     for side, tree in (("new", ROOT), ("base", base_tree))}
+        for side, (wall, cpu) in timed.items():
+            print(f"{side:4}: aibo {' '.join(SWEEP)} --minutes {args.sweep:g}: {wall:.1f} wall s, "
+                  f"{cpu:.1f} CPU s")
+        (bw, bc), (nw, nc) = timed["base"], timed["new"]
+        print(f"sweep base/new: wall {_ratio(bw, nw)}, CPU {_ratio(bc, nc)}")
 
 
 def main() -> None:
@@ -307,6 +340,9 @@ def main() -> None:
     parser.add_argument("--profile", action="store_true",
                         help="one run under cProfile: top functions by cumulative and own time")
     parser.add_argument("--base", metavar="REV", help="also run git revision REV, side by side")
+    parser.add_argument("--sweep", type=float, metavar="MINUTES",
+                        help="with --base: also time aibo experiment 1 --seeds 4 --jobs 2 "
+                        "--minutes MINUTES on both sides")
     parser.add_argument("--tree", help=argparse.SUPPRESS)  # the code must come from this dir
     args = parser.parse_args()
     single = args.base is not None or args.profile
@@ -323,6 +359,8 @@ def main() -> None:
         robots = {m: MODES[m].format(seed=args.seed) for m in names}
     if single and len(robots) != 1:
         parser.error("--base and --profile take one mode")
+    if args.sweep is not None and args.base is None:
+        parser.error("--sweep compares two trees: give --base REV")
     if args.profile and args.base is not None:
         parser.error("--profile runs this tree only: leave out --base")
     if args.profile:
