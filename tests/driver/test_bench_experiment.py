@@ -28,11 +28,18 @@ def repo() -> None:
         pytest.skip("the repository has no HEAD")
 
 
+def test_sweep_needs_a_base() -> None:
+    done = subprocess.run([sys.executable, str(BENCH), "--sweep", "1"], capture_output=True,
+                          text=True, timeout=60)
+    assert done.returncode == 2 and "--sweep compares two trees" in done.stderr, done.stderr
+
+
 def test_side_by_side_against_head(repo: None) -> None:
     env = dict(os.environ, PYTHONPATH=str(ROOT))
     done = subprocess.run(
-        [sys.executable, str(BENCH), "--base", "HEAD", "--minutes", "0.1", "--repeats", "1"],
-        cwd=ROOT, env=env, capture_output=True, text=True, timeout=120,
+        [sys.executable, str(BENCH), "--base", "HEAD", "--minutes", "0.1", "--repeats", "1",
+         "--sweep", "0.05"],
+        cwd=ROOT, env=env, capture_output=True, text=True, timeout=240,
     )
     assert done.returncode == 0, done.stderr[-3000:]
     out = done.stdout
@@ -48,6 +55,10 @@ def test_side_by_side_against_head(repo: None) -> None:
         digests[side] = line.group(5)
     assert re.search(r"^base/new: CPU [\d.]+ \(emulator [\d.]+, driver\+brain [\d.]+\)", out,
                      re.MULTILINE), out
+    for side in ("new", "base"):  # --sweep: the researcher's command timed on each tree
+        assert re.search(rf"^{side} *: aibo experiment 1 --seeds 4 --jobs 2 --minutes 0.05: "
+                         r"[\d.]+ wall s, [\d.]+ CPU s$", out, re.MULTILINE), out
+    assert re.search(r"^sweep base/new: wall [\d.]+, CPU [\d.]+$", out, re.MULTILINE), out
     clean = not _git("status", "--porcelain", "--", *CODE_DIRS).stdout.strip()
     if clean:  # HEAD's code is this tree's: the very same run
         assert digests["new"] == digests["base"], out
