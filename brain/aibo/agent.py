@@ -294,7 +294,7 @@ class AiboAgent:
         agent_rng, ball_rng, sound_rng = rng.spawn(3)
         if skills is None:
             skills = PlayroomSkills(ACTIONS, cfg.imrl.gamma, q_init=cfg.imrl.q_init,
-                                    nested=cfg.imrl.nested_options)
+                                    nested=cfg.imrl.nested_options, time_unit=cfg.imrl.time_unit)
         elif not isinstance(skills, PlayroomSkills):
             raise WrongType("load preloaded options with PlayroomSkills.load(path, ACTIONS)")
         self.agent = IMRLAgent(ACTIONS, agent_rng, cfg.imrl, skills=skills)
@@ -351,13 +351,14 @@ class AiboAgent:
             if result.patted:
                 tr = self._rewarded(ticker, result)
                 self.agent.step(1.0 + cost, tr.state, tr.events, terminated=True,
-                                time=self._rel(result.end))
+                                time=self._rel(result.end), duration=result.duration)
                 action = self.agent.start(tr.state)
             else:
                 tr = self.tracker.update(result.observation, check=result.check,
                                          at_experimenter=result.arrived)
                 self._tune_sound(ticker.now, patted=False)
-                action = self.agent.step(cost, tr.state, tr.events, time=self._rel(result.end))
+                action = self.agent.step(cost, tr.state, tr.events, time=self._rel(result.end),
+                                         duration=result.duration)
             self._log_decision(state, option, result, tr)
             if progress is not None:
                 progress(min(1.0, (ticker.now - t0) / duration), rec)

@@ -20,6 +20,7 @@ epsilon-greedy on the behaviour Q over primitives and available options.
 from __future__ import annotations
 
 import logging
+import math
 from collections.abc import Callable, Hashable, Iterable, Sequence
 from dataclasses import dataclass
 
@@ -38,7 +39,8 @@ class IMRLParams:
     """Free parameters; the defaults and their reasons are in DECISIONS.md (Dn below).
 
     Raises :class:`~protocols.errors.BadArgument` if a step size, ``gamma``, ``epsilon``,
-    ``tau``, ``option_reward`` or ``max_option_steps`` is outside its range (the message says it).
+    ``tau``, ``option_reward``, ``max_option_steps`` or ``time_unit`` is outside its range (the
+    message says it).
     """
 
     alpha: float = 0.1  # step size of the behaviour Q and of every Q^o (D1)
@@ -59,6 +61,12 @@ class IMRLParams:
     max_option_steps: int | None = 50  # an executing option is interrupted after this many (D8)
     q_init: float = 0.0  # initial behaviour Q (optimism drives exploration, D11)
     nested_options: bool = True  # may learned options choose other options (Fig. 1)? D6
+    # SMDP discounting (D17): None discounts gamma per decision; a time discounts gamma per that
+    # much of the caller's clock, gamma ** (duration / time_unit) for a step lasting duration.
+    time_unit: float | None = None
+    # Fig. 2's initiation growth on a step that ends the episode (D18): True (as before) links
+    # s to whatever state the caller reports after the end, though no action led there.
+    grow_at_episode_end: bool = True
 
     def __post_init__(self) -> None:
         for name in ("alpha", "alpha_model"):
@@ -75,6 +83,8 @@ class IMRLParams:
         if self.option_reward not in ("extrinsic", "total", "model"):
             raise BadArgument(f"option_reward must be 'extrinsic', 'total' or 'model', got "
                              f"{self.option_reward!r}")
+        if self.time_unit is not None and not 0.0 < self.time_unit < math.inf:
+            raise BadArgument(f"time_unit must be a positive time or None, got {self.time_unit!r}")
         if self.max_option_steps is not None and self.max_option_steps < 1:
             raise BadArgument(f"max_option_steps must be >= 1 or None, got {self.max_option_steps}")
         if self.salient_events is not None and not isinstance(self.salient_events, frozenset):
@@ -141,15 +151,17 @@ class IMRLAgent:
         self.params = params or IMRLParams()
         p = self.params
         if skills is None:
-            skills = SkillKB(actions, p.gamma, nested=p.nested_options)
+            skills = SkillKB(actions, p.gamma, nested=p.nested_options, time_unit=p.time_unit)
         else:
             # A preloaded KB (experiment 3) must speak the same actions and discount.
             if tuple(actions) != skills.actions:
                 raise BadArgument(f"skills were learned with actions {skills.actions!r}, not "
                                  f"{tuple(actions)!r}; load them with actions=... to reorder")
-            if skills.gamma != p.gamma:
-                raise BadArgument(f"skills have gamma={skills.gamma}, params gamma={p.gamma}: "
-                                 "discounted models do not transfer across gamma")
+            if skills.gamma != p.gamma or skills.time_unit != p.time_unit:
+                raise BadArgument(f"skills have gamma={skills.gamma} per "
+                                 f"{skills.time_unit or 'decision'}, params gamma={p.gamma} per "
+                                 f"{p.time_unit or 'decision'}: discounted models do not "
+                                 "transfer across discounts")
         self.skills = skills
         self.rng = rng
         self.log: list[LogRecord] = []
@@ -226,16 +238,19 @@ class IMRLAgent:
         terminated: bool = False,
         truncated: bool = False,
         time: float | None = None,
+        duration: float | None = None,
     ) -> Action | None:
         """Learn from (s_t, a_t, reward, next_state, events); return the next primitive action.
 
         ``terminated``: next_state ends the episode, nothing is bootstrapped from it.
         ``truncated``: the episode is cut (time limit) but next_state is bootstrapped (pitfall 8).
-        Either returns None; call :meth:`start` to go on.
+        Either returns None; call :meth:`start` to go on. ``duration``: how long a_t took, in
+        the caller's clock; needed (and only used) with ``params.time_unit`` (D17).
 
         Raises :class:`~protocols.errors.WrongState` if :meth:`start` was not called (or the
         episode ended), :class:`~protocols.errors.WrongType` if ``events`` is one str, and
-        :class:`~protocols.errors.BadArgument` if a salient event names a hand-written option.
+        :class:`~protocols.errors.BadArgument` if a salient event names a hand-written option,
+        or ``params.time_unit`` is set and ``duration`` is missing or not a time >= 0.
         """
         s, a = self._s, self._a
         if a is None:
@@ -243,8 +258,10 @@ class IMRLAgent:
         if isinstance(events, str):
             raise WrongType("events must be a collection of event names, not one str")
         p, kb = self.params, self.skills
+        gamma = self._discount(duration)
         self.t += 1
-        r_int = self._salient_events(s, next_state, events, terminated, time) if events else 0.0
+        r_int = (self._salient_events(s, next_state, events, terminated, time, gamma)
+                 if events else 0.0)
         self.last_intrinsic_reward = r_int
         # D3: what the models' R^o (and intrinsic tables) and the options' own Q^o learn from.
         r_model = reward + r_int if p.option_reward == "total" else reward
@@ -255,15 +272,15 @@ class IMRLAgent:
         options = kb.options
         learn = p.learn_options and options
         if learn:
-            if kb.grow_initiation(s, next_state):
+            if (p.grow_at_episode_end or not terminated) and kb.grow_initiation(s, next_state):
                 self._v.pop(s, None)
-            kb.update_models(s, a, r_model, next_state, p.alpha_model, terminated, i_model)
+            kb.update_models(s, a, r_model, next_state, p.alpha_model, terminated, i_model, gamma)
 
         # Behaviour: Q-learning for the primitive, then SMDP planning for options (D9, D10).
         row = self._row(s)
         target = reward + r_int
         if not terminated:
-            target += p.gamma * self._value(next_state)
+            target += gamma * self._value(next_state)
         row[a] += p.alpha * (target - row[a])
         self._v.pop(s, None)
         if options:
@@ -276,7 +293,7 @@ class IMRLAgent:
                 row[n + j] += alpha_plan * (plan - row[n + j])
                 self._v.pop(s, None)
         if learn:
-            kb.update_option_values(s, a, r_model, next_state, p.alpha, terminated)
+            kb.update_option_values(s, a, r_model, next_state, p.alpha, terminated, gamma)
 
         if terminated or truncated:
             self._s = self._a = None
@@ -291,8 +308,19 @@ class IMRLAgent:
         for callback in self._listeners:
             callback(record)
 
+    def _discount(self, duration: float | None) -> float:
+        """This step's discount: gamma, or gamma to the step's duration in time units (D17)."""
+        p = self.params
+        if p.time_unit is None:
+            return p.gamma
+        if duration is None or isinstance(duration, bool) or not 0.0 <= duration < math.inf:
+            raise BadArgument(f"with time_unit={p.time_unit}, step() needs the action's "
+                              f"duration (a time >= 0), got {duration!r}")
+        return p.gamma ** (duration / p.time_unit)
+
     def _salient_events(
-        self, s: State, s_next: State, events: Iterable[str], terminated: bool, time: float | None
+        self, s: State, s_next: State, events: Iterable[str], terminated: bool,
+        time: float | None, gamma: float,
     ) -> float:
         p, kb = self.params, self.skills
         key = TERMINAL if terminated else s_next
@@ -315,8 +343,8 @@ class IMRLAgent:
             o.termination.add(s_next)
             # Reward from the model BEFORE it learns from this step (pitfall 9, D2).
             prediction = o.model.p(key, s)
-            if p.normalise_prediction and p.gamma > 0.0:
-                prediction /= p.gamma
+            if p.normalise_prediction and gamma > 0.0:
+                prediction /= gamma
             r_int = p.tau * (1.0 - prediction)
             total += r_int
             self._emit(SalientEvent(self.t, time, e, r_int, prediction, s, s_next, e))

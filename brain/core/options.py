@@ -17,6 +17,7 @@ States are any hashable values; choices are ints (``c < n_actions``: primitive, 
 from __future__ import annotations
 
 import json
+import math
 import os
 import tempfile
 from collections.abc import Callable, Hashable, Iterable, Iterator, Mapping, Sequence
@@ -135,9 +136,15 @@ class SkillKB:
         q_init: float = 0.0,
         nested: bool = True,
         options: Iterable[Option] = (),
+        time_unit: float | None = None,
     ) -> None:
-        """Raises :class:`~protocols.errors.BadArgument` if ``actions`` are empty or repeat a
-        label, ``gamma`` is not in [0, 1), or two ``options`` share a name."""
+        """``time_unit``: None if ``gamma`` discounts per decision, else the time (in the
+        caller's unit, e.g. robot seconds) over which it discounts once (DECISIONS D17); the
+        models are learned with it, so it travels with them.
+
+        Raises :class:`~protocols.errors.BadArgument` if ``actions`` are empty or repeat a
+        label, ``gamma`` is not in [0, 1), ``time_unit`` is not positive, or two ``options``
+        share a name."""
         self.actions: tuple[Action, ...] = tuple(actions)
         self.n_actions = len(self.actions)
         if not self.actions:
@@ -148,6 +155,9 @@ class SkillKB:
         if not 0.0 <= gamma < 1.0:
             raise BadArgument(f"gamma must be in [0, 1), got {gamma}")
         self.gamma = float(gamma)
+        if time_unit is not None and not 0.0 < time_unit < math.inf:
+            raise BadArgument(f"time_unit must be a positive time or None, got {time_unit!r}")
+        self.time_unit = None if time_unit is None else float(time_unit)
         self.q_init = float(q_init)
         self.nested = bool(nested)  # may an option's policy choose other options? (D6)
         self.options: list[Option] = []
@@ -349,30 +359,33 @@ class SkillKB:
 
     def update_models(
         self, s: State, a: int, reward: float, s_next: State, alpha: float,
-        terminated: bool = False, intrinsic: float | None = None,
+        terminated: bool = False, intrinsic: float | None = None, gamma: float | None = None,
     ) -> list[Option]:
         """Intra-option model learning for every option consistent with (s, a); returns them.
 
         On an episode end (``terminated``) the next state is TERMINAL: every option stops there.
-        ``intrinsic``: also learn the models' intrinsic reward tables (D3).
+        ``intrinsic``: also learn the models' intrinsic reward tables (D3). ``gamma``: this
+        step's discount (D17: ``self.gamma`` to the step's duration in time units), by default
+        ``self.gamma``.
         """
         updated = [o for o in self.options if self.consistent(o, s, a)]
         key = TERMINAL if terminated else s_next
-        gamma = self.gamma
+        gamma = self.gamma if gamma is None else gamma
         for o in updated:
             o.model.intra_option_update(s, reward, key, o.beta(key), alpha, gamma, intrinsic)
         return updated
 
     def update_option_values(
         self, s: State, a: int, reward: float, s_next: State, alpha: float,
-        terminated: bool = False,
+        terminated: bool = False, gamma: float | None = None,
     ) -> None:
         """Intra-option Q-learning of every learned option available in s (paper Fig. 1).
 
         Primitive backup first, then backups through the other options' models, options in
         creation order (pitfall 9; DECISIONS D9). No gamma in the model backups: P is discounted.
+        ``gamma``: the primitive backup's discount, as in :meth:`update_models`.
         """
-        gamma, n = self.gamma, self.n_actions
+        gamma, n = (self.gamma if gamma is None else gamma), self.n_actions
         options = self.options
         for o in options:
             if o.policy is not None or s not in o.initiation:
@@ -437,6 +450,7 @@ class SkillKB:
             "format": FORMAT,
             "version": VERSION,
             "gamma": self.gamma,
+            **({} if self.time_unit is None else {"time_unit": self.time_unit}),
             "q_init": self.q_init,
             "nested": self.nested,
             "actions": [encode_state(a) for a in self.actions],
@@ -476,8 +490,10 @@ class SkillKB:
             raise BadDocument(f"unsupported {FORMAT} version {data.get('version')!r}")
         try:
             saved_actions = [decode_state(a) for a in data["actions"]]
+            unit = data.get("time_unit")  # absent: per decision (documents from before D17)
             kb = cls(saved_actions if actions is None else actions, float(data["gamma"]),
-                     q_init=float(data["q_init"]), nested=bool(data["nested"]))
+                     q_init=float(data["q_init"]), nested=bool(data["nested"]),
+                     time_unit=None if unit is None else float(unit))
             if set(saved_actions) != set(kb.actions) or len(saved_actions) != kb.n_actions:
                 raise BadDocument(f"saved actions {saved_actions!r} differ from {kb.actions!r}")
             records = list(data["options"])

@@ -350,3 +350,65 @@ def test_bad_input_is_rejected():
 def test_params_are_validated(bad):
     with pytest.raises(BadArgument, match=next(iter(bad))):
         IMRLParams(**bad)
+
+
+# -- SMDP discounting by time (D17) and no growth across an episode's end (D18) ----------------
+
+
+def test_discount_follows_the_actions_duration_with_a_time_unit():
+    for unit, duration, expected in ((None, 4.0, GAMMA), (2.0, 4.0, GAMMA**2), (2.0, 1.0,
+                                                                                 GAMMA**0.5)):
+        agent = agent_for(["a"], alpha=1.0, time_unit=unit)
+        agent.start("x")
+        agent.step(5.0, "end", duration=1.0)  # Q_B(x, a) = 5 so that V(x) = 5
+        agent.step(0.0, "x", duration=0.0)
+        agent.step(1.0, "x", duration=duration)
+        assert agent.q_values("x")["a"] == pytest.approx(1.0 + expected * 5.0)
+
+
+def test_a_k_unit_option_model_discounts_gamma_to_the_k():
+    """A chain s0 -> s1 -> s2 (the event) of steps lasting 1.5 and 2.5 units: the learned
+    option's model for s0 converges to P(s2 | s0) = gamma ** 4, one primitive model step each
+    (SPS-98: an option lasting k time units is discounted gamma^k)."""
+    agent = agent_for(["go"], alpha_model=1.0, epsilon=0.0, time_unit=1.0)
+    for _ in range(30):
+        agent.start("s0")
+        agent.step(0.0, "s1", duration=1.5)
+        agent.step(0.0, "s2", {"goal"}, duration=2.5)
+        agent.step(0.0, "s0", truncated=True, duration=1.0)
+    model = agent.skills["goal"].model
+    assert model.transition["s1"] == pytest.approx({"s2": GAMMA**2.5})
+    assert model.transition["s0"] == pytest.approx({"s2": GAMMA**4.0})
+
+
+def test_a_time_unit_needs_durations_and_travels_with_the_options(tmp_path):
+    agent = agent_for(["a", "b"], time_unit=0.5)
+    agent.start("x")
+    for bad in (None, -1.0, float("nan"), True):
+        with pytest.raises(BadArgument, match="duration"):
+            agent.step(0.0, "y", duration=bad)
+    agent.step(0.0, "y", {"e"}, duration=0.7)
+    path = tmp_path / "skills.json"
+    agent.save_options(str(path))
+    assert SkillKB.load(path).time_unit == 0.5
+    agent_for(["a", "b"], skills=SkillKB.load(path), time_unit=0.5)
+    with pytest.raises(BadArgument, match="per decision"):
+        agent_for(["a", "b"], skills=SkillKB.load(path))
+    with pytest.raises(BadArgument, match="time_unit"):
+        IMRLParams(time_unit=0.0)
+    with pytest.raises(BadArgument, match="time_unit"):
+        SkillKB(["a"], GAMMA, time_unit=-2.0)
+
+
+@pytest.mark.parametrize("grow", [True, False])
+def test_initiation_growth_across_an_episodes_end_is_optional(grow):
+    """The episode ends on a pat; the state the caller reports after it (the room reset) is in
+    the option's initiation set. With grow_at_episode_end=False the state before the end does
+    not join the set through that state, which no action led to."""
+    agent = agent_for(["a"], grow_at_episode_end=grow)
+    agent.start("p")
+    agent.step(0.0, "q", {"e"})  # creates e: p in I, q a termination state
+    agent.step(0.0, "p", terminated=True)  # start over; "p" is where the reset put us
+    agent.start("before")
+    agent.step(1.0, "p", terminated=True)  # the pat; the next state is the reset's
+    assert ("before" in agent.skills["e"].initiation) is grow
