@@ -1,0 +1,221 @@
+"""The paper's findings as effects over seeds: an estimate, its 95% bootstrap interval, and the
+number of seeds in which it holds.
+
+Every finding compares per-seed values: two experiments paired by seed where both ran the seed
+(the same room, the same reset noise; experiment 3 minus experiment 1), or two values of one run
+(experiment 2's two fall-off times, the lighting study's dim and bright thresholds). The effect is
+the mean of the per-seed differences; its interval is scipy's BCa bootstrap of that mean over the
+seeds, with a fixed seed of its own so that a report is reproducible. A finding *holds* when its
+interval excludes zero on the side the paper claims ("better"), or, for a claim that one setting
+is not worse, when its interval does not lie wholly on the wrong side ("not worse"). A time that a
+run never reached counts as the run's end, so a seed that never succeeds cannot look early.
+
+Results are read from a directory laid out by ``aibo experiment all`` (``exp1/``, ``exp2/``,
+``exp3/``, ``lighting/``, each with ``seed_<S>/results.json``): :func:`load_runs`, then
+:func:`findings`, then :func:`markdown`.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+from scipy import stats
+
+from brain.aibo.experiments import RESULTS
+from brain.aibo.state import ARRIVE_AT_SOUND, ARRIVE_WITH_BALL
+from protocols.errors import BadArgument
+
+__all__ = ["CONFIDENCE", "Finding", "findings", "load_runs", "markdown", "paired"]
+
+CONFIDENCE = 0.95
+RESAMPLES = 9999
+_BOOTSTRAP_SEED = 20041213  # the interval's own random stream (fixed: reports reproduce)
+DIRECTORIES = {"1": "exp1", "2": "exp2", "3": "exp3", "lighting": "lighting"}
+
+Run = Mapping[str, Any]
+Runs = Mapping[int, Run]  # seed -> results.json
+
+
+@dataclass(frozen=True)
+class Finding:
+    """One claim, measured: the mean per-seed ``effect`` with its interval [low, high]."""
+
+    claim: str  # what the paper says, in a line
+    effect: str  # what is measured, with its unit
+    kind: Literal["better", "not worse"]
+    direction: int  # +1: the claim expects the effect above zero; -1: below
+    estimate: float
+    low: float
+    high: float
+    n: int  # seeds measured
+    seeds_holding: int  # seeds whose own difference lies on the claimed side of zero
+
+    @property
+    def holds(self) -> bool:
+        """The interval excludes zero on the claimed side ("better"), or does not lie wholly
+        on the other side ("not worse"). False without an interval (fewer than two seeds)."""
+        if self.n < 2 or math.isnan(self.low):
+            return False
+        lo, hi = sorted((self.direction * self.low, self.direction * self.high))
+        return lo > 0.0 if self.kind == "better" else hi >= 0.0
+
+
+def paired(differences: Sequence[float], claim: str, effect: str, *, direction: int,
+           kind: Literal["better", "not worse"] = "better") -> Finding:
+    """The finding for per-seed ``differences``: their mean, its BCa bootstrap interval, and the
+    seeds on the claimed side of zero (a "not worse" claim counts zero as holding).
+
+    Raises :class:`~protocols.errors.BadArgument` if ``direction`` is not +1 or -1, ``kind``
+    is unknown, or a difference is not finite.
+    """
+    if direction not in (1, -1):
+        raise BadArgument(f"direction must be +1 or -1, got {direction!r}")
+    if kind not in ("better", "not worse"):
+        raise BadArgument(f"kind must be 'better' or 'not worse', got {kind!r}")
+    d = np.asarray(differences, dtype=float)
+    if not np.all(np.isfinite(d)):
+        raise BadArgument(f"{effect}: every per-seed difference must be finite, got {d.tolist()}")
+    n = int(d.size)
+    side = direction * d
+    holding = int(np.sum(side > 0.0) if kind == "better" else np.sum(side >= 0.0))
+    if n == 0:
+        return Finding(claim, effect, kind, direction, math.nan, math.nan, math.nan, 0, 0)
+    estimate = float(d.mean())
+    if n < 2:
+        low = high = math.nan
+    elif np.all(d == d[0]):  # no spread: the bootstrap has nothing to resample
+        low = high = estimate
+    else:
+        ci = stats.bootstrap((d,), np.mean, confidence_level=CONFIDENCE, n_resamples=RESAMPLES,
+                             method="BCa", random_state=np.random.default_rng(_BOOTSTRAP_SEED)
+                             ).confidence_interval
+        low, high = float(ci.low), float(ci.high)
+        if math.isnan(low) or math.isnan(high):  # BCa degenerate (e.g. one outlier): percentile
+            ci = stats.bootstrap((d,), np.mean, confidence_level=CONFIDENCE,
+                                 n_resamples=RESAMPLES, method="percentile",
+                                 random_state=np.random.default_rng(_BOOTSTRAP_SEED)
+                                 ).confidence_interval
+            low, high = float(ci.low), float(ci.high)
+    return Finding(claim, effect, kind, direction, estimate, low, high, n, holding)
+
+
+# ---------------------------------------------------------------------------- per-run values
+
+
+def _end(run: Run) -> float:
+    return float(run["minutes"]) * 60.0
+
+
+def first_success(run: Run) -> float:
+    """Robot seconds to the first pat; the run's end if there was none."""
+    t = run["metrics"]["first_success"]
+    return _end(run) if t is None else float(t)
+
+
+def successes(run: Run) -> float:
+    return float(run["metrics"]["successes"])
+
+
+def late_successes(run: Run) -> float:
+    """Pats in the run's second half (Fig. 5: consistent once bootstrapped)."""
+    end = _end(run)
+    return float(sum(end / 2.0 < t <= end for t in run["run"]["successes"]))
+
+
+def falloff(event: str) -> Callable[[Run], float]:
+    def value(run: Run) -> float:
+        t = run["metrics"]["falloff"][event]
+        return _end(run) if t is None else float(t)
+
+    return value
+
+
+def _between(a: Runs, b: Runs, value: Callable[[Run], float]) -> list[float]:
+    """value(a) - value(b) for each seed both ran, in seed order."""
+    return [value(a[s]) - value(b[s]) for s in sorted(set(a) & set(b))]
+
+
+def findings(runs: Mapping[str, Runs]) -> list[Finding]:
+    """The issue's findings from per-seed results of experiments "1", "2", "3" and "lighting"
+    (any may be missing: its findings are left out)."""
+    out = []
+    e1, e2, e3, light = (runs.get(k, {}) for k in ("1", "2", "3", "lighting"))
+    if e1 and e3:
+        out += [
+            paired(_between(e3, e1, first_success),
+                   "learned options bootstrap the task: exp 3's first pat comes earlier",
+                   "exp 3 - exp 1, first pat (robot s)", direction=-1),
+            paired(_between(e3, e1, successes),
+                   "with the options, no fewer pats (Fig. 5c against 5a)",
+                   "exp 3 - exp 1, pats in the run", direction=+1),
+            paired(_between(e3, e1, late_successes),
+                   "fairly consistent thereafter: more pats in the second half",
+                   "exp 3 - exp 1, pats in the run's second half", direction=+1),
+        ]
+    if e1 and e2:
+        out.append(paired(_between(e2, e1, successes),
+                          "learning options while playing does not impede the task much",
+                          "exp 2 - exp 1, pats in the run", direction=+1, kind="not worse"))
+    if e2:
+        seeds = sorted(e2)
+        out.append(paired([falloff(ARRIVE_AT_SOUND)(e2[s]) - falloff(ARRIVE_WITH_BALL)(e2[s])
+                           for s in seeds],
+                          "the simple event bores first (Fig. 6)",
+                          "exp 2, reward fall-off: sound - sound with ball (robot s)",
+                          direction=-1))
+    if light:
+        seeds = sorted(light)
+        out.append(paired([float(light[s]["metrics"]["dim_minus_bright"]) for s in seeds],
+                          "dim light ends with a lower Approach Ball threshold (Fig. 8)",
+                          "lighting, final threshold: dim - bright (px)", direction=-1))
+    return out
+
+
+# ---------------------------------------------------------------------------- files and text
+
+
+def load_runs(directory: str | Path) -> dict[str, dict[int, dict[str, Any]]]:
+    """Per-seed results under ``directory`` (the layout of ``aibo experiment all``): experiment
+    -> seed -> results. Experiments without a sub-directory are left out.
+
+    Raises :class:`~protocols.errors.BadArgument` if ``directory`` holds none of them, or a
+    results file is not readable JSON with a seed.
+    """
+    root = Path(directory)
+    out: dict[str, dict[int, dict[str, Any]]] = {}
+    for which, sub in DIRECTORIES.items():
+        for path in sorted((root / sub).glob(f"seed_*/{RESULTS}")):
+            try:
+                with open(path, encoding="utf-8") as fh:
+                    res = json.load(fh)
+                seed = int(res["seed"])
+            except (OSError, ValueError, KeyError, TypeError) as err:
+                raise BadArgument(f"{path}: not a results file with a seed ({err})") from None
+            out.setdefault(which, {})[seed] = res
+    if not out:
+        raise BadArgument(f"{root} holds no results of experiments "
+                          f"({', '.join(d + '/seed_*/' + RESULTS for d in DIRECTORIES.values())})")
+    return out
+
+
+def _number(x: float) -> str:
+    return "-" if math.isnan(x) else f"{x:.3g}" if abs(x) < 10 else f"{x:.0f}"
+
+
+def markdown(found: Sequence[Finding]) -> str:
+    """The findings as a markdown table: effect, interval, seeds holding, verdict."""
+    pct = round(100 * CONFIDENCE)
+    lines = [f"| finding | effect | mean [{pct}% CI] | seeds holding | holds |",
+             "|---|---|---|---|---|"]
+    for f in found:
+        verdict = ("yes" if f.holds else "no") + (" (not worse)" if f.kind == "not worse" else "")
+        lines.append(f"| {f.claim} | {f.effect} | {_number(f.estimate)} "
+                     f"[{_number(f.low)}, {_number(f.high)}] | {f.seeds_holding} of {f.n} | "
+                     f"{verdict} |")
+    return "\n".join(lines) + "\n"

@@ -1,0 +1,111 @@
+"""Findings as effects over seeds: paired differences, bootstrap intervals, verdicts, reports."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from brain.aibo.findings import Finding, findings, late_successes, load_runs, markdown, paired
+from brain.aibo.state import ARRIVE_AT_SOUND, ARRIVE_WITH_BALL
+from protocols.errors import BadArgument
+
+
+def run(seed: int, pats: list[float], minutes: float = 30.0, falloff=(None, None),
+        dim_minus_bright: float | None = None) -> dict:
+    """The parts of a results.json the findings read."""
+    if dim_minus_bright is not None:
+        return {"seed": seed, "minutes": minutes, "metrics": {"dim_minus_bright": dim_minus_bright}}
+    return {
+        "seed": seed, "minutes": minutes,
+        "metrics": {"successes": len(pats), "first_success": pats[0] if pats else None,
+                    "falloff": {ARRIVE_AT_SOUND: falloff[0], ARRIVE_WITH_BALL: falloff[1]}},
+        "run": {"successes": pats},
+    }
+
+
+def test_a_clear_effect_holds_with_an_interval_around_its_mean():
+    rng = np.random.default_rng(1)
+    d = (-100.0 + 30.0 * rng.standard_normal(30)).tolist()
+    f = paired(d, "earlier", "a - b (s)", direction=-1)
+    assert f.n == 30 and f.estimate == pytest.approx(np.mean(d))
+    assert f.low < f.estimate < f.high < 0.0
+    assert f.holds and f.seeds_holding == sum(x < 0 for x in d)
+    assert paired(d, "earlier", "a - b (s)", direction=-1) == f  # its own fixed stream
+    assert not paired(d, "later", "a - b (s)", direction=+1).holds
+
+
+def test_noise_around_zero_does_not_hold_but_is_not_worse():
+    d = [3.0, -2.0, 1.0, -4.0, 2.0, 0.0, -1.0, 1.0]
+    assert not paired(d, "more", "x", direction=+1).holds
+    f = paired(d, "not fewer", "x", direction=+1, kind="not worse")
+    assert f.low < 0.0 < f.high and f.holds
+    assert f.seeds_holding == sum(x >= 0 for x in d)  # ties hold for a "not worse" claim
+    assert not paired([-3.0, -4.0, -5.0, -3.5, -4.5], "not fewer", "x", direction=+1,
+                      kind="not worse").holds
+
+
+def test_degenerate_samples():
+    same = paired([2.0, 2.0, 2.0], "more", "x", direction=+1)
+    assert (same.low, same.estimate, same.high) == (2.0, 2.0, 2.0) and same.holds
+    one = paired([5.0], "more", "x", direction=+1)
+    assert one.n == 1 and np.isnan(one.low) and not one.holds
+    assert paired([], "more", "x", direction=+1).n == 0
+    with pytest.raises(BadArgument, match="direction"):
+        paired([1.0], "c", "x", direction=0)
+    with pytest.raises(BadArgument, match="kind"):
+        paired([1.0], "c", "x", direction=1, kind="maybe")  # type: ignore[arg-type]
+    with pytest.raises(BadArgument, match="finite"):
+        paired([1.0, float("nan")], "c", "x", direction=1)
+
+
+def test_findings_pair_experiments_by_seed_and_count_never_as_the_end():
+    e1 = {s: run(s, [400.0 + 10 * s, 1500.0]) for s in range(6)}
+    e1[6] = run(6, [])  # no pat: its first pat counts at 1800 s
+    e3 = {s: run(s, [200.0 + 10 * s, 1000.0, 1200.0]) for s in range(7)}
+    e3[99] = run(99, [10.0])  # only in exp 3: not paired
+    e2 = {s: run(s, [900.0], falloff=(600.0 + s, None)) for s in range(5)}
+    light = {s: run(s, [], dim_minus_bright=-500.0 - 50 * s) for s in range(5)}
+    found = {f.effect: f for f in findings({"1": e1, "2": e2, "3": e3, "lighting": light})}
+    first = found["exp 3 - exp 1, first pat (robot s)"]
+    assert first.n == 7 and first.seeds_holding == 7
+    assert first.estimate == pytest.approx((6 * -200.0 + (200.0 + 60 - 1800.0)) / 7)
+    assert found["exp 3 - exp 1, pats in the run"].estimate == pytest.approx((6 * 1 + 3) / 7)
+    late = found["exp 3 - exp 1, pats in the run's second half"]
+    assert late.estimate == pytest.approx((6 * 1 + 2) / 7)  # exp 3: 1000, 1200 s; exp 1: 1500 s
+    assert found["exp 2 - exp 1, pats in the run"].kind == "not worse"
+    fall = found["exp 2, reward fall-off: sound - sound with ball (robot s)"]
+    assert fall.estimate == pytest.approx(np.mean([600.0 + s - 1800.0 for s in range(5)]))
+    assert fall.holds and found["lighting, final threshold: dim - bright (px)"].holds
+    assert findings({"2": e2}) == [fall]
+
+
+def test_late_successes_counts_the_second_half_only():
+    # 900 s is the half (not after it), 1900 s past the run's end
+    assert late_successes(run(0, [100.0, 900.0, 901.0, 1800.0, 1900.0])) == 2.0
+
+
+def test_report_from_a_results_directory(tmp_path):
+    for which, sub in (("1", "exp1"), ("3", "exp3")):
+        for s in range(4):
+            path = tmp_path / sub / f"seed_{s}" / "results.json"
+            path.parent.mkdir(parents=True)
+            pats = [300.0 + 50 * s] if which == "1" else [100.0 + 40 * s, 1000.0]
+            path.write_text(json.dumps(run(s, pats)))
+    runs = load_runs(tmp_path)
+    assert set(runs) == {"1", "3"} and sorted(runs["3"]) == [0, 1, 2, 3]
+    table = markdown(findings(runs))
+    lines = table.splitlines()
+    assert len(lines) == 2 + 3 and lines[0].startswith("| finding | effect | mean [95% CI]")
+    assert "| 4 of 4 | yes |" in lines[2]  # first pat: earlier in every seed
+    (tmp_path / "exp1" / "seed_0" / "results.json").write_text("{not json")
+    with pytest.raises(BadArgument, match="not a results file"):
+        load_runs(tmp_path)
+    with pytest.raises(BadArgument, match="holds no results"):
+        load_runs(tmp_path / "empty")
+
+
+def test_a_finding_without_an_interval_never_holds():
+    f = Finding("c", "x", "better", 1, 1.0, float("nan"), float("nan"), 3, 3)
+    assert not f.holds
