@@ -31,7 +31,7 @@ from brain.aibo.experiments import RESULTS
 from brain.aibo.state import ARRIVE_AT_SOUND, ARRIVE_WITH_BALL
 from protocols.errors import BadArgument
 
-__all__ = ["CONFIDENCE", "Finding", "findings", "load_runs", "markdown", "paired"]
+__all__ = ["CONFIDENCE", "Finding", "findings", "load_runs", "markdown", "mean_band", "paired"]
 
 CONFIDENCE = 0.95
 RESAMPLES = 9999
@@ -103,6 +103,25 @@ def paired(differences: Sequence[float], claim: str, effect: str, *, direction: 
                                  ).confidence_interval
             low, high = float(ci.low), float(ci.high)
     return Finding(claim, effect, kind, direction, estimate, low, high, n, holding)
+
+
+def mean_band(samples: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Mean over the seeds (axis 0) of ``samples`` (seeds x points) and its 95% percentile
+    bootstrap band at each point (the band is the mean itself with fewer than two seeds).
+
+    Raises :class:`~protocols.errors.BadArgument` if ``samples`` is not two-dimensional.
+    """
+    x = np.asarray(samples, dtype=float)
+    if x.ndim != 2:
+        raise BadArgument(f"samples must be seeds x points, got shape {x.shape}")
+    mean = x.mean(axis=0)
+    if x.shape[0] < 2:
+        return mean, mean.copy(), mean.copy()
+    ci = stats.bootstrap((x,), np.mean, axis=0, confidence_level=CONFIDENCE,
+                         n_resamples=RESAMPLES, method="percentile", vectorized=True,
+                         random_state=np.random.default_rng(_BOOTSTRAP_SEED)).confidence_interval
+    flat = np.all(x == x[:1], axis=0)  # no spread at a point: the band is its value
+    return mean, np.where(flat, mean, ci.low), np.where(flat, mean, ci.high)
 
 
 # ---------------------------------------------------------------------------- per-run values

@@ -1,12 +1,14 @@
 """The paper's figures from experiment results (matplotlib, Agg backend, PNG files).
 
 - Fig. 5 (``fig5_successes.png``): the robot times of the external successes, one panel per
-  experiment, one row per seed.
+  experiment, one row per seed; with many seeds also ``fig5_cumulative.png``: the pats so far
+  against robot time, the mean over seeds with its 95% bootstrap band, one line per experiment.
 - Fig. 6 (``fig6_intrinsic.png``): experiment 2's intrinsic reward at each salient event, one
   panel per event (a vertical line per occurrence, its height the reward).
 - Fig. 7 (``fig7_events.png``): experiment 3's salient-event times, one panel per event.
 - Fig. 8 (``fig8_threshold.png``): the hill-climbed Approach Ball threshold against the number of
-  captures, bright (solid) and dim (dashed) light, in the paper's unit (pink pixels / 16).
+  captures, bright (solid) and dim (dashed) light, in the paper's unit (pink pixels / 16); with
+  many seeds, the median over the seeds with its quartile band (each seed's trace faint behind).
 
 :func:`make_plots` finds what a directory holds: one run (``results.json``), many seeds
 (``seed_<S>/results.json``), a lighting study (``bright/``, ``dim/``), or the layout
@@ -24,6 +26,9 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
+from brain.aibo.findings import mean_band
 from brain.aibo.state import ACQUIRE_BALL, ARRIVE_AT_SOUND, ARRIVE_WITH_BALL, EVENTS
 from protocols.errors import BadArgument
 from protocols.extras import MissingExtra
@@ -39,6 +44,7 @@ __all__ = [
     "PlotError",
     "load_runs",
     "make_plots",
+    "plot_cumulative_successes",
     "plot_event_times",
     "plot_intrinsic_rewards",
     "plot_success_times",
@@ -135,6 +141,35 @@ def plot_success_times(by_experiment: dict[str, list[dict[str, Any]]], path: str
     return _save(fig, path)
 
 
+CURVE_POINTS = 181  # robot-time samples of a cumulative curve (every 10 s of a 30-minute run)
+LINES = {"1": "-", "2": ":", "3": "--"}
+
+
+def plot_cumulative_successes(by_experiment: dict[str, list[dict[str, Any]]],
+                              path: str | Path) -> Path:
+    """Fig. 5 over many seeds: pats so far against robot time, per experiment the mean over its
+    seeds and the 95% bootstrap band of the mean. Raises :class:`PlotError` if there are no
+    runs."""
+    items = [(k, v) for k, v in sorted(by_experiment.items()) if v]
+    if not items:
+        raise PlotError("no runs to plot cumulative successes for")
+    end = max(_end(v) for _, v in items)
+    grid = np.linspace(0.0, end, CURVE_POINTS)
+    fig, ax = plt.subplots(figsize=(8, 4.5))
+    for exp, runs in items:
+        counts = np.array([np.searchsorted(np.sort(r["run"]["successes"]), grid, side="right")
+                           for r in runs], dtype=float)
+        mean, low, high = mean_band(counts)
+        label = f"{EXPERIMENT_TITLES.get(exp, 'Experiment ' + exp)} ({len(runs)} seeds)"
+        ax.plot(grid, mean, LINES.get(exp, "-"), color="black", label=label)
+        ax.fill_between(grid, low, high, color="black", alpha=0.12, linewidth=0)
+    ax.set_xlim(0, end)
+    ax.set_xlabel("Time (robot seconds)")
+    ax.set_ylabel("External successes so far (mean, 95% CI)")
+    ax.legend(fontsize=8, loc="upper left")
+    return _save(fig, path)
+
+
 def plot_intrinsic_rewards(runs: Sequence[dict[str, Any]], path: str | Path) -> Path:
     """Fig. 6: intrinsic reward at each salient event of experiment 2 (first run given).
     Raises :class:`PlotError` if there is no run."""
@@ -181,15 +216,37 @@ def plot_threshold(lighting: dict[str, list[dict[str, Any]]], path: str | Path) 
     styles = {"bright": ("-", "Bright light"), "dim": ("--", "Dim light")}
     for light, runs in lighting.items():
         style, label = styles[light]
+        many = len(runs) > 1
         for i, r in enumerate(runs):
             trace = r["run"]["ball_threshold"]
             ax.step([c for c, _ in trace], [v / 16.0 for _, v in trace], style, where="post",
-                    color="black", linewidth=1.5 if len(runs) == 1 else 0.8,
-                    alpha=1.0 if len(runs) == 1 else 0.6, label=label if i == 0 else None)
+                    color="black", linewidth=0.6 if many else 1.5, alpha=0.25 if many else 1.0,
+                    label=None if many or i else label)
+        if many:
+            captures, values = _threshold_grid(runs)
+            q1, med, q3 = np.percentile(values / 16.0, [25, 50, 75], axis=0)
+            ax.step(captures, med, style, where="post", color="black", linewidth=2.0,
+                    label=f"{label}: median of {len(runs)} seeds, quartile band")
+            ax.fill_between(captures, q1, q3, step="post", color="black", alpha=0.12,
+                            linewidth=0)
     ax.set_xlabel("Number of times ball captured")
     ax.set_ylabel("Nearness threshold (pink pixels / 16)")
     ax.legend()
     return _save(fig, path)
+
+
+def _threshold_grid(runs: Sequence[dict[str, Any]]) -> tuple[np.ndarray, np.ndarray]:
+    """Each run's threshold after 0, 1, ... captures (seeds x captures), up to the most any run
+    made; a run holds its last value after its own last capture."""
+    traces = [r["run"]["ball_threshold"] for r in runs if r["run"]["ball_threshold"]]
+    top = int(max(c for trace in traces for c, _ in trace))
+    captures = np.arange(top + 1)
+    rows = []
+    for trace in traces:
+        at = np.array([c for c, _ in trace], dtype=float)
+        value = np.array([v for _, v in trace], dtype=float)
+        rows.append(value[np.clip(np.searchsorted(at, captures, side="right") - 1, 0, None)])
+    return captures, np.array(rows)
 
 
 def _save(fig: Any, path: str | Path) -> Path:
@@ -229,6 +286,8 @@ def make_plots(directory: str | Path, out: str | Path | None = None) -> list[Pat
     written = []
     if any(by_exp.values()):
         written.append(plot_success_times(by_exp, dest / "fig5_successes.png"))
+        if any(len(v) > 1 for v in by_exp.values()):
+            written.append(plot_cumulative_successes(by_exp, dest / "fig5_cumulative.png"))
     if by_exp.get("2"):
         written.append(plot_intrinsic_rewards(by_exp["2"], dest / "fig6_intrinsic.png"))
     if by_exp.get("3"):

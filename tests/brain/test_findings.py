@@ -109,3 +109,44 @@ def test_report_from_a_results_directory(tmp_path):
 def test_a_finding_without_an_interval_never_holds():
     f = Finding("c", "x", "better", 1, 1.0, float("nan"), float("nan"), 3, 3)
     assert not f.holds
+
+
+def test_mean_band_brackets_the_mean_and_collapses_without_spread():
+    from brain.aibo.findings import mean_band
+
+    x = np.array([[0.0, 1.0, 2.0], [0.0, 3.0, 2.0], [0.0, 2.0, 5.0], [0.0, 2.0, 3.0]])
+    mean, low, high = mean_band(x)
+    assert mean.tolist() == [0.0, 2.0, 3.0]
+    assert low[0] == high[0] == 0.0 and np.all(low[1:] < mean[1:]) and np.all(mean[1:] < high[1:])
+    one = mean_band(x[:1])
+    assert one[0].tolist() == one[1].tolist() == one[2].tolist() == [0.0, 1.0, 2.0]
+    with pytest.raises(BadArgument, match="seeds x points"):
+        mean_band(np.zeros(3))
+
+
+def test_many_seed_figures(tmp_path):
+    pytest.importorskip("matplotlib")
+    from brain.aibo.plots import make_plots
+
+    rng = np.random.default_rng(3)
+    for sub, rate in (("exp1", 3), ("exp3", 5)):
+        for s in range(6):
+            pats = sorted(rng.uniform(0, 1800, rng.poisson(rate)).tolist())
+            res = {**run(s, pats), "experiment": sub[-1], "robot_seconds": 1800.0}
+            res["run"]["events"] = {}
+            path = tmp_path / sub / f"seed_{s}" / "results.json"
+            path.parent.mkdir(parents=True)
+            path.write_text(json.dumps(res))
+    for s in range(6):
+        for light, drift in (("bright", 40), ("dim", -40)):
+            trace = [[0, 4000]] + [[c, 4000 + drift * c + int(rng.integers(-60, 60))]
+                                   for c in range(1, 4 + s)]
+            res = {**run(s, []), "robot_seconds": 1800.0, "experiment": "2"}
+            res["run"].update(events={}, ball_threshold=trace)
+            path = tmp_path / "lighting" / f"seed_{s}" / light / "results.json"
+            path.parent.mkdir(parents=True)
+            path.write_text(json.dumps(res))
+    names = sorted(p.name for p in make_plots(tmp_path))
+    assert names == ["fig5_cumulative.png", "fig5_successes.png", "fig7_events.png",
+                     "fig8_threshold.png"]
+    assert all((tmp_path / n).stat().st_size > 10_000 for n in names)
