@@ -52,6 +52,7 @@ __all__ = [
     "PRIMITIVE_INITIATION",
     "AiboAgent",
     "AiboConfig",
+    "OptionExecution",
     "BallTuner",
     "PlayroomSkills",
     "RunRecord",
@@ -233,6 +234,19 @@ class SoundTuner:
 
 
 @dataclass
+class OptionExecution:
+    """One execution of a learned option chosen by the behaviour (times: robot s since the run
+    started): how many skills it ran and whether its own salient event happened meanwhile (the
+    paper's Fig. 7 claim, that the learned options accomplish their events)."""
+
+    option: str
+    start: float  # its first skill began
+    skills: int = 0
+    end: float | None = None  # its last skill so far ended
+    reached: float | None = None  # its event happened on one of its skills, first at this time
+
+
+@dataclass
 class RunRecord:
     """The summary of one run; times are robot seconds since the run started."""
 
@@ -245,6 +259,7 @@ class RunRecord:
     option_starts: Counter[str] = field(default_factory=Counter)  # executions begun
     # Decisions a learned option's policy made for another option that called it (D6).
     option_calls: Counter[str] = field(default_factory=Counter)
+    executions: list[OptionExecution] = field(default_factory=list)
     skill_outcomes: Counter[str] = field(default_factory=Counter)  # "skill:outcome"
     # Robot seconds of skills begun at each destination (Fig. 4), e.g. on the last leg.
     destination_time: Counter[str] = field(default_factory=Counter)
@@ -262,6 +277,7 @@ class RunRecord:
             "option_decisions": dict(self.option_decisions),
             "option_starts": dict(self.option_starts),
             "option_calls": dict(self.option_calls),
+            "option_executions": [vars(x) for x in self.executions],
             "skill_outcomes": dict(self.skill_outcomes),
             "destination_time": dict(self.destination_time),
             "ball_threshold": [list(x) for x in self.ball_threshold],
@@ -315,6 +331,7 @@ class AiboAgent:
         self.record = RunRecord(events={e: [] for e in EVENTS})
         self._t0 = 0.0
         self._last_option: str | None = None
+        self._execution: OptionExecution | None = None  # the one the current skill runs under
 
     # -- the loop -------------------------------------------------------------------------------
 
@@ -337,12 +354,14 @@ class AiboAgent:
         self._emit("start", ticker.now, state=list(tr.state), thresholds=self._thresholds())
         while ticker.now - t0 < duration:
             state = self.tracker.state
-            option = self._note_option()
+            option = self._note_option(self._rel(ticker.now))
             if self.ball_tuner:
                 self.ball_tuner.before(action, ticker.now)
             if self.sound_tuner:
                 self.sound_tuner.before(action, state, ticker.now)
             result = self.skills[action].run(ticker)
+            if self._execution is not None:
+                self._execution.end = self._rel(result.end)
             rec.decisions += 1
             rec.skill_outcomes[f"{result.name}:{result.outcome}"] += 1
             rec.destination_time[state[1]] += result.duration
@@ -411,17 +430,24 @@ class AiboAgent:
             if trial is not None:
                 self._emit("tune", now, **trial)
 
-    def _note_option(self) -> str | None:
+    def _note_option(self, now: float) -> str | None:
         """Count decisions taken by learned options, the executions they begin, and the
-        decisions sub-options make for the option that called them."""
+        decisions sub-options make for the option that called them; note each execution
+        (:class:`OptionExecution`) from the skill that begins at ``now``."""
         path = self.agent.option_path
         name = path[0] if path else None
         rec = self.record
-        if name is not None:
+        if name is None:
+            self._execution = None
+        else:
             rec.option_decisions[name] += 1
             if name != self._last_option:
                 rec.option_starts[name] += 1
             rec.option_calls.update(path[1:])
+            if self.agent.option_steps == 1 or self._execution is None:  # a new execution
+                self._execution = OptionExecution(name, now)
+                rec.executions.append(self._execution)
+            self._execution.skills += 1
         self._last_option = name
         return name
 
@@ -435,6 +461,9 @@ class AiboAgent:
         if isinstance(record, SalientEvent):
             self.record.events.setdefault(record.event, []).append(
                 (t, record.intrinsic_reward))
+            ex = self._execution
+            if ex is not None and ex.option == record.event and ex.reached is None:
+                ex.reached = t
             self._emit("salient", self._t0 + t, event=record.event,
                        intrinsic_reward=record.intrinsic_reward, prediction=record.prediction,
                        state=list(record.state), next_state=list(record.next_state))

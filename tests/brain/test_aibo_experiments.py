@@ -77,6 +77,17 @@ def test_experiment_2_writes_results_log_and_options(exp2: tuple[Path, dict]) ->
         sum(r["duration"] for r in decisions), abs=0.01)
     saved = json.loads((out / "options.json").read_text())
     assert sorted(o["name"] for o in saved["options"]) == sorted(m["options_created"])
+    # Each execution of a learned option: its skills, its span, whether its event came in it.
+    executions = run["option_executions"]
+    assert sum(x["skills"] for x in executions) == sum(run["option_decisions"].values())
+    for x in executions:
+        assert x["option"] in m["options_created"] and x["skills"] >= 1
+        assert x["start"] <= x["end"]
+        assert x["reached"] is None or x["start"] <= x["reached"] <= x["end"] + 1e-6
+        if x["reached"] is not None:
+            assert any(abs(t - x["reached"]) < 1e-9 for t, _ in run["events"][x["option"]])
+    for name, starts in run["option_starts"].items():  # back-to-back executions count apart
+        assert sum(x["option"] == name for x in executions) >= starts
 
 
 def test_experiment_3_starts_with_the_options_of_experiment_2(
