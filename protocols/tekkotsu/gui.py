@@ -56,7 +56,7 @@ GUI_VERBS = (
 )  # fmt: skip
 _DEFAULT_MAX_LINE = 4096
 _DEFAULT_MAX_MESSAGE = 1 << 20
-_NUMBER_RE = re.compile(rb"0|[1-9][0-9]{0,8}")
+_NUMBER_RE = re.compile(rb"0|[1-9][0-9]{0,9}")  # up to 2**32 - 1, checked after
 
 
 def _line(text: str, what: str) -> bytes:

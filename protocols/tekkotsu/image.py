@@ -353,7 +353,7 @@ class ImageDecoder(PacketDecoder):
     :class:`SensorText` and :class:`CloseConnection`. After an error it resumes at the next
     string that opens a message."""
 
-    _MARKER_KEEP = 17  # the longest start marker, less one byte
+    _MARKER_KEEP = 19  # the longest start marker ("CloseConnection", 20 bytes), less one
 
     def __init__(self, *, max_message: int = MAX_TCP_PACKET) -> None:
         super().__init__(max_message=max_message, smallest=64)
