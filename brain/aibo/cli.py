@@ -2,9 +2,13 @@
 
     aibo experiment {1,2,3,lighting,all} [--robot URL] [--seed S] [--seeds N] [--minutes M]
                     [--light bright|dim] [--out DIR] [--options-from DIR] [--jobs J]
+                    [--cluster auto|ray://HOST:PORT] [--set NAME=V1,V2 ...]
 
-``--seeds N`` runs seeds S..S+N-1 into ``DIR/seed_<S>/`` and prints a summary table (median
-[quartiles]). ``all`` runs experiments 1, 2, 3 (with 2's options) and the lighting study into
+One sweep (:mod:`brain.aibo.sweep`): seeds S..S+N-1 into ``DIR/seed_<S>/``, for every setting
+of the ``--set`` parameters (their product, one directory per setting), on J local processes or
+a Ray cluster; a re-run of the same command makes only the runs that are not there. Prints a
+summary table per experiment and setting (median [quartiles]); ``all`` runs experiments 1, 2,
+3 (each seed's after its experiment-2 run, with its options) and the lighting study into
 ``DIR/exp1``... and prints the issue's acceptance findings. Progress goes to stderr.
 
     aibo plot DIR [--out DIR]
@@ -19,6 +23,7 @@ import argparse
 import logging
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -31,6 +36,7 @@ if TYPE_CHECKING:
 
 __all__ = [
     "ProgressBar",
+    "SweepProgress",
     "add_parser",
     "add_plot_parser",
     "build_parser",
@@ -59,7 +65,14 @@ def _experiment_parser(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--options-from", type=Path, default=None, metavar="DIR",
                         help="experiment 3: the experiment-2 output directory to load options from")
     parser.add_argument("--jobs", type=int, default=1,
-                        help="seeds run in parallel processes (default 1)")
+                        help="runs in parallel local processes (default 1); with --cluster auto "
+                        "and no RAY_ADDRESS, the CPUs of the local Ray started for the sweep")
+    parser.add_argument("--cluster", metavar="ADDRESS", default=None,
+                        help="run on Ray (the [cluster] extra): ray://HOST:PORT, or auto (the "
+                        "cluster RAY_ADDRESS names, else a local Ray for this sweep)")
+    parser.add_argument("--set", action="append", default=[], metavar="NAME=V1,V2",
+                        help="sweep a parameter of the agent's configuration (e.g. imrl.alpha="
+                        "0.1,0.3; learner.X is imrl.X); several --set: their product")
 
 
 def add_parser(subparsers: Any) -> None:
@@ -136,6 +149,93 @@ class ProgressBar:
         sys.stderr.flush()
 
 
+class SweepProgress:
+    """The sweep's one live line on stderr (rich if installed, else plain): runs done / running /
+    failed of all, robot seconds per wall second, ETA; finished runs and failures (with their
+    traceback) above it. Off a terminal only failures are written."""
+
+    def __init__(self, stream: Any = None) -> None:
+        self.stream = stream or sys.stderr
+        self.live = bool(getattr(self.stream, "isatty", lambda: False)())
+        self.wall0 = time.monotonic()
+        self._current = 0.0  # robot s of the run in progress in this process
+        self._last = (0, 0, 0, 1, 0.0, 0.0)
+        self._shown = 0.0
+        self._rich: Any = None
+        if self.live:
+            try:
+                from rich.console import Console
+                from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn
+            except ImportError:
+                return
+            self._rich = Progress(TextColumn("sweep"), BarColumn(), MofNCompleteColumn(),
+                                  TextColumn("{task.fields[status]}"),
+                                  console=Console(file=self.stream), transient=False)
+            self._task = self._rich.add_task("sweep", total=1, status="")
+            self._rich.start()
+
+    def run_progress(self, task: Any) -> Callable[[float, RunRecord], None]:
+        """The progress callback of a run made in this process (finer than run by run)."""
+        def progress(fraction: float, record: RunRecord) -> None:
+            self._current = fraction * task.minutes * 60.0
+            self._draw()
+        return progress
+
+    def update(self, done: int, running: int, failed: int, total: int, robot_seconds: float,
+               remaining: float) -> None:
+        self._last = (done, running, failed, total, robot_seconds, remaining)
+        self._draw()
+
+    def _status(self) -> str:
+        _, running, failed, _, robot, remaining = self._last
+        robot += self._current
+        wall = max(time.monotonic() - self.wall0, 1e-9)
+        rate = robot / wall
+        eta = f"{(remaining - self._current) / rate / 60:.1f} min" if rate > 0 else "-"
+        return (f"{running} running, {failed} failed  {rate:.1f} robot s/wall s  ETA {eta}")
+
+    def _draw(self, force: bool = False) -> None:
+        if not self.live:
+            return
+        now = time.monotonic()
+        if now - self._shown < 0.2 and not force:
+            return
+        self._shown = now
+        done, _, failed, total, _, _ = self._last
+        if self._rich is not None:
+            self._rich.update(self._task, completed=done + failed, total=total,
+                              status=self._status())
+        else:
+            self.stream.write(f"\rsweep {done + failed}/{total} done  {self._status()} ")
+            self.stream.flush()
+
+    def _say(self, text: str) -> None:
+        if self._rich is not None:
+            self._rich.console.print(text, markup=False, highlight=False)
+        else:
+            self.stream.write(("\n" if self.live else "") + text + "\n")
+            self.stream.flush()
+
+    def finished(self, run: Any, results: dict[str, Any]) -> None:
+        self._current = 0.0
+        if self.live:
+            m = results["metrics"]
+            self._say(f"  {run.name}: " + ", ".join(
+                f"{k}={v}" for k, v in m.items() if not isinstance(v, (dict, list))))
+
+    def failed(self, run: Any, reason: str) -> None:
+        self._current = 0.0
+        self._say(f"aibo experiment: run {run.name} (experiment {run.experiment}, seed "
+                  f"{run.seed}) failed:\n{reason.rstrip()}")
+
+    def close(self) -> None:
+        self._draw(force=True)
+        if self._rich is not None:
+            self._rich.stop()
+        elif self.live:
+            self.stream.write("\n")
+
+
 def _format_stats(stats: dict[str, Any]) -> str:
     if not stats["n"]:
         return "-"
@@ -150,64 +250,66 @@ def print_summary(summary: dict[str, Any]) -> None:
         print(f"  {name:42s} {_format_stats(stats)}")
 
 
-def _run_one(which: str, args: argparse.Namespace, out: Path,
-             options_from: Path | None, bright_from: Path | None = None) -> dict[str, Any]:
-    from brain.aibo.experiments import run_experiment, run_lighting, run_seeds
-
-    seeds = list(range(args.seed, args.seed + args.seeds))
-    if args.seeds > 1:
-        def done(seed: int, result: dict[str, Any]) -> None:
-            m = result["metrics"]
-            print(f"  seed {seed}: " + ", ".join(f"{k}={v}" for k, v in m.items()
-                                                  if not isinstance(v, (dict, list))),
-                  file=sys.stderr)
-
-        summary = run_seeds(which, out, seeds, minutes=args.minutes, light=args.light,
-                            robot=args.robot, options_from=options_from, jobs=args.jobs,
-                            done=done, bright_from=bright_from)
-        print_summary(summary)
-        return summary
-    if which == "lighting":
-        result = run_lighting(out, seed=args.seed, minutes=args.minutes, robot=args.robot,
-                              bright_from=bright_from, progress=lambda light: ProgressBar(
-                                  f"lighting ({light}) seed {args.seed}", args.minutes))
+def _print_group(group: str, summary: dict[str, Any], results: dict[str, Any],
+                 out: Path) -> None:
+    label = f" [{group}]" if group else ""
+    if summary["runs"] == 1 and len(summary["seeds"]) == 1:
+        name = "/".join(p for p in (group, f"seed_{summary['seeds'][0]}") if p)
+        print(f"experiment {summary['experiment']}{label}, seed {summary['seeds'][0]}:")
+        for key, value in results[name]["metrics"].items():
+            print(f"  {key:32s} {value}")
     else:
-        result = run_experiment(which, out, seed=args.seed, minutes=args.minutes,
-                                light=args.light, robot=args.robot, options_from=options_from,
-                                progress=ProgressBar(f"exp {which} seed {args.seed}",
-                                                     args.minutes))
-    for key, value in result["metrics"].items():
-        print(f"  {key:32s} {value}")
-    print(f"results in {out}")
-    return result
+        print_summary({**summary, "experiment": f"{summary['experiment']}{label}"})
+    for seed, why in summary["failed"].items():
+        print(f"  seed {seed} failed: {why.strip().splitlines()[-1]}")
 
 
-def _single(result: dict[str, Any], which: str) -> dict[str, Any]:
-    """A one-seed result as a summary, so acceptance() can read it."""
-    from brain.aibo.experiments import summarise
+def _print_settings(summaries: dict[str, dict[str, Any]]) -> None:
+    """Median successes per setting and experiment, side by side: the sweep grouped by setting."""
+    settings = sorted({tuple(sorted(s["setting"].items())) for s in summaries.values()})
+    if len(settings) < 2:
+        return
+    print("\nby setting: median successes [25%, 75%] (n)")
+    for summary_dir, summary in summaries.items():
+        stats = summary["metrics"].get("successes")
+        if stats:
+            print(f"  {summary_dir:48s} {_format_stats(stats)}")
 
-    return summarise(which, [result]) if "per_seed" not in result else result
 
-
-def _run_all(args: argparse.Namespace, out: Path) -> int:
+def _run_sweep(args: argparse.Namespace, out: Path) -> int:
     from brain.aibo.experiments import acceptance
+    from brain.aibo.sweep import executor_for, parse_settings, plan, run_sweep, setting_name
 
-    results = {}
-    for which in ("1", "2", "3", "lighting"):
-        sub = out / ("lighting" if which == "lighting" else f"exp{which}")
-        print(f"== experiment {which} -> {sub}", file=sys.stderr)
-        # Experiment 3 loads experiment 2's options; the lighting study reuses its bright runs
-        # (the same seeds and duration in the same light give the same runs).
-        results[which] = _single(
-            _run_one(which, args, sub, out / "exp2" if which == "3" else None,
-                     out / "exp2" if which == "lighting" and args.light == "bright" else None),
-            which)
-    print("\nacceptance (medians over seeds):")
-    for claim, held, figures in acceptance(results["1"], results["2"], results["3"],
-                                           results["lighting"], args.minutes):
-        print(f"  [{'PASS' if held else 'FAIL'}] {claim}\n         {figures}")
-    write_plots(out)
-    return 0
+    which = args.which
+    seeds = list(range(args.seed, args.seed + args.seeds))
+    settings = parse_settings(args.set)
+    sweep = plan(which, out, seeds, minutes=args.minutes, light=args.light, robot=args.robot,
+                 options_from=args.options_from, settings=settings)
+    display = SweepProgress()
+    try:
+        executor = executor_for(args.cluster, args.jobs, progress=display.run_progress)
+        result = run_sweep(sweep, executor, display)
+    finally:
+        display.close()
+    for group, summary in result.summaries.items():
+        _print_group(group, summary, result.results, out)
+    _print_settings(result.summaries)
+    if which == "all":
+        for setting in settings:
+            base = setting_name(setting)
+
+            def at(sub: str, base: str = base) -> str:
+                return "/".join(p for p in (base, sub) if p)
+
+            print(f"\nacceptance{f' [{base}]' if base else ''} (medians over seeds):")
+            s = result.summaries
+            for claim, held, figures in acceptance(s[at("exp1")], s[at("exp2")], s[at("exp3")],
+                                                   s[at("lighting")], args.minutes):
+                print(f"  [{'PASS' if held else 'FAIL'}] {claim}\n         {figures}")
+            write_plots(out / base if base else out)
+    print(f"results in {out}" + (f"; {len(result.failed)} run(s) failed" if result.failed
+                                 else ""))
+    return 1 if result.failed else 0
 
 
 def write_plots(directory: Path, indent: str = "") -> list[Path]:
@@ -224,7 +326,8 @@ def write_plots(directory: Path, indent: str = "") -> list[Path]:
 
 
 def run(args: argparse.Namespace) -> int:
-    """Run what ``aibo experiment ...`` asked for; 2 on a usage error."""
+    """Run what ``aibo experiment ...`` asked for; 2 on a usage error or a refused sweep (another
+    sweep's results in ``--out``, Ray not installed), 1 if a run failed."""
     which = args.which
     if args.seeds < 1 or args.jobs < 1:
         print("aibo experiment: --seeds and --jobs must be >= 1", file=sys.stderr)
@@ -233,13 +336,10 @@ def run(args: argparse.Namespace) -> int:
     from brain.aibo.experiments import ExperimentError
 
     try:
-        if which == "all":
-            return _run_all(args, out)
-        _run_one(which, args, out, args.options_from)
-    except ExperimentError as err:
+        return _run_sweep(args, out)
+    except (ExperimentError, MissingExtra) as err:
         print(f"aibo experiment: {err}", file=sys.stderr)
         return 2
-    return 0
 
 
 def main(argv: list[str] | None = None) -> int:

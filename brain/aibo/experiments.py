@@ -12,8 +12,9 @@
 Each run writes into its output directory ``results.json`` (summary, see EXPERIMENTS.md),
 ``events.jsonl`` (one record per decision, salient event, option creation, pat and
 hill-climbing trial) and ``options.json`` (the learned options, :mod:`brain.core.options` format).
-:func:`run_seeds` repeats a run over seeds (``seed_<S>/`` subdirectories) and writes
-``summary.json`` with medians and spreads. Default robot: the embedded lockstep emulator in a
+:mod:`brain.aibo.sweep` runs many of them (seeds, parameter settings, on a process pool or a
+Ray cluster) into ``seed_<S>/`` subdirectories and writes ``summary.json`` with medians and
+spreads (:func:`summarise`). Default robot: the embedded lockstep emulator in a
 child process, pipelined (one cycle ahead of the brain, so commands act 32 ms later, as over a
 real link; faster than in-process lockstep, see ``bench/bench_experiment.py``, and as
 reproducible), ``emulator://?lockstep=1&pipeline=1&seed=S&light=L``.
@@ -29,7 +30,6 @@ import shutil
 import tempfile
 import time
 from collections.abc import Callable, Iterable, Sequence
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
@@ -46,14 +46,16 @@ __all__ = [
     "EXPERIMENTS",
     "ExperimentError",
     "acceptance",
+    "check_run",
     "config_for",
     "falloff_time",
+    "lighting_result",
     "options_path",
     "robot_url",
     "run_experiment",
     "run_lighting",
-    "run_seeds",
     "summarise",
+    "write_json",
 ]
 
 log = logging.getLogger(__name__)
@@ -119,7 +121,7 @@ def options_path(options_from: str | os.PathLike[str], seed: int | None = None) 
     raise ExperimentError(f"no {OPTIONS} in {root} (run experiment 2 with --out {root} first)")
 
 
-def _write_json(path: Path, data: Any) -> None:
+def write_json(path: Path, data: Any) -> None:
     """Atomically (a crash mid-write leaves the old file)."""
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
     try:
@@ -140,7 +142,7 @@ def _jsonable(value: Any) -> Any:
     raise WrongType(f"{type(value).__name__} is not JSON serialisable")  # json.dump's contract
 
 
-def _check_run(minutes: object, seeds: Iterable[object]) -> None:
+def check_run(minutes: object, seeds: Iterable[object]) -> None:
     """Raises :class:`ExperimentError` unless ``minutes`` is a number > 0 and every seed an
     int >= 0 (what numpy and the emulator take as a seed)."""
     if isinstance(minutes, bool) or not isinstance(minutes, (int, float)) or not minutes > 0:
@@ -173,17 +175,20 @@ def run_experiment(
     options_from: str | os.PathLike[str] | None = None,
     config: AiboConfig | None = None,
     progress: Progress | None = None,
+    options_label: str | None = None,
 ) -> dict[str, Any]:
     """Run experiment 1, 2 or 3 for ``minutes`` of robot time; returns the results written.
 
     ``options_from`` (experiment 3 only, required there): an experiment-2 output directory.
+    ``options_label``: what the results and the event log name as the options' source (default:
+    the file's path; a sweep names the run that learned them, not a scratch copy).
     Raises :class:`ExperimentError` if ``experiment`` is not "1", "2" or "3", ``minutes`` is not
     a positive number, ``seed`` is not a non-negative int, ``light`` is not "bright" or "dim",
     ``options_from`` is missing for experiment 3 (or given for another) or cannot be loaded.
     """
     if experiment not in ("1", "2", "3"):
         raise ExperimentError(f"run_experiment runs '1', '2' or '3', not {experiment!r}")
-    _check_run(minutes, [seed])
+    check_run(minutes, [seed])
     if experiment == "3" and options_from is None:
         raise ExperimentError("experiment 3 needs the options of an experiment-2 run "
                               "(--options-from DIR)")
@@ -205,7 +210,7 @@ def run_experiment(
     outdir.mkdir(parents=True, exist_ok=True)
     header = {"kind": "header", "format": FORMAT, "version": VERSION, "experiment": experiment,
               "seed": seed, "robot": url, "light": light, "minutes": minutes,
-              "options_from": str(loaded) if loaded else None}
+              "options_from": options_label or (str(loaded) if loaded else None)}
     wall0 = time.monotonic()
     with open(outdir / EVENT_LOG, "w", encoding="utf-8") as log_file:
         def sink(record: dict[str, Any]) -> None:
@@ -221,7 +226,7 @@ def run_experiment(
     os.chmod(outdir / OPTIONS, 0o644)
     wall = time.monotonic() - wall0
     results = _results(header, cfg, record, wall, agent)
-    _write_json(outdir / RESULTS, results)
+    write_json(outdir / RESULTS, results)
     return results
 
 
@@ -314,7 +319,15 @@ def run_lighting(
         runs[light] = run_experiment("2", outdir / light, seed=seed, minutes=minutes, light=light,
                                      robot=robot, config=config,
                                      progress=progress(light) if progress else None)
-    result = {
+    result = lighting_result(seed, minutes, runs)
+    write_json(outdir / RESULTS, result)
+    return result
+
+
+def lighting_result(seed: int, minutes: float, runs: dict[str, dict[str, Any]]) -> dict[str, Any]:
+    """A lighting study's results from its two experiment-2 runs' (``{"bright": ..., "dim":
+    ...}``): both final thresholds, their traces and their difference."""
+    return {
         "format": FORMAT, "version": VERSION, "experiment": "lighting", "seed": seed,
         "minutes": minutes,
         "final_ball_threshold": {k: r["metrics"]["final_ball_threshold"] for k, r in runs.items()},
@@ -327,67 +340,9 @@ def run_lighting(
                                  - runs["bright"]["metrics"]["final_ball_threshold"]),
         },
     }
-    _write_json(outdir / RESULTS, result)
-    return result
 
 
-# ---------------------------------------------------------------------------- many seeds
-
-
-def _one(args: tuple) -> dict[str, Any]:
-    """One seed of run_seeds (top level, so a process pool can pickle it)."""
-    experiment, out, seed, minutes, light, robot, options_from, bright_from = args
-    if experiment == "lighting":
-        return run_lighting(out, seed=seed, minutes=minutes, robot=robot,
-                            bright_from=bright_from and Path(bright_from) / f"seed_{seed}")
-    return run_experiment(experiment, out, seed=seed, minutes=minutes, light=light, robot=robot,
-                          options_from=options_from)
-
-
-def run_seeds(
-    experiment: str,
-    out: str | os.PathLike[str],
-    seeds: Iterable[int],
-    *,
-    minutes: float = 30.0,
-    light: str = "bright",
-    robot: str | None = None,
-    options_from: str | os.PathLike[str] | None = None,
-    jobs: int = 1,
-    done: Callable[[int, dict[str, Any]], None] | None = None,
-    bright_from: str | os.PathLike[str] | None = None,
-) -> dict[str, Any]:
-    """Run one experiment for every seed into ``out/seed_<S>/``; writes ``out/summary.json``.
-
-    ``bright_from`` (lighting study only): a multi-seed experiment-2 directory whose bright runs
-    are reused (:func:`run_lighting`). Raises :class:`ExperimentError` if ``experiment`` is not
-    one of EXPERIMENTS, there are no ``seeds`` or one is not a non-negative int, or ``minutes``
-    is not a positive number; a seed's run raises what :func:`run_experiment` raises."""
-    if experiment not in EXPERIMENTS:
-        raise ExperimentError(f"unknown experiment {experiment!r}; use one of {EXPERIMENTS}")
-    outdir = Path(out)
-    seeds = list(seeds)
-    if not seeds:
-        raise ExperimentError("no seeds to run")
-    _check_run(minutes, seeds)
-    tasks = [(experiment, outdir / f"seed_{s}", s, minutes, light, robot, options_from,
-              bright_from) for s in seeds]
-    results: dict[int, dict[str, Any]] = {}
-    if jobs <= 1:
-        for task in tasks:
-            results[task[2]] = _one(task)
-            if done:
-                done(task[2], results[task[2]])
-    else:
-        with ProcessPoolExecutor(max_workers=jobs) as pool:
-            for task, res in zip(tasks, pool.map(_one, tasks), strict=True):
-                results[task[2]] = res
-                if done:
-                    done(task[2], res)
-    summary = summarise(experiment, [results[s] for s in seeds])
-    summary["seeds"] = seeds
-    _write_json(outdir / "summary.json", summary)
-    return summary
+# ---------------------------------------------------------------------------- summaries
 
 
 def _stats(values: Sequence[float | None]) -> dict[str, float | int | None]:

@@ -12,9 +12,10 @@ import numpy as np
 import pytest
 
 from brain import HillClimber, IMRLAgent, Option, OptionModel, SkillKB
-from brain.aibo.experiments import ExperimentError, run_experiment, run_seeds
+from brain.aibo.experiments import ExperimentError, run_experiment
 from brain.aibo.plots import PlotError, make_plots
 from brain.aibo.skills import Explore, Ticker
+from brain.aibo.sweep import run_seeds
 from brain.core.errors import BadDocument
 from brain.core.models import decode_state, encode_state, exact_option_model
 from brain.playroom2004 import PlayroomEnv
