@@ -27,6 +27,8 @@ files. Results land under the root on the machine that runs the sweep.
 from __future__ import annotations
 
 import contextlib
+import ctypes
+import ctypes.util
 import fcntl
 import functools
 import hashlib
@@ -37,6 +39,7 @@ import json
 import logging
 import os
 import shutil
+import signal
 import tempfile
 import traceback
 import uuid
@@ -463,6 +466,16 @@ class Executor(Protocol):
         """Stop: drop what is in flight, free the workers (and a cluster started for this)."""
 
 
+def _die_with(parent: int) -> None:
+    """A pool worker's initializer: a worker whose sweep is killed (SIGKILL too) is killed with
+    it, not left making a run nobody collects (Linux's PR_SET_PDEATHSIG; elsewhere a no-op)."""
+    with contextlib.suppress(OSError, AttributeError):
+        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
+        libc.prctl(1, signal.SIGKILL)  # 1: PR_SET_PDEATHSIG
+    if os.getppid() != parent:  # the sweep died before the line above
+        os._exit(1)
+
+
 class LocalPool:
     """The runs on this machine: in this process with one job (``progress(task)`` gives each
     run's progress callback), else in a pool of ``jobs`` processes."""
@@ -485,7 +498,8 @@ class LocalPool:
             self._queue.append(task)
             return
         if self._pool is None:
-            self._pool = ProcessPoolExecutor(max_workers=self.slots)
+            self._pool = ProcessPoolExecutor(max_workers=self.slots, initializer=_die_with,
+                                             initargs=(os.getpid(),))
         self._futures[self._pool.submit(execute, task)] = task.name
 
     def poll(self, timeout: float) -> list[Outcome]:
@@ -541,12 +555,12 @@ class RayCluster:
             target = os.environ.get("RAY_ADDRESS") if address == "auto" else address
             try:
                 if target:
-                    ray.init(address=target, log_to_driver=False)
+                    ray.init(address=target, log_to_driver=False, logging_level=logging.WARNING)
                 else:
                     self._temp = tempfile.mkdtemp(prefix="aibo-ray-", dir="/tmp")  # short: sockets
                     ray.init(address="local", num_cpus=cpus, include_dashboard=False,
                              _temp_dir=self._temp, _node_ip_address="127.0.0.1",
-                             log_to_driver=False)
+                             log_to_driver=False, logging_level=logging.WARNING)
             except (ConnectionError, RuntimeError, ValueError) as err:
                 self._cleanup()
                 raise SweepError(f"cannot reach the Ray cluster {target or '(local)'}: {err}") \
