@@ -327,7 +327,8 @@ def write_plots(directory: Path, indent: str = "") -> list[Path]:
 
 def run(args: argparse.Namespace) -> int:
     """Run what ``aibo experiment ...`` asked for; 2 on a usage error or a refused sweep (another
-    sweep's results in ``--out``, Ray not installed), 1 if a run failed."""
+    sweep's results in ``--out``, Ray not installed), 1 if a run failed, 130 if interrupted
+    (Ctrl-C: the runs in flight are lost, the rest kept)."""
     which = args.which
     if args.seeds < 1 or args.jobs < 1:
         print("aibo experiment: --seeds and --jobs must be >= 1", file=sys.stderr)
@@ -340,6 +341,10 @@ def run(args: argparse.Namespace) -> int:
     except (ExperimentError, MissingExtra) as err:
         print(f"aibo experiment: {err}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        print(f"aibo experiment: interrupted; the finished runs are in {out}, the same command "
+              "makes the rest", file=sys.stderr)
+        return 130
 
 
 def main(argv: list[str] | None = None) -> int:

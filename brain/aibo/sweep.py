@@ -288,6 +288,8 @@ def plan(
     if len(set(seeds)) != len(seeds):
         raise ExperimentError(f"a seed is given twice: {seeds}")
     check_run(minutes, seeds)
+    # 1 and 1.0 minutes, numpy and Python ints are one configuration (and one key)
+    minutes, seeds = float(minutes), [int(s) for s in seeds]
     robot_url(robot, 0, light)  # checks the light
     if which == "3" and options_from is None:
         raise ExperimentError("experiment 3 needs the options of an experiment-2 run "
