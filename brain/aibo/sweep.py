@@ -247,7 +247,6 @@ class Run:
     overrides: Overrides = ()
     options: str | None = None
     needs: tuple[str, ...] = ()
-    group: str = ""  # the directory whose summary.json counts this run ("" : the root)
 
 
 @dataclass(frozen=True)
@@ -309,7 +308,7 @@ def plan(
             for seed in seeds:
                 name = "/".join(p for p in (group, f"seed_{seed}") if p)
                 made = make(seed, name)
-                runs.extend(replace(r, overrides=setting, group=group) for r in made)
+                runs.extend(replace(r, overrides=setting) for r in made)
                 names.append(name)
             groups[group] = (experiment, setting, tuple(names))
 
@@ -343,7 +342,8 @@ def plan(
         else:
             add(which, "", one(which))
     spec = {"format": SWEEP_FORMAT, "experiment": which, "minutes": minutes, "light": light,
-            "robot": robot, "options_from": str(options_from) if options_from else None,
+            "robot": robot,
+            "options_from": str(Path(options_from).resolve()) if options_from else None,
             "settings": [dict(s) for s in settings]}
     return Sweep(Path(out), tuple(runs), groups, spec)
 
