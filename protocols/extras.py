@@ -2,7 +2,8 @@
 
 The core install runs the driver on every backend, perception, recording, the emulator and the
 brain's experiments. Each extra (pyproject.toml) brings one feature's package: ``audio``
-(sounddevice), ``gym`` (gymnasium), ``plots`` (matplotlib), ``check`` (pytest). A module that
+(sounddevice), ``gym`` (gymnasium), ``plots`` (matplotlib), ``check`` (pytest), ``cluster``
+(ray: ``aibo experiment --cluster``). A module that
 needs one imports it in a ``try`` and raises :class:`MissingExtra` when it is not there, so the
 user reads which ``pip install`` fixes it instead of a bare ``ModuleNotFoundError``.
 """

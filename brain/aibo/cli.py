@@ -163,11 +163,9 @@ class SweepProgress:
         self._shown = 0.0
         self._rich: Any = None
         if self.live:
-            try:
-                from rich.console import Console
-                from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn
-            except ImportError:
-                return
+            from rich.console import Console
+            from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn
+
             self._rich = Progress(TextColumn("sweep"), BarColumn(), MofNCompleteColumn(),
                                   TextColumn("{task.fields[status]}"),
                                   console=Console(file=self.stream), transient=False)
