@@ -58,6 +58,7 @@ assert _FLOOR_ALT == _FLOOR + 1  # the bare room's levels add 1 to the floor's l
 _LEVELS = 128  # brightness steps in the colour table
 _SHADE_MAX = 1.25  # brightest shade the table holds (a lit ball top)
 _TILE = 0.15  # carpet tile size, m
+_SHIRT_FROM, _HEAD_FROM = 0.85, 1.45  # m: the experimenter's shirt and head start this high
 _LIGHT_DIR = np.array([0.3, 0.2, 1.0]) / np.linalg.norm([0.3, 0.2, 1.0])  # ceiling lamp
 _BANK = MAX_SIZE[0] * MAX_SIZE[1] * 3 + 65536  # noise values per bank
 _NEAR = 1e-3  # m: the near plane for footprints of objects reaching behind the camera
@@ -189,6 +190,26 @@ class Camera:
         self._last = (key, bgr)  # never handed out: _add_noise returns a new array
         return self._add_noise(bgr, light)
 
+    def labels(
+        self, origin: np.ndarray, rotation: np.ndarray, ball: Vec3, width: int, height: int
+    ) -> np.ndarray:
+        """The palette label of every pixel, (height, width) uint8 (what the fidelity tests
+        compare between renderers)."""
+        level = self._scene_levels(origin, rotation, ball, width, height)
+        return (level // _LEVELS).astype(np.uint8)
+
+    def noise_free(
+        self,
+        origin: np.ndarray,
+        rotation: np.ndarray,
+        ball: Vec3,
+        light: str,
+        width: int,
+        height: int,
+    ) -> np.ndarray:
+        """The frame :meth:`render` makes, before sensor noise (a new array)."""
+        return self._render_scene(self._table(light), origin, rotation, ball, width, height)
+
     def _render_scene(
         self,
         table: np.ndarray,
@@ -199,6 +220,15 @@ class Camera:
         height: int,
     ) -> np.ndarray:
         """The frame before sensor noise (a new array)."""
+        level = self._scene_levels(origin, rotation, ball, width, height)
+        bgra = self._rays[width, height].bgra
+        np.take(table, level, out=bgra, mode="wrap")  # every level is in range (wrap: fastest)
+        return cv2.cvtColor(bgra.view(np.uint8).reshape(height, width, 4), cv2.COLOR_BGRA2BGR)
+
+    def _scene_levels(
+        self, origin: np.ndarray, rotation: np.ndarray, ball: Vec3, width: int, height: int
+    ) -> np.ndarray:
+        """Brightness-table indices of every pixel (the size's reused ``levels`` array)."""
         rays, o = self._view(origin, width, height)
         axes = rotation.tolist()
         objects = self._objects(ball)
@@ -220,8 +250,7 @@ class Camera:
             rd = d[(slice(None), *region)]
             t, surface = self._trace(rays, region, o, rd, objects, local)
             self._object_levels(level[region], rays, region, t, surface, local, shadow, o, rd, ball)
-        np.take(table, level, out=rays.bgra, mode="clip")  # every level is in range
-        return cv2.cvtColor(rays.bgra.view(np.uint8).reshape(height, width, 4), cv2.COLOR_BGRA2BGR)
+        return level
 
     def trace(
         self, origin: np.ndarray, rotation: np.ndarray, ball: Vec3, width: int, height: int
@@ -372,7 +401,7 @@ class Camera:
         if Surface.PERSON in rects:
             rect = rects[Surface.PERSON]
             person, z = surface[rect] == Surface.PERSON, o[2] + t[rect] * d[2][rect]
-            for label, above in ((_SHIRT, 0.85), (_HEAD, 1.45)):
+            for label, above in ((_SHIRT, _SHIRT_FROM), (_HEAD, _HEAD_FROM)):
                 np.copyto(
                     level[rect], base[rect] + np.int16(label * _LEVELS), where=person & (z > above)
                 )
