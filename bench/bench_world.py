@@ -3,7 +3,9 @@
 The URBI server steps the world 4 x 8 ms per 32 ms cycle, reads the sensors and the microphones
 once per cycle and renders about 30 camera frames a second. This prints medians of each part (and
 of a still robot's frame, which only gets new noise), the JPEG size, and how many robot seconds a
-cycle mix (4 steps + sensors + mic + camera + JPEG) runs per wall second.
+cycle mix (4 steps + sensors + mic + camera + JPEG) runs per wall second. Then the camera (a ray
+caster) and the rasterising camera render the same poses of the walking robot, alternately pose
+by pose: median CPU ms per frame of each, and their ratio.
 Run: ``python bench/bench_world.py [--cycles N] [--size 208x160] [--light dim]``.
 """
 
@@ -14,7 +16,9 @@ import statistics
 import time
 from collections.abc import Callable
 
-from emulator.world.camera import encode_jpeg
+import numpy as np
+
+from emulator.world.camera import Camera, RasterCamera, encode_jpeg
 from emulator.world.simulation import World
 from protocols import ers7
 
@@ -43,6 +47,38 @@ def busy_world(seed: int, light: str) -> World:
     w.set_joint("neck", -0.3, duration=1.0)
     w.step(1000)
     return w
+
+
+def renderers_side_by_side(
+    w: World, n: int, width: int, height: int, light: str
+) -> dict[str, tuple[float, float]]:
+    """Median CPU ms per frame of each camera on ``n`` poses of the walking world: the frame
+    before noise and the whole render (noise too), each pose rendered by both in turn (ABBA)."""
+    frame_ms = round(ers7.TIMING.frame * 1000)
+    poses = []
+    for _ in range(n):
+        w.step(frame_ms * ers7.TIMING.frames_per_buffer)
+        origin, rotation = w.camera_pose
+        poses.append((origin, rotation, w._ball_xyz()))
+    cams = {
+        "raster": RasterCamera(w.config, np.random.default_rng(0)),
+        "raycast": Camera(w.config, np.random.default_rng(0)),
+    }
+    scene: dict[str, list[float]] = {k: [] for k in cams}
+    full: dict[str, list[float]] = {k: [] for k in cams}
+    for i, (origin, rotation, ball) in enumerate(poses):
+        order = ("raster", "raycast") if i % 2 else ("raycast", "raster")
+        for name in (*order, *reversed(order)):
+            cam = cams[name]
+            t0 = time.process_time()
+            cam.noise_free(origin, rotation, ball, light, width, height)
+            t1 = time.process_time()
+            cam._last = None  # so that render renders anew
+            cam.render(origin, rotation, ball, light, width, height)
+            t2 = time.process_time()
+            scene[name].append((t1 - t0) * 1e3)
+            full[name].append((t2 - t1) * 1e3)
+    return {k: (statistics.median(scene[k]), statistics.median(full[k])) for k in cams}
 
 
 def main() -> None:
@@ -108,6 +144,11 @@ def main() -> None:
     print(
         f"  without the camera: {no_cam:.0f} us a cycle ({cycle_budget_us / no_cam:.0f}x real time)"
     )
+    side = renderers_side_by_side(busy_world(args.seed, args.light), n, width, height, args.light)
+    (rs, rf), (cs, cf) = side["raster"], side["raycast"]
+    print(f"  renderers on the same {n} poses (CPU, median ms per frame), raster vs ray cast:")
+    print(f"    before noise  {rs:.3f} vs {cs:.3f}  ({cs / rs:.2f}x)")
+    print(f"    with noise    {rf:.3f} vs {cf:.3f}  ({cf / rf:.2f}x)")
 
 
 if __name__ == "__main__":

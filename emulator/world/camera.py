@@ -10,6 +10,10 @@ frame would make it (``tests/emulator/test_fast_paths.py`` checks). Sensor noise
 pre-drawn bank read at a random offset each frame. A robot standing still sees the same scene frame
 after frame, so the last noise-free frame is kept and only its noise is drawn anew.
 
+:class:`RasterCamera` renders the same scene by rasterising it instead (planes by homography,
+convex solids by hull), within golden fidelity bounds of this ray caster but not bit for bit; it is
+kept for comparison and is not the default (its docstring says why).
+
 Dim light lowers brightness and saturation and raises noise, so a fixed colour segmentation finds
 fewer pink pixels on the same ball at the same distance (the effect behind the paper's Fig. 8).
 """
@@ -23,12 +27,13 @@ import cv2
 import numpy as np
 
 from emulator.errors import ConfigError
+from emulator.world import raster
 from emulator.world.config import Lighting, RoomConfig, Vec3
 from emulator.world.geometry import Solid, Sphere, Surface, closer, scenery, wall_exit
 from protocols import ers7
 from protocols.errors import BadArgument
 
-__all__ = ["MAX_SIZE", "Camera", "encode_jpeg", "to_ycbcr"]
+__all__ = ["MAX_SIZE", "Camera", "RasterCamera", "encode_jpeg", "to_ycbcr"]
 
 #: The largest frame rendered: Tekkotsu's reconstructed double layer.
 MAX_SIZE = ers7.CAMERA.tekkotsu_layers[-1]
@@ -564,6 +569,325 @@ class Camera:
                 np.clip(-noise, 0, 255).astype(np.uint8),
             )
         return self._noise[light]
+
+
+_PRISM = 24  # sides of the prisms standing in for the experimenter's cylinder
+
+
+class RasterCamera(Camera):
+    """The scene :class:`Camera` ray casts, rasterised instead; not the default.
+
+    The carpet and the room's open top are planes, each reached from the pixels by one homography
+    (its rows are linear in the pixel indices: three outer sums and a division, no ray
+    casting or wall distances); the speaker box and the experimenter's three bands are convex,
+    so each covers the pixel centres in the hull of its projected corners; the ball (shaded) and
+    its shadow are computed per pixel inside their footprints, from the same linear forms.
+    Pixels can differ from the reference's where a ray grazes an edge (the reference rounds its
+    rays to float32 and casts them; the experimenter here is a 24-sided prism):
+    ``tests/emulator/test_render_fidelity.py`` bounds the differences.
+
+    Why it is not the default: it saves too little for frames that are no longer the reference's
+    bit for bit (``bench/bench_world.py`` prints both side by side). A plane costs three
+    broadcast sums, a division and masks over its pixels in numpy, nearly what the ray caster
+    spends on the room; ``cv2.warpPerspective`` of a label texture would do a plane in a quarter
+    of that, but it wakes OpenCV's thread pool, whose spinning costs more CPU than the warp saves
+    unless the process runs OpenCV single-threaded.
+    """
+
+    def __init__(self, cfg: RoomConfig, rng: np.random.Generator) -> None:
+        super().__init__(cfg, rng)
+        box, person = self._scenery
+        (x0, y0, z0), (x1, y1, z1) = box.bounds
+        self._box_corners = np.array(
+            [(x, y, z) for x in (x0, x1) for y in (y0, y1) for z in (z0, z1)], np.float64
+        )
+        # The experimenter's bands as prisms of the mean radius (sides neither all inside nor all
+        # outside the cylinder): legs, shirt, head.
+        radius = person.radius * 0.5 * (1.0 + 1.0 / math.cos(math.pi / _PRISM))
+        angles = np.arange(_PRISM) * (2 * math.pi / _PRISM)
+        ring = np.stack([person.x + radius * np.cos(angles), person.y + radius * np.sin(angles)], 1)
+        self._bands = []
+        for z0, z1, what in (
+            (0.0, _SHIRT_FROM, _LEGS),
+            (_SHIRT_FROM, _HEAD_FROM, _SHIRT),
+            (_HEAD_FROM, person.height, _HEAD),
+        ):
+            corners = np.concatenate([np.c_[ring, np.full(_PRISM, z)] for z in (z0, z1)])
+            self._bands.append((z0, z1, what, corners))
+        self._label_bufs: dict[tuple[int, int], tuple[np.ndarray, np.ndarray]] = {}
+        self._index = np.arange(max(MAX_SIZE), dtype=np.float32)  # pixel indices, rows or columns
+
+    def _scene_levels(
+        self, origin: np.ndarray, rotation: np.ndarray, ball: Vec3, width: int, height: int
+    ) -> np.ndarray:
+        """Brightness-table indices of every pixel (the size's reused ``levels`` array)."""
+        cfg = self._cfg
+        rays, o = self._view(origin, width, height)
+        key = (width, height)
+        if key not in self._label_bufs:
+            self._label_bufs[key] = (
+                np.empty((height, width), np.uint8),
+                np.empty((height, width), bool),
+            )
+        label, over = self._label_bufs[key]
+        axes = rotation.tolist()
+        a = raster.pixel_rays(rotation, _TAN_HALF_FOV, width, height)
+        size, top = cfg.size, cfg.wall_height
+        label.fill(_WALL)
+        ground = self._footprint(((0.0, 0.0, 0.0), (size, size, 0.0)), o, axes, width, height)
+        if ground is not None:
+            inside, parity = self._on_plane(a, o, 0.0, ground, below=True, tiles=True)
+            parity += np.uint8(_FLOOR)
+            np.copyto(label[ground], parity, where=inside)
+        # The lab over the walls (see Camera._room_levels): rays through the open top.
+        whole = (slice(0, height), slice(0, width))
+        rz = axes[2]
+        sky: Rect | None
+        if o[2] >= top:
+            sky = whole
+        elif rz[0] + abs(rz[1]) * _TAN_HALF_FOV[0] + abs(rz[2]) * _TAN_HALF_FOV[1] <= 0.0:
+            sky = None
+        else:
+            sky = self._footprint(((0.0, 0.0, top), (size, size, top)), o, axes, width, height)
+        if sky is not None:
+            over.fill(False)
+            # Below the top: up through the opening. Above it: all but down through it.
+            inside, _ = self._on_plane(a, o, top, sky, below=o[2] >= top, tiles=False)
+            if o[2] >= top:
+                np.logical_not(inside, out=over[sky])
+            else:
+                over[sky] = inside
+            np.copyto(label, _BACKGROUND, where=over)
+            self._person(label, over, o, rotation, axes, width, height)
+        box = self._box(label, o, rotation, axes, width, height)
+        self._shadow(label, a, o, ball, axes, width, height)
+        level = rays.levels
+        np.multiply(label, np.int16(_LEVELS), out=level)
+        level += rays.level
+        self._ball(level, rays, a, o, ball, box, axes, width, height)
+        return level
+
+    def _on_plane(
+        self, a: np.ndarray, o: Vec3, z: float, rect: Rect, below: bool, tiles: bool
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Which pixels of ``rect`` see the horizontal plane at height ``z`` inside the room's
+        square (rays going down to it if ``below``, else up), as a bool mask, and with ``tiles``
+        the parity of the carpet tile each sees there (else an empty array). A homography in
+        float32 numpy (OpenCV's warpPerspective would wake its thread pool, which costs more
+        CPU than it saves on frames this small)."""
+        rows, cols = rect
+        (xc, xr, x0), (yc, yr, y0), (zc, zr, z0) = raster.plane_map(a, o, z, _TILE).tolist()
+        r = self._index[rows]
+        c = self._index[cols]
+        shape = (len(r), len(c))
+
+        def form(fc: float, fr: float, f0: float) -> np.ndarray:
+            return np.add((fr * r + f0)[:, None], fc * c, out=np.empty(shape, np.float32))
+
+        n = np.float32(self._cfg.size / _TILE)
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+            inv = form(zc, zr, z0)
+            np.reciprocal(inv, out=inv)  # 1 / dz, up to a positive factor
+            x = form(xc, xr, x0)
+            x *= inv
+            y = form(yc, yr, y0)
+            y *= inv
+            inside = np.less(inv, 0.0) if below else np.greater(inv, 0.0)
+            inside &= x >= 0.0
+            inside &= x < n
+            inside &= y >= 0.0
+            inside &= y < n
+            if not tiles:
+                return inside, np.empty(0, np.uint8)
+            # Tile indices (x, y >= 0 where it matters, so truncation is floor).
+            tx = x.astype(np.int16)
+            tx += y.astype(np.int16)
+        tx &= 1
+        return inside, tx.astype(np.uint8)
+
+    def _person(
+        self,
+        label: np.ndarray,
+        over: np.ndarray,
+        o: Vec3,
+        rotation: np.ndarray,
+        axes: list[list[float]],
+        width: int,
+        height: int,
+    ) -> None:
+        """The experimenter (outside the walls, so seen only ``over`` them): legs, shirt and
+        head, each band a prism drawn farthest from the camera's height first (a nearer band
+        hides the far side of the next)."""
+        if not _may_see(self._scenery[1].bounds, o, axes):
+            return
+        oz = o[2]
+        for _, _, what, corners in sorted(
+            self._bands, key=lambda b: -max(b[0] - oz, oz - b[1], 0.0)
+        ):
+            drawn = self._hull(corners, o, rotation, width, height)
+            if drawn is not None:
+                rect, mask = drawn
+                mask &= over[rect]
+                np.copyto(label[rect], np.uint8(what), where=mask)
+
+    def _box(
+        self,
+        label: np.ndarray,
+        o: Vec3,
+        rotation: np.ndarray,
+        axes: list[list[float]],
+        width: int,
+        height: int,
+    ) -> tuple[Rect, np.ndarray] | None:
+        """The speaker box (inside the room, nothing but the ball before it); its pixels."""
+        if not _may_see(self._scenery[0].bounds, o, axes):
+            return None
+        drawn = self._hull(self._box_corners, o, rotation, width, height)
+        if drawn is not None:
+            np.copyto(label[drawn[0]], np.uint8(_SPEAKER), where=drawn[1])
+        return drawn
+
+    @staticmethod
+    def _hull(
+        corners: np.ndarray, o: Vec3, rotation: np.ndarray, width: int, height: int
+    ) -> tuple[Rect, np.ndarray] | None:
+        """The pixels a convex solid with these vertices (N, 3) covers: rectangle and mask."""
+        points = raster.camera_points(corners, o, rotation, _NEAR)
+        if len(points) < 3:
+            return None
+        return raster.convex_mask(
+            raster.project(points, _TAN_HALF_FOV, width, height), width, height
+        )
+
+    def _shadow(
+        self,
+        label: np.ndarray,
+        a: np.ndarray,
+        o: Vec3,
+        ball: Vec3,
+        axes: list[list[float]],
+        width: int,
+        height: int,
+    ) -> None:
+        """The ball's shadow on the carpet, cast per pixel inside its footprint."""
+        r = 0.9 * self._cfg.ball_radius
+        disc = ((ball[0] - r, ball[1] - r, 0.0), (ball[0] + r, ball[1] + r, 0.0))
+        if not _may_see(disc, o, axes):
+            return
+        rect = self._footprint(disc, o, axes, width, height)
+        if rect is None:
+            return
+        # The floor point relative to the ball: (o - ball) + t d with t = -oz / dz, i.e.
+        # ((ox - bx) dz - oz dx) / dz: a homography, compared with r without dividing.
+        ox, oy, oz = o[0] - ball[0], o[1] - ball[1], o[2]
+        fx = ox * a[2] - oz * a[0]
+        fy = oy * a[2] - oz * a[1]
+        c = np.arange(rect[1].start, rect[1].stop, dtype=np.float32)
+        rr = np.arange(rect[0].start, rect[0].stop, dtype=np.float32)
+        nx, ny, dz = (
+            np.add.outer(np.float32(f[1]) * rr + np.float32(f[2]), np.float32(f[0]) * c)
+            for f in (fx, fy, a[2])
+        )
+        nx *= nx
+        ny *= ny
+        nx += ny
+        dark = nx < dz * dz * np.float32(r * r)
+        dark &= dz < 0.0
+        view = label[rect]
+        dark &= (view == _FLOOR) | (view == _FLOOR_ALT)
+        np.copyto(view, np.uint8(_SHADOW), where=dark)
+
+    def _ball(
+        self,
+        level: np.ndarray,
+        rays: _Rays,
+        a: np.ndarray,
+        o: Vec3,
+        ball: Vec3,
+        box: tuple[Rect, np.ndarray] | None,
+        axes: list[list[float]],
+        width: int,
+        height: int,
+    ) -> None:
+        """The shaded ball, cast per pixel inside its footprint (in float32, the ray's terms as
+        linear forms in the pixel indices), behind the box where that is nearer."""
+        radius = self._cfg.ball_radius
+        sphere = Sphere(ball, radius)
+        if not _may_see(sphere.bounds, o, axes):
+            return
+        rect = self._sphere_footprint(sphere, o, axes, width, height)
+        if rect is None:
+            return
+        oc = [o[k] - ball[k] for k in range(3)]
+        cc = oc[0] * oc[0] + oc[1] * oc[1] + oc[2] * oc[2] - radius * radius
+        rows, cols = rect
+        c = np.arange(cols.start, cols.stop, dtype=np.float32)
+        r = np.arange(rows.start, rows.stop, dtype=np.float32)
+
+        def linear(v: list[float], scale: float = 1.0) -> np.ndarray:
+            """``scale * d . v`` at every pixel of the rectangle."""
+            fc, fr, f0 = (float(x) * scale for x in v @ a)
+            return np.add.outer(np.float32(fr) * r + np.float32(f0), np.float32(fc) * c)
+
+        dir_sq = rays.dir_sq[rect]
+        if cc <= 0.0:  # the camera inside the ball (pressed onto it): its far side, in float64
+            d = self._rect_rays(a, rect)
+            t = sphere.hit(o, d, d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
+            on = np.isfinite(t)
+            t = np.where(on, t, 0.0).astype(np.float32)
+        else:
+            # The near root t = (-b - sqrt(b^2 - |d|^2 cc)) / |d|^2; both roots share a sign
+            # (their product is cc / |d|^2 > 0), positive where b < 0.
+            b = linear(oc)
+            disc = np.multiply(b, b)
+            disc -= dir_sq * np.float32(cc)
+            on = disc > 0.0
+            if self._ball_behind(sphere, o, axes):
+                on &= b < 0.0
+            np.maximum(disc, np.float32(0.0), out=disc)
+            t = np.sqrt(disc, out=disc)
+            t += b
+            t /= dir_sq
+            np.negative(t, out=t)
+        if box is not None and _overlap(rect, box[0]):
+            t_box = self._scenery[0].hit(o, self._rect_rays(a, rect))
+            on &= ~(t_box < t)
+        # Shading in brightness steps: vignette * (0.45 + 0.75 * max(cos, 0)), where
+        # cos * radius = (o - centre + t d) . light.
+        k = (_LEVELS - 1) / _SHADE_MAX
+        shade = linear(list(_LIGHT_DIR), 0.75 * k / radius)
+        shade *= t
+        shade += np.float32(sum(oc[i] * _LIGHT_DIR[i] for i in range(3)) * 0.75 * k / radius)
+        np.maximum(shade, np.float32(0.0), out=shade)
+        shade += np.float32(0.45 * k)
+        shade *= rays.vignette[rect]
+        lit = shade.astype(np.int16)
+        lit += np.int16(_BALL * _LEVELS)
+        np.copyto(level[rect], lit, where=on)
+
+    @staticmethod
+    def _ball_behind(sphere: Sphere, o: Vec3, axes: list[list[float]]) -> bool:
+        """Whether part of the ball may lie behind the camera (then some rays meet it backwards)."""
+        p = [sphere.centre[k] - o[k] for k in range(3)]
+        fwd = axes[0][0] * p[0] + axes[1][0] * p[1] + axes[2][0] * p[2]
+        return fwd <= sphere.radius
+
+    @staticmethod
+    def _rect_rays(a: np.ndarray, rect: Rect) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """World rays (x, y, z components, each (rows, columns)) of ``rect``'s pixels."""
+        c = np.arange(rect[1].start, rect[1].stop, dtype=np.float64)[None, :]
+        r = np.arange(rect[0].start, rect[0].stop, dtype=np.float64)[:, None]
+        return tuple(a[k, 0] * c + (a[k, 1] * r + a[k, 2]) for k in range(3))  # type: ignore[return-value]
+
+
+def _overlap(a: Rect, b: Rect) -> bool:
+    """Whether two pixel rectangles share a pixel."""
+    return (
+        a[0].start < b[0].stop
+        and b[0].start < a[0].stop
+        and a[1].start < b[1].stop
+        and b[1].start < a[1].stop
+    )
 
 
 def encode_jpeg(bgr: np.ndarray, quality: int) -> bytes:
