@@ -56,7 +56,10 @@ class CameraFrame:
         import cv2  # imported here: only callers that look at pixels pay for OpenCV
 
         if self.format == "jpeg":
-            img = cv2.imdecode(np.frombuffer(self.data, np.uint8), cv2.IMREAD_COLOR)
+            flags = cv2.IMREAD_COLOR
+            if not _may_hold_orientation(self.data):
+                flags |= cv2.IMREAD_IGNORE_ORIENTATION  # the same pixels, a quarter cheaper
+            img = cv2.imdecode(np.frombuffer(self.data, np.uint8), flags)
             if img is None:
                 raise CorruptFrame(f"camera frame {self.seq}: JPEG data does not decode")
             if img.shape[:2] != (self.height, self.width):
@@ -75,6 +78,16 @@ class CameraFrame:
             # OpenCV's full-range (JPEG) conversion wants Y, Cr, Cb.
             return cv2.cvtColor(np.ascontiguousarray(ycbcr[:, :, [0, 2, 1]]), cv2.COLOR_YCrCb2BGR)
         raise CorruptFrame(f"camera frame {self.seq}: unknown format {self.format!r}")
+
+
+def _may_hold_orientation(data: bytes) -> bool:
+    """Whether OpenCV could find an EXIF orientation in ``data`` (else imdecode may skip it).
+
+    OpenCV reads a JPEG's orientation from an APP1 (Exif) segment and nowhere else. A JPEG's
+    entropy-coded data never holds the bytes 0xFF 0xE1 (a 0xFF there is followed by 0x00 or a
+    restart marker), so a stray match only sends a frame the default way. Not a JPEG: True.
+    """
+    return data[:2] != b"\xff\xd8" or b"\xff\xe1" in data
 
 
 @dataclass(frozen=True, slots=True)
