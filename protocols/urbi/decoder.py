@@ -57,11 +57,15 @@ _LIST_TOKEN_RE = re.compile(rb' *(?:([\[\],])|"((?:[^"\\]|\\.)*)"|([^,\[\]" ]+))
 _NUMBER_LIST_RE = re.compile(
     rb"\[ *(?:((?:%(n)s) *(?:, *(?:%(n)s) *)*))?\] *" % {b"n": NUMBER_RE.pattern}
 )
+# Numbers as a kernel prints them (`%f`: -12.345678), no spaces: every match is one of
+# _NUMBER_LIST_RE with the same inside, so it parses to the same tuple.
+_PLAIN_LIST_RE = re.compile(rb"\[(-?\d+\.\d+(?:,-?\d+\.\d+)*)\]")
 _SIZE_DIGITS_MAX = 18  # a longer size is refused outright, so int() never sees a huge string
 _UINT_DIGITS_MAX = 9  # width, height, rate...: larger is not an image/sound header
 _TAG_CACHE_MAX = 512
 _NL = 0x0A
 _LBRACKET = 0x5B
+_Typed = tuple[type[Message], tuple] | None  # see _typed_params
 
 
 class PayloadError(ProtocolError):
@@ -130,6 +134,9 @@ _OUTER, _VALUE, _VALUE_OR_CLOSE, _COMMA_OR_CLOSE = range(4)
 
 def _parse_list(payload: bytes) -> tuple:
     """Parse `[a,b,"c",[d]]`: numbers -> float, strings -> str, lists -> tuple."""
+    plain = _PLAIN_LIST_RE.fullmatch(payload)
+    if plain is not None:  # how a kernel prints a sensor list: ~2.5x cheaper to recognise
+        return tuple(map(float, plain.group(1).split(b",")))
     flat = _NUMBER_LIST_RE.fullmatch(payload)
     if flat is None:
         return _parse_list_tokens(payload)
@@ -201,21 +208,39 @@ def _wav_params(data: bytes) -> tuple[int, int, int] | None:
 
 def binary_message(time_ms: int, tag: str | None, params: tuple[str, ...], data: bytes) -> Message:
     """Type a BIN by its params: image, sound, or a generic BinaryMessage if neither fits."""
+    typed = _typed_params(params)
+    if typed is not None:
+        kind, fields = typed
+        return kind(time_ms, tag, *fields, data)
+    return _untyped_message(time_ms, tag, params, data)
+
+
+def _typed_params(params: tuple[str, ...]) -> tuple[type[Message], tuple] | None:
+    """The message type and header fields when ``params`` alone make the BIN an image or a
+    sound; None when they do not (a wav typed by its data, or a BinaryMessage)."""
     kind = params[0] if params else ""
     if kind in IMAGE_FORMATS and len(params) == 3:
         width, height = _uint(params[1]), _uint(params[2])
         if width is not None and height is not None:
-            return ImageMessage(time_ms, tag, kind, width, height, data)
+            return ImageMessage, (kind, width, height)
     elif kind in SOUND_FORMATS and len(params) == 5:
         numbers = [_uint(p) for p in params[1:]]
         if None not in numbers:
-            return SoundMessage(time_ms, tag, kind, *numbers, data)
-    elif kind == "wav" and len(params) == 1:
+            return SoundMessage, (kind, *numbers)
+    return None
+
+
+def _untyped_message(
+    time_ms: int, tag: str | None, params: tuple[str, ...], data: bytes
+) -> Message:
+    """A BIN whose params do not type it (see :func:`_typed_params`): a wav header's own
+    figures, else a BinaryMessage."""
+    if params == ("wav",):
         found = _wav_params(data)
         if found is not None:
             channels, rate, bits = found
             sample_format = SAMPLE_UNSIGNED if bits == 8 else SAMPLE_SIGNED  # as in WAV itself
-            return SoundMessage(time_ms, tag, kind, channels, rate, bits, sample_format, data)
+            return SoundMessage(time_ms, tag, "wav", channels, rate, bits, sample_format, data)
     return BinaryMessage(time_ms, tag, params, data)
 
 
@@ -237,8 +262,10 @@ class UrbiDecoder:
         self._base = 0  # stream offset of _buf[0]
         self._scan = 0  # index in _buf up to which the current line is known to have no \n
         self._skipping = False  # looking for a resync point after an error
-        self._bin: tuple[int, str | None, tuple[str, ...], int] | None = None  # header read
+        self._bin: tuple[int, str | None, tuple[str, ...], int, _Typed] | None = None  # header
         self._tags: dict[bytes, str] = {}
+        # A BIN header's words after the size -> (params, typed): a stream repeats a few.
+        self._bin_params: dict[bytes, tuple[tuple[str, ...], _Typed]] = {}
 
     @property
     def buffered(self) -> int:
@@ -267,14 +294,17 @@ class UrbiDecoder:
         while True:
             pos = self._pos
             if self._bin is not None:
-                time_ms, tag, params, size = self._bin
+                time_ms, tag, params, size, typed = self._bin
                 end = pos + size
                 if len(buf) < end:
                     return self._wait()
                 data = bytes(memoryview(buf)[pos:end])
                 self._pos = end
                 self._bin = None
-                return binary_message(time_ms, tag, params, data)
+                if typed is not None:
+                    kind, fields = typed
+                    return kind(time_ms, tag, *fields, data)
+                return _untyped_message(time_ms, tag, params, data)
             if self._skipping:
                 match = RESYNC_RE.search(buf, pos)
                 if match is None:
@@ -323,7 +353,7 @@ class UrbiDecoder:
             start = prefix.end()
             payload = bytes(buf[start:newline])
             self._pos = newline + 1
-            if is_bin_header(payload):
+            if payload[:3] == b"BIN" and (len(payload) == 3 or payload[3] == 0x20):  # BIN header
                 self._bin = self._bin_header(payload, int(raw_time), tag, self._base + start)
                 continue
             try:
@@ -333,8 +363,21 @@ class UrbiDecoder:
 
     def _bin_header(
         self, payload: bytes, time_ms: int, tag: str | None, offset: int
-    ) -> tuple[int, str | None, tuple[str, ...], int]:
+    ) -> tuple[int, str | None, tuple[str, ...], int, _Typed]:
         """Check a BIN header; on error skip to a resync point (the data cannot be framed)."""
+        # `BIN <size> <words>` with one space after BIN: the words split as below would split
+        # them, and a stream repeats a few headers' words, so they are typed once.
+        size_word, _, rest = payload[4:].partition(b" ")
+        if size_word.isdigit() and len(size_word) <= _SIZE_DIGITS_MAX:
+            size = int(size_word)
+            if size <= self.max_binary:
+                known = self._bin_params.get(rest)
+                if known is None:
+                    params = tuple(word.decode("latin-1") for word in rest.split(b" ") if word)
+                    known = (params, _typed_params(params))
+                    if len(self._bin_params) < _TAG_CACHE_MAX:
+                        self._bin_params[rest] = known
+                return (time_ms, tag, known[0], size, known[1])
         words = [word for word in payload.split(b" ") if word]
         size_word = words[1] if len(words) > 1 else b""
         if not size_word.isdigit():
@@ -346,7 +389,7 @@ class UrbiDecoder:
                 f"BIN size {size_word[:24].decode()} exceeds max_binary={self.max_binary}", offset
             )
         params = tuple(word.decode("latin-1") for word in words[2:])
-        return (time_ms, tag, params, int(size_word))
+        return (time_ms, tag, params, int(size_word), _typed_params(params))
 
     def _fail_skip(self, pos: int) -> None:
         # The bad bytes start at pos; look for a resync point from the next byte on.

@@ -288,3 +288,41 @@ def test_float_list_fast_encoding_equals_item_by_item(items, time_ms, tag):
     expected = b"[" + b",".join(format_number(x) for x in items) + b"]"
     wire = encode(ListMessage(time_ms, tag, items))
     assert wire[wire.index(b"] ") + 2 :] == expected + b"\n"
+
+
+@FAST
+@given(st.lists(st.floats(allow_nan=False, allow_infinity=False).map(lambda x: b"%f" % x),
+                min_size=1, max_size=40))
+def test_a_kernels_plain_number_list_takes_the_plain_path_with_the_same_numbers(words):
+    payload = b"[" + b",".join(words) + b"]"
+    assert decoder_module._PLAIN_LIST_RE.fullmatch(payload) is not None  # the plain path ran
+    assert _same(decoder_module._parse_list(payload), decoder_module._parse_list_tokens(payload))
+
+
+_bin_words = st.one_of(
+    st.sampled_from(["jpeg", "YCbCr", "rgb", "raw", "wav", "x", "0", "16000", "1x", "é"]),
+    uints.map(str),
+    st.integers(min_value=10**9, max_value=10**10).map(str),  # too wide for a dimension
+)
+_spaces = st.sampled_from([b" ", b" ", b"  ", b"   "])
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.lists(_bin_words, max_size=6), st.lists(_spaces, min_size=8, max_size=8),
+       st.lists(st.integers(min_value=0, max_value=40), min_size=1, max_size=3),
+       st.sampled_from([b"", b" ", b"  "]), tags)
+def test_a_bin_header_types_its_data_by_its_words_however_spaced(words, spaces, sizes, tail, tag):
+    """The decoder's typed headers (cached by the words after the size) give what
+    binary_message gives for the header's words, for any spacing and for several messages
+    of one header with different sizes."""
+    header_words = b"".join(spaces[i % 8] + w.encode("latin-1") for i, w in enumerate(words))
+    prefix = b"[00000007:%s] " % tag.encode() if tag else b"[00000007] "
+    stream, expected = b"", []
+    for k, size in enumerate(sizes):
+        body = bytes((k + i) % 256 for i in range(size))
+        stream += prefix + b"BIN" + spaces[k] + b"%d" % size + header_words + tail + b"\n" + body
+        expected.append(decoder_module.binary_message(7, tag, tuple(words), body))
+    dec, events = UrbiDecoder(), []
+    dec.feed(stream)
+    drain(dec, events)
+    assert comparable(events) == comparable(expected)
