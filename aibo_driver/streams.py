@@ -31,37 +31,46 @@ class LatestSlot(Generic[T]):
     """Holds the newest item; readers can wait for one newer than what they have."""
 
     def __init__(self) -> None:
-        self._cond = threading.Condition()
+        # The lock is taken bare (C-level) where nobody waits; the condition wakes waiters,
+        # and only when there are some: a put or get 31 times a second costs one lock.
+        self._lock = threading.Lock()
+        self._cond = threading.Condition(self._lock)
+        self._waiting = 0  # threads in wait_newer
         self._item: T | None = None
         self._version = 0  # bumps on every put
         self._read_version = 0
         self.unread_replaced = 0  # items replaced before anybody read them
 
     def put(self, item: T) -> None:
-        with self._cond:
+        with self._lock:
             if self._version != self._read_version and self._item is not None:
                 self.unread_replaced += 1
             self._item = item
             self._version += 1
-            self._cond.notify_all()
+            if self._waiting:
+                self._cond.notify_all()
 
     def get(self) -> T | None:
         """The newest item, or None if nothing arrived yet."""
-        with self._cond:
+        with self._lock:
             self._read_version = self._version
             return self._item
 
     @property
     def version(self) -> int:
         """How many items were ever put (pass it to :meth:`wait_newer`)."""
-        with self._cond:
+        with self._lock:
             return self._version
 
     def wait_newer(self, version: int, timeout: float | None) -> T | None:
         """Block until an item newer than ``version`` arrives; None on timeout."""
-        with self._cond:
-            if not self._cond.wait_for(lambda: self._version > version, timeout):
-                return None
+        with self._lock:
+            self._waiting += 1
+            try:
+                if not self._cond.wait_for(lambda: self._version > version, timeout):
+                    return None
+            finally:
+                self._waiting -= 1
             self._read_version = self._version
             return self._item
 
@@ -72,7 +81,9 @@ class AudioSubscription:
     def __init__(self, stream: AudioStream, maxlen: int, warn: bool = True) -> None:
         self._stream = stream
         self._warn = warn
-        self._cond = threading.Condition()
+        self._lock = threading.Lock()  # as in LatestSlot: bare, the condition only to wake
+        self._cond = threading.Condition(self._lock)
+        self._waiting = 0  # threads in get()
         self._queue: deque[AudioChunk] = deque()
         self._maxlen = maxlen
         self._carry = 0  # chunks dropped with the queue empty, charged to the next one
@@ -80,7 +91,7 @@ class AudioSubscription:
         self.closed = False
 
     def _push(self, chunk: AudioChunk) -> None:
-        with self._cond:
+        with self._lock:
             if self._carry:
                 chunk = dataclasses.replace(chunk, gap=chunk.gap + self._carry)
                 self._carry = 0
@@ -92,24 +103,33 @@ class AudioSubscription:
                     self._stream._count_overflow()
                 head = self._queue[0]
                 self._queue[0] = dataclasses.replace(head, gap=head.gap + 1 + lost.gap)
-            self._cond.notify_all()
+            if self._waiting:
+                self._cond.notify_all()
 
     def get(self, timeout: float | None = None) -> AudioChunk | None:
         """The oldest queued chunk; waits up to ``timeout`` s (None = forever); None on timeout."""
-        with self._cond:
-            if not self._cond.wait_for(lambda: self._queue or self.closed, timeout):
+        with self._lock:
+            if self._queue:  # the common case: no waiting, no predicate
+                return self._queue.popleft()
+            if self.closed or timeout == 0:
                 return None
+            self._waiting += 1
+            try:
+                if not self._cond.wait_for(lambda: self._queue or self.closed, timeout):
+                    return None
+            finally:
+                self._waiting -= 1
             return self._queue.popleft() if self._queue else None
 
     def drain(self) -> list[AudioChunk]:
         """Every queued chunk, oldest first, without waiting."""
-        with self._cond:
+        with self._lock:
             out = list(self._queue)
             self._queue.clear()
             return out
 
     def __len__(self) -> int:
-        with self._cond:
+        with self._lock:
             return len(self._queue)
 
     def iterate(self, timeout: float) -> Iterator[AudioChunk]:
@@ -121,7 +141,7 @@ class AudioSubscription:
             yield chunk
 
     def close(self) -> None:
-        with self._cond:
+        with self._lock:
             self.closed = True
             self._cond.notify_all()
         self._stream._unsubscribe(self)

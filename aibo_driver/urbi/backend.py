@@ -35,6 +35,39 @@ log = logging.getLogger(__name__)
 _RECV_BYTES = 1 << 18
 
 
+class _Done:
+    """What :class:`threading.Event` does for one request (``set`` once, ``is_set``, ``wait``)
+    on one bare lock: an Event builds a Condition, and a fresh lock each time it waits, for
+    every advance (31 a second).
+
+    ``set`` is called at most once: by the thread that took the request out of the pending
+    table (the reader with its reply, or whoever fails the pending requests).
+    """
+
+    __slots__ = ("_flag", "_lock")
+
+    def __init__(self) -> None:
+        self._flag = False
+        self._lock = threading.Lock()
+        self._lock.acquire()  # held until set
+
+    def set(self) -> None:
+        self._flag = True
+        self._lock.release()
+
+    def is_set(self) -> bool:
+        return self._flag
+
+    def wait(self, timeout: float | None = None) -> bool:
+        """True once set, False after ``timeout`` s (None: no limit) without it."""
+        if self._flag:
+            return True
+        if not self._lock.acquire(timeout=-1 if timeout is None else max(timeout, 0.0)):
+            return self._flag
+        self._lock.release()  # left open: any later wait returns at once
+        return True
+
+
 class Pending:
     """A request waiting for the reply that carries its tag."""
 
@@ -46,7 +79,7 @@ class Pending:
         self.sent = 0.0
         self.received = 0.0
         self.message: Message | None = None
-        self.done = threading.Event()
+        self.done = _Done()
         self.ms = 0  # a pipelined advance: its robot ms, and the stream events its cycles sent
         self.events: list[Event] | None = None
 

@@ -98,3 +98,31 @@ def test_iterate_drains_then_stops_when_the_stream_is_quiet():
     assert [c.seq for c in sub.iterate(timeout=0)] == [0, 1, 2]
     threading.Timer(0.05, publish, args=(stream, [3])).start()
     assert [c.seq for c in sub.iterate(timeout=0.3)] == [3]
+
+
+def test_a_waiting_subscriber_is_woken_by_a_chunk_and_by_close():
+    stream = AudioStream()
+    sub = stream.subscribe()
+    assert sub.get(timeout=0) is None
+    assert sub.get(timeout=0.01) is None
+    threading.Timer(0.05, publish, args=(stream, [7])).start()
+    t0 = time.monotonic()
+    chunk = sub.get(timeout=2.0)
+    assert chunk is not None and chunk.seq == 7 and time.monotonic() - t0 < 1.0
+    threading.Timer(0.05, sub.close).start()
+    t0 = time.monotonic()
+    assert sub.get(timeout=2.0) is None and time.monotonic() - t0 < 1.0
+
+
+def test_two_threads_waiting_on_one_slot_are_both_woken():
+    slot: LatestSlot[int] = LatestSlot()
+    got: list[int | None] = []
+    waiters = [threading.Thread(target=lambda: got.append(slot.wait_newer(0, 2.0)))
+               for _ in range(2)]
+    for w in waiters:
+        w.start()
+    time.sleep(0.05)
+    slot.put(5)
+    for w in waiters:
+        w.join(2.0)
+    assert got == [5, 5]
