@@ -19,7 +19,9 @@ from __future__ import annotations
 import functools
 import itertools
 import logging
+import operator
 import re
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -99,16 +101,16 @@ DISTANCES = ("distanceNear", "distance", "distanceChest")
 ACCEL = ("accelX", "accelY", "accelZ")
 #: The devices of one sensor frame, in the order the sensor loop reads them.
 SENSOR_ORDER: tuple[str, ...] = (*ers7.URBI_JOINT_ORDER, *TOUCH, *BUTTONS, *DISTANCES, *ACCEL)
-# A frame's groups of SENSOR_ORDER: each one's slice of the values and its devices' (name,
-# SI factor), looked up once, so that a frame (31 a second) costs one multiplication a device.
-_Group = tuple[slice, tuple[tuple[str, float], ...]]
+# A frame's groups of SENSOR_ORDER: each one's slice of the values, its devices' names and SI
+# factors, looked up once, so that a frame (31 a second) costs one multiplication a device.
+_Group = tuple[slice, tuple[str, ...], tuple[float, ...]]
 
 
 def _groups(*names: tuple[str, ...]) -> list[_Group]:
     out, start = [], 0
     for group in names:
-        factors = tuple((n, ers7.si_per_wire(n)) for n in group)
-        out.append((slice(start, start + len(group)), factors))
+        factors = tuple(ers7.si_per_wire(n) for n in group)
+        out.append((slice(start, start + len(group)), group, factors))
         start += len(group)
     return out
 
@@ -117,6 +119,7 @@ _JOINTS, _TOUCH, _BUTTONS, _DISTANCES, _ACCEL = _groups(
     ers7.URBI_JOINT_ORDER, TOUCH, BUTTONS, DISTANCES, ACCEL
 )
 _FLOAT_ONLY = {float}
+_HALF = 0.5  # a button reads pressed at >= 0.5 (_HALF.__le__(v))
 
 _BATTERY_RE = re.compile(r"Battery at ([0-9.]+) ?%")
 _VERSION_RE = re.compile(r"URBI Kernel version (\d+)\.(\d+)")
@@ -202,6 +205,7 @@ class UrbiSession:
         self.battery: float | None = None
         self.kernel_version: tuple[int, int] | None = None
         self._walks: dict[tuple[WalkPlan, int, str], bytes] = {}  # walk_commands' results
+        self._streams = self._stream_routes()  # rebuilt when the banner renames the tags
 
     def check_version(self, url: str) -> None:
         """Check the kernel version the banner named.
@@ -235,6 +239,15 @@ class UrbiSession:
 
     def _dispatch(self, msg: Message, received: float) -> Event | None:
         tag = msg.tag or ""
+        streams = self._streams
+        if streams[0] is not self.tags:
+            streams = self._streams = self._stream_routes()
+        route = streams[1].get(tag)
+        if route is not None and not isinstance(msg, ErrorMessage):  # the bulk: straight there
+            try:
+                return route(msg, received)
+            except _BadPayload as err:
+                return Fault(f"{tag}: {err}")
         if tag == "start" or tag == "ident":
             return self._banner(msg)
         if tag.startswith(_REQUEST_PREFIX):
@@ -260,6 +273,14 @@ class UrbiSession:
             if found:
                 return self._set_battery(float(found.group(1)) / 100.0)
         return Unsolicited(msg)
+
+    def _stream_routes(self) -> tuple[Tags, dict[str, Callable[[Message, float], Event]]]:
+        """The handlers of this connection's sensor, camera and audio tags (their messages
+        but errors, which are RobotErrorEvents): the tail of :meth:`_dispatch` would reach
+        the same handler, as no stream tag is ``start``, ``ident`` or a request's."""
+        tags = self.tags
+        return tags, {tags.camera: self._camera, tags.audio: self._audio,
+                      tags.sensors: self._sensors}
 
     def _banner(self, msg: Message) -> Event | None:
         text = getattr(msg, "text", None) or str(getattr(msg, "value", ""))
@@ -342,9 +363,9 @@ class UrbiSession:
             seq=cycle_seq(t),
             joints=_si_dict(_JOINTS, values),
             touch=_si_dict(_TOUCH, values),
-            buttons={n: v >= 0.5 for n, v in zip(BUTTONS, values[_BUTTONS[0]], strict=True)},
+            buttons=dict(zip(BUTTONS, map(_HALF.__le__, values[_BUTTONS[0]]), strict=True)),
             distances=_si_dict(_DISTANCES, values),
-            accel=tuple(v * f for (_, f), v in zip(_ACCEL[1], values[_ACCEL[0]], strict=True)),
+            accel=tuple(map(operator.mul, values[_ACCEL[0]], _ACCEL[2])),
             battery=self.battery,
             received=received,
         )
@@ -541,8 +562,8 @@ class _BadPayload(Exception):
 
 def _si_dict(group: _Group, values) -> dict[str, float]:
     """{name: SI value} of one group of a frame's wire values."""
-    where, devices = group
-    return {n: v * f for (n, f), v in zip(devices, values[where], strict=True)}
+    where, names, factors = group
+    return dict(zip(names, map(operator.mul, values[where], factors), strict=True))  # v * f
 
 
 def _describe(msg: Message) -> str:
