@@ -4,8 +4,10 @@
 player and, when its server sends no usable observation vectors, the Link client) computes the
 observation the same way: the latest sensor frame, the latest camera frame, and every
 microphone chunk since the previous call.
-Each frame is fed once, however often ``observe()`` is called. The feeder follows the audio
-from its creation (the last 64 chunks, 2 s), so the first observation already hears the room.
+Each frame is fed once, however often ``observe()`` is called; a camera frame is decoded only
+when an observation's ball (or camera age) is read, and a corrupt one is reported then. The
+feeder follows the audio from its creation (the last 64 chunks, 2 s), so the first observation
+already hears the room.
 """
 
 from __future__ import annotations
@@ -61,16 +63,18 @@ class ObservationFeeder:
                 self._perception.update_sensors(frame)
             image = self._camera.get()
             if image is not None and image is not seen_camera:
-                try:
-                    self._perception.update_camera(image)
-                except CorruptFrame as err:
-                    log.warning("camera frame skipped: %s", err)
-                    if self._on_corrupt is not None:
-                        self._on_corrupt(err)
+                # Decoded when an observation's ball is read (a brain reads it now and then).
+                self._perception.defer_camera(image, self._skipped)
             for chunk in self._audio_sub.drain():
                 self._perception.update_audio(chunk)
             self._seen = (frame, image)
             return self._perception.observation()
+
+    def _skipped(self, err: CorruptFrame) -> None:
+        """A camera frame that does not decode (found when it was decoded)."""
+        log.warning("camera frame skipped: %s", err)
+        if self._on_corrupt is not None:
+            self._on_corrupt(err)
 
     def close(self) -> None:
         """Stop following the audio stream."""

@@ -15,6 +15,7 @@ importable from here too.
 from __future__ import annotations
 
 import math
+import threading
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, ClassVar
 
@@ -33,7 +34,7 @@ from aibo_driver.perception.vision import (
 from protocols import ers7
 
 if TYPE_CHECKING:
-    from collections.abc import Mapping, Sequence
+    from collections.abc import Callable, Mapping, Sequence
 
     from aibo_driver.types import AudioChunk, CameraFrame, SensorFrame
 
@@ -65,6 +66,7 @@ _TOUCH_THRESHOLDS = {
 }
 
 _NAN = math.nan
+_DEFER_MAX = 32  # deferred camera frames kept at most (~100 kB of JPEG) before one is decoded
 
 
 @dataclass(frozen=True, slots=True)
@@ -310,6 +312,106 @@ def _rebuild(klass: type, values: Mapping[str, float]) -> object:
     return klass(**out)
 
 
+class _DeferredCamera:
+    """The camera fields of one observation (``ball``, ``camera_age``) before anybody read them:
+    the frame is decoded and segmented on the first read (see :meth:`Perception.defer_camera`),
+    and the values are exactly those an eager observation would have held."""
+
+    __slots__ = ("_head_down", "_now", "_source", "_values")
+
+    def __init__(self, perception: Perception, view: _CameraView, now: float,
+                 head_down: bool) -> None:
+        self._source: tuple[Perception, _CameraView] | None = (perception, view)
+        self._now = now
+        self._head_down = head_down
+        self._values: dict[str, object] | None = None
+
+    def value(self, name: str) -> object:
+        values = self._values
+        if values is None:
+            source = self._source  # None: another thread has just set _values
+            if source is None:
+                values = self._values
+                assert values is not None
+                return values[name]
+            perception, view = source  # threads both here compute the same values
+            blob, camera_time = perception._resolve(view)
+            values = {
+                "ball": _ball(blob, self._head_down, perception.config),
+                "camera_age": self._now - camera_time,
+            }
+            self._values = values
+            self._source = None  # the frames can go
+        return values[name]
+
+
+def _deferrable(name: str) -> property:
+    """Observation's ``name`` field read through its slot, resolving a _DeferredCamera there
+    the first time (the slot then holds the value: later reads, ==, repr, pickling, replace and
+    to_vector see a plain field)."""
+    slot = Observation.__dict__[name]  # the dataclass's slot descriptor
+
+    def get(self: Observation) -> object:
+        value = slot.__get__(self, Observation)
+        if type(value) is _DeferredCamera:
+            value = value.value(name)
+            slot.__set__(self, value)
+        return value
+
+    return property(get, slot.__set__, doc=f"The observation's {name} (see OBSERVATION.md).")
+
+
+for _name in ("ball", "camera_age"):
+    setattr(Observation, _name, _deferrable(_name))
+
+
+def _ball(blob: PinkBlob, head_down: bool, c: PerceptionConfig) -> BallObservation:
+    """The ball fields of a segmentation, with the head pose's ``head_down``."""
+    blob_208 = blob.scaled(blob.blob_pixels)
+    visible = blob_208 >= max(c.min_ball_pixels, 1e-9)
+    between = (
+        head_down
+        and visible
+        and blob_208 >= c.forelimb_min_pixels
+        and blob.y >= c.forelimb_min_y
+    )
+    return BallObservation(
+        pink_pixels=blob.pink_pixels,
+        pink_pixels_208=blob.scaled(blob.pink_pixels),
+        pink_fraction=blob.pink_pixels / blob.frame_pixels,
+        visible=visible,
+        x=blob.x if visible else _NAN,
+        y=blob.y if visible else _NAN,
+        head_down=head_down,
+        between_forelimbs=between,
+    )
+
+
+class _CameraView:
+    """The camera state (segmentation, robot time) once one more frame has been fed with
+    :meth:`Perception.defer_camera`: the frame's if it decodes, else the previous state
+    (``prev``: the view before, or a known (blob, time)). ``result`` caches it."""
+
+    __slots__ = ("depth", "frame", "latest", "on_corrupt", "prev", "result")
+
+    def __init__(
+        self,
+        frame: CameraFrame,
+        prev: _CameraView | tuple[PinkBlob, float],
+        on_corrupt: Callable[[PerceptionError], None] | None,
+    ) -> None:
+        self.frame: CameraFrame | None = frame
+        self.prev = prev
+        self.on_corrupt = on_corrupt
+        self.result: tuple[PinkBlob, float] | None = None
+        earlier, self.depth = (
+            (prev.latest, prev.depth + 1) if isinstance(prev, _CameraView) else (prev[1], 1)
+        )
+        t = float(frame.robot_time)
+        # The newest camera time this state can have, whichever frames decode (NaN: none).
+        self.latest = earlier if math.isnan(t) or earlier > t else t
+
+
 # ---------------------------------------------------------------------------- perception
 
 
@@ -332,6 +434,9 @@ class Perception:
         self._pink = {False: (lower, upper), True: (lower[[0, 2, 1]], upper[[0, 2, 1]])}
         self._camera_buffers: dict[tuple[int, int], tuple[np.ndarray, np.ndarray]] = {}
         self._blob = NO_BLOB
+        # defer_camera: the state after the frames fed since (None: _blob/_camera_time is it)
+        self._camera_view: _CameraView | None = None
+        self._camera_lock = threading.Lock()  # a deferred frame may be decoded in any thread
         # audio: smoothed mean-square levels (tone, whistle, broadband) x (L, R)
         self._levels: np.ndarray | None = None
         self._last_samples: np.ndarray | None = None
@@ -348,7 +453,65 @@ class Perception:
 
     # -- camera
     def update_camera(self, frame: CameraFrame) -> None:
-        """Segment the pink ball in a JPEG or raw YCbCr frame (208x160, 104x80 or 52x40)."""
+        """Segment the pink ball in a JPEG or raw YCbCr frame (208x160, 104x80 or 52x40).
+
+        Raises :class:`PerceptionError` for a frame that does not decode (the state is kept).
+        """
+        if self._camera_view is not None:  # deferred frames first: they came before this one
+            self._blob, self._camera_time = self._resolve(self._camera_view)
+            self._camera_view = None
+        with self._camera_lock:  # the buffers are shared with deferred frames' decoding
+            self._blob, self._camera_time = self._segment(frame)
+
+    def defer_camera(
+        self, frame: CameraFrame, on_corrupt: Callable[[PerceptionError], None] | None = None
+    ) -> None:
+        """:meth:`update_camera`, but the frame is decoded only when an observation's ``ball``
+        or ``camera_age`` is read: a brain that looks at the ball now and then decodes a frame
+        now and then. Every value read is the one :meth:`update_camera` would have given.
+
+        A frame that does not decode is found when it is decoded (the previous good frame's
+        state is kept, as with update_camera): ``on_corrupt(err)`` is called then, in the
+        thread that read the observation. A frame superseded before anybody looked is never
+        decoded, so it is never reported.
+        """
+        view = self._camera_view
+        if view is not None and view.result is not None:  # decoded since: that is the state
+            self._blob, self._camera_time = view.result
+            view = None
+        prev = view if view is not None else (self._blob, self._camera_time)
+        self._camera_view = view = _CameraView(frame, prev, on_corrupt)
+        if view.depth > _DEFER_MAX:  # bound the frames kept: decode the newest (it usually is)
+            self._blob, self._camera_time = self._resolve(view)
+            self._camera_view = None
+
+    def _resolve(self, view: _CameraView) -> tuple[PinkBlob, float]:
+        """The camera state of ``view``: its newest frame that decodes, newest first."""
+        with self._camera_lock:
+            chain: list[_CameraView] = []
+            node: _CameraView | tuple[PinkBlob, float] = view
+            while isinstance(node, _CameraView) and node.result is None:
+                frame = node.frame
+                assert frame is not None  # a view without a result still holds its frame
+                try:
+                    result = self._segment(frame)
+                except PerceptionError as err:
+                    if node.on_corrupt is not None:
+                        node.on_corrupt(err)
+                    chain.append(node)
+                    node = node.prev
+                    continue
+                chain.append(node)
+                break
+            else:
+                result = node.result if isinstance(node, _CameraView) else node
+            for done in chain:  # every view from the good frame on has its state
+                done.result, done.frame, done.prev, done.on_corrupt = result, None, result, None
+            assert view.result is not None
+            return view.result
+
+    def _segment(self, frame: CameraFrame) -> tuple[PinkBlob, float]:
+        """(segmentation, robot time) of one frame; raises :class:`PerceptionError`."""
         size = (int(frame.height), int(frame.width))
         buffers = self._camera_buffers.get(size)
         if buffers is None:  # reused frame after frame: no fresh 100 kB arrays 30 times a second
@@ -356,8 +519,7 @@ class Perception:
             self._camera_buffers = {size: buffers}
         image, is_ycbcr = frame_image(frame, out=buffers[0])
         lower, upper = self._pink[is_ycbcr]
-        self._blob = segment_pink(image, lower, upper, mask=buffers[1])
-        self._camera_time = float(frame.robot_time)
+        return segment_pink(image, lower, upper, mask=buffers[1]), float(frame.robot_time)
 
     # -- audio
     def update_audio(self, chunk: AudioChunk) -> None:
@@ -470,31 +632,30 @@ class Perception:
     def observation(self) -> Observation:
         """The observation from the latest input of every stream."""
         c = self.config
-        streams = (self._camera_time, self._audio_time, self._sensors_time)
+        view = self._camera_view
+        if view is not None:
+            if view.result is not None:  # decoded already (an observation's ball was read)
+                self._blob, self._camera_time = view.result
+                self._camera_view = view = None
+            else:
+                others = [t for t in (self._audio_time, self._sensors_time) if not math.isnan(t)]
+                # robot_time is the newest stream time: it needs the frames decoded unless no
+                # camera time they may leave is newer than the other streams' (lockstep: same).
+                if not others or view.latest > max(others):
+                    self._blob, self._camera_time = self._resolve(view)
+                    self._camera_view = view = None
+        camera_time = _NAN if view is not None else self._camera_time
+        streams = (camera_time, self._audio_time, self._sensors_time)
         times = [t for t in streams if not math.isnan(t)]
         now = max(times) if times else _NAN
-        blob = self._blob
-        blob_208 = blob.scaled(blob.blob_pixels)
-        visible = blob_208 >= max(c.min_ball_pixels, 1e-9)
         pitch = self._joints["neck"] + self._joints["headTilt"]
         pan = abs(self._joints["headPan"])
         head_down = bool(pitch <= c.head_down_pitch and pan <= c.head_down_pan)
-        between = (
-            head_down
-            and visible
-            and blob_208 >= c.forelimb_min_pixels
-            and blob.y >= c.forelimb_min_y
-        )
-        ball = BallObservation(
-            pink_pixels=blob.pink_pixels,
-            pink_pixels_208=blob.scaled(blob.pink_pixels),
-            pink_fraction=blob.pink_pixels / blob.frame_pixels,
-            visible=visible,
-            x=blob.x if visible else _NAN,
-            y=blob.y if visible else _NAN,
-            head_down=head_down,
-            between_forelimbs=between,
-        )
+        if view is None:
+            ball: BallObservation | _DeferredCamera = _ball(self._blob, head_down, c)
+            camera_age: float | _DeferredCamera = now - self._camera_time
+        else:
+            ball = camera_age = _DeferredCamera(self, view, now, head_down)
         tone, whistle, broad = self._sound_levels()
         clap = self._audio_time - self._clap_time <= c.event_hold
         back_pat = any(self._touch[n] for n in BACK_PADS) or (
@@ -502,10 +663,10 @@ class Perception:
         )
         return Observation(
             robot_time=now,
-            camera_age=now - self._camera_time,
+            camera_age=camera_age,  # type: ignore[arg-type]  # a float once read
             audio_age=now - self._audio_time,
             sensors_age=now - self._sensors_time,
-            ball=ball,
+            ball=ball,  # type: ignore[arg-type]  # a BallObservation once read
             tone=tone,
             whistle=whistle,
             broadband=broad,
