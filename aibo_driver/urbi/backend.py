@@ -112,6 +112,7 @@ class UrbiConnection:
         self._on_down = on_down
         self._sock: socket.socket | None = None
         self._send_lock = threading.Lock()
+        self._outbox: list[bytes] = []  # deferred motion commands (pipeline), under _send_lock
         self._pending: dict[str, Pending] = {}
         self._pending_lock = threading.Lock()
         self._reader: threading.Thread | None = None
@@ -161,6 +162,10 @@ class UrbiConnection:
         self._closing = True
         sock, self._sock = self._sock, None
         if sock is not None:
+            with contextlib.suppress(OSError), self._send_lock:  # what was deferred goes first
+                if self._outbox and self.alive:
+                    sock.sendall(b"".join(self._outbox))
+                self._outbox.clear()
             with contextlib.suppress(OSError):
                 sock.shutdown(socket.SHUT_RDWR)
             sock.close()
@@ -172,12 +177,29 @@ class UrbiConnection:
     # ---- output
 
     def send(self, data: bytes) -> None:
-        """Send bytes (whole statements); :class:`LinkLost` if the link is down."""
+        """Send bytes (whole statements), behind any deferred motion commands;
+        :class:`LinkLost` if the link is down."""
+        self._send(data, defer=False)
+
+    def _send_motion(self, data: bytes) -> None:
+        """A walk or joint command. Pipelined, it goes out with the next send (the next
+        advance, at the latest): the same bytes in the same order, one send a cycle instead of
+        two, and the same effect, as it reaches the kernel behind the advance computed ahead
+        either way (see :meth:`advance`). Else at once."""
+        self._send(data, defer=self._held is not None)
+
+    def _send(self, data: bytes, defer: bool) -> None:
         sock = self._sock
         if sock is None or not self.alive:
             raise LinkLost(self.url, "not connected")
         try:
             with self._send_lock:
+                if defer:
+                    self._outbox.append(data)
+                    return
+                if self._outbox:
+                    data = b"".join((*self._outbox, data))
+                    self._outbox.clear()
                 sock.sendall(data)
         except OSError as err:
             self._down(f"send failed: {err}")
@@ -298,7 +320,7 @@ class UrbiConnection:
     # ---- commands (bytes built by the session; SI values already clamped by safety)
 
     def set_joints(self, targets: dict[str, float], duration: float | None) -> None:
-        self.send(self.session.joint_commands(targets, duration))
+        self._send_motion(self.session.joint_commands(targets, duration))
 
     @staticmethod
     def quantize_walk(forward: float, turn: float) -> tuple[float, float]:
@@ -309,9 +331,9 @@ class UrbiConnection:
     def walk(self, action: MotionAction) -> None:
         if action.kind in ("start", "renew"):
             plan = us.walk_plan(action.forward, action.turn)
-            self.send(self.session.walk_commands(plan, action.duration))
+            self._send_motion(self.session.walk_commands(plan, action.duration))
         elif action.kind == "stop":
-            self.send(self.session.stop_walk_commands())
+            self._send_motion(self.session.stop_walk_commands())
 
     def stop_motion(self) -> None:
         """Stop walking, turning and every joint motion the driver started."""

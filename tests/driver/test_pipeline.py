@@ -8,6 +8,7 @@ advances, and closing the robot ends the child process.
 
 import os
 import random
+import socket
 import subprocess
 import sys
 import textwrap
@@ -173,3 +174,42 @@ def _alive(pid: int) -> bool:
             return f.read().rsplit(")", 1)[1].split()[0] != "Z"
     except FileNotFoundError:
         return False
+
+
+def test_a_cycles_motion_commands_go_out_with_its_next_advance(monkeypatch):
+    """Pipelined, walk and joint commands wait for the next send (an advance, or any command
+    that is not a motion), so a cycle costs one send; the bytes and their order are the same."""
+    sent: list[tuple[socket.socket, bytes]] = []
+    sendall = socket.socket.sendall
+
+    def spy(sock, data, *args):
+        sent.append((sock, bytes(data)))
+        return sendall(sock, data, *args)
+
+    monkeypatch.setattr(socket.socket, "sendall", spy)
+    with aibo_driver.connect(IN_PROCESS) as robot:
+        robot.motors_on()
+        robot.advance(CYCLE)
+        sock = robot._conn._sock
+        start = len(sent)
+
+        def ours() -> list[bytes]:
+            return [data for s, data in sent[start:] if s is sock]
+
+        robot.walk(0.1, 0.3)
+        robot.head(pan=0.5)
+        assert ours() == []
+        robot.advance(CYCLE)
+        [batch] = ours()
+        assert batch.index(b"robot.walk(") < batch.index(b"headPan.val") < batch.index(
+            b"emulator.advance(")
+        robot.stop()
+        robot.estop()  # not a motion command: out at once, behind the deferred stop
+        stops = b"robot.stopwalk();\nrobot.stopturn();\n"
+        assert ours()[1:] == [stops + robot._conn.session.estop_commands()]
+    with aibo_driver.connect(f"emulator://?lockstep=1&seed={SEED}") as robot:  # unpipelined
+        robot.motors_on()
+        robot.advance(CYCLE)
+        start, sock = len(sent), robot._conn._sock
+        robot.walk(0.1, 0.3)
+        assert any(b"robot.walk(" in data for s, data in sent[start:] if s is sock)
