@@ -63,6 +63,8 @@ log = logging.getLogger(__name__)
 _REQUEST_PREFIX = "drvR"  # requests: drvR1, drvR2... (replies go to the asking connection)
 _PER_DEVICE_PREFIX = "drvs"  # fallback sensor tags drvs0..drvsN when lists are unsupported
 _WALK_CACHE_MAX = 256
+_STATEMENT_CACHE_MAX = 256  # a brain's advances ask for one or two expressions
+_STOP_WALK = commands.call("robot.stopwalk") + commands.call("robot.stopturn")
 
 
 @dataclass(frozen=True, slots=True)
@@ -205,6 +207,7 @@ class UrbiSession:
         self.battery: float | None = None
         self.kernel_version: tuple[int, int] | None = None
         self._walks: dict[tuple[WalkPlan, int, str], bytes] = {}  # walk_commands' results
+        self._statements: dict[str, bytes] = {}  # request(): an expression's untagged bytes
         self._streams = self._stream_routes()  # rebuilt when the banner renames the tags
 
     def check_version(self, url: str) -> None:
@@ -375,7 +378,13 @@ class UrbiSession:
     def request(self, expr: str) -> tuple[str, bytes]:
         """A tagged statement whose reply will come back as a :class:`Reply` with that tag."""
         tag = f"{_REQUEST_PREFIX}{next(self._request_ids)}"
-        return tag, commands.statement(expr, tag)
+        body = self._statements.get(expr)
+        if body is None:  # checked once (CommandError as commands.statement raises it)
+            body = commands.statement(expr)
+            if len(self._statements) < _STATEMENT_CACHE_MAX:
+                self._statements[expr] = body
+        # commands.statement(expr, tag) is `tag: ` before the same bytes; our tags are valid
+        return tag, tag.encode("ascii") + b": " + body
 
     def ping(self) -> tuple[str, bytes]:
         tag = f"{_REQUEST_PREFIX}{next(self._request_ids)}"
@@ -458,7 +467,7 @@ class UrbiSession:
 
     @staticmethod
     def stop_walk_commands() -> bytes:
-        return commands.call("robot.stopwalk") + commands.call("robot.stopturn")
+        return _STOP_WALK
 
     def joint_commands(self, targets: dict[str, float], duration: float | None) -> bytes:
         """Joint targets (SI) as background assignments (``,``) in degrees, ``time:`` in ms."""

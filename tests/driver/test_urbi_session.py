@@ -304,3 +304,20 @@ def test_the_speed_model_caps_at_the_maximum_and_ignores_creeping():
     assert fast.walk_period == ers7.WALK.min_period
     crawl = us.walk_plan(0.001, 0.0)
     assert crawl.walk_dir == 0 and crawl.forward == 0.0
+
+
+def test_requests_are_the_tagged_statements_of_their_expressions_every_time():
+    from protocols.urbi import commands
+    from protocols.urbi.commands import CommandError
+
+    s = UrbiSession()
+    for expr in ("emulator.advance(32)", " emulator.advance(32) ", "headPan.val", "ping") * 2:
+        tag, data = s.request(expr)
+        assert data == commands.statement(expr, tag)
+    tags = {s.request("emulator.advance(32)")[0] for _ in range(5)}
+    assert len(tags) == 5  # a new tag each time, however the bytes are built
+    for _ in range(2):  # a bad expression is refused each time, never remembered
+        with pytest.raises(CommandError):
+            s.request("a;\nb")
+    assert s.stop_walk_commands() == commands.call("robot.stopwalk") + commands.call(
+        "robot.stopturn")
