@@ -620,9 +620,7 @@ class Perception:
                 self._touch[name] = value >= (off if self._touch[name] else on)
         if any(self._touch[n] for n in BACK_PADS):
             self._back_touch_time = t
-        for name, pressed in frame.buttons.items():
-            if name in self._buttons:
-                self._buttons[name] = bool(pressed)
+        _merge(self._buttons, frame.buttons, bool)  # type: ignore[arg-type]
         _merge(self._distances, frame.distances)
         _merge(self._joints, frame.joints)
         self._accel.update(zip(ACCEL, map(float, accel), strict=True))
@@ -695,7 +693,11 @@ class Perception:
         return out[0], out[1], out[2]
 
 
-def _merge(into: dict[str, float], values: Mapping[str, float]) -> None:
+def _merge(into: dict[str, float], values: Mapping[str, float], kind: type = float) -> None:
+    """``into[name] = kind(value)`` for each name of ``values`` that ``into`` has, in order."""
+    if into.keys() >= values.keys():  # the usual frame: in C (and in the same order)
+        into.update(zip(values.keys(), map(kind, values.values()), strict=True))
+        return
     for name, value in values.items():
         if name in into:
-            into[name] = float(value)
+            into[name] = kind(value)
