@@ -72,7 +72,7 @@ def inputs(
 def main() -> int:
     n = 1000
     jpegs, raws, chunks, sensors = inputs(200)
-    p = Perception()
+    p, d = Perception(), Perception()
     p.update_sensors(sensors)
     rows = {
         "JPEG decode only (CameraFrame.bgr)": (lambda i: jpegs[i % 200].bgr(), 0.0),
@@ -87,6 +87,13 @@ def main() -> int:
         ),
         "sensor frame": (lambda i: p.update_sensors(sensors), SENSOR_FPS),
         "observation() + to_vector()": (lambda i: p.observation().to_vector(), CAMERA_FPS),
+        # The Robot's feeder defers the decode to the first read of the ball: a brain that
+        # reads it in one step out of eight (the experiment's) pays this instead of the above.
+        "deferred JPEG + observation(), unread": (
+            lambda i: (d.update_sensors(sensors), d.defer_camera(jpegs[i % 200]),
+                       d.observation()),
+            0.0,
+        ),
     }
     size = statistics.median(len(f.data) for f in jpegs)
     print(f"perception on {n} calls each; 208x160 JPEG q80 median {size / 1000:.1f} kB")
