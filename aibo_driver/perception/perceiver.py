@@ -1,7 +1,9 @@
 """Perception: ERS-7 camera frames, microphone chunks and sensor frames in, one observation out.
 
 Pure (no sockets, threads or clocks): the driver's Robot feeds the latest streams in with
-``update_camera``/``update_audio``/``update_sensors``; anyone reads ``Perception.observation()``.
+``defer_camera`` (or ``update_camera``)/``update_audio``/``update_sensors``; anyone reads
+``Perception.observation()``. A deferred camera frame is decoded when an observation's ``ball`` or
+``camera_age`` is first read, with the values an eager one would hold.
 The features are the paper's (Soni & Singh, section III a): how much pink the camera sees and where,
 whether the ball sits between the fore limbs, the intensity of the speaker's pure tone and of the
 experimenter's whistle and claps at each ear, touch, IR distances, accelerometer and joints.
