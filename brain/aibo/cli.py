@@ -27,6 +27,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from protocols.errors import BadArgument
 from protocols.extras import MissingExtra
 
 # The experiments (numpy, OpenCV, the driver) and the plots (matplotlib, the [plots] extra) are
@@ -39,11 +40,14 @@ __all__ = [
     "SweepProgress",
     "add_parser",
     "add_plot_parser",
+    "add_report_parser",
     "build_parser",
     "main",
     "print_summary",
+    "report",
     "run",
     "run_plot",
+    "run_report",
     "write_plots",
 ]
 
@@ -88,6 +92,55 @@ def add_plot_parser(subparsers: Any) -> None:
                                    description="Draw Figs. 5-8 from experiment results.")
     parser.add_argument("dir", type=Path, help="an `aibo experiment` output directory")
     parser.add_argument("--out", type=Path, default=None, help="where to write (default: DIR)")
+
+
+def add_report_parser(subparsers: Any) -> None:
+    """Add ``aibo report DIR [--no-plots]``."""
+    parser = subparsers.add_parser(
+        "report", help="the findings (effects, 95% CIs) and figures of experiment results",
+        description="Write DIR/findings.md (each finding as an effect over the seeds with its "
+        "95%% bootstrap interval and the seeds in which it holds) and draw the figures.")
+    parser.add_argument("dir", type=Path, help="an `aibo experiment all` output directory")
+    parser.add_argument("--no-plots", action="store_true", help="the findings only")
+
+
+def report(directory: Path) -> str:
+    """The findings of an ``aibo experiment all`` directory as markdown, headed by what they
+    come from; also written to ``directory/findings.md``.
+
+    Raises :class:`~protocols.errors.BadArgument` if the directory holds no results.
+    """
+    from brain.aibo.findings import findings, load_runs, markdown
+
+    runs = load_runs(directory)
+    seeds = sorted({s for by_seed in runs.values() for s in by_seed})
+    minutes = sorted({r["minutes"] for by_seed in runs.values() for r in by_seed.values()})
+    head = (f"Findings of `{directory}`: {len(seeds)} seeds ({_seed_span(seeds)}), "
+            f"{', '.join(f'{m:g}' for m in minutes)} robot minutes a run; experiments "
+            f"{', '.join(sorted(runs))}.\n\n")
+    text = head + markdown(findings(runs))
+    (Path(directory) / "findings.md").write_text(text, encoding="utf-8")
+    return text
+
+
+def _seed_span(seeds: list[int]) -> str:
+    """"0-29" for a run of seeds, else the list."""
+    if seeds == list(range(seeds[0], seeds[-1] + 1)) and len(seeds) > 2:
+        return f"{seeds[0]}-{seeds[-1]}"
+    return ", ".join(map(str, seeds))
+
+
+def run_report(args: argparse.Namespace) -> int:
+    """``aibo report``: print and write the findings, draw the figures; 2 without results."""
+    try:
+        print(report(args.dir), end="")
+    except BadArgument as err:
+        print(f"aibo report: {err}", file=sys.stderr)
+        return 2
+    print(f"wrote {args.dir / 'findings.md'}")
+    if not args.no_plots:
+        write_plots(args.dir)
+    return 0
 
 
 def _draw_plots(directory: Path, out: Path | None = None) -> tuple[list[Path], str | None]:
@@ -304,6 +357,8 @@ def _run_sweep(args: argparse.Namespace, out: Path) -> int:
             for claim, held, figures in acceptance(s[at("exp1")], s[at("exp2")], s[at("exp3")],
                                                    s[at("lighting")], args.minutes):
                 print(f"  [{'PASS' if held else 'FAIL'}] {claim}\n         {figures}")
+            print("\nfindings as effects over the seeds (aibo report):")
+            print(report(out / base if base else out), end="")
             write_plots(out / base if base else out)
     print(f"results in {out}" + (f"; {len(result.failed)} run(s) failed" if result.failed
                                  else ""))

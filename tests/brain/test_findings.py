@@ -150,3 +150,21 @@ def test_many_seed_figures(tmp_path):
     assert names == ["fig5_cumulative.png", "fig5_successes.png", "fig7_events.png",
                      "fig8_threshold.png"]
     assert all((tmp_path / n).stat().st_size > 10_000 for n in names)
+
+
+def test_aibo_report_writes_the_findings(tmp_path, capsys):
+    from aibo_cli import main
+
+    for sub, base in (("exp1", 500.0), ("exp3", 200.0)):
+        for s in range(5):
+            path = tmp_path / sub / f"seed_{s}" / "results.json"
+            path.parent.mkdir(parents=True)
+            path.write_text(json.dumps(run(s, [base + 30 * s])))
+    assert main(["report", str(tmp_path), "--no-plots"]) == 0
+    out = capsys.readouterr().out
+    assert out.startswith(f"Findings of `{tmp_path}`: 5 seeds (0-4), 30 robot minutes a run; "
+                          "experiments 1, 3.")
+    assert (tmp_path / "findings.md").read_text() in out
+    assert "| exp 3 - exp 1, first pat (robot s) | -300 [-300, -300] | 5 of 5 | yes |" in out
+    assert main(["report", str(tmp_path / "nothing")]) == 2
+    assert "holds no results" in capsys.readouterr().err
