@@ -261,6 +261,10 @@ def _results(header: dict[str, Any], cfg: AiboConfig, rec: RunRecord, wall: floa
             "options_chosen": sorted(k for k, v in rec.option_starts.items() if v > 0),
             "options_used": sorted(k for k, v in (rec.option_starts + rec.option_calls).items()
                                    if v > 0),
+            # Executions of at least two skills apart from one-step uses (issue 15: options
+            # that work reach their own event).
+            "options_executed": sorted({x.option for x in rec.executions if x.skills >= 2}),
+            "option_executions": _executions(rec),
             "final_ball_threshold": rec.final_thresholds.get("ball_pixels"),
             "final_sound_threshold": rec.final_thresholds.get("sound_db"),
             "captures": agent.ball_tuner.captures if agent.ball_tuner else None,
@@ -270,6 +274,22 @@ def _results(header: dict[str, Any], cfg: AiboConfig, rec: RunRecord, wall: floa
         },
         "run": rec.to_json(),
     }
+
+
+def _executions(rec: RunRecord) -> dict[str, dict[str, Any]]:
+    """Per learned option: its executions of at least two skills, how many reached the option's
+    event and the median robot s from the start to it, and its one-step uses apart."""
+    out: dict[str, dict[str, Any]] = {}
+    for name in sorted({x.option for x in rec.executions}):
+        mine = [x for x in rec.executions if x.option == name]
+        long = [x for x in mine if x.skills >= 2]
+        times = [x.reached - x.start for x in long if x.reached is not None]
+        out[name] = {"executions": len(long), "reached": len(times),
+                     "median_seconds_to_event": float(np.median(times)) if times else None,
+                     "one_step": len(mine) - len(long),
+                     "one_step_reached": sum(x.reached is not None for x in mine
+                                             if x.skills < 2)}
+    return out
 
 
 def _reusable(run_dir: Path, seed: int, minutes: float, url: str) -> dict[str, Any] | None:
@@ -379,6 +399,7 @@ def summarise(experiment: str, runs: Sequence[dict[str, Any]]) -> dict[str, Any]
         put("options_created", len(m["options_created"]))
         put("options_used", len(m["options_used"]))
         put("options_chosen", len(m.get("options_chosen", m["options_used"])))
+        put("options_executed", len(m["options_executed"]) if "options_executed" in m else None)
         put("final_ball_threshold", m["final_ball_threshold"])
         put("final_sound_threshold", m["final_sound_threshold"])
         put("trips", m.get("trips"))  # results files before session 5 have neither

@@ -88,6 +88,31 @@ def test_experiment_2_writes_results_log_and_options(exp2: tuple[Path, dict]) ->
             assert any(abs(t - x["reached"]) < 1e-9 for t, _ in run["events"][x["option"]])
     for name, starts in run["option_starts"].items():  # back-to-back executions count apart
         assert sum(x["option"] == name for x in executions) >= starts
+    for name, per in m["option_executions"].items():
+        mine = [x for x in executions if x["option"] == name]
+        assert per["executions"] + per["one_step"] == len(mine)
+        assert per["reached"] == sum(x["skills"] >= 2 and x["reached"] is not None for x in mine)
+    assert m["options_executed"] == sorted(
+        n for n, per in m["option_executions"].items() if per["executions"])
+
+
+def test_option_executions_are_summarised_apart_from_one_step_uses() -> None:
+    from brain.aibo.agent import OptionExecution, RunRecord
+    from brain.aibo.experiments import _executions
+
+    rec = RunRecord(executions=[
+        OptionExecution("a", 10.0, skills=3, end=30.0, reached=25.0),
+        OptionExecution("a", 40.0, skills=2, end=50.0, reached=None),
+        OptionExecution("a", 60.0, skills=4, end=90.0, reached=80.0),
+        OptionExecution("a", 95.0, skills=1, end=96.0, reached=96.0),
+        OptionExecution("b", 100.0, skills=1, end=101.0, reached=None),
+    ])
+    assert _executions(rec) == {
+        "a": {"executions": 3, "reached": 2, "median_seconds_to_event": 17.5, "one_step": 1,
+              "one_step_reached": 1},
+        "b": {"executions": 0, "reached": 0, "median_seconds_to_event": None, "one_step": 1,
+              "one_step_reached": 0},
+    }
 
 
 def test_experiment_3_starts_with_the_options_of_experiment_2(
