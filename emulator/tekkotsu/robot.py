@@ -308,9 +308,10 @@ class TekkotsuRobot:
             joints[n] if n in joints else 0.0 if n == "ABmod" else world.led(n)
             for n in body.OUTPUT_NAMES
         )
-        sensors = tuple(
-            readings[n] * 1000.0 if n in _IR else readings[n] for n in self._sensor_names
-        ) + (world.battery, 0.0, 0.0, 0.0, 0.0)
+        sensors = (
+            *(readings[n] * 1000.0 if n in _IR else readings[n] for n in self._sensor_names),
+            *(world.battery, 0.0, 0.0, 0.0, 0.0),  # PowerRemain, then the unmodelled ones
+        )
         buttons = tuple(readings[n] / _BUTTON_SCALE.get(n, 1) for n in body.BUTTON_NAMES)
         duties = (0.0,) * body.NUM_PID_JOINTS
         if self.layout == LAYOUT_4:
@@ -372,9 +373,8 @@ class TekkotsuRobot:
         height, width = plane.shape
         if not jpeg:
             return Channel(width, height, layer, channel_id, RAW_IMAGE, plane.tobytes())
-        ok, buf = cv2.imencode(
-            ".jpg", np.ascontiguousarray(plane), [cv2.IMWRITE_JPEG_QUALITY, self.cam.compress_quality]
-        )
+        quality = [cv2.IMWRITE_JPEG_QUALITY, self.cam.compress_quality]
+        ok, buf = cv2.imencode(".jpg", np.ascontiguousarray(plane), quality)
         if not ok:  # pragma: no cover - OpenCV fails only on invalid input
             raise RuntimeError("OpenCV failed to encode a camera channel")
         return Channel(width, height, layer, channel_id, JPEG_GRAYSCALE, buf.tobytes())

@@ -482,7 +482,7 @@ class Hub:
             self.stop()
             raise
         # Every port number now fixed, so the ones still closed keep theirs (0 = any free one).
-        for name, server in self.servers.items():
+        for server in self.servers.values():
             if not server.port:
                 probe = server._listen()
                 probe.close()
