@@ -1,5 +1,8 @@
 """``aibo emulator``: run the URBI emulator in the foreground until Ctrl-C.
 
+``--firmware tekkotsu`` serves Tekkotsu's servers instead (10011-10071, shifted by
+``--port-offset``), ``--firmware both`` both on one World.
+
 A parent program can run it as a child: ``--print-port`` writes ``port N`` on stdout once
 clients can connect (``--port 0`` picks a free one), and ``--exit-on-eof`` stops it when its
 stdin closes, which happens by itself when the parent dies, so no orphan keeps running.
@@ -16,9 +19,13 @@ import signal
 import sys
 import threading
 from collections.abc import Sequence
+from typing import TYPE_CHECKING
 
-from emulator.options import EmulatorOptions, add_arguments
+from emulator.options import EmulatorOptions, add_arguments, add_firmware_arguments
 from emulator.urbi.server import DEFAULT_PORT, Emulator
+
+if TYPE_CHECKING:
+    from emulator.tekkotsu import TekkotsuEmulator
 
 __all__ = ["add_parser", "build_parser", "main", "run"]
 
@@ -40,6 +47,7 @@ def _configure(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
         "then drive the emulated robot)",
     )
     add_arguments(parser)  # seed, light, speed | lockstep, the link impairments
+    add_firmware_arguments(parser)  # --firmware urbi | tekkotsu | both, Tekkotsu's ports
     parser.add_argument(
         "--print-port",
         action="store_true",
@@ -62,7 +70,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
     return _configure(
         subparsers.add_parser(
             "emulator",
-            help="run a socket-level ERS-7 (URBI 1.0 on TCP 54000)",
+            help="run a socket-level ERS-7 (URBI 1.0 on TCP 54000, or Tekkotsu's servers)",
             description=__doc__.splitlines()[0],
         )
     )
@@ -81,14 +89,21 @@ def run(args: argparse.Namespace) -> int:
             level=logging.DEBUG if args.verbose else logging.WARNING if quiet else logging.INFO,
             format="%(asctime)s %(levelname)s %(name)s: %(message)s",
         )
+    firmware = getattr(args, "firmware", "urbi")
+    emulator = tekkotsu = None
     try:
         options = EmulatorOptions.from_args(args)
-        emulator = Emulator(
-            port=args.port, host=args.host, allow_remote=args.allow_remote, **options.kwargs()
-        )
-        emulator.start()
+        if firmware != "tekkotsu":
+            emulator = Emulator(
+                port=args.port, host=args.host, allow_remote=args.allow_remote, **options.kwargs()
+            )
+            emulator.start()
+        if firmware != "urbi":
+            tekkotsu = _start_tekkotsu(args, options, emulator)
     except (ValueError, OSError) as exc:
         log.error("cannot start the emulator: %s", exc)
+        if emulator is not None:
+            emulator.stop()
         return 2
     stop = threading.Event()
     previous = {
@@ -97,16 +112,45 @@ def run(args: argparse.Namespace) -> int:
     if getattr(args, "exit_on_eof", False):
         threading.Thread(target=_watch_stdin, args=(stop,), name="stdin-eof", daemon=True).start()
     if getattr(args, "print_port", False):
-        print(f"port {emulator.port}", flush=True)
+        if emulator is not None:
+            print(f"port {emulator.port}", flush=True)
+        if tekkotsu is not None:
+            ports = " ".join(f"{name}={n}" for name, n in tekkotsu.ports.items())
+            print(f"tekkotsu {ports}", flush=True)
     try:
         while not stop.wait(0.5):
             pass
         log.info("stopping")
     finally:
-        emulator.stop()
+        if tekkotsu is not None:
+            tekkotsu.stop()
+        if emulator is not None:
+            emulator.stop()
         for sig, handler in previous.items():
             signal.signal(sig, handler)
     return 0
+
+
+def _start_tekkotsu(
+    args: argparse.Namespace, options: EmulatorOptions, urbi: Emulator | None
+) -> TekkotsuEmulator:
+    """Tekkotsu's servers, on their own World or beside the started URBI emulator ``urbi``."""
+    from emulator.tekkotsu import TekkotsuEmulator  # only when asked for
+
+    if options.bandwidth is not None or options.small_write_delay:
+        log.warning("the link impairments apply to the URBI port only")
+    return TekkotsuEmulator(
+        seed=options.seed,
+        light=options.light,
+        host=args.host,
+        speed=options.speed,
+        lockstep=options.lockstep,
+        port_offset=args.port_offset,
+        layout=args.tekkotsu_layout,
+        autostart=args.tekkotsu_autostart,
+        urbi=urbi,
+        allow_remote=args.allow_remote,
+    ).start()
 
 
 def _watch_stdin(stop: threading.Event) -> None:

@@ -22,12 +22,14 @@ from typing import Any
 from protocols.errors import BadArgument, UnknownName, WrongType
 
 __all__ = [
+    "FIRMWARES",
     "MAX_SMALL_WRITE_DELAY",
     "OPTIONS",
     "BadOption",
     "EmulatorOptions",
     "Option",
     "add_arguments",
+    "add_firmware_arguments",
 ]
 
 # s; the longest small-write (Nagle-like) delay the impairments take. Here, not in impairments,
@@ -192,9 +194,7 @@ class EmulatorOptions:
         """
         unknown = sorted(set(values) - set(_BY_NAME))
         if unknown:
-            raise UnknownName(
-                f"unknown option(s) {', '.join(unknown)}; known: {sorted(_BY_NAME)}"
-            )
+            raise UnknownName(f"unknown option(s) {', '.join(unknown)}; known: {sorted(_BY_NAME)}")
         return cls(**{name: _BY_NAME[name].parse(text) for name, text in values.items()}, **typed)
 
     @classmethod
@@ -253,3 +253,50 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         if opt.metavar:
             kwargs["metavar"] = opt.metavar
         target.add_argument(opt.flag, help=f"{opt.help}; {opt.accepted}", **kwargs)
+
+
+#: What ``aibo emulator --firmware`` serves: URBI on 54000, Tekkotsu's servers, or both at once
+#: (one World). These flags are the command line's only: ``EmulatorOptions`` (and so the
+#: ``emulator://`` URL and its child's command line) stay URBI's.
+FIRMWARES = ("urbi", "tekkotsu", "both")
+#: The largest --port-offset that keeps Tekkotsu's highest port (10071) a port number.
+MAX_PORT_OFFSET = 65535 - 10071
+
+
+def _port_offset(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"port offset {text!r} is not an integer") from None
+    if not -10010 <= value <= MAX_PORT_OFFSET:
+        raise argparse.ArgumentTypeError(f"port offset must be -10010..{MAX_PORT_OFFSET}")
+    return value
+
+
+def add_firmware_arguments(parser: argparse.ArgumentParser) -> None:
+    """Add ``--firmware`` and the Tekkotsu servers' flags to ``parser``."""
+    parser.add_argument(
+        "--firmware",
+        choices=FIRMWARES,
+        default="urbi",
+        help="what the robot runs: urbi (TCP 54000, the default), tekkotsu (its servers on "
+        "10011-10071) or both on one World",
+    )
+    parser.add_argument(
+        "--port-offset",
+        type=_port_offset,
+        default=0,
+        metavar="N",
+        help="shift every Tekkotsu port by N (several emulators on one machine; default 0)",
+    )
+    parser.add_argument(
+        "--tekkotsu-layout",
+        choices=("4.0", "2005"),
+        default="4.0",
+        help="WorldState layout on 10031: 4.0 (default) or 2005 (the one Pyro reads)",
+    )
+    parser.add_argument(
+        "--tekkotsu-autostart",
+        action="store_true",
+        help="start every Tekkotsu server at boot (otherwise they wait for !select on 10020)",
+    )

@@ -25,6 +25,7 @@ from typing import Any, Protocol, TypeVar
 
 from emulator.clock import CYCLE_MS, LockstepClock, RealTimeClock, check_advance, check_speed
 from emulator.errors import ConfigError
+from emulator.options import MAX_PORT_OFFSET
 from emulator.tekkotsu.robot import BEHAVIOURS, TekkotsuRobot
 from emulator.tekkotsu.servers import Hub, default_ports
 from emulator.world.simulation import World, check_light, check_seed
@@ -36,8 +37,6 @@ __all__ = ["MAX_PORT_OFFSET", "TekkotsuEmulator", "WorldHost"]
 log = logging.getLogger(__name__)
 
 T = TypeVar("T")
-#: The largest offset that keeps every port (the highest is 10071) a valid port number.
-MAX_PORT_OFFSET = 65535 - 10071
 _SLICE = 0.01  # wall s lockstep runs cycles between visits to the event loop (as URBI's)
 
 
@@ -91,7 +90,7 @@ class TekkotsuEmulator:
         check_speed(speed)
         if isinstance(port_offset, bool) or not isinstance(port_offset, int):
             raise ConfigError(f"port_offset must be an integer, got {port_offset!r}")
-        if not -10011 < port_offset <= MAX_PORT_OFFSET:
+        if not -10010 <= port_offset <= MAX_PORT_OFFSET:
             raise ConfigError(f"port_offset must be -10010..{MAX_PORT_OFFSET}, got {port_offset}")
         try:
             self.layout = layout_for_version(layout)
