@@ -229,9 +229,9 @@ class TekkotsuEmulator:
         loop, hub = self._loop, self._hub
         if loop is None:
             return
-        if self.urbi is not None:
-            with contextlib.suppress(RuntimeError, WrongState):
-                self._call(lambda: (self._unhook and self._unhook(), hub and hub.stop()))
+        if self.urbi is not None and hub is not None:
+            with contextlib.suppress(RuntimeError, WrongState):  # URBI may have stopped first
+                self._call(lambda: self._detach(hub))
         elif self._stopping is not None and not loop.is_closed():
             with contextlib.suppress(RuntimeError):
                 loop.call_soon_threadsafe(self._stopping.set)
@@ -239,6 +239,13 @@ class TekkotsuEmulator:
             self._thread.join(timeout=10)
         self._thread = self._loop = self._hub = self._world = self._stopping = None
         log.info("Tekkotsu emulator stopped")
+
+    def _detach(self, hub: Hub) -> None:
+        """Beside URBI (in its loop): stop following the World's steps, close the servers."""
+        if self._unhook is not None:
+            self._unhook()
+            self._unhook = None
+        hub.stop()
 
     def __enter__(self) -> TekkotsuEmulator:
         return self.start() if self._loop is None else self

@@ -169,6 +169,17 @@ def test_world_state_2005_layout_and_lockstep_stamps() -> None:
         assert all(isinstance(p, WorldState2005) and len(p.positions) == 18 for p in packets)
 
 
+def test_lockstep_advances_on_the_gui_extension(lockstep) -> None:
+    """``!set emulator.advance=MS``: lockstep without a Python handle (Tekkotsu has no advance
+    command); done when the packets stamped at the new time arrive."""
+    client = Client(lockstep.port("world_state"), WorldStateDecoder())
+    control = gui(lockstep)
+    time.sleep(0.1)
+    control.send(encode_gui(set_value("emulator.advance", "96")))
+    assert [p.time_ms for p in client.take(3)] == [32, 64, 96]
+    assert lockstep.time_ms == 96
+
+
 def _jpeg(packet: ImagePacket) -> np.ndarray:
     (channel,) = packet.channels
     assert channel.format == JPEG_COLOR
