@@ -22,7 +22,6 @@ import math
 import random
 from collections import deque
 from collections.abc import Callable
-from dataclasses import replace
 from typing import Any
 
 from emulator.clock import CYCLE_MS, valid_advance
@@ -236,8 +235,13 @@ class Kernel(Repeats):
             msg: Message = NumberMessage(t, tag, value)
         elif isinstance(value, str):
             msg = StringMessage(t, tag, value)
-        elif isinstance(value, ImageMessage | SoundMessage):
-            msg = replace(value, time_ms=t, tag=tag)
+        elif isinstance(value, ImageMessage):  # re-stamped (a constructor costs less than replace)
+            msg = ImageMessage(t, tag, value.format, value.width, value.height, value.data)
+        elif isinstance(value, SoundMessage):
+            msg = SoundMessage(
+                t, tag, value.format, value.channels, value.rate, value.bits,
+                value.sample_format, value.data,
+            )
         else:
             msg = ListMessage(t, tag, value)
         self.send(session, msg)

@@ -144,6 +144,7 @@ def room_hit(cfg: RoomConfig, origin: tuple, direction: tuple) -> tuple[np.ndarr
 _BACKGROUND, _FLOOR, _WALL = (
     np.uint8(s) for s in (Surface.BACKGROUND, Surface.FLOOR, Surface.WALL)
 )
+_BACKGROUND_ID, _FLOOR_ID, _WALL_ID = (int(s) for s in (_BACKGROUND, _FLOOR, _WALL))
 
 
 @dataclass(frozen=True, slots=True)
@@ -264,12 +265,28 @@ def cast(
     ``dir_sq`` is ``|direction|^2`` (1 for unit rays). Returns ``(t, surface)``, ``t = inf`` where
     only the background is hit. The camera does the same per object inside its image footprint.
     """
-    t, surface = room_hit(cfg, origin, direction)
-    # A few rays (the IR sensors' three) first check in plain floats which objects they could
-    # reach before the room: most reach none, and a hit test costs far more than the check.
-    segments = _segments(origin, direction, t) if t.size <= _FEW_RAYS else None
+    shape = np.broadcast(*origin, *direction).shape
+    if math.prod(shape) > _FEW_RAYS or np.result_type(*origin, *direction) != np.float64:
+        t, surface = room_hit(cfg, origin, direction)
+        for solid in solids(cfg, ball):
+            closer(t, surface, solid.hit(origin, direction, dir_sq), solid.surface)
+        return t, surface
+    # A few rays (the IR sensors' three, every 48 ms): the room in plain floats, by the same IEEE
+    # operations as room_hit (a dozen numpy calls on three elements cost far more).
+    rays = list(zip(*(_floats(v, shape) for v in (*origin, *direction)), strict=True))
+    hits = [_room_hit_ray(cfg, *ray) for ray in rays]
+    t = np.array([hit[0] for hit in hits]).reshape(shape)
+    surface = np.array([hit[1] for hit in hits], np.uint8).reshape(shape)
+    # Then, in plain floats too, which objects they could reach before the room: most reach none,
+    # and a hit test costs far more than the check (once per ray: the near and far IR sensors
+    # cast the same one).
+    segments = dict.fromkeys(
+        (ray[:3], ray[3:], hit[0]) for ray, hit in zip(rays, hits, strict=True)
+    )
     for solid in solids(cfg, ball):
-        if segments is None or any(_meets_box(solid.bounds, *seg) for seg in segments):
+        lo, hi = solid.bounds
+        grown = tuple((a - _SLACK, b + _SLACK) for a, b in zip(lo, hi, strict=True))
+        if any(_meets_box(grown, *seg) for seg in segments):
             closer(t, surface, solid.hit(origin, direction, dir_sq), solid.surface)
     return t, surface
 
@@ -280,28 +297,58 @@ _FEW_RAYS = 8
 _SLACK = 1e-3
 
 
-def _segments(origin: tuple, direction: tuple, t: np.ndarray) -> list[tuple[Vec3, Vec3, float]]:
-    """Each ray as (origin, direction, where it meets the room in units of direction)."""
-    columns = [
-        (v if isinstance(v, np.ndarray) and v.shape == t.shape else np.broadcast_to(v, t.shape))
-        .ravel()
-        .tolist()
-        for v in (*origin, *direction, t)
-    ]
-    return [
-        ((ox, oy, oz), (dx, dy, dz), end)
-        for ox, oy, oz, dx, dy, dz, end in zip(*columns, strict=True)
-    ]
+def _floats(v: np.ndarray | float, shape: tuple[int, ...]) -> list[float]:
+    """A ray coordinate as one float per ray (np.broadcast_to only when it must)."""
+    if isinstance(v, np.ndarray) and v.shape == shape:
+        return v.ravel().tolist()
+    return np.broadcast_to(v, shape).ravel().tolist()
 
 
-def _meets_box(bounds: tuple[Vec3, Vec3], o: Vec3, d: Vec3, end: float) -> bool:
-    """Whether the segment ``o + s * d``, ``0 <= s <= end``, meets the box (slightly grown); True
-    when unsure (infinite or undefined values), since True only means "run the exact test"."""
+def _room_hit_ray(
+    cfg: RoomConfig, ox: float, oy: float, oz: float, dx: float, dy: float, dz: float
+) -> tuple[float, int]:
+    """:func:`room_hit` of one float64 ray, bit for bit: ``(t, surface)``."""
+    size = cfg.size
+    # wall_exit's steps: the exit through the x walls, through the y walls, the nearer, its height.
+    z = _divide(1.0, dx)
+    t = _maximum(z * (size - ox), z * -ox)
+    z = _divide(1.0, dy)
+    t = _minimum(t, _maximum(z * (size - oy), z * -oy))
+    z = t * dz + oz
+    surface = _WALL_ID
+    if z >= cfg.wall_height:
+        t, surface = math.inf, _BACKGROUND_ID
+    if z <= 0.0:
+        t, surface = _divide(-oz, dz), _FLOOR_ID
+    return t, surface
+
+
+def _divide(a: float, b: float) -> float:
+    """``a / b`` as numpy divides float64: a zero divisor gives inf or nan, not an error."""
+    if b == 0.0:
+        with np.errstate(divide="ignore", invalid="ignore"):
+            return float(np.float64(a) / np.float64(b))
+    return a / b
+
+
+def _maximum(a: float, b: float) -> float:
+    """``np.maximum`` of two floats: nan if either is."""
+    return a if a >= b or a != a else b
+
+
+def _minimum(a: float, b: float) -> float:
+    """``np.minimum`` of two floats: nan if either is."""
+    return a if a <= b or a != a else b
+
+
+def _meets_box(grown: tuple[tuple[float, float], ...], o: Vec3, d: Vec3, end: float) -> bool:
+    """Whether the segment ``o + s * d``, ``0 <= s <= end``, meets the box ``grown`` (its
+    (lo, hi) per axis, grown by ``_SLACK``); True when unsure (infinite or undefined values),
+    since True only means "run the exact test"."""
     if not math.isfinite(end):
         return True
     lo_s, hi_s = 0.0, end * (1.0 + _SLACK) + _SLACK
-    for oa, da, lo, hi in zip(o, d, bounds[0], bounds[1], strict=True):
-        lo, hi = lo - _SLACK, hi + _SLACK
+    for (lo, hi), oa, da in zip(grown, o, d, strict=True):
         if abs(da) < 1e-12:
             if not lo <= oa <= hi:
                 return False
@@ -309,7 +356,11 @@ def _meets_box(bounds: tuple[Vec3, Vec3], o: Vec3, d: Vec3, end: float) -> bool:
         s0, s1 = (lo - oa) / da, (hi - oa) / da
         if s0 > s1:
             s0, s1 = s1, s0
-        lo_s, hi_s = max(lo_s, s0), min(hi_s, s1)
+        # (comparisons rather than max() and min(): the same choices, at a fraction of the cost)
+        if s0 > lo_s:
+            lo_s = s0
+        if s1 < hi_s:
+            hi_s = s1
         if lo_s > hi_s:
             return False
     return True

@@ -208,6 +208,29 @@ def test_ir_cast_culling_changes_nothing() -> None:
     assert surface[0] == Surface.BALL and t[0] == pytest.approx(0.16)
 
 
+def test_the_ir_cast_meets_the_room_bit_for_bit_as_room_hit() -> None:
+    """cast() works out a few float64 rays' room hits in plain floats: the same bits as
+    room_hit's numpy (signed zeros and all), also for rays from a wall or the floor, along a wall,
+    or with a zero component of either sign."""
+    cfg = RoomConfig()
+    rng = np.random.default_rng(3)
+    far = (cfg.size + 1.0, cfg.size + 1.0, 0.02)  # a ball out of every ray's way
+    edges = (0.0, -0.0, cfg.size, cfg.wall_height)
+    for i in range(3000):
+        n = int(rng.integers(1, 9))
+        origin = rng.uniform(0.0, cfg.size, (3, n)) * np.array([[1.0], [1.0], [0.3]])
+        direction = rng.normal(size=(3, n))
+        if i % 3 == 0:  # a coordinate on a wall, the floor or the wall's top edge
+            origin[int(rng.integers(0, 3)), int(rng.integers(0, n))] = rng.choice(edges)
+        if i % 2 == 0:  # a zero component, either sign
+            direction[int(rng.integers(0, 3)), int(rng.integers(0, n))] = rng.choice((0.0, -0.0))
+        t, surface = cast(cfg, far, tuple(origin), tuple(direction))
+        t_room, surface_room = room_hit(cfg, tuple(origin), tuple(direction))
+        for solid in solids(cfg, far):
+            closer(t_room, surface_room, solid.hit(tuple(origin), tuple(direction)), solid.surface)
+        assert t.tobytes() == t_room.tobytes() and surface.tobytes() == surface_room.tobytes()
+
+
 @pytest.mark.parametrize("bad", [0.0, -1.0, math.nan])
 def test_speed_is_checked_once_for_the_clock_and_the_emulator(bad: float) -> None:
     assert check_speed(2.5) == 2.5
