@@ -21,7 +21,7 @@ import logging
 import math
 import random
 from collections import deque
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from typing import Any
 
 from emulator.clock import CYCLE_MS, valid_advance
@@ -393,10 +393,12 @@ class Kernel(Repeats):
             inner = (*tags, node.tag)
             gen = self._guarded_start(node.body, session, inner)  # errors carry the inner tag
             return None if gen is None else self._join([self._spawn(gen, session, inner)])
+        if kind is Keyword:  # early: every driver loop's body ends in a noop
+            return self._keyword(node.word, session, tags)
         if kind is Assign:
             return self._assign(node, session, tags)
         if kind is Block:
-            return self._block(list(node.items), session, tags)
+            return self._block(node.items, session, tags)
         if kind is Strict:
             return self._block([(item, ";") for item in node.items], session, tags)
         if kind is Parallel:
@@ -471,8 +473,6 @@ class Kernel(Repeats):
             if value is not None:
                 self._info(session, tags, format_value(value))
             return None
-        if kind is Keyword:
-            return self._keyword(node.word, session, tags)
         if kind is Unsupported:
             self._error(session, tags, f"{node.word} is not supported by the emulator")
             return None
@@ -570,7 +570,7 @@ class Kernel(Repeats):
     def _join(self, children: list[Job]) -> JobGen:
         yield children
 
-    def _block(self, items: list, session: Session, tags: tuple[str, ...]) -> JobGen | None:
+    def _block(self, items: Sequence, session: Session, tags: tuple[str, ...]) -> JobGen | None:
         for i, (node, sep) in enumerate(items):
             gen = self._start(node, session, tags)
             if gen is None:
@@ -581,7 +581,7 @@ class Kernel(Repeats):
             return self._block_rest(gen, items[i + 1 :], session, tags)
         return None
 
-    def _block_rest(self, first: JobGen, rest: list, session: Session, tags: tuple) -> JobGen:
+    def _block_rest(self, first: JobGen, rest: Sequence, session: Session, tags: tuple) -> JobGen:
         yield from first
         gen = self._block(rest, session, tags)
         if gen is not None:

@@ -33,7 +33,9 @@ class Repeats:
         """``loop``/``loopn``: one pass per work cycle at most."""
         done = 0
         while count is None or done < count:
-            yield from self._inline(body, session, tags)
+            gen = self._start(body, session, tags)  # _inline's work, without a generator per pass
+            if gen is not None:
+                yield from gen
             done += 1
             yield NEXT_CYCLE
 

@@ -26,8 +26,12 @@ from protocols.urbi.messages import (
 )
 
 _TAG_RE = re.compile(r"[A-Za-z0-9_.]{1,64}")
+# Tags found valid -> their bytes: a server sends the same few tags (its loops') all the time.
+_TAGS: dict[str, bytes] = {}
+_TAGS_MAX = 1024
 _PARAM_RE = re.compile(r"[^\s]+")
 _MAX_TIME_MS = 10**20 - 1  # the decoder reads at most 20 digits
+_ONLY_FLOATS = {float}
 _ESCAPES = str.maketrans({"\\": "\\\\", '"': '\\"', "\n": "\\n"})
 
 
@@ -115,9 +119,15 @@ def _prefix(message: Message) -> bytes:
         raise EncodeError(f"time_ms out of range: {time_ms}")
     if tag is None:
         return b"[%08d] " % time_ms
-    if not isinstance(tag, str) or not _TAG_RE.fullmatch(tag):
-        raise EncodeError(f"tag must be 1-64 of [A-Za-z0-9_.]: {tag!r}")
-    return b"[%08d:%s] " % (time_ms, tag.encode("ascii"))
+    raw = _TAGS.get(tag) if type(tag) is str else None
+    if raw is None:
+        if not isinstance(tag, str) or not _TAG_RE.fullmatch(tag):
+            raise EncodeError(f"tag must be 1-64 of [A-Za-z0-9_.]: {tag!r}")
+        raw = tag.encode("ascii")
+        if len(_TAGS) >= _TAGS_MAX:  # one-off tags (a request number in each) fill it up
+            _TAGS.clear()
+        _TAGS[tag] = raw
+    return b"[%08d:%s] " % (time_ms, raw)
 
 
 def _latin1(text: str, what: str) -> bytes:
@@ -152,7 +162,7 @@ def _unknown_text(text: str) -> bytes:
 def _list(items: tuple) -> bytes:
     if not isinstance(items, tuple):
         raise EncodeError(f"list items must be a tuple: {items!r}")
-    if items and all(type(item) is float for item in items):
+    if items and set(map(type, items)) == _ONLY_FLOATS:
         # A sensor loop's list of floats: one %-format, the same bytes as the loop below.
         return b"[" + (b"%f," * len(items) % items)[:-1] + b"]"
     parts = []
