@@ -129,7 +129,8 @@ class Soundscape:
         if new > 0:
             # After a gap (or at the start) there is no previous phasor to continue from.
             chunk = self._synthesise(now - new, now, listener, fresh=gap > FRAMES)
-            self._buf = np.concatenate([self._buf[new:], chunk])
+            # (a whole buffer's worth, as every 32 ms read is, replaces it without a copy)
+            self._buf = chunk if new == FRAMES else np.concatenate([self._buf[new:], chunk])
             self._recorded_to = now
             self._clips = [c for c in self._clips if c.end + RATE > now]  # echoes die within 1 s
         out = np.rint(self._buf)  # np.round without its wrapper: read every 32 ms

@@ -15,7 +15,7 @@ from collections.abc import Callable
 import numpy as np
 
 from emulator.world.config import RoomConfig
-from emulator.world.geometry import body_frame, head_frame
+from emulator.world.geometry import body_frame, head_frame, offsets
 from emulator.world.room import Room
 from protocols import ers7
 from protocols.errors import BadArgument, WrongType
@@ -374,4 +374,4 @@ class Body:
 
     def _camera_frame(self, head: Frame) -> Frame:
         """The camera in the nose (also where the head IR sensors are), looking along the head."""
-        return head[0] + head[1] @ np.asarray(self.cfg.camera_offset), head[1]
+        return head[0] + head[1] @ offsets(self.cfg)[2], head[1]

@@ -29,6 +29,7 @@ __all__ = [
     "cast",
     "closer",
     "head_frame",
+    "offsets",
     "room_hit",
     "rot_pitch",
     "rot_z",
@@ -41,13 +42,14 @@ __all__ = [
 def rot_z(a: float) -> np.ndarray:
     """Yaw by ``a`` (counter-clockwise seen from above)."""
     c, s = math.cos(a), math.sin(a)
-    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    # (a flat tuple reshaped: the same C-ordered matrix as nested lists give, in half the time)
+    return np.array((c, -s, 0.0, s, c, 0.0, 0.0, 0.0, 1.0)).reshape(3, 3)
 
 
 def rot_pitch(a: float) -> np.ndarray:
     """Pitch about the frame's y (left) axis; positive raises the nose (+x towards +z)."""
     c, s = math.cos(a), math.sin(a)
-    return np.array([[c, 0.0, -s], [0.0, 1.0, 0.0], [s, 0.0, c]])
+    return np.array((c, 0.0, -s, 0.0, 1.0, 0.0, s, 0.0, c)).reshape(3, 3)
 
 
 def body_frame(
@@ -67,11 +69,30 @@ def head_frame(
     """The head (nod joint) origin and rotation. ``neck`` and ``headTilt`` pitch (negative = down),
     ``headPan`` yaws (positive = left), as the URBI joints do."""
     p_body, r_body = body
+    neck_base, neck_up = offsets(cfg)[:2]
     r_neck = r_body @ rot_pitch(neck)
-    origin = (
-        p_body + r_body @ np.asarray(cfg.neck_base) + r_neck @ np.array([0.0, 0.0, cfg.neck_length])
-    )
+    origin = p_body + r_body @ neck_base + r_neck @ neck_up
     return origin, r_neck @ rot_z(head_pan) @ rot_pitch(head_tilt)
+
+
+def offsets(cfg: RoomConfig) -> tuple[np.ndarray, ...]:
+    """``cfg``'s fixed body vectors as read-only arrays, made once (the pose needs them every
+    cycle the robot moves): the neck base, the neck (up its axis), the camera in the head."""
+    global _last_offsets
+    last = _last_offsets  # one read: emulators in other threads may replace it meanwhile
+    if last is None or last[0] is not cfg:
+        vectors = (
+            np.asarray(cfg.neck_base),
+            np.array([0.0, 0.0, cfg.neck_length]),
+            np.asarray(cfg.camera_offset),
+        )
+        for v in vectors:
+            v.setflags(write=False)
+        last = _last_offsets = (cfg, vectors)
+    return last[1]
+
+
+_last_offsets: tuple[RoomConfig, tuple[np.ndarray, ...]] | None = None
 
 
 # ------------------------------------------------------------------------------------------------

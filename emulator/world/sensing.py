@@ -41,6 +41,8 @@ _IR_PERIOD_MS = 48
 _MOTOR, _EAR, _SENSOR = object(), object(), object()  # Sensing.read_many's sources
 _READ_PLANS_MAX = 64  # name lists whose plans Sensing.read_many remembers
 _BALL = struct.Struct("3d")  # with the packed pose, what the IR rays depend on
+_GRAVITY = np.array([0.0, 0.0, -_G])  # world frame
+_GRAVITY.setflags(write=False)
 
 
 def ball_xyz(room: Room) -> tuple[float, float, float]:
@@ -195,7 +197,7 @@ class Sensing:
 
     def _accelerometer(self, body: Frame, rng: np.random.Generator) -> dict[str, float]:
         """Gravity minus the trunk's own acceleration, in body axes, with noise."""
-        gravity = body[1].T @ np.array([0.0, 0.0, -_G])
+        gravity = body[1].T @ _GRAVITY
         drive = self._body.drive
         moving = max(abs(drive[0]), abs(drive[1]))
         accel = gravity - self.motion + rng.normal(0.0, 0.05 + 0.3 * moving, 3)
