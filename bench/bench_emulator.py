@@ -23,6 +23,15 @@ of every byte it sent. ``--replay`` feeds that to a fresh kernel and prints the 
 second and the digest of what it sent, which must match the recording's: changes to the
 emulator that keep its output identical keep the digest. With ``--profile`` it replays once more
 under cProfile and prints the top functions by cumulative and by own time.
+
+    python bench/bench_emulator.py --replay TRACE --socket [--repeats 3]
+
+``--socket`` replays it into the experiment's own emulator child instead (``python -m
+emulator.cli`` in lockstep, as ``emulator://?pipeline=1`` starts it) over a loopback socket, the
+trace's bytes sent as the driver sent them and each advance's reply waited for, and prints the
+child's CPU per robot second: in all (start-up and shutdown included, as the experiment counts
+it) and while it served the traffic (the kernel, the asyncio server and the socket writes), and
+the digest of what it sent, which must match the recording's too.
 """
 
 from __future__ import annotations
@@ -30,20 +39,26 @@ from __future__ import annotations
 import argparse
 import cProfile
 import hashlib
+import math
+import os
 import pickle
 import pstats
+import resource
 import socket
 import statistics
 import tempfile
 import time
+from pathlib import Path
 from typing import Any
 
 from bench_experiment import print_profile
 
+from aibo_driver.urbi.embedded import EmulatorProcess
+from emulator.options import EmulatorOptions
 from emulator.urbi.kernel import Kernel
 from emulator.urbi.server import Emulator
 from emulator.world.simulation import World
-from protocols.urbi import ImageMessage, SoundMessage, UrbiDecoder
+from protocols.urbi import ImageMessage, SoundMessage, SystemMessage, UrbiDecoder
 from protocols.urbi.script import ScriptParser
 
 SENSORS = (
@@ -229,6 +244,107 @@ def replay(trace: dict[str, Any], prof: cProfile.Profile | None = None) -> tuple
     return time.process_time() - c0, digest.hexdigest()
 
 
+SOCKET_TIMEOUT = 60.0  # s a socket replay waits for one reply
+END_TAG = "benchEnd"  # the ping after the trace: its pong ends the child's output
+_TAIL = 256  # bytes; longer than the pong line
+
+
+def _child_cpu(pid: int) -> float:
+    """CPU seconds (user + system) a live process has used so far."""
+    fields = Path(f"/proc/{pid}/stat").read_text().rpartition(")")[2].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def _reaped_cpu() -> float:
+    usage = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return usage.ru_utime + usage.ru_stime
+
+
+def socket_replay(trace: dict[str, Any]) -> tuple[float, float, str]:
+    """Feed a recording to the experiment's emulator child over a loopback socket: (the child's
+    CPU s in all, of which while serving the trace, sha256 of everything it sent before the
+    closing pong). Raises SystemExit for a trace the child cannot replay (not lockstep, or
+    without the battery monitor, which the child always runs) or a reply that never comes."""
+    log = trace["log"]
+    _, light, options = log[0]
+    if not options.get("lockstep") or not options.get("battery_monitor", True):
+        raise SystemExit("--socket replays lockstep traces with the battery monitor on")
+    reaped = _reaped_cpu()
+    child = EmulatorProcess(EmulatorOptions(seed=trace["seed"], light=light, lockstep=True))
+    digest, decoder = hashlib.sha256(), UrbiDecoder()
+    tail = b""  # the last bytes received, not hashed yet: they may hold the closing pong
+    advanced = done = 0
+    sock: socket.socket | None = None
+    serving = 0.0
+
+    def receive(advances: float) -> None:
+        """Read until ``advances`` advances have been answered or the closing pong arrives."""
+        nonlocal tail, advanced
+        assert sock is not None
+        while advanced < advances:
+            data = sock.recv(1 << 20)
+            if not data:
+                raise SystemExit("the emulator child closed the connection")
+            tail += data
+            digest.update(tail[:-_TAIL])
+            tail = tail[-_TAIL:]
+            decoder.feed(data)
+            while (msg := decoder.next_message()) is not None:
+                if isinstance(msg, SystemMessage) and msg.text.startswith("advanced "):
+                    advanced += 1
+                elif isinstance(msg, SystemMessage) and msg.tag == END_TAG:
+                    return
+
+    try:
+        for event in log[1:]:
+            kind = event[0]
+            if kind == "connect":
+                if sock is not None:
+                    raise SystemExit("--socket replays one connection")
+                sock = socket.create_connection(("127.0.0.1", child.port), SOCKET_TIMEOUT)
+                sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+                serving = _child_cpu(child.pid)
+            elif kind == "rx":
+                assert sock is not None
+                sock.sendall(event[2])
+            elif kind == "done":
+                done += 1
+                receive(done)
+        if sock is None:
+            raise SystemExit("the trace has no connection")
+        sock.sendall(f"{END_TAG}: ping;\n".encode())
+        receive(math.inf)  # returns at the pong, the last line
+        serving = _child_cpu(child.pid) - serving
+        pong = tail.rfind(f":{END_TAG}] ".encode())
+        digest.update(tail[: tail.rfind(b"[", 0, pong)])
+    except TimeoutError:
+        raise SystemExit(f"no reply from the emulator child in {SOCKET_TIMEOUT:g} s") from None
+    finally:
+        if sock is not None:
+            sock.close()
+        child.stop()
+    return _reaped_cpu() - reaped, serving, digest.hexdigest()
+
+
+def socket_main(path: str, repeats: int) -> None:
+    with open(path, "rb") as f:
+        trace = pickle.load(f)  # our own recording
+    robot_s = sum(1 for e in trace["log"] if e[0] == "cycle") * 0.032
+    whole, serving, digests = [], [], set()
+    for _ in range(repeats):
+        cpu, served, digest = socket_replay(trace)
+        whole.append(1000 * cpu / robot_s)
+        serving.append(1000 * served / robot_s)
+        digests.add(digest)
+    same = digests == {trace["digest"]}
+    verdict = "same as recorded" if same else "DIFFERS from the recording " + trace["digest"][:16]
+    print(f"socket replay of {path}: {robot_s:.1f} robot s x {repeats}: emulator child CPU "
+          f"median {statistics.median(whole):.1f} ms per robot s in all, "
+          f"{statistics.median(serving):.1f} while serving (runs: "
+          f"{', '.join(f'{w:.1f}/{v:.1f}' for w, v in zip(whole, serving, strict=True))}); "
+          f"output {', '.join(d[:16] for d in sorted(digests))} ({verdict})")
+
+
 def replay_main(path: str, repeats: int, profile_it: bool) -> None:
     with open(path, "rb") as f:
         trace = pickle.load(f)  # our own recording
@@ -261,9 +377,16 @@ def main() -> None:
     parser.add_argument("--minutes", type=float, default=2.0, help="robot minutes to --record")
     parser.add_argument("--replay", metavar="TRACE", help="replay a --record'ed trace")
     parser.add_argument("--repeats", type=int, default=3, help="replays (default 3)")
+    parser.add_argument("--socket", action="store_true",
+                        help="--replay into an emulator child over a socket")
     args = parser.parse_args()
     if args.record:
         record(args.record, args.minutes, 1 if args.seed is None else args.seed)
+        return
+    if args.replay and args.socket:
+        if args.profile:
+            parser.error("--socket times the child: leave out --profile")
+        socket_main(args.replay, args.repeats)
         return
     if args.replay:
         replay_main(args.replay, args.repeats, args.profile)
