@@ -19,7 +19,7 @@ _COMMANDS: dict[str, tuple[str, str]] = {
     "demo": ("aibo_cli.demo", "a short experiment 2 on the embedded emulator, with plots"),
     "experiment": ("brain.aibo.cli", "run the paper's experiments 1, 2, 3 or the lighting study"),
     "plot": ("brain.aibo.cli:plot", "draw Figs. 5-8 from experiment results"),
-    "report": ("brain.aibo.cli:report", "the findings (effects, 95% CIs) of experiment results"),
+    "report": ("brain.aibo.cli:report", "the findings (effects, 95%% CIs) of experiment results"),
     "emulator": ("emulator.cli", "run the socket-level ERS-7 emulator (URBI on TCP)"),
     "check": ("aibo_driver.cli:check", "run the conformance suite against a robot URL"),
     "status": ("aibo_driver.cli:status", "live sensors, camera rate and link figures of a robot"),

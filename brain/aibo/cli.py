@@ -97,9 +97,9 @@ def add_plot_parser(subparsers: Any) -> None:
 def add_report_parser(subparsers: Any) -> None:
     """Add ``aibo report DIR [--no-plots]``."""
     parser = subparsers.add_parser(
-        "report", help="the findings (effects, 95% CIs) and figures of experiment results",
+        "report", help="the findings (effects, 95%% CIs) and figures of experiment results",
         description="Write DIR/findings.md (each finding as an effect over the seeds with its "
-        "95%% bootstrap interval and the seeds in which it holds) and draw the figures.")
+        "95% bootstrap interval and the seeds in which it holds) and draw the figures.")
     parser.add_argument("dir", type=Path, help="an `aibo experiment all` output directory")
     parser.add_argument("--no-plots", action="store_true", help="the findings only")
 
