@@ -8,8 +8,7 @@ Two ways to run:
 * beside a started URBI emulator (``urbi=``, ``aibo emulator --firmware both``): on that
   emulator's loop and World, so both firmwares serve one robot. The URBI side steps the World
   (in real time, or in lockstep on URBI's ``emulator.advance``); the servers follow each step
-  through a wrapper on that World object's ``step`` (the URBI package offers no step hook and
-  is not changed here).
+  as a listener of :meth:`World.on_step <emulator.world.simulation.World.on_step>`.
 """
 
 from __future__ import annotations
@@ -139,7 +138,7 @@ class TekkotsuEmulator:
             loop = asyncio.get_running_loop()  # with_world runs fn inside the loop's thread
             hub = self._make_hub(world)
             hub.start()
-            return loop, hub, _hook_steps(world, hub.after_step)
+            return loop, hub, world.on_step(hub.after_step)
 
         self._loop, self._hub, self._unhook = urbi.with_world(setup)
 
@@ -305,21 +304,3 @@ class TekkotsuEmulator:
     @property
     def time_ms(self) -> int:
         return self.with_world(lambda world: world.time_ms)
-
-
-def _hook_steps(world: World, after: Callable[[], None]) -> Callable[[], None]:
-    """Call ``after()`` after each ``world.step``; returns the function that undoes it. An
-    attribute on this World object only: the class and every other World are untouched."""
-    step = world.step
-
-    def stepped(dt_ms: int = CYCLE_MS) -> None:
-        step(dt_ms)
-        after()
-
-    world.step = stepped  # type: ignore[method-assign]
-
-    def unhook() -> None:
-        if world.__dict__.get("step") is stepped:
-            del world.step
-
-    return unhook

@@ -40,6 +40,7 @@ from __future__ import annotations
 
 import logging
 import math
+from collections.abc import Callable
 
 import numpy as np
 
@@ -106,6 +107,7 @@ class World:
 
         self._time_ms = 0
         self._events: list[tuple[int, str, str]] = []
+        self._after_step: list[Callable[[], None]] = []  # see on_step
         # The joints, gait and posture (which work out the pose), and the sensors reading them.
         self._body = Body(cfg)
         self._sensing = Sensing(cfg, sensors, self._body, self.room, self.experimenter)
@@ -138,6 +140,19 @@ class World:
             self._frame(frame / 1000.0)
             self._time_ms += frame
             remaining -= frame
+        for listener in tuple(self._after_step):
+            listener()
+
+    def on_step(self, listener: Callable[[], None]) -> Callable[[], None]:
+        """Call ``listener()`` after every :meth:`step` (a second firmware's servers, sharing
+        this world, stream what the step made); returns the function that removes it."""
+        self._after_step.append(listener)
+
+        def remove() -> None:
+            if listener in self._after_step:
+                self._after_step.remove(listener)
+
+        return remove
 
     def _frame(self, dt: float) -> None:
         cfg, room, body = self.config, self.room, self._body
