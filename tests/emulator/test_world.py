@@ -420,3 +420,15 @@ def test_bad_arguments_raise_and_change_nothing() -> None:
     w.set_led("ledF1", 0.3)
     w.set_led("modeR", 0.7)  # on/off LED
     assert w.led("ledF1") == pytest.approx(0.3) and w.led("modeR") == 1.0
+
+
+def test_step_listeners_follow_every_step_until_removed():
+    world = World(seed=0)
+    seen = []
+    remove = world.on_step(lambda: seen.append(world.time_ms))
+    world.step(32)
+    world.step(8)
+    remove()
+    world.step(32)
+    remove()  # a second removal is harmless
+    assert seen == [32, 40]
