@@ -24,11 +24,13 @@ import contextlib
 import dataclasses
 import importlib
 import logging
+import math
 import time
 from collections.abc import Callable
 
 import numpy as np
 
+from aibo_driver import tekkotsu, urbi
 from aibo_driver.api import RobotAPI
 from aibo_driver.base import StreamingRobot
 from aibo_driver.clock import RobotClock
@@ -41,9 +43,10 @@ from aibo_driver.errors import (
     Unsupported,
 )
 from aibo_driver.safety import MotionAction, Safety
+from aibo_driver.tekkotsu.backend import TekkotsuBackend, TekkotsuConnection
 from aibo_driver.types import CameraFrame, LinkStats, SensorFrame
-from aibo_driver.urbi import Backend, open_backend
-from aibo_driver.urbi.backend import Pending, UrbiConnection, pong_time
+from aibo_driver.urbi import Backend
+from aibo_driver.urbi.backend import Pending, UrbiConnection
 from aibo_driver.urbi.session import (
     AudioData,
     BannerDone,
@@ -63,6 +66,17 @@ log = logging.getLogger(__name__)
 _CLOCK_SEED_PINGS = 5
 # Schemes whose robot is not an URBI connection: scheme -> module with its own connect().
 _OTHER_BACKENDS = {"link": ".link.client", "replay": ".recording.replay"}
+# What the Robot talks through: an URBI connection or a Tekkotsu robot's sockets (the same calls).
+Connection = UrbiConnection | TekkotsuConnection
+
+
+def open_backend(url: RobotUrl) -> Backend | TekkotsuBackend:
+    """The backend of a parsed robot URL, by the firmware it speaks (an ``emulator://`` one
+    starts its emulator now). Raises :class:`~aibo_driver.errors.BadUrl` for bad emulator
+    options."""
+    if url.firmware == "tekkotsu":
+        return tekkotsu.open_backend(url)
+    return urbi.open_backend(url)
 
 
 def connect(
@@ -74,9 +88,10 @@ def connect(
 ) -> RobotAPI:
     """Connect to a robot URL and return a ready robot (see :class:`~aibo_driver.api.RobotAPI`).
 
-    ``urbi://host[:port]`` and ``emulator://[?...]`` give a :class:`Robot`; ``link://host:port``
-    (a robot shared by ``aibo serve``) and ``replay://file.mcap`` (a recording) give the same
-    API from :mod:`aibo_driver.link.client` and :mod:`aibo_driver.recording.replay`.
+    ``urbi://host[:port]``, ``tekkotsu://host[:port]`` and ``emulator://[?...]`` give a
+    :class:`Robot`; ``link://host:port`` (a robot shared by ``aibo serve``) and
+    ``replay://file.mcap`` (a recording) give the same API from :mod:`aibo_driver.link.client`
+    and :mod:`aibo_driver.recording.replay`.
     ``expiry`` overrides the command expiry (s; default 0.5 or the URL's ``expiry=``);
     ``on_reconnect(count)`` is called after every automatic reconnect.
     """
@@ -112,7 +127,7 @@ class Robot(StreamingRobot):
 
     def __init__(
         self,
-        backend: Backend,
+        backend: Backend | TekkotsuBackend,
         url: RobotUrl,
         *,
         expiry: float | None = None,
@@ -136,7 +151,7 @@ class Robot(StreamingRobot):
             stale /= backend.rate  # a slowed emulator streams every 32 ms of robot time
         self.safety = Safety(expiry=expiry if expiry is not None else url.expiry, stale=stale)
         self._stats = LinkStats()
-        self._conn: UrbiConnection | None = None
+        self._conn: Connection | None = None
         self._down_reason: str | None = None
         self._advancing = False
         self._ping: Pending | None = None
@@ -255,19 +270,19 @@ class Robot(StreamingRobot):
 
     # ------------------------------------------------------------------------ commands
 
-    def _connection(self) -> UrbiConnection:
+    def _connection(self) -> Connection:
         conn = self._conn
         if conn is None or not conn.alive or self._down_reason is not None:
             raise LinkLost(self.url.text, self._down_reason or "not connected")
         return conn
 
-    def _admitted(self, command: str, motion: bool = True) -> UrbiConnection:
+    def _admitted(self, command: str, motion: bool = True) -> Connection:
         """The connection, once it is fresh and the safety rules admit ``command`` now."""
         conn = self._fresh()
         self.safety.admit(command, self._now(), motion=motion)
         return conn
 
-    def _fresh(self) -> UrbiConnection:
+    def _fresh(self) -> Connection:
         """The connection, unless it is down (:class:`LinkLost`) or stale (:class:`LinkStale`)."""
         conn = self._connection()
         if self._notice_stale(conn):
@@ -275,7 +290,7 @@ class Robot(StreamingRobot):
             raise LinkStale(self.url.text, time.monotonic() - conn.last_rx, bound)
         return conn
 
-    def _notice_stale(self, conn: UrbiConnection) -> bool:
+    def _notice_stale(self, conn: Connection) -> bool:
         """Any thread: whether ``conn`` carried nothing for longer than the stale bound. The
         first notice drops the walk intent and queues a stop: the robot cannot be told anything
         now, but TCP keeps the order, so it stops as soon as it hears again."""
@@ -431,9 +446,9 @@ class Robot(StreamingRobot):
             self._stats.kernel_id = event.kernel_id
             self._stats.banner = list(event.banner)
 
-    def _establish(self) -> UrbiConnection:
+    def _establish(self) -> Connection:
         """One connection: banner, safe state, clock, streams."""
-        holder: list[UrbiConnection] = []
+        holder: list[Connection] = []
         conn = self._backend.connect(
             self._on_event, lambda reason: self._link_down(holder, reason), self._connect_timeout
         )
@@ -445,7 +460,8 @@ class Robot(StreamingRobot):
             self.clock.reset()
             for _ in range(_CLOCK_SEED_PINGS):
                 sent, robot_time, received = conn.ping(self._link_timeout)
-                self.clock.add_sample(sent, robot_time, received)
+                if math.isfinite(robot_time):  # NaN: a Tekkotsu robot that sent no data yet
+                    self.clock.add_sample(sent, robot_time, received)
             self._robot_now = conn.session.latest_time  # a restarted robot starts again
             conn.start_streams(self.url.camera, self.url.resolution, self.url.fps)
         except BaseException:
@@ -453,7 +469,7 @@ class Robot(StreamingRobot):
             raise
         return conn
 
-    def _link_down(self, holder: list[UrbiConnection], reason: str) -> None:
+    def _link_down(self, holder: list[Connection], reason: str) -> None:
         """Any thread: the link of ``holder[0]`` dropped."""
         if not holder or holder[0] is not self._conn or self._closing:
             return
@@ -511,7 +527,9 @@ class Robot(StreamingRobot):
         if ping is not None and ping.done.is_set():
             if ping.message is not None:
                 with contextlib.suppress(AiboError, ValueError):
-                    self.clock.add_sample(ping.sent, pong_time(ping.message), ping.received)
+                    if conn is not None:
+                        robot_time = conn.pong_time(ping.message)  # type: ignore[arg-type]
+                        self.clock.add_sample(ping.sent, robot_time, ping.received)
             self._ping = ping = None
         if ping is not None and now - ping.sent > self._link_timeout and not self._advancing:
             self._ping = None
@@ -534,7 +552,7 @@ class Robot(StreamingRobot):
         self._ping = None
         reason = self._down_reason
 
-        def attempt_once(attempt: int) -> UrbiConnection | None:
+        def attempt_once(attempt: int) -> Connection | None:
             conn = self._establish()
             if self._closing:
                 conn.close()
@@ -548,6 +566,4 @@ class Robot(StreamingRobot):
         self.safety.stale.since = None  # a fresh connection: the old silence is over
         self._down_reason = None
         self._stats.connected = True
-        self._announce_reconnect(
-            attempt, reason, "; motion stays stopped until a fresh command"
-        )
+        self._announce_reconnect(attempt, reason, "; motion stays stopped until a fresh command")

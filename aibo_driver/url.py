@@ -2,6 +2,10 @@
 
 * ``urbi://host[:port]`` and ``emulator://[?seed=&light=&speed=&lockstep=...]``: URBI robots,
   :func:`parse_url` -> :class:`RobotUrl`;
+* ``tekkotsu://host[:port][?layout=4.0|2005]``: a robot running Tekkotsu (CMU), ``port`` being
+  its ControllerGUI port (default 10020; every other server is shifted by the same offset, as
+  the emulator's ``--port-offset`` does), and ``emulator://?firmware=tekkotsu``, an embedded
+  emulator serving Tekkotsu: :func:`parse_url` -> :class:`RobotUrl` with ``firmware="tekkotsu"``;
 * ``link://HOST[:PORT][?keys=DIR&client=NAME&name=LABEL]``: a robot shared by ``aibo serve``,
   :func:`parse_link_url` -> :class:`LinkUrl`;
 * ``replay://PATH[?speed=1|max|X]``: a recording, :func:`parse_replay_url` -> :class:`ReplayUrl`.
@@ -33,8 +37,11 @@ from protocols import ers7
 
 __all__ = [
     "CLIENT_KEY",
+    "FIRMWARES",
     "LINK_PORT",
+    "ROBOT_SCHEMES",
     "SCHEMES",
+    "TEKKOTSU_PORT",
     "URBI_PORT",
     "URBI_SCHEMES",
     "LinkUrl",
@@ -47,13 +54,18 @@ __all__ = [
 ]
 
 URBI_PORT = 54000
+TEKKOTSU_PORT = 10020  # the ControllerGUI's (protocols.tekkotsu.ports.CONTROLLER_GUI)
 LINK_PORT = 5555  # aibo serve's default
 #: Schemes whose robot is an URBI connection (parsed here into a :class:`RobotUrl`).
 URBI_SCHEMES = ("urbi", "emulator")
+#: Schemes a :class:`RobotUrl` describes: the URBI ones and a Tekkotsu robot.
+ROBOT_SCHEMES = (*URBI_SCHEMES, "tekkotsu")
 #: Every scheme :func:`aibo_driver.connect` opens.
-SCHEMES = (*URBI_SCHEMES, "link", "replay")
+SCHEMES = (*ROBOT_SCHEMES, "link", "replay")
+FIRMWARES = ("urbi", "tekkotsu")
 _DRIVER_KEYS = {"expiry", "stale", "camera", "resolution", "fps"}
 _URBI_KEYS = {"lockstep", "pipeline"}
+_TEKKOTSU_KEYS = {"lockstep", "layout"}  # layout: the WorldState layout ("4.0" or "2005")
 _LINK_KEYS = {"keys", "client", "name"}
 _LINK_HELP = "use link://HOST[:PORT][?keys=DIR&client=NAME&name=LABEL] (default port 5555)"
 _REPLAY_HELP = "use replay://PATH.mcap[?speed=1|max|X] with 0 < X <= 1000"
@@ -65,9 +77,11 @@ CLIENT_KEY = "client"  # DIR/client.key_secret, made by `aibo keys DIR`
 
 @dataclass(frozen=True, slots=True)
 class RobotUrl:
-    """A parsed ``urbi://`` or ``emulator://`` URL. ``emulator`` holds the emulator's options as
-    the query gave them (text; checked when the emulator starts); ``process``: run it as a child
-    process (``python -m emulator.cli``) instead of a thread."""
+    """A parsed ``urbi://``, ``tekkotsu://`` or ``emulator://`` URL. ``emulator`` holds the
+    emulator's options as the query gave them (text; checked when the emulator starts);
+    ``process``: run it as a child process (``python -m emulator.cli``) instead of a thread.
+    ``firmware`` is what the robot speaks (``"urbi"`` or ``"tekkotsu"``); ``layout`` the
+    WorldState layout a Tekkotsu robot sends (``"4.0"``, or ``"2005"`` as Pyro reads it)."""
 
     text: str
     scheme: str
@@ -82,6 +96,8 @@ class RobotUrl:
     emulator: dict[str, str] = field(default_factory=dict)
     pipeline: bool = False  # lockstep: prefetch the next cycle (commands act one cycle later)
     process: bool = False
+    firmware: str = "urbi"
+    layout: str = "4.0"
 
 
 @dataclass(frozen=True, slots=True)
@@ -134,9 +150,7 @@ def _number(url: str, key: str, value: str, kind: type) -> float | int:
     return out
 
 
-def _query(
-    url: str, parts: SplitResult, known: set[str] | None, hint: str = ""
-) -> dict[str, str]:
+def _query(url: str, parts: SplitResult, known: set[str] | None, hint: str = "") -> dict[str, str]:
     """The query of ``url`` as ``{key: text}``; a key given twice, or one not in ``known``
     (None: any), is a :class:`BadUrl`."""
     tail = f"; {hint}" if hint else ""
@@ -180,20 +194,26 @@ def scheme_of(text: str) -> str:
 
 
 def parse_url(text: str) -> RobotUrl:
-    """Parse an ``urbi://`` or ``emulator://`` URL.
+    """Parse an ``urbi://``, ``tekkotsu://`` or ``emulator://`` URL.
 
     Raises :class:`BadUrl` saying what is wrong (a ``link://`` or ``replay://`` URL included:
     :func:`aibo_driver.connect` opens those with :func:`parse_link_url` and
     :func:`parse_replay_url`). The emulator's own options are checked when it starts.
     """
     scheme = scheme_of(text)
-    if scheme not in URBI_SCHEMES:
+    if scheme not in ROBOT_SCHEMES:
         raise BadUrl(
-            text, f"{scheme}:// is not an URBI robot; aibo_driver.connect() opens it directly"
+            text, f"{scheme}:// is not a robot URL; aibo_driver.connect() opens it directly"
         )
     parts = urlsplit(text)
     driver_keys = _DRIVER_KEYS | _URBI_KEYS
-    query = _query(text, parts, driver_keys if scheme == "urbi" else None)
+    if scheme == "tekkotsu":
+        query = _query(text, parts, _DRIVER_KEYS | _TEKKOTSU_KEYS)
+    else:
+        query = _query(text, parts, driver_keys if scheme == "urbi" else None)
+    firmware = query.get("firmware", "urbi") if scheme == "emulator" else scheme
+    if firmware not in FIRMWARES:
+        raise BadUrl(text, f"firmware={firmware!r}; use one of {list(FIRMWARES)}")
 
     opts: dict[str, object] = {}
     if "expiry" in query:
@@ -231,19 +251,48 @@ def parse_url(text: str) -> RobotUrl:
         if opts["pipeline"] and not lockstep:
             raise BadUrl(text, "pipeline=1 needs lockstep=1")
 
+    if firmware == "tekkotsu":
+        _tekkotsu_opts(text, query, opts)
     if scheme == "urbi":
         host, port = _host_port(text, parts, URBI_PORT)
         return RobotUrl(text, scheme, host, port, lockstep, **opts)
+    if scheme == "tekkotsu":
+        host, port = _host_port(text, parts, TEKKOTSU_PORT)
+        return RobotUrl(text, scheme, host, port, lockstep, firmware=firmware, **opts)
 
     if parts.netloc or parts.path not in ("", "/"):
         raise BadUrl(text, "emulator:// takes no host or path, only ?options")
     process = opts.get("pipeline", False)
     if "process" in query:
         process = _flag(text, "process", query["process"])
-    emu = {k: v for k, v in query.items() if k not in driver_keys and k != "process"}
+    if process and firmware == "tekkotsu":
+        raise BadUrl(text, "process=1 (and pipeline=1) need firmware=urbi")
+    skip = driver_keys | {"process", "firmware"} | ({"layout"} if firmware == "tekkotsu" else set())
+    emu = {k: v for k, v in query.items() if k not in skip}
     return RobotUrl(
-        text, scheme, "127.0.0.1", 0, lockstep, emulator=emu, process=bool(process), **opts
+        text,
+        scheme,
+        "127.0.0.1",
+        0,
+        lockstep,
+        emulator=emu,
+        process=bool(process),
+        firmware=firmware,
+        **opts,
     )
+
+
+def _tekkotsu_opts(url: str, query: dict[str, str], opts: dict[str, object]) -> None:
+    """Check the options of a Tekkotsu robot URL into ``opts``: its WorldState ``layout``.
+
+    Raises :class:`BadUrl` for pipeline=1 (URBI only) or a layout that is not 4.0 or 2005.
+    """
+    if opts.get("pipeline"):
+        raise BadUrl(url, "pipeline=1 needs an URBI robot")
+    layout = query.get("layout", "4.0")
+    if layout not in ("4.0", "2005"):
+        raise BadUrl(url, f"layout={layout!r}; use 4.0 (Tekkotsu >= 4) or 2005 (as Pyro reads)")
+    opts["layout"] = layout
 
 
 def parse_link_url(text: str) -> LinkUrl:

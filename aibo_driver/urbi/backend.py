@@ -253,6 +253,11 @@ class UrbiConnection:
         msg = self.wait(pending, timeout)
         return pending.sent, pong_time(msg), pending.received
 
+    @staticmethod
+    def pong_time(msg: Message) -> float:
+        """Robot time (s) of a done ping's reply (:func:`pong_time`)."""
+        return pong_time(msg)
+
     # ---- input
 
     def _read_loop(self) -> None:
