@@ -189,7 +189,8 @@ def _print_status(robot, stats, sensors, camera, chunks, rtts, ages, span, cam0)
 
     ms = 1000.0
     print(f"robot     {robot.url.text}  kernel id {stats.kernel_id or '?'}")
-    version = next((line for line in stats.banner if "Kernel version" in line), "?")
+    first = stats.banner[0] if stats.banner else "?"  # a Tekkotsu robot's: its menu
+    version = next((line for line in stats.banner if "Kernel version" in line), first)
     print(f"kernel    {version.strip()}")
     mode = "lockstep" if robot.lockstep else "real time"
     print(

@@ -122,7 +122,8 @@ class BadUrl(PersistentError):
     def __init__(self, url: str, detail: str) -> None:
         super().__init__(
             f"bad robot URL {url!r}: {detail}. Use urbi://HOST[:PORT] (default port 54000), "
-            "emulator://[?seed=N&light=bright|dim&speed=X&lockstep=0|1], "
+            "tekkotsu://HOST[:PORT] (Tekkotsu; the ControllerGUI port, default 10020), "
+            "emulator://[?seed=N&light=bright|dim&speed=X&lockstep=0|1&firmware=urbi|tekkotsu], "
             "link://HOST[:PORT] (a robot shared by `aibo serve`, default port 5555) or "
             "replay://FILE.mcap[?speed=1|max|X]."
         )

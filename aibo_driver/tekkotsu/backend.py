@@ -241,9 +241,12 @@ class TekkotsuConnection:
     def close(self) -> None:
         """Close every socket (idempotent); pending pings and an advance fail."""
         self._closing = True
-        self._close_sockets()
+        for sock in list(self._socks.values()):  # wakes the reader: its sockets read EOF
+            with contextlib.suppress(OSError):
+                sock.shutdown(socket.SHUT_RDWR)
         if self._reader is not None and self._reader is not threading.current_thread():
             self._reader.join(timeout=2.0)
+        self._close_sockets()
         self._fail_pending()
         self.alive = False
 

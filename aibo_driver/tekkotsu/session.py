@@ -222,7 +222,7 @@ class TekkotsuSession:
     def _gui(self, message: object, received: float) -> object:
         if isinstance(message, Refresh) and not self.ready:
             self.ready, self.menu = True, message
-            lines = [message.title] + [
+            lines = [f"Tekkotsu ControllerGUI menu {message.title!r}"] + [
                 f"{item.name}: {' '.join(item.description)}" for item in message.items
             ]
             return [BannerDone("Tekkotsu", tuple(lines)), GuiReply(message)]

@@ -41,6 +41,16 @@ def test_status_prints_live_figures():
     assert "joints    (deg) legLF1" in text
 
 
+def test_status_of_a_tekkotsu_robot():
+    out = aibo("status", "emulator://?firmware=tekkotsu&lockstep=1", "--seconds", "0.5",
+               "--pings", "5")  # fmt: skip
+    assert out.returncode == 0, out.stderr
+    text = out.stdout
+    assert "kernel id Tekkotsu" in text and "kernel    Tekkotsu ControllerGUI menu" in text
+    assert "camera    jpeg 208x160" in text and "0 malformed" in text
+    assert "joints    (deg) legLF1" in text and "audio     31.2 chunks/s, 0 missing" in text
+
+
 def test_status_of_an_unreachable_robot_says_what_to_check():
     out = aibo("status", f"urbi://127.0.0.1:{closed_port()}")
     assert out.returncode == 1

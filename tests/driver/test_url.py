@@ -99,7 +99,7 @@ def test_bad_urls_raise_a_persistent_error_saying_what_to_fix(parse, text, words
         parse(text)
     assert isinstance(info.value, PersistentError)
     assert words in str(info.value)
-    for scheme in ("urbi://HOST", "emulator://", "link://HOST", "replay://FILE"):
+    for scheme in ("urbi://HOST", "tekkotsu://HOST", "emulator://", "link://HOST", "replay://FILE"):
         assert scheme in str(info.value)  # the hint names every kind of robot URL
     if parse is parse_link_url:
         assert "link://HOST[:PORT][?keys=DIR" in str(info.value)
@@ -109,6 +109,7 @@ def test_bad_urls_raise_a_persistent_error_saying_what_to_fix(parse, text, words
     ("text", "scheme"),
     [
         ("urbi://h", "urbi"),
+        ("tekkotsu://h", "tekkotsu"),
         ("EMULATOR://", "emulator"),
         ("link://127.0.0.1:5555", "link"),
         ("replay:///tmp/run.mcap?speed=max", "replay"),
@@ -126,7 +127,7 @@ def test_an_unknown_scheme_is_a_bad_url(text):
 
 @pytest.mark.parametrize("text", ["link://127.0.0.1:5555", "replay://run.mcap"])
 def test_parse_url_sends_link_and_replay_urls_to_connect(text):
-    with pytest.raises(BadUrl, match=r"not an URBI robot; aibo_driver.connect\(\) opens it"):
+    with pytest.raises(BadUrl, match=r"not a robot URL; aibo_driver.connect\(\) opens it"):
         parse_url(text)
 
 
@@ -143,3 +144,40 @@ def test_replay_urls():
     assert parse_replay_url("replay:///tmp/run.mcap?speed=max").speed is None
     assert parse_replay_url("replay:///tmp/run.mcap?speed=4").speed == 4.0
     assert parse_replay_url("replay:///tmp/run.mcap").speed == 1.0
+
+
+def test_tekkotsu_urls_name_the_controller_gui_port_and_the_layout():
+    url = parse_url("tekkotsu://aibo.local")
+    assert (url.scheme, url.firmware, url.host, url.port, url.layout) == (
+        "tekkotsu", "tekkotsu", "aibo.local", 10020, "4.0",
+    )  # fmt: skip
+    url = parse_url("tekkotsu://10.0.0.5:10120?layout=2005&lockstep=1&camera=YCbCr")
+    assert (url.port, url.layout, url.lockstep, url.camera, url.stale) == (
+        10120, "2005", True, "YCbCr", None,
+    )  # fmt: skip
+
+
+def test_an_emulator_url_chooses_its_firmware():
+    assert parse_url("emulator://").firmware == "urbi"
+    url = parse_url("emulator://?firmware=tekkotsu&seed=3&layout=2005&lockstep=1")
+    assert (url.firmware, url.layout, url.lockstep, url.emulator) == (
+        "tekkotsu", "2005", True, {"seed": "3"},
+    )  # fmt: skip
+    assert parse_url("emulator://?layout=x").emulator == {"layout": "x"}  # URBI's to check
+
+
+@pytest.mark.parametrize(
+    ("text", "words"),
+    [
+        ("tekkotsu://h?pipeline=1&lockstep=1", "unknown option(s) pipeline"),
+        ("tekkotsu://h?layout=3.0", "layout='3.0'"),
+        ("tekkotsu://h?seed=1", "unknown option(s) seed"),
+        ("emulator://?firmware=openr", "firmware='openr'"),
+        ("emulator://?firmware=tekkotsu&process=1", "process=1 (and pipeline=1) need"),
+        ("emulator://?firmware=tekkotsu&lockstep=1&pipeline=1", "pipeline=1 needs an URBI"),
+    ],
+)
+def test_bad_tekkotsu_urls_say_what_is_wrong(text, words):
+    with pytest.raises(BadUrl) as info:
+        parse_url(text)
+    assert words in str(info.value)
