@@ -401,6 +401,9 @@ class Robot(StreamingRobot):
             ers7.device(device)
         except KeyError as err:
             raise InvalidCommand(err.args[0]) from None
+        conn = self._connection()
+        if isinstance(conn, TekkotsuConnection):  # no request/reply: its WorldState stream
+            return conn.read(device, timeout)
         msg = self.request(f"{device}.val", timeout)
         if not isinstance(msg, NumberMessage):
             raise Unsupported(f"{device}.val is not a number: {msg!r}")

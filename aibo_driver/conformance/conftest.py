@@ -5,12 +5,16 @@ Run ``pytest aibo_driver/conformance --robot urbi://192.168.1.20`` against a rob
 against a robot shared by ``aibo serve``. The ``--robot`` option is registered here,
 so ``pytest --pyargs aibo_driver.conformance`` works from any directory.
 
-Most tests use only the Robot API, so they hold for every backend. Two markers say what else a
+Most tests use only the Robot API, so they hold for every backend. Markers say what else a
 test needs; other URLs skip it, saying why:
 
 * ``urbi_only``: the robot's own URBI server (a raw socket to it, ``robot.request``), which
-  ``urbi://`` and ``emulator://`` give and ``link://`` does not (it serves the Robot API);
-* ``emulator_only``: an embedded emulator to restart (``emulator://`` only).
+  ``urbi://`` and ``emulator://`` give and ``link://`` and Tekkotsu robots do not;
+* ``emulator_only``: an embedded URBI emulator to restart (``emulator://`` only);
+* ``every_joint``: moves joints other than the head, which Tekkotsu's remote control cannot.
+
+A Tekkotsu robot (``tekkotsu://``, or ``emulator://?firmware=tekkotsu``) counts as the robot
+kind ``tekkotsu`` here (:func:`robot_kind`).
 
 The robot moves during this suite (head, legs, a short walk): put it on the floor with room
 around it, or on a stand.
@@ -25,9 +29,10 @@ import pytest
 
 import aibo_driver
 from aibo_driver import RobotAPI
-from aibo_driver.url import URBI_SCHEMES, RobotUrl, parse_url, scheme_of
+from aibo_driver.url import ROBOT_SCHEMES, URBI_SCHEMES, RobotUrl, parse_url, scheme_of
 
-#: marker -> (the URL schemes that give what the test needs, why others skip it)
+#: marker -> (the robot kinds (:func:`robot_kind`) that give what the test needs, why others
+#: skip it)
 NEEDS = {
     "urbi_only": (
         URBI_SCHEMES,
@@ -36,9 +41,24 @@ NEEDS = {
     ),
     "emulator_only": (
         ("emulator",),
-        "restarts the robot's server: needs an embedded emulator (emulator://), not {scheme}://",
+        "restarts the robot's server: needs an embedded URBI emulator (emulator://), not "
+        "{scheme}://",
+    ),
+    "every_joint": (
+        ("urbi", "emulator", "link", "replay"),
+        "moves joints beyond the head, which Tekkotsu's remote control ({scheme}://) cannot",
     ),
 }
+
+
+def robot_kind(url: str) -> str:
+    """What a robot URL reaches, for :data:`NEEDS`: its scheme, but ``tekkotsu`` for every
+    Tekkotsu robot (an ``emulator://?firmware=tekkotsu`` too). Raises
+    :class:`~aibo_driver.errors.BadUrl` for a URL :func:`aibo_driver.connect` cannot open."""
+    scheme = scheme_of(url)
+    if scheme in ROBOT_SCHEMES and parse_url(url).firmware == "tekkotsu":
+        return "tekkotsu"
+    return scheme
 
 
 def pytest_addoption(parser):
@@ -46,8 +66,8 @@ def pytest_addoption(parser):
         "--robot",
         default="emulator://",
         help="robot URL for aibo_driver/conformance: urbi://HOST[:PORT] for a real ERS-7, "
-        "emulator://[?...] for an embedded emulator (default), or link://HOST:PORT for a "
-        "robot shared by `aibo serve`",
+        "tekkotsu://HOST[:PORT] for one running Tekkotsu, emulator://[?...] for an embedded "
+        "emulator (default), or link://HOST:PORT for a robot shared by `aibo serve`",
     )
 
 
@@ -60,7 +80,7 @@ def pytest_configure(config: pytest.Config) -> None:
 
 def pytest_runtest_setup(item: pytest.Item) -> None:
     """Skip, before any fixture connects, what the --robot URL cannot give."""
-    scheme = scheme_of(item.config.getoption("--robot"))
+    scheme = robot_kind(item.config.getoption("--robot"))
     for name, (schemes, why) in NEEDS.items():
         if item.get_closest_marker(name) and scheme not in schemes:
             pytest.skip(why.format(scheme=scheme))

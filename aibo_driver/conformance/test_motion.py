@@ -19,6 +19,7 @@ def test_a_joint_moves_to_its_target_and_reads_back(robot, settle):
     assert robot.read("headPan") == pytest.approx(0.0, abs=TOLERANCE)
 
 
+@pytest.mark.every_joint
 def test_targets_beyond_the_limits_are_clamped(robot, settle):
     robot.set_joints({"tailPan": 3.0, "headTilt": 3.0}, duration=0.3)
     settle(0.8)

@@ -56,5 +56,5 @@ def test_replies_carry_the_request_tag_and_a_millisecond_clock(address):
 
 
 def test_the_driver_keeps_the_kernel_id(robot):
-    assert re.fullmatch(r"U\d+", robot.stats.kernel_id)
+    assert re.fullmatch(r"U\d+|Tekkotsu", robot.stats.kernel_id)  # URBI's id, or Tekkotsu
     assert robot.stats.connected

@@ -43,7 +43,14 @@ from collections.abc import Callable
 
 import numpy as np
 
-from aibo_driver.errors import AiboError, LinkLost, ProtocolVersionError, Timeout, Unsupported
+from aibo_driver.errors import (
+    AiboError,
+    InvalidCommand,
+    LinkLost,
+    ProtocolVersionError,
+    Timeout,
+    Unsupported,
+)
 from aibo_driver.safety import MotionAction
 from aibo_driver.tekkotsu import units
 from aibo_driver.tekkotsu.session import (
@@ -89,6 +96,7 @@ BEHAVIOURS: dict[str, str] = {
 SERVERS = (GUI, *BEHAVIOURS)
 _RECV_BYTES = 1 << 18
 _CYCLE_MS = ers7.TIMING.cycle_ms
+_RELISTEN = 1.0  # s a refused server is tried again for (it may be about to listen again)
 _DRAIN_ROUNDS = 64  # at most this many non-blocking reads end a lockstep advance
 
 
@@ -150,7 +158,7 @@ class TekkotsuConnection:
         self._send_lock = threading.Lock()
         self._lock = threading.Lock()  # pings, the advance, the walk state
         self._pings: collections.deque[_Ping] = collections.deque()
-        self._refreshes = threading.Semaphore(0)
+        self._first_packet = threading.Event()
         self._advance: _Advance | None = None
         self._reader: threading.Thread | None = None
         self._closing = False
@@ -164,8 +172,7 @@ class TekkotsuConnection:
         self._walk = (0.0, 0.0)
         self._walk_until = 0.0
         self._walk_sent = 0.0
-        self._advanced_ms = 0.0  # lockstep: ms asked for, and cycles they ran (as the robot counts)
-        self._cycles = 0
+        self._carry_ms = 0.0  # lockstep: ms asked for but short of a whole cycle
 
     # ---- lifecycle
 
@@ -199,13 +206,25 @@ class TekkotsuConnection:
         log.info("connected to %s (Tekkotsu: %s)", self.url, self.ports)
 
     def _connect(self, name: str, timeout: float) -> socket.socket:
+        """Connect one server. A refused connection is tried again for up to
+        :data:`_RELISTEN` s: a Tekkotsu server listens again only once its last client has
+        gone, which may be a moment after that client (this driver's last connection) closed."""
         port = self.ports[name]
-        try:
-            sock = socket.create_connection((self.host, port), timeout=timeout)
-        except OSError as err:
+        until = time.monotonic() + min(timeout, _RELISTEN)
+        while True:
+            try:
+                sock = socket.create_connection((self.host, port), timeout=timeout)
+                break
+            except ConnectionRefusedError as err:
+                if time.monotonic() < until:
+                    time.sleep(0.02)
+                    continue
+                error: OSError = err
+            except OSError as err:
+                error = err
             raise LinkLost(
-                self.url, f"cannot connect to {name} on port {port}: {err}", reconnecting=False
-            ) from None
+                self.url, f"cannot connect to {name} on port {port}: {error}", reconnecting=False
+            )
         sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
         sock.settimeout(5.0)  # bounds sendall on a wedged link
         self._socks[name] = sock
@@ -320,6 +339,8 @@ class TekkotsuConnection:
             return True  # a command server says nothing; only its closing matters
         for event in self.session.feed(name, data, now):
             self.messages += 1
+            if name == WORLD_STATE and not self._first_packet.is_set():
+                self._first_packet.set()
             if isinstance(event, GuiReply):
                 self._gui_reply(event.message, now)
             elif isinstance(event, RobotEStop):
@@ -342,8 +363,6 @@ class TekkotsuConnection:
                 ping.received = now
                 ping.message = self.session.latest_time if self.session.sensor_packets else math.nan
                 ping.done.set()
-        elif isinstance(message, Refresh):
-            self._refreshes.release()
 
     def _down(self, reason: str) -> None:
         was_alive, self.alive = self.alive, False
@@ -398,6 +417,25 @@ class TekkotsuConnection:
         if message is None or not math.isfinite(message):
             raise Unsupported("no robot time yet: no WorldState packet has arrived")
         return message
+
+    def read(self, device: str, timeout: float = 2.0) -> float:
+        """``device`` in SI from the newest WorldState packet (Tekkotsu's state of the robot:
+        at most a cycle old in real time, the current cycle's in lockstep), waiting up to
+        ``timeout`` s for the first one.
+
+        Raises :class:`~aibo_driver.errors.InvalidCommand` for a device the ERS-7 lacks,
+        :class:`Unsupported` for one the packet does not carry and :class:`Timeout` if no
+        packet came.
+        """
+        if not self._first_packet.wait(timeout) or self.session.packet is None:
+            raise Timeout("the first WorldState packet", timeout, self.url)
+        packet = self.session.packet
+        try:
+            return units.device_value(packet, device)
+        except KeyError as err:
+            raise InvalidCommand(err.args[0]) from None
+        except LookupError as err:
+            raise Unsupported(str(err)) from None
 
     def request(self, expr: str, timeout: float = 2.0) -> object:
         """Raw URBI: raises :class:`Unsupported` (a Tekkotsu robot speaks no URBI)."""
@@ -537,17 +575,18 @@ class TekkotsuConnection:
         return b"", piece
 
     def _advance_once(self, ms: int, timeout: float) -> None:
+        """Ask for the whole cycles in ``ms`` plus what was carried over, and wait for their
+        data. Only whole cycles are sent: then the robot runs exactly that many, whatever
+        part of a cycle an earlier client left in its clock."""
         with self._lock:
-            self._advanced_ms += ms
-            cycles = int(self._advanced_ms // _CYCLE_MS) - self._cycles
-            self._cycles += cycles
+            self._carry_ms += ms
+            cycles = int(self._carry_ms // _CYCLE_MS)
+            if not cycles:
+                return
+            self._carry_ms -= cycles * _CYCLE_MS
             mic = self.session.mic_frames + cycles if MICROPHONE in self._socks else None
-            pending = _Advance(self.session.sensor_packets + cycles, mic)
-            if cycles:
-                self._advance = pending
-        self.send(GUI, self.session.advance(ms))
-        if not cycles:
-            return
+            pending = self._advance = _Advance(self.session.sensor_packets + cycles, mic)
+        self.send(GUI, self.session.advance(cycles * _CYCLE_MS))
         if not pending.done.wait(timeout):
             with self._lock:
                 self._advance = None

@@ -134,6 +134,7 @@ class TekkotsuSession:
         self.robot_estop: bool | None = None  # None until the e-stop server said
         self.ready = False
         self.menu: Refresh | None = None
+        self.packet: WorldState | WorldState2005 | None = None  # the newest WorldState
         self._mic_time: float | None = None
 
     # ---- input
@@ -168,6 +169,7 @@ class TekkotsuSession:
         t = packet.time_ms / 1000.0
         self.latest_time = max(self.latest_time, t)
         self.sensor_packets += 1
+        self.packet = packet
         self.battery = battery
         return SensorFrame(
             robot_time=t,

@@ -10,7 +10,8 @@ raw / 120, back raw / 150), and takes walk and head commands as -1..1 fractions
 * forward (m/s) and turn (rad/s) -> the walk's ``f`` and ``r`` fractions, and the speeds they
   realise;
 * a head joint target (rad) -> its code and -1..1 value (``|v|`` times the limit on that side);
-* a camera resolution (URBI's 0, 1, 2) -> RawCam's layer skip.
+* a camera resolution (URBI's 0, 1, 2) -> RawCam's layer skip;
+* one device of a WorldState packet in SI (``Robot.read`` on a Tekkotsu robot).
 """
 
 from __future__ import annotations
@@ -33,6 +34,7 @@ __all__ = [
     "HEAD_CODES",
     "SensorValues",
     "camera_skip",
+    "device_value",
     "head_value",
     "sensor_values",
     "walk_fractions",
@@ -94,6 +96,28 @@ def sensor_values(packet: WorldState | WorldState2005) -> SensorValues:
     distances = {name: sensors[i] * _MM for name, i in _DISTANCE_AT}
     accel = tuple(sensors[i] for i in _ACCEL_AT)
     return joints, touch, switches, distances, accel, min(max(sensors[_POWER_AT], 0.0), 1.0)
+
+
+def device_value(packet: WorldState | WorldState2005, name: str) -> float:
+    """One device's value in a packet, in SI as ``Robot.read`` gives it (joints rad, ears 0/1,
+    LEDs 0..1, distances m, acceleration m/s^2, touch pads raw AD, switches 0/1).
+
+    Raises :class:`~protocols.errors.UnknownName` (a ``KeyError``) for a device the ERS-7 lacks
+    and :class:`LookupError` for one the packet does not carry (the 2005 layout has only the
+    PID joints' outputs).
+    """
+    dev = ers7.device(name)
+    if isinstance(dev, ers7.Sensor):
+        value = packet.sensors[body.sensor_index(dev.name)]
+        return value * _MM if dev.name in _DISTANCES else value
+    if isinstance(dev, ers7.Button):
+        return packet.buttons[body.button_index(dev.name)] * _TOUCH_SCALE.get(dev.name, 1)
+    index = body.output_index(dev.name)
+    if isinstance(packet, WorldState):
+        return packet.outputs[index]
+    if index >= len(packet.positions):
+        raise LookupError(f"the 2005 WorldState layout carries no {dev.name!r}")
+    return packet.positions[index]
 
 
 def _f32(value: float) -> float:
