@@ -219,3 +219,24 @@ def test_a_tekkotsu_url_reaches_a_stand_alone_emulator_at_its_port_offset():
                 robot.configure_camera("jpeg", 0)
         with pytest.raises(LinkLost, match="cannot connect"):
             aibo_driver.connect(f"tekkotsu://127.0.0.1:{gui + 1}", timeout=1.0)
+
+
+def test_a_tekkotsu_robot_records_and_replays(tmp_path):
+    from aibo_driver.recording.writer import Recorder
+
+    path = tmp_path / "tekkotsu.mcap"
+    with aibo_driver.connect(LOCKSTEP) as robot:
+        recorder = Recorder(robot, path, url=LOCKSTEP)
+        for _ in range(20):
+            robot.advance(CYCLE)
+            recorder.capture()
+        recorder.close()
+        last = robot.sensors()
+    with aibo_driver.connect(f"replay://{path}?speed=max") as replay:
+        assert replay.lockstep
+        seqs = []
+        for _ in range(20):
+            replay.advance(CYCLE)
+            seqs.append(replay.sensors().seq)
+        assert seqs[-1] == last.seq and replay.sensors().joints == last.joints
+        assert replay.camera() is not None
