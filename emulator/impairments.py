@@ -11,7 +11,19 @@ Impairments (reference §6), all off by default:
 * ``small_write_delay``: writes under 1024 bytes wait that many seconds before leaving, as the
   OPEN-R IPStack's Nagle path holds small sends for up to 200 ms; what follows them waits too,
   because TCP keeps order;
+* ``latency`` (to the client) and ``latency_in`` (from it): a one-way delay in seconds;
+* ``jitter``: each write (each received chunk, the other way) waits a further 0..jitter s,
+  drawn uniformly; nothing overtakes, because TCP keeps order, so a late write holds back what
+  follows it;
+* ``loss``: TCP cannot lose bytes, it resends them. ``loss`` is the probability that a TCP
+  segment (1448 bytes of payload) is lost; a write with a lost segment arrives one
+  retransmission timeout late (Linux's minimum, 200 ms, plus the round trip), and what follows
+  waits behind it (head-of-line blocking);
 * dropping the connection on demand (:meth:`Link.drop`).
+
+Bytes held by a delay count as queued (a sender's TCP keeps unacknowledged bytes in its
+buffer); bytes from the client held by a delay are counted in :attr:`Link.inbound_pending`, so
+that the server can stop reading a client that floods a slow link.
 """
 
 from __future__ import annotations
@@ -19,18 +31,33 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import logging
+import math
+import random
 from collections import deque
+from collections.abc import Callable
 from numbers import Real
 
 from emulator.errors import ConfigError
-from emulator.options import MAX_SMALL_WRITE_DELAY
+from emulator.options import MAX_DELAY, MAX_LOSS, MAX_SMALL_WRITE_DELAY
 
-__all__ = ["SEND_QUEUE_MAX", "SMALL_WRITE", "Link", "check_bandwidth", "check_small_write_delay"]
+__all__ = [
+    "RTO_MIN",
+    "SEGMENT",
+    "SEND_QUEUE_MAX",
+    "SMALL_WRITE",
+    "Link",
+    "check_bandwidth",
+    "check_delay",
+    "check_loss",
+    "check_small_write_delay",
+]
 
 log = logging.getLogger(__name__)
 
 SEND_QUEUE_MAX = 1_048_576
 SMALL_WRITE = 1024  # bytes; smaller writes take the Nagle-like delay
+SEGMENT = 1448  # bytes of payload in one TCP segment (Ethernet MTU 1500, timestamps on)
+RTO_MIN = 0.2  # s; Linux's minimum retransmission timeout (TCP_RTO_MIN)
 
 
 def check_bandwidth(bandwidth: float | None) -> float | None:
@@ -53,6 +80,26 @@ def check_small_write_delay(delay: float) -> float:
     return delay
 
 
+def check_delay(name: str, delay: float) -> float:
+    """``delay`` if it is a latency or jitter of 0..10 s.
+
+    Raises :class:`~emulator.errors.ConfigError` (a ``ValueError``) naming ``name`` if it is not.
+    """
+    if isinstance(delay, bool) or not isinstance(delay, Real) or not 0.0 <= delay <= MAX_DELAY:
+        raise ConfigError(f"{name} must be 0..{MAX_DELAY:g} s, got {delay!r}")
+    return float(delay)
+
+
+def check_loss(loss: float) -> float:
+    """``loss`` if it is a segment loss probability of 0..0.5.
+
+    Raises :class:`~emulator.errors.ConfigError` (a ``ValueError``) if it is not.
+    """
+    if isinstance(loss, bool) or not isinstance(loss, Real) or not 0.0 <= loss <= MAX_LOSS:
+        raise ConfigError(f"loss must be a probability 0..{MAX_LOSS:g}, got {loss!r}")
+    return float(loss)
+
+
 class Link:
     """Sends a connection's bytes in order, subject to the queue limit and the impairments."""
 
@@ -63,11 +110,27 @@ class Link:
         queue_limit: int = SEND_QUEUE_MAX,
         bandwidth: float | None = None,
         small_write_delay: float = 0.0,
+        latency: float = 0.0,
+        latency_in: float = 0.0,
+        jitter: float = 0.0,
+        loss: float = 0.0,
+        seed: int | str = 0,
     ) -> None:
         self.transport = transport
         self.queue_limit = queue_limit
         self.bandwidth = check_bandwidth(bandwidth)
         self.small_write_delay = check_small_write_delay(small_write_delay)
+        self.latency = check_delay("latency", latency)
+        self.latency_in = check_delay("latency_in", latency_in)
+        self.jitter = check_delay("jitter", jitter)
+        self.loss = check_loss(loss)
+        self._random = random.Random(f"link-{seed}")  # jitter and loss draws
+        # From the client: (bytes, when they reach the kernel), the timer of the first, and
+        # where they go.
+        self._inbound: deque[tuple[bytes, float]] = deque()
+        self._inbound_timer: asyncio.TimerHandle | None = None
+        self._deliver: Callable[[bytes], None] | None = None
+        self.inbound_pending = 0
         self._queue: deque[tuple[memoryview, float]] = deque()  # (bytes, when they may leave)
         self._queued = 0
         self._paused = False
@@ -88,7 +151,60 @@ class Link:
 
     @property
     def impaired(self) -> bool:
-        return self.bandwidth is not None or self.small_write_delay > 0
+        """Whether what is sent takes the queue (an impairment applies to it)."""
+        return (
+            self.bandwidth is not None
+            or self.small_write_delay > 0
+            or self.latency > 0
+            or self.jitter > 0
+            or self.loss > 0
+        )
+
+    @property
+    def delays_input(self) -> bool:
+        """Whether what the client sends is delayed on its way in (:meth:`receive`)."""
+        return self.latency_in > 0 or self.jitter > 0 or self.loss > 0
+
+    def _wire_delay(self, size: int, latency: float) -> float:
+        """The delay of one write of ``size`` bytes: latency, jitter, a retransmission."""
+        delay = latency
+        if self.jitter:
+            delay += self._random.uniform(0.0, self.jitter)
+        if self.loss:
+            arrived = (1.0 - self.loss) ** max(1, math.ceil(size / SEGMENT))
+            if self._random.random() >= arrived:
+                delay += RTO_MIN + self.latency + self.latency_in
+        return delay
+
+    def receive(self, data: bytes, deliver: Callable[[bytes], None]) -> None:
+        """Bytes from the client: ``deliver(data)`` once they have crossed the link, in order
+        (at once unless :attr:`delays_input`)."""
+        if self._closed:
+            return
+        if not self.delays_input:
+            deliver(data)
+            return
+        loop = asyncio.get_running_loop()
+        at = loop.time() + self._wire_delay(len(data), self.latency_in)
+        if self._inbound:
+            at = max(at, self._inbound[-1][1])  # nothing overtakes
+        self._deliver = deliver
+        self._inbound.append((data, at))
+        self.inbound_pending += len(data)
+        if self._inbound_timer is None:
+            self._inbound_timer = loop.call_at(at, self._arrive)
+
+    def _arrive(self) -> None:
+        self._inbound_timer = None
+        loop = asyncio.get_running_loop()
+        now = loop.time()
+        while self._inbound and self._inbound[0][1] <= now and not self._closed:
+            data, _ = self._inbound.popleft()
+            self.inbound_pending -= len(data)
+            if self._deliver is not None:
+                self._deliver(data)
+        if self._inbound and not self._closed:
+            self._inbound_timer = loop.call_at(self._inbound[0][1], self._arrive)
 
     def send(self, data: bytes) -> bool:
         """Queue one whole message; False (and nothing queued) if it does not fit."""
@@ -121,6 +237,8 @@ class Link:
     def _enqueue(self, data: bytes) -> None:
         loop = asyncio.get_running_loop()
         delay = self.small_write_delay if len(data) < SMALL_WRITE else 0.0
+        if self.latency or self.jitter or self.loss:
+            delay += self._wire_delay(len(data), self.latency)
         self._queue.append((memoryview(data), loop.time() + delay))
         self._queued += len(data)
         if self._pump is None:
@@ -164,6 +282,11 @@ class Link:
         if self._pump is not None:
             self._pump.cancel()
             self._pump = None
+        self._inbound.clear()
+        self.inbound_pending = 0
+        if self._inbound_timer is not None:
+            self._inbound_timer.cancel()
+            self._inbound_timer = None
 
     async def _run(self) -> None:
         loop = asyncio.get_running_loop()
@@ -184,6 +307,11 @@ class Link:
                 piece = data[:chunk]
                 if len(piece) == len(data):
                     self._queue.popleft()
+                    if not self.bandwidth:  # what else is due leaves in the same write
+                        pieces = [piece]
+                        while self._queue and self._queue[0][1] <= now:
+                            pieces.append(self._queue.popleft()[0])
+                        piece = memoryview(b"".join(pieces)) if len(pieces) > 1 else piece
                 else:
                     self._queue[0] = (data[chunk:], ready_at)
                 self._queued -= len(piece)

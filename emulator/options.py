@@ -1,4 +1,5 @@
-"""The emulator's options, declared once: world seed, light, clock and link impairments.
+"""The emulator's options, declared once: world seed, light, clock, the kernel's job limits and
+link impairments.
 
 Each field of :class:`EmulatorOptions` carries its :class:`Option`: type, default, range and help.
 ``aibo emulator``'s flags (:func:`add_arguments`), the ``emulator://?...`` query the driver turns
@@ -23,6 +24,11 @@ from protocols.errors import BadArgument, UnknownName, WrongType
 
 __all__ = [
     "FIRMWARES",
+    "JOB_STEPS",
+    "MAX_DELAY",
+    "MAX_JOBS",
+    "MAX_JOBS_TOTAL",
+    "MAX_LOSS",
     "MAX_SMALL_WRITE_DELAY",
     "OPTIONS",
     "BadOption",
@@ -35,6 +41,14 @@ __all__ = [
 # s; the longest small-write (Nagle-like) delay the impairments take. Here, not in impairments,
 # so that reading the options table loads no asyncio.
 MAX_SMALL_WRITE_DELAY = 10.0
+MAX_DELAY = 10.0  # s; the longest latency and jitter of the link impairments
+MAX_LOSS = 0.5  # the largest loss probability (a segment); more is no link
+# The URBI kernel's fairness (emulator/URBI.md): live jobs per connection and in all, and job
+# resumptions per connection per 32 ms work cycle. The driver runs about ten jobs; a client
+# past these is a flood.
+MAX_JOBS = 1000
+MAX_JOBS_TOTAL = 10000
+JOB_STEPS = 256
 
 
 class BadOption(BadArgument):
@@ -179,6 +193,82 @@ class EmulatorOptions:
         low=0.0,
         high=MAX_SMALL_WRITE_DELAY,
         metavar="S",
+    )
+
+    max_jobs: int = _option(
+        int,
+        MAX_JOBS,
+        f"live URBI jobs (loop, every, at, ...) one connection may run (default {MAX_JOBS}); "
+        "past it a statement that needs one is refused with an !!! line",
+        low=1,
+        metavar="N",
+    )
+    max_jobs_total: int = _option(
+        int,
+        MAX_JOBS_TOTAL,
+        f"live URBI jobs of all connections together (default {MAX_JOBS_TOTAL})",
+        low=1,
+        metavar="N",
+    )
+    job_steps: int = _option(
+        int,
+        JOB_STEPS,
+        f"job resumptions one connection gets per 32 ms work cycle (default {JOB_STEPS}); "
+        "the rest wait their turn in the next cycle",
+        low=1,
+        metavar="N",
+    )
+    orphans: str = _option(
+        str,
+        "end",
+        "a closed connection's jobs: end (default) or keep running, as on a kernel whose jobs "
+        "outlive the socket that started them",
+        choices=("end", "keep"),
+    )
+    latency: float = _option(
+        float,
+        0.0,
+        "one-way link delay in seconds, each direction (a 200 ms Wi-Fi link: 0.1)",
+        low=0.0,
+        high=MAX_DELAY,
+        metavar="S",
+    )
+    latency_to_client: float | None = _option(
+        float,
+        None,
+        "one-way delay robot -> client in seconds (default: latency)",
+        low=0.0,
+        high=MAX_DELAY,
+        optional=True,
+        metavar="S",
+    )
+    latency_from_client: float | None = _option(
+        float,
+        None,
+        "one-way delay client -> robot in seconds (default: latency)",
+        low=0.0,
+        high=MAX_DELAY,
+        optional=True,
+        metavar="S",
+    )
+    jitter: float = _option(
+        float,
+        0.0,
+        "extra delay drawn uniformly from 0..S for each write, each direction (order kept, as "
+        "TCP keeps it)",
+        low=0.0,
+        high=MAX_DELAY,
+        metavar="S",
+    )
+    loss: float = _option(
+        float,
+        0.0,
+        "probability a 1448-byte TCP segment is lost, each direction: TCP resends it, so it "
+        "arrives one retransmission timeout (0.2 s + the round trip) late, and what follows "
+        "waits behind it",
+        low=0.0,
+        high=MAX_LOSS,
+        metavar="P",
     )
 
     def __post_init__(self) -> None:

@@ -63,6 +63,7 @@ class Job:
     joining: set[Job] | None = None
     waiters: list[Job] = field(default_factory=list)
     on_done: list[Callable[[Job], None]] = field(default_factory=list)
+    serial: int = 0  # spawn order (0: refused at the job limit, never run)
 
 
 @dataclass(eq=False)
@@ -77,3 +78,11 @@ class Session:
     foreground: Job | None = None
     current_power: float = math.inf  # CLIENT.INI's battery monitor
     closed: bool = False
+    jobs: int = 0  # live jobs this connection started (the kernel's max_jobs caps it)
+    # The work cycle's step budget: steps taken in cycle ``step_cycle``; the serial of the first
+    # job the budget held back last cycle (``cursor``: it goes first in the next one, so that
+    # the held-back jobs take turns) and in this one (``held``).
+    steps: int = 0
+    step_cycle: int = -1
+    cursor: int | None = None
+    held: int | None = None

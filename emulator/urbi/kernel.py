@@ -25,6 +25,7 @@ from collections.abc import Callable, Sequence
 from typing import Any
 
 from emulator.clock import CYCLE_MS, valid_advance
+from emulator.options import JOB_STEPS, MAX_JOBS, MAX_JOBS_TOTAL
 from emulator.urbi.devices import CallResult, DeviceError, Devices, Value
 from emulator.urbi.evaluator import Evaluator, format_value, number, truthy
 from emulator.urbi.jobs import NEXT_CYCLE, AdvanceWait, Barrier, Job, JobGen, Outbox, Session
@@ -83,6 +84,8 @@ BANNER = (
     "  (C) 2004-2006 Gostai SAS",
     "*" * 59,
 )
+# The device calls that run a job (emulator.urbi.devices: CallResult.wait_ms > 0).
+_BLOCKING_CALLS = frozenset({"robot.walk", "robot.turn", "robot.sit", "robot.stand"})
 MOTORON_TEXT = 'This command is no longer valid. Please use "motor {}" instead'
 
 
@@ -91,12 +94,28 @@ class Kernel(Repeats):
     generators of the statements that repeat are :class:`~emulator.urbi.repeats.Repeats`')."""
 
     def __init__(
-        self, world: Any, *, seed: int = 0, lockstep: bool = False, battery_monitor: bool = True
+        self,
+        world: Any,
+        *,
+        seed: int = 0,
+        lockstep: bool = False,
+        battery_monitor: bool = True,
+        max_jobs: int = MAX_JOBS,
+        max_jobs_total: int = MAX_JOBS_TOTAL,
+        job_steps: int = JOB_STEPS,
+        keep_orphans: bool = False,
     ) -> None:
         self.world = world
         self.devices = Devices(world)
         self.lockstep = lockstep
         self.battery_monitor = battery_monitor
+        # Fairness (emulator/URBI.md): live jobs per connection and in all, and the job steps
+        # one connection may take per work cycle; ``keep_orphans``: a closed connection's jobs
+        # run on (only its output is gone), as on a kernel whose jobs outlive their socket.
+        self.max_jobs, self.max_jobs_total, self.job_steps = max_jobs, max_jobs_total, job_steps
+        self.keep_orphans = keep_orphans
+        self.live_jobs = 0
+        self._serial = 0
         self.cycle_no = 0
         self.sessions: list[Session] = []
         self.advances: deque[tuple[float, Callable[[], None]]] = deque()
@@ -131,7 +150,8 @@ class Kernel(Repeats):
         session.link.close()
         if session in self.sessions:
             self.sessions.remove(session)
-        self._kill([j for j in self._jobs if j.session is session and not j.done])
+        if not self.keep_orphans:
+            self._kill([j for j in self._jobs if j.session is session and not j.done])
 
     def receive(self, session: Session, data: bytes) -> None:
         """Bytes from the client: parse them and run whatever can run now."""
@@ -192,10 +212,15 @@ class Kernel(Repeats):
             if isinstance(item, ScriptError):
                 self.send(session, ErrorMessage(self.time_ms, NOTAG, f"Parse error: {item}"))
                 continue
+            refusal = self._job_limit(session)
+            if refusal is not None and _may_start_jobs(item.body):
+                # Refused whole, before anything of it runs: nothing else changes.
+                self._error(session, _statement_tags(item.body), refusal)
+                continue
             gen = self._guarded_start(item.body, session, ())
             if gen is None:
                 continue
-            job = self._spawn(gen, session, ())
+            job = self._spawn(gen, session, (), admitted=True)  # checked above
             if item.terminator == ";" and not job.done:
                 session.foreground = job
                 job.on_done.append(lambda _job, s=session: self._foreground_done(s))
@@ -249,20 +274,52 @@ class Kernel(Repeats):
     # -- the work cycle ---------------------------------------------------------------
 
     def cycle(self) -> None:
-        """One 32 ms work cycle: the world moves 4 OPEN-R frames, then due jobs run."""
+        """One 32 ms work cycle: the world moves 4 OPEN-R frames, then due jobs run.
+
+        Due jobs run in the order they were started, each connection's up to ``job_steps``
+        resumptions a cycle: the rest stay due, and the next cycle starts that connection at
+        the first one held back (its earlier ones after), so its jobs take turns and one
+        connection's flood cannot take the cycle from the others' streams. A cycle in which no
+        connection reaches its budget runs exactly as without one.
+        """
         self.world.step(CYCLE_MS)  # in 8 ms frames
         self.cycle_no += 1
+        cycle_no = self.cycle_no
         now = self.world.time_ms
         if self.battery_monitor:
             for session in self.sessions:
                 self._check_battery(session)
+        budget = self.job_steps
+        touched: list[Session] = []
+        wrapped: list[Job] = []  # held-back turns: jobs before their connection's cursor
         for job in list(self._jobs):
             if job.done or job.running or job.joining:
                 continue
-            if (job.wake_cycle is not None and self.cycle_no >= job.wake_cycle) or (
+            if (job.wake_cycle is not None and cycle_no >= job.wake_cycle) or (
                 job.wake_time is not None and now >= job.wake_time
             ):
+                session = job.session
+                if session.step_cycle != cycle_no:
+                    session.step_cycle, session.steps, session.held = cycle_no, 0, None
+                    touched.append(session)
+                if session.cursor is not None and job.serial < session.cursor:
+                    wrapped.append(job)
+                elif session.steps < budget:
+                    session.steps += 1
+                    self._run(job)
+                elif session.held is None:
+                    session.held = job.serial
+        for job in wrapped:
+            session = job.session
+            if job.done or job.running or job.joining:
+                continue
+            if session.steps < budget:
+                session.steps += 1
                 self._run(job)
+            elif session.held is None:
+                session.held = job.serial
+        for session in touched:
+            session.cursor = session.held
         self._jobs = [j for j in self._jobs if not j.done]
 
     def _check_battery(self, session: Session) -> None:
@@ -287,11 +344,36 @@ class Kernel(Repeats):
         session: Session,
         tags: tuple[str, ...],
         on_stop: Callable[[], None] | None = None,
+        admitted: bool = False,
     ) -> Job:
+        """Start ``gen`` as a job and run it until it waits; past the job limit (unless the
+        statement was ``admitted`` as a whole), the ``!!!`` line under ``tags`` instead,
+        ``on_stop`` (undoing what started it), and a job that is already done (serial 0)."""
         job = Job(gen, session, tags, on_stop)
+        refusal = None if admitted else self._job_limit(session)
+        if refusal is not None:
+            job.done = True
+            gen.close()
+            if on_stop is not None:
+                on_stop()
+            self._error(session, tags, refusal)
+            return job
+        self._serial += 1
+        job.serial = self._serial
+        session.jobs += 1
+        self.live_jobs += 1
         self._jobs.append(job)
         self._run(job)
         return job
+
+    def _job_limit(self, session: Session) -> str | None:
+        """Why ``session`` may not start another job now (None: it may)."""
+        if session.jobs >= self.max_jobs:
+            return f"job limit: this connection runs {session.jobs} jobs (max_jobs {self.max_jobs})"
+        if self.live_jobs >= self.max_jobs_total:
+            total = self.max_jobs_total
+            return f"job limit: {self.live_jobs} jobs run in all (max_jobs_total {total})"
+        return None
 
     def _run(self, job: Job) -> None:
         """Resume ``job`` until it waits or ends."""
@@ -348,6 +430,8 @@ class Kernel(Repeats):
         if job.done:
             return
         job.done = True
+        job.session.jobs -= 1
+        self.live_jobs -= 1
         job.gen.close()
         if job.killed and job.on_stop is not None:
             job.on_stop()
@@ -527,6 +611,11 @@ class Kernel(Repeats):
             self.stop_tag("walk" if walk else "turn")  # motion.u: stop walk / stop turn
             (self.world.stop_walk if walk else self.world.stop_turn)()
             return None
+        if name in _BLOCKING_CALLS:
+            refusal = self._job_limit(session)
+            if refusal is not None:  # before the world moves
+                self._error(session, tags, refusal)
+                return None
         try:
             result = self.devices.call(call.path, args)
         except DeviceError as err:
@@ -543,7 +632,7 @@ class Kernel(Repeats):
             return self._sleep(result.wait_ms)
         inner = (*tags, result.tag)
         child = self._spawn(self._sleep(result.wait_ms), session, inner, on_stop=result.on_stop)
-        return self._join([child])
+        return None if child.serial == 0 else self._join([child])  # 0: refused (and undone)
 
     def _assign(self, node: Assign, session: Session, tags: tuple[str, ...]) -> JobGen | None:
         try:
@@ -604,6 +693,35 @@ class Kernel(Repeats):
             log.exception("evaluating %r failed", expr)
             self._error(session, tags, f"internal error: {exc}")
         return None
+
+
+_INSTANT = (Keyword, Stop, Echo, DeviceSwitch, Unsupported)
+# The calls that take time (a job): the kernel's own, then the devices'.
+_JOB_CALLS = frozenset({"wait", "waituntil", "emulator.advance"}) | _BLOCKING_CALLS
+
+
+def _may_start_jobs(node: Node) -> bool:
+    """Whether a statement may need a job: at the job limit it is refused before it starts.
+    (Reads, plain assignments, ``stop``, ``ping`` and the like still run, so a client at its
+    limit can stop its jobs.)"""
+    while type(node) is Tagged:
+        node = node.body
+    kind = type(node)
+    if kind is Assign:
+        return bool(node.modifiers)  # ``x = 1 time:500`` moves, then waits
+    if kind is ExprStatement:
+        return type(node.expr) is Call and ".".join(node.expr.path) in _JOB_CALLS
+    if kind is If:
+        return any(b is not None and _may_start_jobs(b) for b in (node.then, node.orelse))
+    return kind not in _INSTANT
+
+
+def _statement_tags(node: Node) -> tuple[str, ...]:
+    tags: tuple[str, ...] = ()
+    while type(node) is Tagged:
+        tags = (*tags, node.tag)
+        node = node.body
+    return tags
 
 
 def _top_level_advance(node: Node) -> tuple[tuple[str, ...], Any] | None:

@@ -22,7 +22,15 @@ from typing import Any, TypeVar
 
 from emulator.clock import LockstepClock, RealTimeClock, check_advance, check_speed
 from emulator.errors import ConfigError
-from emulator.impairments import SEND_QUEUE_MAX, Link, check_bandwidth, check_small_write_delay
+from emulator.impairments import (
+    SEND_QUEUE_MAX,
+    Link,
+    check_bandwidth,
+    check_delay,
+    check_loss,
+    check_small_write_delay,
+)
+from emulator.options import JOB_STEPS, MAX_JOBS, MAX_JOBS_TOTAL
 from emulator.urbi.kernel import Kernel, Session
 from emulator.world.simulation import World, check_light, check_seed
 from protocols.errors import WrongState
@@ -34,6 +42,7 @@ log = logging.getLogger(__name__)
 DEFAULT_PORT = 54000  # UServer::TCP_PORT
 OS_SEND_BUFFER = 65536  # bytes of SO_SNDBUF per connection (Linux doubles it)
 MAX_PENDING = 1024  # statements waiting behind a blocking one before we stop reading the socket
+INBOUND_MAX = 1 << 20  # bytes from a client held by a link delay before we stop reading it
 DRAIN_TIMEOUT = 10.0  # s a lockstep cycle waits for a slow reader before it goes on regardless
 # Lockstep runs cycles back to back for up to this long (wall s) between visits to the event
 # loop: the sockets then move in a few large writes, not a small one per cycle (each wakes the
@@ -65,11 +74,18 @@ class _Connection(asyncio.Protocol):
             # Like the robot's IPStack, keep little below the kernel's send queue; otherwise the
             # host OS would absorb megabytes and the queue limit would never bite.
             sock.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, OS_SEND_BUFFER)
+        core = self.core
+        core.accepted += 1
         link = Link(
             transport,
-            queue_limit=self.core.send_queue,
-            bandwidth=self.core.bandwidth,
-            small_write_delay=self.core.small_write_delay,
+            queue_limit=core.send_queue,
+            bandwidth=core.bandwidth,
+            small_write_delay=core.small_write_delay,
+            latency=core.latency_to_client,
+            latency_in=core.latency_from_client,
+            jitter=core.jitter,
+            loss=core.loss,
+            seed=f"{core.seed}-{core.accepted}",
         )
         self.session = self.core.kernel.connect(link)
         self.link = link
@@ -79,6 +95,14 @@ class _Connection(asyncio.Protocol):
         )
 
     def data_received(self, data: bytes) -> None:
+        link = self.link
+        if link is not None and link.delays_input:  # the kernel gets it once it crossed the link
+            link.receive(data, self._deliver)
+            self.update_reading()
+            return
+        self._deliver(data)
+
+    def _deliver(self, data: bytes) -> None:
         session = self.session
         if session is None or session.closed:
             return
@@ -94,10 +118,11 @@ class _Connection(asyncio.Protocol):
         if self.session is None or self.transport is None:
             return
         waiting = len(self.session.pending)
-        if not self.reading_paused and waiting > MAX_PENDING:
+        held = 0 if self.link is None else self.link.inbound_pending
+        if not self.reading_paused and (waiting > MAX_PENDING or held > INBOUND_MAX):
             self.reading_paused = True
             self.transport.pause_reading()
-        elif self.reading_paused and waiting < MAX_PENDING // 2:
+        elif self.reading_paused and waiting < MAX_PENDING // 2 and held < INBOUND_MAX // 2:
             self.reading_paused = False
             self.transport.resume_reading()
 
@@ -129,12 +154,20 @@ class _Core:
         self.send_queue = emulator.send_queue
         self.bandwidth = emulator.bandwidth
         self.small_write_delay = emulator.small_write_delay
+        self.latency_to_client, self.latency_from_client = emulator.link_latency
+        self.jitter, self.loss = emulator.jitter, emulator.loss
+        self.seed = emulator.seed
+        self.accepted = 0  # connections so far (each link draws its own jitter and loss)
         self.world = World(seed=emulator.seed, light=emulator.light)
         self.kernel = Kernel(
             self.world,
             seed=emulator.seed,
             lockstep=emulator.lockstep,
             battery_monitor=emulator.battery_monitor,
+            max_jobs=emulator.max_jobs,
+            max_jobs_total=emulator.max_jobs_total,
+            job_steps=emulator.job_steps,
+            keep_orphans=emulator.orphans == "keep",
         )
         self.clock: RealTimeClock | LockstepClock = (
             LockstepClock() if emulator.lockstep else RealTimeClock(emulator.speed)
@@ -253,11 +286,16 @@ class Emulator:
 
     ``lockstep=True`` freezes robot time until :meth:`advance` (or the URBI call
     ``emulator.advance(ms);``) moves it; otherwise robot time runs at ``speed`` x real time.
-    ``bandwidth`` (bits/s) and ``small_write_delay`` (s, for writes under 1024 bytes) impair the
-    link. Binding anything but a loopback address needs ``allow_remote=True``.
+    ``bandwidth`` (bits/s), ``small_write_delay`` (s, for writes under 1024 bytes),
+    ``latency`` (one-way s, each direction, unless ``latency_to_client`` or
+    ``latency_from_client`` says otherwise), ``jitter`` (s) and ``loss`` (a TCP segment's
+    probability of a resend) impair the link (:mod:`emulator.impairments`). ``max_jobs``,
+    ``max_jobs_total`` and ``job_steps`` bound the kernel's jobs and their share of a work
+    cycle; ``orphans="keep"`` keeps a closed connection's jobs running (emulator/URBI.md).
+    Binding anything but a loopback address needs ``allow_remote=True``.
 
     Raises :class:`~emulator.errors.ConfigError` (a ``ValueError``) for a bad seed, light, speed,
-    port, host, ``bandwidth`` or ``small_write_delay``, before any thread starts.
+    port, host, impairment, job limit or ``orphans``, before any thread starts.
     """
 
     def __init__(
@@ -274,6 +312,15 @@ class Emulator:
         allow_remote: bool = False,
         battery_monitor: bool = True,
         send_queue: int = SEND_QUEUE_MAX,
+        max_jobs: int = MAX_JOBS,
+        max_jobs_total: int = MAX_JOBS_TOTAL,
+        job_steps: int = JOB_STEPS,
+        orphans: str = "end",
+        latency: float = 0.0,
+        latency_to_client: float | None = None,
+        latency_from_client: float | None = None,
+        jitter: float = 0.0,
+        loss: float = 0.0,
     ) -> None:
         # The clock and the links check these again; checking here fails before the thread starts.
         check_seed(seed)
@@ -287,6 +334,28 @@ class Emulator:
             raise ConfigError(f"host must be a string (an address or a host name), got {host!r}")
         if not allow_remote and not _is_loopback(host):
             raise ConfigError(f"{host!r} is not a loopback address; pass allow_remote=True")
+        for name, limit in (
+            ("max_jobs", max_jobs),
+            ("max_jobs_total", max_jobs_total),
+            ("job_steps", job_steps),
+        ):
+            if isinstance(limit, bool) or not isinstance(limit, int) or limit < 1:
+                raise ConfigError(f"{name} must be an integer >= 1, got {limit!r}")
+        if orphans not in ("end", "keep"):
+            raise ConfigError(f"orphans must be end or keep, got {orphans!r}")
+        check_delay("latency", latency)
+        self.link_latency = (
+            check_delay(
+                "latency_to_client", latency if latency_to_client is None else latency_to_client
+            ),
+            check_delay(
+                "latency_from_client",
+                latency if latency_from_client is None else latency_from_client,
+            ),
+        )
+        self.jitter, self.loss = check_delay("jitter", jitter), check_loss(loss)
+        self.max_jobs, self.max_jobs_total, self.job_steps = max_jobs, max_jobs_total, job_steps
+        self.orphans = orphans
         self.seed, self.light, self.host = seed, light, host
         self.speed, self.lockstep = speed, lockstep
         self.bandwidth, self.small_write_delay = bandwidth, small_write_delay
