@@ -17,6 +17,15 @@ stream message adds a causal bound: it cannot arrive before it was stamped, so
 ``offset >= stamp - rate * received``. The estimate is the larger of the ping estimate and the
 tightest such bound over the last few seconds, so that a frame's age at the consumer
 (``now() - frame.robot_time``) is never negative.
+
+Over a slow link that bound is low by the one-way delay robot -> PC, and a ping estimate from
+cycle stamps stays low by half a cycle on average (15-16 ms, whatever the delay). So once the
+pongs are seen to be cycle stamps (at least four on one 32 ms grid), the bound is raised by half
+the shortest recent round trip: a stream message sent as its cycle ran travels the delay one
+way, and with the same delay both ways that is half the round trip. This is NTP's assumption:
+with ``up`` s from PC to robot and ``down`` s back, the estimate reads ``(up - down) / 2`` s of
+robot time high (low if the way back is the slower). Without stream messages, the cycle-stamped
+ping estimate is raised by half a cycle instead (its mean lag).
 """
 
 from __future__ import annotations
@@ -28,7 +37,10 @@ from collections import deque
 
 from aibo_driver.errors import BadArgument
 
-__all__ = ["RobotClock"]
+__all__ = ["CYCLE", "RobotClock"]
+
+CYCLE = 0.032  # robot s: URBI stamps every message, pongs included, with its work cycle's time
+GRID_SAMPLES = 4  # pongs on one CYCLE grid before they count as cycle stamps
 
 
 class RobotClock:
@@ -49,6 +61,9 @@ class RobotClock:
         self._offset: float | None = None
         self._rtt: float | None = None
         self._last_robot_time: float | None = None
+        self._recent: deque[tuple[float, float]] = deque(maxlen=window)  # (received, rtt)
+        self._grid: float | None = None  # a pong stamp the later ones are on a CYCLE grid from
+        self._on_grid = 0  # pongs on that grid in a row
 
     def add_sample(self, t_sent: float, robot_time: float, t_received: float) -> None:
         """Record one ping: PC monotonic send/receive times and the robot's time (s). Raises
@@ -62,7 +77,14 @@ class RobotClock:
         with self._lock:
             if self._last_robot_time is not None and robot_time < self._last_robot_time - 1.0:
                 self._samples.clear()  # the robot restarted: its clock started again
+                self._recent.clear()
             self._last_robot_time = robot_time
+            self._recent.append((t_received, rtt))
+            cycles = None if self._grid is None else (robot_time - self._grid) / CYCLE
+            if cycles is not None and abs(cycles - round(cycles)) < 0.01:
+                self._on_grid += 1
+            else:
+                self._grid, self._on_grid = robot_time, 1
             self._samples.append((rtt, robot_time - self.rate * (t_sent + t_received) / 2.0))
             ordered = sorted(self._samples)
             fast = ordered[: max(1, (len(ordered) + 1) // 2)]
@@ -85,15 +107,26 @@ class RobotClock:
         with self._lock:
             self._samples.clear()
             self._bounds.clear()
-            self._offset = self._rtt = self._last_robot_time = None
+            self._recent.clear()
+            self._offset = self._rtt = self._last_robot_time = self._grid = None
+            self._on_grid = 0
 
     @property
     def offset(self) -> float | None:
         """Robot time minus (rate x) PC monotonic time (s), None before the first ping."""
         with self._lock:
-            if self._offset is None or not self._bounds:
-                return self._offset
-            return max(self._offset, self._bounds[0][1])
+            if self._offset is None:
+                return None
+            cycle_stamps = self._on_grid >= GRID_SAMPLES
+            if not self._bounds:
+                return self._offset + CYCLE / 2 if cycle_stamps else self._offset
+            received, bound = self._bounds[0]
+            if cycle_stamps:
+                since = self._bounds[-1][0] - self._bound_window
+                rtts = [rtt for t, rtt in self._recent if t >= since]
+                if rtts:  # the bound is low by the way back: half a round trip
+                    bound += self.rate * min(rtts) / 2.0
+            return max(self._offset, bound)
 
     @property
     def rtt(self) -> float | None:

@@ -17,10 +17,11 @@ import ipaddress
 import logging
 import socket
 import threading
+import time
 from collections.abc import Callable
 from typing import Any, TypeVar
 
-from emulator.clock import LockstepClock, RealTimeClock, check_advance, check_speed
+from emulator.clock import CYCLE_MS, LockstepClock, RealTimeClock, check_advance, check_speed
 from emulator.errors import ConfigError
 from emulator.impairments import (
     SEND_QUEUE_MAX,
@@ -490,3 +491,20 @@ class Emulator:
     def time_ms(self) -> int:
         """Current robot time."""
         return self._call(lambda core: core.kernel.time_ms)
+
+    def clock_reading(self) -> tuple[float, float]:
+        """``(PC monotonic s, robot s)`` read together in the emulator's thread: the robot time
+        the clock stands at (in real time: between the 32 ms steps the work cycles stamp with;
+        in lockstep: the last cycle's). For clock-sync tests. Raises
+        :class:`~protocols.errors.WrongState` (a ``RuntimeError``) before :meth:`start`."""
+
+        def read(core: _Core) -> tuple[float, float]:
+            now = time.monotonic()
+            clock = core.clock
+            if isinstance(clock, LockstepClock):
+                return now, core.kernel.time_ms / 1000.0
+            # The next cycle is due at robot time (cycles + 1) x 32 ms, delay() wall s from now.
+            next_ms = (clock.cycles + 1) * CYCLE_MS
+            return now, (next_ms - clock.delay() * clock.speed * 1000.0) / 1000.0
+
+        return self._call(read)
