@@ -120,7 +120,7 @@ class RobotClock:
             cycle_stamps = self._on_grid >= GRID_SAMPLES
             if not self._bounds:
                 return self._offset + CYCLE / 2 if cycle_stamps else self._offset
-            received, bound = self._bounds[0]
+            bound = self._bounds[0][1]
             if cycle_stamps:
                 since = self._bounds[-1][0] - self._bound_window
                 rtts = [rtt for t, rtt in self._recent if t >= since]

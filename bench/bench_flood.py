@@ -128,8 +128,13 @@ def run(jobs: int, seconds: float, max_jobs: int | None, job_steps: int | None) 
                 flooder.close()
     finally:
         child.stop()
-    return {"options": options, "quiet": quiet, "flooded": flooded, "refused": refused,
-            "errors": errors}
+    return {
+        "options": options,
+        "quiet": quiet,
+        "flooded": flooded,
+        "refused": refused,
+        "errors": errors,
+    }
 
 
 def report(name: str, result: dict, jobs: int) -> str:
@@ -162,7 +167,8 @@ def main() -> int:
         print(report("lifted (no cap, no budget)", lifted, args.jobs))
     f = result["flooded"]
     ok = f["fps"] >= 29.0 and f["rtt_median"] < 2.0
-    print(f"acceptance (>= 29 fps, rtt median < 2 ms under the flood): {'met' if ok else 'NOT met'}")
+    verdict = "met" if ok else "NOT met"
+    print(f"acceptance (>= 29 fps, rtt median < 2 ms under the flood): {verdict}")
     return 0
 
 

@@ -77,7 +77,7 @@ def test_past_its_cap_a_statement_is_refused_on_its_tag_and_changes_nothing():
 
 
 def test_the_cap_in_all_counts_every_connection():
-    k, a, box_a = kernel(max_jobs=10, max_jobs_total=6)
+    k, a, _ = kernel(max_jobs=10, max_jobs_total=6)
     box_b = Outbox()
     b = k.connect(box_b)
     box_b.take()
@@ -98,7 +98,7 @@ def test_the_step_budget_holds_a_flood_back_and_its_jobs_take_turns():
     counts0 = [value(k, flood, box, f"c{i}") for i in range(10)]  # each ran once on starting
     for _ in range(10):
         k.cycle()
-    counts = [value(k, flood, box, f"c{i}") - c0 for i, c0 in zip(range(10), counts0)]
+    counts = [value(k, flood, box, f"c{i}") - c0 for i, c0 in zip(range(10), counts0, strict=True)]
     assert sum(counts) == 30  # 3 steps a cycle for the flooding connection
     assert max(counts) - min(counts) <= 1  # in turns, none starved
     other_box.take()
@@ -121,7 +121,7 @@ def test_a_cycle_under_the_budget_runs_as_before():
 
 @pytest.mark.parametrize("keep", [False, True])
 def test_a_closed_connections_jobs_end_unless_kept(keep):
-    k, s, box = kernel(keep_orphans=keep)
+    k, s, _ = kernel(keep_orphans=keep)
     k.receive(s, b"n = 0; loop n = n + 1,")
     watcher_box = Outbox()
     watcher = k.connect(watcher_box)
@@ -155,30 +155,32 @@ def test_the_options_reach_the_kernel():
 @pytest.mark.realtime
 def test_a_flood_from_one_connection_leaves_another_its_camera_and_round_trip():
     """bench/bench_flood.py's acceptance, smaller: 1500 jobs, a cap of 300, loose bounds."""
-    with Emulator(seed=1, max_jobs=300) as emu:
-        with aibo_driver.connect(f"urbi://127.0.0.1:{emu.port}") as robot:
-            assert robot.wait_camera(timeout=5.0) is not None
-            flooder = socket.create_connection(emu.address)
-            got = bytearray()
+    with (
+        Emulator(seed=1, max_jobs=300) as emu,
+        aibo_driver.connect(f"urbi://127.0.0.1:{emu.port}") as robot,
+    ):
+        assert robot.wait_camera(timeout=5.0) is not None
+        flooder = socket.create_connection(emu.address)
+        got = bytearray()
 
-            def read() -> None:
-                while data := flooder.recv(1 << 16):
-                    got.extend(data)
+        def read() -> None:
+            while data := flooder.recv(1 << 16):
+                got.extend(data)
 
-            reader = threading.Thread(target=read, daemon=True)
-            reader.start()
-            flooder.sendall(
-                b"f = 0;" + b"".join(b"loop f = f + 1, every(32) f = f - 1, " for _ in range(750))
-            )
-            time.sleep(0.5)
-            seq0, t0 = robot.camera().seq, time.monotonic()
-            rtts = []
-            while time.monotonic() - t0 < 1.5:
-                rtts.append(robot.ping())
-                time.sleep(0.02)
-            fps = (robot.camera().seq - seq0) / (time.monotonic() - t0)
-            flooder.close()
-            reader.join(timeout=2.0)
+        reader = threading.Thread(target=read, daemon=True)
+        reader.start()
+        flooder.sendall(
+            b"f = 0;" + b"".join(b"loop f = f + 1, every(32) f = f - 1, " for _ in range(750))
+        )
+        time.sleep(0.5)
+        seq0, t0 = robot.camera().seq, time.monotonic()
+        rtts = []
+        while time.monotonic() - t0 < 1.5:
+            rtts.append(robot.ping())
+            time.sleep(0.02)
+        fps = (robot.camera().seq - seq0) / (time.monotonic() - t0)
+        flooder.close()
+        reader.join(timeout=2.0)
     assert fps >= 24.0
     assert statistics.median(rtts) < 0.02
     assert bytes(got).count(b"job limit: this connection runs 300 jobs") == 1200
