@@ -22,6 +22,7 @@ Bounded: loopback only, everything stops by itself (well under a minute with ``-
 from __future__ import annotations
 
 import argparse
+import contextlib
 import logging
 import socket
 import statistics
@@ -79,8 +80,10 @@ class Flooder:
         self.sock.sendall(flood_statements(jobs))
 
     def close(self) -> None:
-        self.sock.close()
+        with contextlib.suppress(OSError):
+            self.sock.shutdown(socket.SHUT_RDWR)  # wakes the reader
         self._thread.join(timeout=2.0)
+        self.sock.close()
 
 
 def measure(robot, seconds: float) -> dict[str, float]:

@@ -179,8 +179,9 @@ def test_a_flood_from_one_connection_leaves_another_its_camera_and_round_trip():
             rtts.append(robot.ping())
             time.sleep(0.02)
         fps = (robot.camera().seq - seq0) / (time.monotonic() - t0)
-        flooder.close()
+        flooder.shutdown(socket.SHUT_RDWR)  # wakes the reader
         reader.join(timeout=2.0)
+        flooder.close()
     assert fps >= 24.0
     assert statistics.median(rtts) < 0.02
     assert bytes(got).count(b"job limit: this connection runs 300 jobs") == 1200
