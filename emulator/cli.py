@@ -137,7 +137,16 @@ def _start_tekkotsu(
     """Tekkotsu's servers, on their own World or beside the started URBI emulator ``urbi``."""
     from emulator.tekkotsu import TekkotsuEmulator  # only when asked for
 
-    if options.bandwidth is not None or options.small_write_delay:
+    impaired = (
+        options.bandwidth is not None
+        or options.small_write_delay
+        or options.latency
+        or options.latency_to_client
+        or options.latency_from_client
+        or options.jitter
+        or options.loss
+    )
+    if impaired:
         log.warning("the link impairments apply to the URBI port only")
     return TekkotsuEmulator(
         seed=options.seed,
