@@ -130,6 +130,7 @@ class Link:
         self._inbound: deque[tuple[bytes, float]] = deque()
         self._inbound_timer: asyncio.TimerHandle | None = None
         self._deliver: Callable[[bytes], None] | None = None
+        self._then: Callable[[], None] | None = None  # once what is on its way in has arrived
         self.inbound_pending = 0
         self._queue: deque[tuple[memoryview, float]] = deque()  # (bytes, when they may leave)
         self._queued = 0
@@ -205,6 +206,23 @@ class Link:
                 self._deliver(data)
         if self._inbound and not self._closed:
             self._inbound_timer = loop.call_at(self._inbound[0][1], self._arrive)
+        elif self._then is not None:
+            then, self._then = self._then, None
+            then()
+
+    def after_inbound(self, then: Callable[[], None]) -> None:
+        """The client closed its side: nothing more goes out, and ``then()`` runs once what it
+        sent before has crossed the link (at once if nothing is on its way), as TCP delivers
+        the bytes before the end of the stream."""
+        self._batch.clear()
+        self._batched = 0
+        self._queue.clear()
+        self._queued = 0
+        self.queue_limit = 0  # every later send is dropped
+        if self._inbound and not self._closed:
+            self._then = then
+        else:
+            then()
 
     def send(self, data: bytes) -> bool:
         """Queue one whole message; False (and nothing queued) if it does not fit."""

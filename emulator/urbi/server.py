@@ -137,6 +137,12 @@ class _Connection(asyncio.Protocol):
 
     def connection_lost(self, exc: Exception | None) -> None:
         self.core.connections.discard(self)
+        if self.link is not None and self.link.inbound_pending:
+            self.link.after_inbound(self._lost)  # what was sent before the end comes first
+            return
+        self._lost()
+
+    def _lost(self) -> None:
         if self.session is not None:
             log.info("client %s disconnected", self.session.ident)
             self.core.kernel.disconnect(self.session)

@@ -23,6 +23,7 @@ class Pinger:
         self.sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
         self.decoder = UrbiDecoder()
         self.arrived: dict[str, float] = {}
+        self.values: dict[str, float] = {}
         self.order: list[str] = []
         self.wait_for("ident")
 
@@ -33,8 +34,14 @@ class Pinger:
             self.decoder.feed(data)
             while (msg := self.decoder.next_message()) is not None:
                 self.arrived.setdefault(msg.tag, now)
+                self.values.setdefault(msg.tag, getattr(msg, "value", None))
                 self.order.append(msg.tag)
         return self.arrived[tag]
+
+    def value(self, expr: str) -> float:
+        self.sock.sendall(f"v: {expr};".encode())
+        self.wait_for("v")
+        return self.values["v"]
 
     def rtt(self, tag: str) -> float:
         sent = time.monotonic()
@@ -107,3 +114,17 @@ def test_emulator_url_with_latency_works():
         rtt = robot.ping()
         assert 0.39 <= rtt <= 0.6
         assert robot.sensors() is not None
+
+
+def test_what_a_client_sent_before_closing_still_arrives():
+    """TCP delivers the bytes before the end of the stream: a last command is not lost."""
+    with Emulator(latency_from_client=0.1, orphans="keep") as emu:
+        leaver = Pinger(emu.address)
+        leaver.sock.sendall(b"last = 42; loop last = last + 0,")
+        leaver.close()
+        watcher = Pinger(emu.address)
+        time.sleep(0.3)
+        value = watcher.value("last")
+        watcher.close()
+        assert emu._call(lambda core: core.kernel.live_jobs) == 1  # it ran, after the close
+    assert value == 42
