@@ -24,8 +24,8 @@ pongs are seen to be cycle stamps (at least four on one 32 ms grid), the bound i
 the shortest recent round trip: a stream message sent as its cycle ran travels the delay one
 way, and with the same delay both ways that is half the round trip. This is NTP's assumption:
 with ``up`` s from PC to robot and ``down`` s back, the estimate reads ``(up - down) / 2`` s of
-robot time high (low if the way back is the slower). Without stream messages, the cycle-stamped
-ping estimate is raised by half a cycle instead (its mean lag).
+robot time high (low if the way back is the slower). Before the first stream message the ping
+estimate stands alone (low, so the estimate only moves forward when the streams start).
 """
 
 from __future__ import annotations
@@ -117,11 +117,10 @@ class RobotClock:
         with self._lock:
             if self._offset is None:
                 return None
-            cycle_stamps = self._on_grid >= GRID_SAMPLES
             if not self._bounds:
-                return self._offset + CYCLE / 2 if cycle_stamps else self._offset
+                return self._offset
             bound = self._bounds[0][1]
-            if cycle_stamps:
+            if self._on_grid >= GRID_SAMPLES:
                 since = self._bounds[-1][0] - self._bound_window
                 rtts = [rtt for t, rtt in self._recent if t >= since]
                 if rtts:  # the bound is low by the way back: half a round trip
