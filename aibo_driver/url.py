@@ -8,7 +8,8 @@
   emulator serving Tekkotsu: :func:`parse_url` -> :class:`RobotUrl` with ``firmware="tekkotsu"``;
 * ``link://HOST[:PORT][?keys=DIR&client=NAME&name=LABEL]``: a robot shared by ``aibo serve``,
   :func:`parse_link_url` -> :class:`LinkUrl`;
-* ``replay://PATH[?speed=1|max|X]``: a recording, :func:`parse_replay_url` -> :class:`ReplayUrl`.
+* ``replay://PATH[?speed=1|max|X]``: a recording (a file, or a directory or glob of segments),
+  :func:`parse_replay_url` -> :class:`ReplayUrl`.
 
 The URBI schemes may carry ``lockstep=1`` (an ``urbi://`` URL pointing at a stand-alone emulator
 started with lockstep), with ``pipeline=1`` (lockstep only: the robot computes the next cycle
@@ -68,7 +69,10 @@ _URBI_KEYS = {"lockstep", "pipeline"}
 _TEKKOTSU_KEYS = {"lockstep", "layout"}  # layout: the WorldState layout ("4.0" or "2005")
 _LINK_KEYS = {"keys", "client", "name"}
 _LINK_HELP = "use link://HOST[:PORT][?keys=DIR&client=NAME&name=LABEL] (default port 5555)"
-_REPLAY_HELP = "use replay://PATH.mcap[?speed=1|max|X] with 0 < X <= 1000"
+_REPLAY_HELP = (
+    "use replay://PATH.mcap, replay://DIR (its segments) or replay://GLOB, "
+    "[?speed=1|max|X] with 0 < X <= 1000"
+)
 _REPLAY_MAX_SPEED = 1000.0
 _TRUE = {"1", "true", "yes", "on"}
 _FALSE = {"0", "false", "no", "off", ""}

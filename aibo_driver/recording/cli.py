@@ -5,8 +5,14 @@ so ``--seconds`` (robot time) is required; any other robot is recorded in real t
 ``--seconds`` of robot time have passed, or Ctrl-C / SIGTERM. The file is flushed every
 ``--flush-interval`` seconds, so even a recorder that is killed leaves a readable file.
 
-Exit codes: 0 recorded, 1 the robot link failed, 2 bad usage (existing file, bad options).
-Errors are one line on stderr, never a traceback.
+With ``--segment-seconds S`` and/or ``--segment-bytes SIZE`` OUT is a directory of segments
+(``OUT/NAME_0000.mcap``, ...), each closed with its summary and index before the next opens, so
+a killed recorder loses at most its open segment; ``replay://OUT`` plays them as one.
+``aibo record --recover PATH`` rewrites a torn MCAP file (or every torn segment of a directory)
+complete, keeping the torn original as ``PATH.torn``.
+
+Exit codes: 0 recorded (or recovered), 1 the robot link failed, 2 bad usage (existing file, bad
+options, not a recording). Errors are one line on stderr, never a traceback.
 """
 
 from __future__ import annotations
@@ -38,8 +44,12 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
 
 
 def _arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("url", help="robot URL (urbi://HOST, emulator://?lockstep=1, link://...)")
-    p.add_argument("out", type=Path, help="the MCAP file to write")
+    p.add_argument(
+        "url", nargs="?", help="robot URL (urbi://HOST, emulator://?lockstep=1, link://...)"
+    )
+    p.add_argument(
+        "out", nargs="?", type=Path, help="the MCAP file (a directory, if segmented) to write"
+    )
     p.add_argument("--seconds", type=float, help="stop after this much robot time")
     p.add_argument("--force", action="store_true", help="overwrite OUT if it exists")
     p.add_argument("--compression", choices=("zstd", "lz4", "none"), default="zstd")
@@ -49,16 +59,66 @@ def _arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--no-observations", action="store_true", help="do not record observation vectors"
     )
+    p.add_argument(
+        "--segment-seconds",
+        type=float,
+        metavar="S",
+        help="segmented: a new segment every S seconds of robot time (OUT is a directory)",
+    )
+    p.add_argument(
+        "--segment-bytes",
+        metavar="SIZE",
+        help="segmented: a new segment once one reaches SIZE bytes (100M, 512K, 1G)",
+    )
+    p.add_argument(
+        "--recover",
+        type=Path,
+        metavar="PATH",
+        help="rewrite the torn MCAP file PATH (or the torn segments in the directory PATH) "
+        "complete, keeping the original as PATH.torn; no URL or OUT",
+    )
 
 
 def run(args: argparse.Namespace) -> int:
     from aibo_driver import AiboError, connect
+    from aibo_driver.recording.segments import (
+        SegmentPolicy,
+        holds_recording,
+        parse_size,
+        remove_recording,
+    )
     from aibo_driver.recording.writer import Recorder
 
-    out: Path = args.out
-    if out.exists() and not args.force:
-        _report(f"aibo record: {out} exists; pass --force to overwrite it")
+    if args.recover is not None:
+        if args.url is not None or args.out is not None:
+            _report("aibo record: --recover PATH takes no URL or OUT")
+            return 2
+        return _recover(args.recover)
+    if args.url is None or args.out is None:
+        _report("aibo record: give URL and OUT (or --recover PATH)")
         return 2
+    out: Path = args.out
+    segmented = args.segment_seconds is not None or args.segment_bytes is not None
+    if segmented:
+        try:
+            segment_bytes = None if args.segment_bytes is None else parse_size(args.segment_bytes)
+            SegmentPolicy(args.segment_seconds, segment_bytes)  # checked before connecting
+        except AiboError as err:
+            _report(f"aibo record: --segment-seconds/--segment-bytes: {err}")
+            return 2
+        if out.suffix == ".mcap" or (out.exists() and not out.is_dir()):
+            _report(f"aibo record: a segmented recording is a directory, not the file {out}")
+            return 2
+        if holds_recording(out):
+            if not args.force:
+                _report(f"aibo record: {out} holds a recording; pass --force to overwrite it")
+                return 2
+            remove_recording(out)
+    else:
+        segment_bytes = None
+        if out.exists() and not args.force:
+            _report(f"aibo record: {out} exists; pass --force to overwrite it")
+            return 2
     if args.seconds is not None and not (args.seconds > 0 and math.isfinite(args.seconds)):
         _report(f"aibo record: --seconds must be a finite number > 0, got {args.seconds}")
         return 2
@@ -86,6 +146,8 @@ def run(args: argparse.Namespace) -> int:
                     observations=not args.no_observations,
                     compression=args.compression,
                     flush_interval=args.flush_interval,
+                    segment_seconds=args.segment_seconds,
+                    segment_bytes=segment_bytes,
                 )
             except (AiboError, OSError) as err:
                 _report(f"aibo record: {err}")
@@ -103,6 +165,28 @@ def run(args: argparse.Namespace) -> int:
     finally:
         if previous is not None:
             signal.signal(signal.SIGTERM, previous)
+    return 0
+
+
+def _recover(path: Path) -> int:
+    """``--recover PATH``: a torn file, or every torn segment of a directory, made complete."""
+    from aibo_driver import AiboError
+    from aibo_driver.recording.segments import list_segments, recover_in_place
+
+    if not path.exists():
+        _report(f"aibo record: no such file or directory: {path}")
+        return 2
+    try:
+        files = list_segments(path) if path.is_dir() else [str(path)]
+        for file in files:
+            done = recover_in_place(file)
+            if done is None:
+                _report(f"{file}: complete, nothing to recover")
+            else:
+                _report(f"{file}: recovered {done[0]} messages (the torn original: {done[1]})")
+    except AiboError as err:
+        _report(f"aibo record: {err}")
+        return 2
     return 0
 
 
@@ -127,8 +211,9 @@ def _summary(recorder, out: Path) -> None:
     span = max(s.last_time - s.start_time, 0.0)
     counts = ", ".join(f"{n} {topic}" for topic, n in sorted(s.messages.items()))
     rate = s.bytes_written / span / 1024 if span > 0 else 0.0
+    where = f"{len(recorder.segments)} segments in {out}" if recorder.segments else str(out)
     _report(
-        f"recorded {span:.1f} s of robot time to {out}: {counts or 'no messages'}; "
+        f"recorded {span:.1f} s of robot time to {where}: {counts or 'no messages'}; "
         f"{s.bytes_written / 1e6:.1f} MB ({rate:.0f} KiB per robot second); "
         f"{s.audio_gaps} audio chunks missing, {s.errors} errors"
     )

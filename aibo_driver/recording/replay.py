@@ -1,5 +1,9 @@
 """``replay://file.mcap[?speed=1|max|X]``: a recording played back through the Robot API.
 
+``replay://DIR`` (or ``replay://DIR/*.mcap``) plays a segmented recording (see
+:mod:`aibo_driver.recording.segments`) as one: its segments in order, a torn last one up to
+its tear.
+
 :class:`ReplayRobot` implements every :class:`~aibo_driver.api.RobotAPI` method, so a brain, the
 Gymnasium env or ``aibo status`` runs on a recording as on a robot:
 
@@ -40,10 +44,10 @@ from mcap.exceptions import McapError
 from mcap.opcode import Opcode
 from mcap.records import Channel, Chunk, Message, Metadata, Schema
 from mcap.stream_reader import breakup_chunk
-from mcap.writer import Writer
 
 from aibo_driver.base import StreamingRobot
 from aibo_driver.clock import RobotClock
+from aibo_driver.recording.segments import is_complete, is_glob, list_segments, recover, salvage
 from aibo_driver.recording.writer import (
     AUDIO_TOPIC,
     CAMERA_JPEG_TOPIC,
@@ -61,7 +65,15 @@ from aibo_driver.safety import DEFAULT_EXPIRY
 from aibo_driver.types import LinkStats
 from aibo_driver.url import RobotUrl, parse_replay_url
 
-__all__ = ["RecordedMessage", "RecordingReader", "ReplayRobot", "connect", "repair"]
+__all__ = [
+    "RecordedMessage",
+    "RecordingReader",
+    "ReplayRobot",
+    "SegmentedReader",
+    "connect",
+    "open_recording",
+    "repair",
+]
 
 log = logging.getLogger(__name__)
 
@@ -221,34 +233,125 @@ class RecordingReader:
 def repair(source: str | os.PathLike[str], target: str | os.PathLike[str]) -> int:
     """Copy every readable message of ``source`` (say, a killed recorder's file) to ``target``
     with a footer, summary and indexes, so that seeking readers such as Foxglove open it at
-    once. Returns the number of messages copied."""
-    count = 0
-    with RecordingReader(source) as reader, open(target, "wb") as out:
-        writer = Writer(out)
-        writer.start(profile="", library="aibo-imrl repair")
-        schemas: dict[int, int] = {}
-        channels: dict[int, int] = {}
-        for msg in reader.messages():
-            if msg.channel_id not in channels:
-                channel, schema = reader.channel(msg.channel_id)
-                schema_id = 0
-                if schema is not None:
-                    if schema.id not in schemas:
-                        schemas[schema.id] = writer.register_schema(
-                            schema.name, schema.encoding, schema.data
-                        )
-                    schema_id = schemas[schema.id]
-                channels[msg.channel_id] = writer.register_channel(
-                    channel.topic, channel.message_encoding, schema_id, dict(channel.metadata)
+    once. Returns the number of messages copied. The ``mcap`` package reads and writes it:
+    :func:`aibo_driver.recording.segments.recover`, which says what raises."""
+    return recover(source, target)
+
+
+class SegmentedReader:
+    """The segments of a recording (see :mod:`aibo_driver.recording.segments`) read one after
+    another as one recording: :meth:`messages` as :class:`RecordingReader` gives them. A
+    complete segment is read by :class:`RecordingReader`; a torn one (a killed recorder's open
+    segment) by the ``mcap`` package's streaming reader up to its tear
+    (:func:`~aibo_driver.recording.segments.salvage`), with a warning. :attr:`metadata` is the
+    first segment's; :attr:`torn` lists the torn segments once read. Raises
+    :class:`BadRecording` as :class:`RecordingReader` does."""
+
+    def __init__(self, paths: list[str]) -> None:
+        if not paths:
+            raise BadRecording("a segmented recording needs at least one segment")
+        self.paths = list(paths)
+        self.path = os.path.dirname(self.paths[0])
+        self.metadata: dict[str, dict[str, str]] = {}
+        self.torn: list[str] = []
+        self.complete = False
+        self.truncated = False
+        self._reader: RecordingReader | None = None
+        self._started = False
+        self._closed = False
+        for path in self.paths:  # refuse what is not MCAP now, as RecordingReader does
+            try:
+                with open(path, "rb") as f:
+                    magic = f.read(len(_MAGIC))
+            except OSError as err:
+                raise BadRecording(f"cannot open recording {path}: {err.strerror}") from None
+            if magic != _MAGIC:
+                raise BadRecording(f"{path} is not an MCAP file (bad magic)")
+
+    def messages(self) -> Iterator[RecordedMessage]:
+        """Every message of every segment, in file order (once per reader)."""
+        if self._started:
+            raise BadRecording("SegmentedReader.messages() reads once; open a new reader")
+        self._started = True
+        for path in self.paths:
+            if self._closed:
+                return
+            if is_complete(path):
+                source = self._complete(path)
+            else:
+                self.torn.append(path)
+                log.warning(
+                    "%s is torn (its recorder was killed): playing it up to its last flushed "
+                    "chunk; `aibo record --recover %s` makes it complete",
+                    path,
+                    path,
                 )
-            writer.add_message(
-                channels[msg.channel_id], msg.log_time, msg.data, msg.publish_time, msg.sequence
-            )
-            count += 1
-        for name, data in reader.metadata.items():
-            writer.add_metadata(name, data)
-        writer.finish()
-    return count
+                source = self._salvaged(path)
+            yield from source
+        self.truncated = bool(self.torn)
+        self.complete = not self.torn
+
+    def _merge(self, metadata: dict[str, dict[str, str]]) -> None:
+        for name, data in metadata.items():
+            self.metadata.setdefault(name, data)
+
+    def _complete(self, path: str) -> Iterator[RecordedMessage]:
+        self._reader = RecordingReader(path)
+        try:
+            for msg in self._reader.messages():
+                self._merge(self._reader.metadata)
+                yield msg
+            self._merge(self._reader.metadata)
+        finally:
+            self._reader.close()
+            self._reader = None
+
+    def _salvaged(self, path: str) -> Iterator[RecordedMessage]:
+        schemas: dict[int, Schema] = {}
+        channels: dict[int, Channel] = {}
+        for record in salvage(path):
+            if isinstance(record, Schema):
+                schemas[record.id] = record
+            elif isinstance(record, Channel):
+                channels[record.id] = record
+            elif isinstance(record, Metadata):
+                self._merge({record.name: dict(record.metadata)})
+            elif isinstance(record, Message):
+                channel = channels.get(record.channel_id)
+                if channel is None:
+                    raise BadRecording(f"{path}: message on unknown channel {record.channel_id}")
+                schema = schemas.get(channel.schema_id)
+                yield RecordedMessage(
+                    topic=channel.topic,
+                    schema=schema.name if schema is not None else "",
+                    log_time=record.log_time,
+                    publish_time=record.publish_time,
+                    sequence=record.sequence,
+                    data=record.data,
+                    channel_metadata=channel.metadata,
+                    channel_id=channel.id,
+                )
+
+    def close(self) -> None:
+        self._closed = True
+        if self._reader is not None:
+            self._reader.close()
+
+    def __enter__(self) -> SegmentedReader:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def open_recording(path: str | os.PathLike[str]) -> RecordingReader | SegmentedReader:
+    """A reader of ``path``: one MCAP file, a directory of segments or a glob pattern of
+    segments (:func:`~aibo_driver.recording.segments.list_segments`). Raises
+    :class:`BadRecording` if there is nothing to read."""
+    text = os.fspath(path)
+    if os.path.isdir(text) or (is_glob(text) and not os.path.exists(text)):
+        return SegmentedReader(list_segments(text))
+    return RecordingReader(text)
 
 
 def _opname(opcode: int) -> str:
@@ -318,9 +421,7 @@ class ReplayRobot(StreamingRobot):
     Its clock runs at the replay speed from the recording's start; in lockstep (``speed=max``)
     its time is that of the last :meth:`advance`."""
 
-    _read_only = (
-        "a replay is read-only (only stop() and estop() are accepted, and they do nothing)"
-    )
+    _read_only = "a replay is read-only (only stop() and estop() are accepted, and they do nothing)"
     _ADVANCE_NEEDS = "advance() needs replay://...?speed=max, not {url}"
 
     def __init__(
@@ -331,8 +432,9 @@ class ReplayRobot(StreamingRobot):
         url: str | None = None,
         expiry: float | None = None,
     ) -> None:
-        """Open the recording at ``path``. Raises :class:`BadRecording` if it cannot be read or
-        is not an MCAP file."""
+        """Open the recording at ``path`` (an MCAP file, or a directory or glob of segments,
+        played as one recording). Raises :class:`BadRecording` if it cannot be read or is not
+        an MCAP file."""
         self.path = os.fspath(path)
         text = url or f"replay://{self.path}"
         super().__init__(text, RobotClock(rate=speed or 1.0))
@@ -340,7 +442,7 @@ class ReplayRobot(StreamingRobot):
         self.lockstep = speed is None
         self._expiry = DEFAULT_EXPIRY if expiry is None else float(expiry)
         self.url = RobotUrl(text, "replay", "", 0, self.lockstep, self._expiry)
-        self._reader = RecordingReader(self.path)
+        self._reader = open_recording(self.path)
         try:
             self._open()
         except BaseException:

@@ -32,7 +32,7 @@ import threading
 import time
 from collections.abc import Mapping
 from importlib.metadata import PackageNotFoundError, version
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, BinaryIO
 
 from mcap.writer import CompressionType, Writer
 
@@ -59,6 +59,13 @@ from aibo_driver.recording.messages import (
     sensors_from_message,
     sensors_message,
     to_ns,
+)
+from aibo_driver.recording.segments import (
+    SegmentPolicy,
+    holds_recording,
+    segment_dir_stem,
+    segment_name,
+    write_manifest,
 )
 from aibo_driver.types import AudioChunk, CameraFrame, SensorFrame
 from protocols import ers7
@@ -139,6 +146,8 @@ class Recorder:
         compression: str = "zstd",
         chunk_size: int = 1 << 20,
         flush_interval: float = 1.0,
+        segment_seconds: float | None = None,
+        segment_bytes: int | None = None,
     ) -> None:
         if compression not in _COMPRESSION:
             raise InvalidCommand(
@@ -148,30 +157,68 @@ class Recorder:
             raise InvalidCommand(f"flush_interval must be 0..60 s: {flush_interval!r}")
         if not isinstance(chunk_size, int) or chunk_size < 1024:
             raise InvalidCommand(f"chunk_size must be an int >= 1024 bytes: {chunk_size!r}")
+        self._policy = (
+            None
+            if segment_seconds is None and segment_bytes is None
+            else SegmentPolicy(segment_seconds, segment_bytes)
+        )
         self._robot = robot
         self.path = os.fspath(path)
         self._observations = observations
         self._flush_interval = flush_interval
+        self._chunk_size = chunk_size
+        self._compression = compression
+        self._url = url or ""
         self._lock = threading.RLock()
+        self.segments: list[str] = []  # the closed segments, in order (segmented recordings)
+        self._segment_bytes_closed = 0
+        self._closed_info: list[dict[str, Any]] = []
+        self._channel_metadata: dict[str, dict[str, str]] = {}
+        self._segment_last_ns: int | None = None
+        if self._policy is not None:
+            self._prepare_directory()
+        self._segment_path = self._next_segment_path()
+        self._file = self._open_file(self._segment_path)
         try:
-            self._file = open(self.path, "wb")  # noqa: SIM115  (closed by close())
-        except OSError as err:
-            raise BadArgument(
-                f"cannot write the recording {self.path}: {err.strerror or err}; check that its "
-                "directory exists and is writable"
-            ) from err
-        try:
-            self._open(url, chunk_size, compression)
+            self._open()
         except BaseException:
             self._file.close()
             raise
 
-    def _open(self, url: str | None, chunk_size: int, compression: str) -> None:
+    def _prepare_directory(self) -> None:
+        """A segmented recording's directory: made if missing, refused if it holds one."""
+        if self.path.endswith(".mcap"):
+            raise BadArgument(
+                f"a segmented recording is a directory of .mcap files; name it without the "
+                f".mcap suffix: {self.path}"
+            )
+        try:
+            os.makedirs(self.path, exist_ok=True)
+        except OSError as err:
+            raise BadArgument(
+                f"cannot make the recording directory {self.path}: {err.strerror or err}"
+            ) from err
+        if holds_recording(self.path):
+            raise BadArgument(f"{self.path} already holds a recording (segments or a manifest)")
+        self._stem = segment_dir_stem(self.path)
+
+    def _next_segment_path(self) -> str:
+        if self._policy is None:
+            return self.path
+        return os.path.join(self.path, segment_name(self._stem, len(self.segments)))
+
+    @staticmethod
+    def _open_file(path: str) -> BinaryIO:
+        try:
+            return open(path, "wb")  # the Recorder closes it (close(), or the next segment)
+        except OSError as err:
+            raise BadArgument(
+                f"cannot write the recording {path}: {err.strerror or err}; check that its "
+                "directory exists and is writable"
+            ) from err
+
+    def _open(self) -> None:
         robot = self._robot
-        self._writer = Writer(
-            self._file, chunk_size=chunk_size, compression=_COMPRESSION[compression]
-        )
-        self._schemas: dict[str, int] = {}
         self._channels: dict[str, int] = {}
         self._event_seq: dict[str, int] = {}
         self._messages: dict[str, int] = {}
@@ -187,26 +234,102 @@ class Recorder:
         self._threads: list[threading.Thread] = []
         self._closed = False
         self.start_time = float(robot.time())
-        self._writer.start(profile="", library=f"aibo-imrl {_package_version()}")
         from aibo_driver.perception.perceiver import (
             Observation,  # here, so the codecs above load without OpenCV
         )
 
-        self._writer.add_metadata(
-            RECORDING_METADATA,
-            {
-                "url": url or "",
-                "start_time_ns": str(to_ns(self.start_time)),
-                "lockstep": "1" if robot.lockstep else "0",
-                "observation_version": str(Observation.VERSION),
-                "recorder": f"aibo-imrl {_package_version()}",
-                "started_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
-            },
-        )
+        self._info = {
+            "url": self._url,
+            "start_time_ns": str(to_ns(self.start_time)),
+            "lockstep": "1" if robot.lockstep else "0",
+            "observation_version": str(Observation.VERSION),
+            "recorder": f"aibo-imrl {_package_version()}",
+            "started_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+        }
         self._flushed_wall = time.monotonic()
         self._flushed_ns = to_ns(self.start_time)
-        self._writer.flush()
+        self._start_segment(to_ns(self.start_time))
+        self._write_manifest()
         self.capture()
+
+    def _start_segment(self, start_ns: int) -> None:
+        """Header and metadata of the file just opened (the whole recording's, or a segment's:
+        a segment's ``start_time_ns`` is when it opened, so it also replays alone)."""
+        self._writer = Writer(
+            self._file, chunk_size=self._chunk_size, compression=_COMPRESSION[self._compression]
+        )
+        self._schemas: dict[str, int] = {}
+        self._channels = {}
+        self._segment_start_ns = start_ns
+        self._segment_messages = 0
+        self._segment_first_ns: int | None = None
+        self._writer.start(profile="", library=f"aibo-imrl {_package_version()}")
+        info = dict(self._info)
+        if self._policy is not None:
+            info.update(
+                start_time_ns=str(start_ns),
+                recording_start_time_ns=self._info["start_time_ns"],
+                segment=str(len(self.segments)),
+            )
+        self._writer.add_metadata(RECORDING_METADATA, info)
+        self._writer.flush()
+
+    def _finish_segment(self) -> None:
+        """Summary, indexes, fsync: the segment is complete on disk before the next opens."""
+        try:
+            self._writer.finish()
+            self._file.flush()
+            os.fsync(self._file.fileno())
+        finally:
+            self._file.close()
+
+    def _roll(self, ns: int) -> None:
+        """Close the open segment and open the next, stamped from ``ns``. Caller holds the
+        lock."""
+        self._finish_segment()
+        self._segment_bytes_closed += os.path.getsize(self._segment_path)
+        self.segments.append(self._segment_path)
+        self._closed_info.append(self._segment_entry())
+        self._segment_path = self._next_segment_path()
+        try:
+            self._file = self._open_file(self._segment_path)
+        except BaseException:
+            self._closed = True  # nothing more can be written; close() has nothing to finish
+            raise
+        try:
+            self._start_segment(ns)
+        except BaseException:
+            self._closed = True
+            self._file.close()
+            raise
+        self._write_manifest()
+        log.info("recording: segment %s opened", self._segment_path)
+
+    def _segment_entry(self) -> dict[str, Any]:
+        return {
+            "file": os.path.basename(self._segment_path),
+            "start_time_ns": self._segment_start_ns,
+            "first_ns": self._segment_first_ns,
+            "last_ns": self._segment_last_ns,
+            "messages": self._segment_messages,
+            "bytes": os.path.getsize(self._segment_path),
+        }
+
+    def _write_manifest(self, finished: bool = False) -> None:
+        """The segments closed so far and the one open (None once the recording is closed)."""
+        if self._policy is None:
+            return
+        write_manifest(
+            self.path,
+            {
+                "recording": self._info,
+                "segment_seconds": self._policy.seconds,
+                "segment_bytes": self._policy.bytes,
+                "segments": self._closed_info,
+                "open": None if finished else os.path.basename(self._segment_path),
+                "finished": finished,
+            },
+        )
 
     # ------------------------------------------------------------------------ writing
 
@@ -288,6 +411,8 @@ class Recorder:
             topic, "json", self._schemas[schema], metadata or {}
         )
         self._channels[topic] = channel
+        if metadata:  # registered again, the same, in every segment
+            self._channel_metadata[topic] = metadata
         return channel
 
     def _write(self, topic: str, schema: str, msg: Mapping[str, Any], seq: int) -> None:
@@ -295,12 +420,22 @@ class Recorder:
         if self._closed:
             raise InvalidCommand(f"the recorder of {self.path} is closed")
         data = encode(msg)
+        ns = to_ns(msg["robot_time"])
+        if (
+            self._policy is not None
+            and self._segment_messages
+            and self._policy.due(self._segment_start_ns, ns, self._file.tell())
+        ):
+            self._roll(ns)
         channel = self._channels.get(topic)
         if channel is None:
-            channel = self._channel(topic, schema)
-        ns = to_ns(msg["robot_time"])
+            channel = self._channel(topic, schema, self._channel_metadata.get(topic))
         self._writer.add_message(channel, ns, data, ns, seq & 0xFFFFFFFF)
         self._messages[topic] = self._messages.get(topic, 0) + 1
+        self._segment_messages += 1
+        if self._segment_first_ns is None:
+            self._segment_first_ns = ns
+        self._segment_last_ns = ns
         self._unflushed += 1
         self._last_ns = max(self._last_ns, ns)
         self._maybe_flush()
@@ -435,7 +570,10 @@ class Recorder:
     @property
     def stats(self) -> RecorderStats:
         with self._lock:
-            size = self._file.tell() if not self._closed else os.path.getsize(self.path)
+            if self._closed:
+                size = self._segment_bytes_closed
+            else:
+                size = self._segment_bytes_closed + self._file.tell()
             return RecorderStats(
                 messages=dict(self._messages),
                 bytes_written=size,
@@ -452,19 +590,22 @@ class Recorder:
         return self._closed
 
     def close(self) -> None:
-        """Stop the threads, write the summary and close the file (idempotent). The robot stays
-        open: the recorder does not own it."""
+        """Stop the threads, write the summary and close the file (the open segment, and mark
+        the manifest finished) (idempotent). The robot stays open: the recorder does not own
+        it."""
         self._stop.set()
         for thread in self._threads:
             thread.join(timeout=5.0)
         with self._lock:
-            if self._closed:
+            if self._closed:  # (or a segment failed to open: the others are closed already)
                 return
             self._closed = True
-            try:
-                self._writer.finish()
-            finally:
-                self._file.close()
+            self._finish_segment()
+            self._segment_bytes_closed += os.path.getsize(self._segment_path)
+            if self._policy is not None:
+                self.segments.append(self._segment_path)
+                self._closed_info.append(self._segment_entry())
+                self._write_manifest(finished=True)
         log.info("recording %s closed: %s", self.path, self._messages)
 
     def __enter__(self) -> Recorder:
