@@ -9,6 +9,10 @@ The file is written in chunks and flushed at least every ``flush_interval`` seco
 robot time, whichever comes first), so a recorder killed outright leaves a file that
 :class:`aibo_driver.recording.replay.RecordingReader` reads up to its last flushed chunk.
 
+With ``segment_seconds`` and/or ``segment_bytes`` the recording is a directory of complete MCAP
+segments (:mod:`aibo_driver.recording.segments`): each is closed with its summary and indexes
+before the next opens, so a crash loses at most the open one.
+
 Two ways to drive it:
 
 * lockstep: call :meth:`Recorder.capture` after each ``robot.advance`` (what the brain saw is
@@ -131,9 +135,15 @@ class Recorder:
     frame (real time). ``compression``: ``zstd`` (default), ``lz4`` or ``none``. The file starts
     with the robot's current state (one capture at construction).
 
-    Raises :class:`~aibo_driver.errors.InvalidCommand` if ``compression``, ``chunk_size`` or
-    ``flush_interval`` is out of range, and :class:`~aibo_driver.errors.BadArgument` if ``path``
-    cannot be written (no such directory, no permission); the robot's own errors pass through.
+    ``segment_seconds`` (robot time) and/or ``segment_bytes``: ``path`` is a directory (made if
+    missing) of segments ``NAME_0000.mcap``, ... and ``manifest.json``; :attr:`segments` lists
+    the closed ones (see :class:`~aibo_driver.recording.segments.SegmentPolicy`).
+
+    Raises :class:`~aibo_driver.errors.InvalidCommand` if ``compression``, ``chunk_size``,
+    ``flush_interval`` or a segment bound is out of range, and
+    :class:`~aibo_driver.errors.BadArgument` if ``path`` cannot be written (no such directory,
+    no permission) or, segmented, ends in ``.mcap`` or already holds a recording; the robot's
+    own errors pass through.
     """
 
     def __init__(
