@@ -265,7 +265,8 @@ class SegmentedReader:
                     magic = f.read(len(_MAGIC))
             except OSError as err:
                 raise BadRecording(f"cannot open recording {path}: {err.strerror}") from None
-            if magic != _MAGIC:
+            torn_early = len(magic) < len(_MAGIC) and _MAGIC.startswith(magic)
+            if magic != _MAGIC and not torn_early:  # (killed as it opened a segment: empty)
                 raise BadRecording(f"{path} is not an MCAP file (bad magic)")
 
     def messages(self) -> Iterator[RecordedMessage]:

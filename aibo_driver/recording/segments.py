@@ -55,6 +55,7 @@ __all__ = [
 log = logging.getLogger(__name__)
 
 MANIFEST = "manifest.json"
+MCAP_MAGIC = b"\x89MCAP0\r\n"
 MANIFEST_FORMAT = "aibo.recording.segments"
 _SEGMENT = re.compile(r"^(?P<stem>.*)_(?P<index>\d{4,})\.mcap$")
 _GLOB = re.compile(r"[*?\[]")
@@ -208,13 +209,19 @@ Record = Schema | Channel | Message | Metadata | Attachment
 def salvage(path: str | os.PathLike[str]) -> Iterator[Record]:
     """The schemas, channels, messages, metadata and attachments of ``path`` in file order, read
     by the ``mcap`` package's streaming reader (chunk CRCs checked) up to the first record it
-    cannot read: for a torn file, its tear (a half-written chunk is dropped whole). Raises
+    cannot read: for a torn file, its tear (a half-written chunk is dropped whole; a file cut
+    inside its opening magic gives nothing). Raises
     :class:`BadRecording` if the file cannot be opened or does not start as an MCAP file."""
     try:
         f = open(path, "rb")  # noqa: SIM115  (closed below)
     except OSError as err:
         raise BadRecording(f"cannot open recording {path}: {err.strerror}") from None
     with f:
+        head = f.read(len(MCAP_MAGIC))
+        if len(head) < len(MCAP_MAGIC) and MCAP_MAGIC.startswith(head):
+            log.info("%s: torn before its header (%d bytes): nothing to read", path, len(head))
+            return  # a recorder killed as it opened the file
+        f.seek(0)
         records = StreamReader(f, validate_crcs=True).records
         try:
             first = next(records)

@@ -305,3 +305,15 @@ def test_aibo_record_refuses_bad_segment_usage(tmp_path, capsys):
     assert (tmp_path / "out" / "notes.txt").read_text() == "mine"
     assert len(list_segments(out)) == 2 and all(is_complete(p) for p in list_segments(out))
     assert {m[0] for m in _messages(out)} >= {SENSORS_TOPIC, OBSERVATION_TOPIC}
+
+
+def test_a_segment_torn_before_its_header_plays_empty_and_recovers(recordings, tmp_path):
+    whole, timed, _ = recordings
+    out = tmp_path / "timed"
+    out.mkdir()
+    for path in timed.segments:
+        (out / os.path.basename(path)).write_bytes(Path(path).read_bytes())
+    (out / "timed_0004.mcap").write_bytes(b"\x89MC")  # killed as it opened the next segment
+    assert _messages(out) == _messages(whole.path)
+    assert record_cli.main(["--recover", str(out / "timed_0004.mcap")]) == 0
+    assert is_complete(out / "timed_0004.mcap") and _messages(out) == _messages(whole.path)
