@@ -17,6 +17,8 @@ from protocols import ers7
 
 __all__ = ["AudioChunk", "CameraFrame", "LinkStats", "SensorFrame", "cycle_seq"]
 
+_RAW_DECODE = np.array(ers7.URBI_YCBCR.decode())  # a raw frame's Y, Cb, Cr -> B, G, R
+
 
 def cycle_seq(robot_time: float) -> int:
     """The sequence number of the 32 ms robot work cycle that contains ``robot_time`` (s)."""
@@ -40,7 +42,11 @@ class SensorFrame:
 
 @dataclass(frozen=True, slots=True)
 class CameraFrame:
-    """One camera image as the robot sent it (``jpeg`` bytes or interleaved Y,Cb,Cr bytes)."""
+    """One camera image as the robot sent it (``jpeg`` bytes or interleaved Y,Cb,Cr bytes).
+
+    Raw ``YCbCr`` frames are in URBI's convention (:data:`protocols.ers7.URBI_YCBCR`, BT.601
+    studio range) whichever firmware sent them: a backend whose robot uses another converts.
+    """
 
     robot_time: float
     seq: int
@@ -75,8 +81,7 @@ class CameraFrame:
                     f"camera frame {self.seq}: {len(self.data)} YCbCr bytes, expected {expected}"
                 )
             ycbcr = np.frombuffer(self.data, np.uint8).reshape(self.height, self.width, 3)
-            # OpenCV's full-range (JPEG) conversion wants Y, Cr, Cb.
-            return cv2.cvtColor(np.ascontiguousarray(ycbcr[:, :, [0, 2, 1]]), cv2.COLOR_YCrCb2BGR)
+            return cv2.transform(ycbcr, _RAW_DECODE)
         raise CorruptFrame(f"camera frame {self.seq}: unknown format {self.format!r}")
 
 

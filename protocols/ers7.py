@@ -33,14 +33,17 @@ __all__ = [
     "SENSORS",
     "SPEAKER",
     "TEKKOTSU_JOINT_ORDER",
+    "TEKKOTSU_YCBCR",
     "TIMING",
     "URBI_JOINT_ORDER",
+    "URBI_YCBCR",
     "WALK",
     "Button",
     "Joint",
     "Led",
     "Sensor",
     "WalkModel",
+    "YCbCrRange",
     "device",
     "joint",
     "si_per_wire",
@@ -317,6 +320,71 @@ CAMERA = CameraSpec(
     default_jpegfactor=80,
     default_resolution=0,
 )
+
+
+#: ITU-R BT.601 luma weights of red and blue (green's is the rest).
+_KR, _KB = 0.299, 0.114
+
+
+@dataclass(frozen=True, slots=True)
+class YCbCrRange:
+    """How a firmware's raw camera bytes hold colour: ITU-R BT.601 Y, Cb, Cr, with black..white at
+    ``y`` and the chroma extremes at ``c`` (128 is no colour). The one place the driver, the
+    perception and the emulator take a raw frame's convention from, per firmware.
+
+    The matrices are for OpenCV's ``cv2.transform`` on (H, W, 3) uint8 pixels (it rounds and
+    saturates): :meth:`encode` maps B, G, R, 1 to Y, Cb, Cr; :meth:`decode` the other way.
+    """
+
+    name: str
+    y: tuple[int, int]
+    c: tuple[int, int]
+
+    def _scales(self) -> tuple[float, float]:
+        return (self.y[1] - self.y[0]) / 255.0, (self.c[1] - self.c[0]) / 255.0
+
+    def encode(self) -> tuple[tuple[float, float, float, float], ...]:
+        """Rows Y, Cb, Cr over B, G, R, 1."""
+        sy, sc = self._scales()
+        kg = 1.0 - _KR - _KB
+        cb, cr = sc / (2.0 * (1.0 - _KB)), sc / (2.0 * (1.0 - _KR))
+        return (
+            (sy * _KB, sy * kg, sy * _KR, float(self.y[0])),
+            (cb * (1.0 - _KB), -cb * kg, -cb * _KR, 128.0),
+            (-cr * _KB, -cr * kg, cr * (1.0 - _KR), 128.0),
+        )
+
+    def decode(self) -> tuple[tuple[float, float, float, float], ...]:
+        """Rows B, G, R over Y, Cb, Cr, 1 (the inverse of :meth:`encode`)."""
+        sy, sc = self._scales()
+        kg = 1.0 - _KR - _KB
+        y0 = self.y[0] / sy
+        b_cb, r_cr = 2.0 * (1.0 - _KB) / sc, 2.0 * (1.0 - _KR) / sc
+        g_cb, g_cr = -_KB * b_cb / kg, -_KR * r_cr / kg
+        return (
+            (1.0 / sy, b_cb, 0.0, -y0 - 128.0 * b_cb),
+            (1.0 / sy, g_cb, g_cr, -y0 - 128.0 * (g_cb + g_cr)),
+            (1.0 / sy, 0.0, r_cr, -y0 - 128.0 * r_cr),
+        )
+
+    def from_full(self, y: float, c1: float, c2: float) -> tuple[int, int, int]:
+        """Full-range (JPEG) levels Y and two chroma values as this range's levels, rounded, in
+        the same channel order (e.g. a YCrCb threshold box of decoded JPEGs for raw frames)."""
+        sy, sc = self._scales()
+        return (
+            round(self.y[0] + sy * y),
+            round(128.0 + sc * (c1 - 128.0)),
+            round(128.0 + sc * (c2 - 128.0)),
+        )
+
+
+#: URBI for Aibo's raw frames (``camera.format = 0``, ``BIN n YCbCr w h``, interleaved Y, Cb, Cr):
+#: BT.601 studio range, Y 16-235 and Cb/Cr 16-240, as liburbi's converter decodes them (issue 18;
+#: aibo-remote-interfaces.md 1.3 for the byte order).
+URBI_YCBCR = YCbCrRange("ITU-R BT.601 studio range", (16, 235), (16, 240))
+#: Tekkotsu's raw RawCam planes (Y, U = Cb, V = Cr): full range with no offset on Y, as its Java
+#: monitor converts them (the JPEG formula, OpenCV's ``COLOR_BGR2YCrCb``).
+TEKKOTSU_YCBCR = YCbCrRange("ITU-R BT.601 full range (JPEG)", (0, 255), (0, 255))
 
 
 @dataclass(frozen=True, slots=True)

@@ -417,6 +417,15 @@ class _CameraView:
 # ---------------------------------------------------------------------------- perception
 
 
+def _raw_bound(bound: np.ndarray) -> np.ndarray:
+    """A YCrCb bound of the pink box (full-range JPEG levels) for raw frames: URBI's studio range
+    (:data:`protocols.ers7.URBI_YCBCR`) in Y, Cb, Cr order; 0 and 255 stay open ends (a robot's
+    raw frame may go past the nominal 16..235)."""
+    studio = np.array(ers7.URBI_YCBCR.from_full(*bound.tolist()), np.uint8)
+    studio[(bound == 0) | (bound == 255)] = bound[(bound == 0) | (bound == 255)]
+    return studio[[0, 2, 1]]
+
+
 class Perception:
     """Turns the robot's streams into :class:`Observation` s. Not thread-safe: one feeder."""
 
@@ -433,7 +442,7 @@ class Perception:
         self._sensors_time = _NAN
         # camera: the pink box for YCrCb (decoded JPEG) and for YCbCr (raw) frames
         lower, upper = np.array(c.pink_lower, np.uint8), np.array(c.pink_upper, np.uint8)
-        self._pink = {False: (lower, upper), True: (lower[[0, 2, 1]], upper[[0, 2, 1]])}
+        self._pink = {False: (lower, upper), True: (_raw_bound(lower), _raw_bound(upper))}
         self._camera_buffers: dict[tuple[int, int], tuple[np.ndarray, np.ndarray]] = {}
         self._blob = NO_BLOB
         # defer_camera: the state after the frames fed since (None: _blob/_camera_time is it)

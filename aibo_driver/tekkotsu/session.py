@@ -90,6 +90,10 @@ ADVANCE_KEY = "emulator.advance"
 _MIC_SLACK = 8  # cycles the counted microphone time may lag WorldState's (real time)
 _SPEAKER_SAMPLES = 1024  # per speaker frame: 64 ms of 16 kHz mono
 _CYCLE = ers7.TIMING.cycle
+# Tekkotsu's full-range levels (ers7.TEKKOTSU_YCBCR) -> URBI's studio range (ers7.URBI_YCBCR)
+_STUDIO_Y, _STUDIO_C = (
+    np.array([ers7.URBI_YCBCR.from_full(v, v, v)[i] for v in range(256)], np.uint8) for i in (0, 1)
+)
 
 
 @dataclass(frozen=True, slots=True)
@@ -202,7 +206,8 @@ class TekkotsuSession:
             u = v = np.full_like(y, BLANK_FILL)
         else:
             u, v = (_upsample(p, y.shape) for p in planes[1:3])
-        data = np.stack((y, u, v), axis=2).tobytes()  # U = Cb, V = Cr
+        # U = Cb, V = Cr, in Tekkotsu's full range: CameraFrame's raw frames are URBI's studio range
+        data = np.stack((_STUDIO_Y[y], _STUDIO_C[u], _STUDIO_C[v]), axis=2).tobytes()
         height, width = y.shape
         return CameraFrame(t, cycle_seq(t), width, height, "YCbCr", data, received)
 

@@ -387,8 +387,9 @@ class TekkotsuRobot:
         return self._render[1]
 
     def _ycrcb(self, width: int, height: int, full_w: int, full_h: int) -> np.ndarray:
-        """A layer as YCrCb: the frame rendered at the larger layer, smaller ones scaled down
-        from it (one picture per packet, as the filter bank makes its layers)."""
+        """A layer as YCrCb in Tekkotsu's full range (``ers7.TEKKOTSU_YCBCR``, OpenCV's JPEG
+        formula): the frame rendered at the larger layer, smaller ones scaled down from it (one
+        picture per packet, as the filter bank makes its layers)."""
         bgr = self._bgr(full_w, full_h)
         if (width, height) != (full_w, full_h):
             bgr = cv2.resize(bgr, (width, height), interpolation=cv2.INTER_AREA)

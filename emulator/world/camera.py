@@ -909,15 +909,18 @@ def encode_jpeg(bgr: np.ndarray, quality: int) -> bytes:
     return buf.tobytes()
 
 
+_URBI_ENCODE = np.array(ers7.URBI_YCBCR.encode())
+
+
 def to_ycbcr(bgr: np.ndarray) -> bytes:
-    """The frame as interleaved Y, Cb, Cr bytes (URBI ``camera.format`` 0), row by row.
+    """The frame as interleaved Y, Cb, Cr bytes (URBI ``camera.format`` 0), row by row, in URBI's
+    convention (:data:`protocols.ers7.URBI_YCBCR`: BT.601 studio range).
 
     Raises :class:`~protocols.errors.BadArgument` (a ``ValueError``) for a frame that is not
     (H, W, 3) uint8.
     """
     _check_frame(bgr)
-    ycrcb = cv2.cvtColor(bgr, cv2.COLOR_BGR2YCrCb)
-    return np.ascontiguousarray(ycrcb[:, :, (0, 2, 1)]).tobytes()
+    return cv2.transform(bgr, _URBI_ENCODE).tobytes()
 
 
 def _check_frame(bgr: np.ndarray) -> None:

@@ -128,9 +128,11 @@ def test_raw_planes_become_a_ycbcr_frame_with_the_colour_planes_upsampled():
     )
     (frame,) = TekkotsuSession().feed(CAMERA, _image(channels, compression=0), 0.0)
     assert frame.format == "YCbCr" and (frame.width, frame.height) == (208, 160)
-    ycbcr = np.frombuffer(frame.data, np.uint8).reshape(160, 208, 3)
-    assert (ycbcr[:, :, 0] == y).all() and (ycbcr[:, :, 1] == 90).all()
-    assert (ycbcr[:, :, 2] == 200).all()
+    ycbcr = np.frombuffer(frame.data, np.uint8).reshape(160, 208, 3).astype(float)
+    # Tekkotsu's full-range planes arrive in URBI's studio range (ers7.URBI_YCBCR), rounded
+    assert np.abs(ycbcr[:, :, 0] - (16 + y.astype(float) * 219 / 255)).max() <= 0.5
+    assert (ycbcr[:, :, 1] == round(128 + (90 - 128) * 224 / 255)).all()
+    assert (ycbcr[:, :, 2] == round(128 + (200 - 128) * 224 / 255)).all()
     assert frame.bgr().shape == (160, 208, 3)
 
 
