@@ -1,5 +1,11 @@
 """One connection's send queue and the Wi-Fi link impairments between the kernel and the socket.
 
+All connections of one emulated robot share its :class:`Radio`, as they share the ERS-7's one
+802.11b radio: one set of impairments and one ``bandwidth`` of air time, which the connections
+with something to send take in turns (about 10 ms each), so two clients streaming the camera get
+about half each. Each connection keeps its own send queue (and its own TCP: a lost segment holds
+back that connection only).
+
 The queue is the kernel's (at most 1,048,576 bytes, ``aiboconnection.h``): a message that does
 not fit is dropped whole, silently, as kernel 1.0 drops a binary ("Send queue full for binary...
 Drop command."). What counts as queued is everything not yet handed to the operating system:
@@ -46,6 +52,7 @@ __all__ = [
     "SEND_QUEUE_MAX",
     "SMALL_WRITE",
     "Link",
+    "Radio",
     "check_bandwidth",
     "check_delay",
     "check_loss",
@@ -100,14 +107,58 @@ def check_loss(loss: float) -> float:
     return float(loss)
 
 
+class Radio:
+    """One robot's Wi-Fi radio: the impairments of every connection (see the module's text) and
+    the air time they share when ``bandwidth`` caps it.
+
+    Raises :class:`~emulator.errors.ConfigError` (a ``ValueError``) for a setting out of range.
+    """
+
+    def __init__(
+        self,
+        *,
+        bandwidth: float | None = None,
+        small_write_delay: float = 0.0,
+        latency: float = 0.0,
+        latency_in: float = 0.0,
+        jitter: float = 0.0,
+        loss: float = 0.0,
+    ) -> None:
+        self.bandwidth = check_bandwidth(bandwidth)
+        self.small_write_delay = check_small_write_delay(small_write_delay)
+        self.latency = check_delay("latency", latency)
+        self.latency_in = check_delay("latency_in", latency_in)
+        self.jitter = check_delay("jitter", jitter)
+        self.loss = check_loss(loss)
+        self.free_at = 0.0  # bandwidth: when the air is free again (loop time)
+        # One sender on the air at a time; asyncio's lock wakes its waiters first come, first
+        # served, so the connections with data take turns.
+        self.air = asyncio.Lock()
+
+    def link(
+        self,
+        transport: asyncio.WriteTransport,
+        *,
+        queue_limit: int = SEND_QUEUE_MAX,
+        seed: int | str = 0,
+    ) -> Link:
+        """A connection's :class:`Link` over this radio."""
+        return Link(transport, queue_limit=queue_limit, radio=self, seed=seed)
+
+
 class Link:
-    """Sends a connection's bytes in order, subject to the queue limit and the impairments."""
+    """Sends a connection's bytes in order, subject to the queue limit and the impairments of
+    its :class:`Radio` (a radio of its own, made from the keyword settings, if none is given).
+
+    Raises :class:`~emulator.errors.ConfigError` (a ``ValueError``) for a setting out of range.
+    """
 
     def __init__(
         self,
         transport: asyncio.WriteTransport,
         *,
         queue_limit: int = SEND_QUEUE_MAX,
+        radio: Radio | None = None,
         bandwidth: float | None = None,
         small_write_delay: float = 0.0,
         latency: float = 0.0,
@@ -118,12 +169,20 @@ class Link:
     ) -> None:
         self.transport = transport
         self.queue_limit = queue_limit
-        self.bandwidth = check_bandwidth(bandwidth)
-        self.small_write_delay = check_small_write_delay(small_write_delay)
-        self.latency = check_delay("latency", latency)
-        self.latency_in = check_delay("latency_in", latency_in)
-        self.jitter = check_delay("jitter", jitter)
-        self.loss = check_loss(loss)
+        if radio is None:
+            radio = Radio(
+                bandwidth=bandwidth,
+                small_write_delay=small_write_delay,
+                latency=latency,
+                latency_in=latency_in,
+                jitter=jitter,
+                loss=loss,
+            )
+        self.radio = radio
+        self.bandwidth = radio.bandwidth
+        self.small_write_delay = radio.small_write_delay
+        self.latency, self.latency_in = radio.latency, radio.latency_in
+        self.jitter, self.loss = radio.jitter, radio.loss
         self._random = random.Random(f"link-{seed}")  # jitter and loss draws
         # From the client: (bytes, when they reach the kernel), the timer of the first, and
         # where they go.
@@ -138,7 +197,6 @@ class Link:
         self._closed = False
         self._wake = asyncio.Event()
         self._progress = asyncio.Event()
-        self._next_send = 0.0  # bandwidth: when the link is free again (loop time)
         self._pump: asyncio.Task[None] | None = None
         # Messages of one burst (a cycle, a received chunk) leave in one write, not one each.
         self._batch: list[bytes] = []
@@ -308,36 +366,52 @@ class Link:
 
     async def _run(self) -> None:
         loop = asyncio.get_running_loop()
-        # About 10 ms of link time per write keeps the cap smooth without tiny writes.
-        chunk = max(512, int(self.bandwidth / 8 / 100)) if self.bandwidth else 1 << 20
         try:
             while not self._closed:
                 if not self._queue or self._paused:
                     self._wake.clear()
                     await self._wake.wait()
                     continue
-                data, ready_at = self._queue[0]
-                now = loop.time()
-                wait = max(ready_at - now, self._next_send - now if self.bandwidth else 0.0)
+                wait = self._queue[0][1] - loop.time()
                 if wait > 0:
                     await asyncio.sleep(wait)
                     continue
-                piece = data[:chunk]
-                if len(piece) == len(data):
-                    self._queue.popleft()
-                    if not self.bandwidth:  # what else is due leaves in the same write
-                        pieces = [piece]
-                        while self._queue and self._queue[0][1] <= now:
-                            pieces.append(self._queue.popleft()[0])
-                        piece = memoryview(b"".join(pieces)) if len(pieces) > 1 else piece
-                else:
-                    self._queue[0] = (data[chunk:], ready_at)
+                if self.bandwidth:
+                    async with self.radio.air:  # our turn on the shared air
+                        await self._send_on_air(loop)
+                    continue
+                now = loop.time()
+                pieces = [self._queue.popleft()[0]]
+                while self._queue and self._queue[0][1] <= now:  # what else is due, in one write
+                    pieces.append(self._queue.popleft()[0])
+                piece = memoryview(b"".join(pieces)) if len(pieces) > 1 else pieces[0]
                 self._queued -= len(piece)
                 self.transport.write(bytes(piece))
-                if self.bandwidth:
-                    self._next_send = max(self._next_send, now) + len(piece) * 8 / self.bandwidth
                 self._progress.set()
         except asyncio.CancelledError:
             pass
         except Exception:  # a transport error must not kill the server
             log.exception("link writer failed")
+
+    async def _send_on_air(self, loop: asyncio.AbstractEventLoop) -> None:
+        """One turn on the radio: wait until the air is free, then write one chunk of the ready
+        head of the queue and hold the air for its transmission time."""
+        radio, bandwidth = self.radio, float(self.bandwidth or 0.0)
+        wait = radio.free_at - loop.time()
+        if wait > 0:
+            await asyncio.sleep(wait)
+        # The queue may have changed while we waited (closed, cleared or paused).
+        if self._closed or self._paused or not self._queue:
+            return
+        data, ready_at = self._queue[0]
+        # About 10 ms of air time per write keeps the cap smooth without tiny writes.
+        chunk = max(512, int(bandwidth / 8 / 100))
+        piece = data[:chunk]
+        if len(piece) == len(data):
+            self._queue.popleft()
+        else:
+            self._queue[0] = (data[chunk:], ready_at)
+        self._queued -= len(piece)
+        self.transport.write(bytes(piece))
+        radio.free_at = max(radio.free_at, loop.time()) + len(piece) * 8 / bandwidth
+        self._progress.set()

@@ -180,7 +180,7 @@ class EmulatorOptions:
     bandwidth: float | None = _option(
         float,
         None,
-        "link cap in bits/s (an 802.11b Aibo: about 2000000)",
+        "radio cap in bits/s, shared by all connections (an 802.11b Aibo: about 2000000)",
         low=0.0,
         low_open=True,
         optional=True,

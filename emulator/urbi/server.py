@@ -26,6 +26,7 @@ from emulator.errors import ConfigError
 from emulator.impairments import (
     SEND_QUEUE_MAX,
     Link,
+    Radio,
     check_bandwidth,
     check_delay,
     check_loss,
@@ -77,16 +78,8 @@ class _Connection(asyncio.Protocol):
             sock.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, OS_SEND_BUFFER)
         core = self.core
         core.accepted += 1
-        link = Link(
-            transport,
-            queue_limit=core.send_queue,
-            bandwidth=core.bandwidth,
-            small_write_delay=core.small_write_delay,
-            latency=core.latency_to_client,
-            latency_in=core.latency_from_client,
-            jitter=core.jitter,
-            loss=core.loss,
-            seed=f"{core.seed}-{core.accepted}",
+        link = core.radio.link(
+            transport, queue_limit=core.send_queue, seed=f"{core.seed}-{core.accepted}"
         )
         self.session = self.core.kernel.connect(link)
         self.link = link
@@ -159,10 +152,15 @@ class _Core:
 
     def __init__(self, emulator: Emulator) -> None:
         self.send_queue = emulator.send_queue
-        self.bandwidth = emulator.bandwidth
-        self.small_write_delay = emulator.small_write_delay
-        self.latency_to_client, self.latency_from_client = emulator.link_latency
-        self.jitter, self.loss = emulator.jitter, emulator.loss
+        # The robot's one radio: every connection's impairments and shared air time.
+        self.radio = Radio(
+            bandwidth=emulator.bandwidth,
+            small_write_delay=emulator.small_write_delay,
+            latency=emulator.link_latency[0],
+            latency_in=emulator.link_latency[1],
+            jitter=emulator.jitter,
+            loss=emulator.loss,
+        )
         self.seed = emulator.seed
         self.accepted = 0  # connections so far (each link draws its own jitter and loss)
         self.world = World(seed=emulator.seed, light=emulator.light)
