@@ -54,7 +54,7 @@ class Raw:
         self.sock.sendall(data)
 
     def errors(self) -> list[ErrorMessage]:
-        """The ``!!!`` lines since the last send (a parse error is tagged ``notag``)."""
+        """The ``!!!`` lines since the last send (a parse error is tagged ``error``)."""
         return [m for m in self.messages[self.mark :] if isinstance(m, ErrorMessage)]
 
     def refused(self, what: str) -> None:
@@ -144,3 +144,13 @@ def test_whenever_runs_while_its_condition_holds(raw):
     raw.send(b"stop confWh; confEnd: ping;\n")
     raw.tagged("confEnd")
     assert len(got) >= 2 and all(m.value == 1.0 for m in got), got
+
+
+def test_a_parse_error_answers_under_error_not_under_its_statement_tag(raw):
+    """Kernel 1.0 sends a parse error under the tag ``error`` (``uconnection.cc``), never under
+    the tag the broken statement began with; the next statement still runs."""
+    raw.send(b"confBad: 1 + ; confAfterBad: 7;\n")
+    got = raw.tagged("confAfterBad")
+    errors = raw.errors()
+    assert [m.value for m in got] == [7.0], raw.messages
+    assert errors and all(m.tag == "error" for m in errors), errors

@@ -75,6 +75,8 @@ __all__ = ["Kernel", "Outbox", "Session", "valid_advance"]
 log = logging.getLogger(__name__)
 
 NOTAG = "notag"
+# A statement that does not parse has no tag; kernel 1.0 answers under this one (emulator/URBI.md)
+PARSE_ERROR_TAG = "error"
 # URBI.BIN rev 153 strings (reference §1.1); a rule of stars opens and closes the banner.
 BANNER = (
     "*" * 59,
@@ -210,7 +212,8 @@ class Kernel(Repeats):
                 continue
             pending.popleft()
             if isinstance(item, ScriptError):
-                self.send(session, ErrorMessage(self.time_ms, NOTAG, f"Parse error: {item}"))
+                error = ErrorMessage(self.time_ms, PARSE_ERROR_TAG, f"Parse error: {item}")
+                self.send(session, error)
                 continue
             refusal = self._job_limit(session)
             if refusal is not None and _may_start_jobs(item.body):

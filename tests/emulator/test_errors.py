@@ -197,7 +197,7 @@ def test_the_kernel_answers_bad_script_with_the_same_lines():
     )
     assert bytes(out.data).decode().splitlines() == [
         "[00000000:notag] !!! Unknown identifier: foo",
-        "[00000000:notag] !!! Parse error: unexpected ';' at byte 9",
+        "[00000000:error] !!! Parse error: unexpected ';' at byte 9",
         "[00000000:a] !!! Division by zero",
         "[00000000:b] !!! cannot assign an infinite or undefined number",
         "[00000000:c] !!! accelX is a sensor and cannot be assigned",

@@ -136,7 +136,7 @@ def test_errors_keep_the_connection_usable(client) -> None:
     client.until("ok")
     assert bytes(client.raw[start:]) == (
         b"[00000000:x] !!! Unknown identifier: foo\n"
-        b"[00000000:notag] !!! Parse error: unexpected ';' at byte 15\n"
+        b"[00000000:error] !!! Parse error: unexpected ';' at byte 15\n"
         b"[00000000:z] !!! Unknown identifier: headPan.bogus\n"
         b"[00000000:ok] 7.000000\n"
     )
