@@ -146,6 +146,18 @@ def test_whenever_runs_while_its_condition_holds(raw):
     assert len(got) >= 2 and all(m.value == 1.0 for m in got), got
 
 
+def test_whenever_else_runs_the_else_branch_while_its_condition_is_false(raw):
+    raw.send(b"confE = 0; confWe: whenever (confE) confYes: confE else confNo: confE,\n")
+    got = raw.tagged("confNo", 2)
+    raw.refused("`whenever ... else`")
+    raw.send(b"confE = 1;\n")
+    yes = raw.tagged("confYes", 2)
+    raw.send(b"stop confWe; confEnd: ping;\n")
+    raw.tagged("confEnd")
+    assert len(got) >= 2 and all(m.value == 0.0 for m in got), got
+    assert len(yes) >= 2 and all(m.value == 1.0 for m in yes), yes
+
+
 def test_a_parse_error_answers_under_error_not_under_its_statement_tag(raw):
     """Kernel 1.0 sends a parse error under the tag ``error`` (``uconnection.cc``), never under
     the tag the broken statement began with; the next statement still runs."""

@@ -70,7 +70,8 @@ class Repeats:
     def _monitor(self, node: At | Whenever, hold: float, session: Session, tags: tuple) -> JobGen:
         """``at``/``whenever``: the condition re-evaluated every work cycle, like ``waituntil``;
         ``at`` acts on each change (its branches run beside it), ``whenever`` runs its body
-        (to its end) while the condition is true. A condition that fails ends the monitor."""
+        (to its end) while the condition is true and its ``else`` branch (to its end) while it
+        is false. A condition that fails ends the monitor."""
         whenever = type(node) is Whenever
         was, since = False, None
         while True:
@@ -82,7 +83,7 @@ class Repeats:
             held = since is not None and now - since >= hold
             branch = None
             if whenever:
-                branch = node.body if held else None
+                branch = node.body if held else node.orelse
             elif held != was:
                 branch = node.then if held else node.onleave
             was = held

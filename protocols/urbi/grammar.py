@@ -305,7 +305,10 @@ class _Grammar:
             self.expect(")")
             body = self.tagged()
             if word == "whenever":
-                return Whenever(cond, hold, body)
+                if not self.at("else"):
+                    return Whenever(cond, hold, body)
+                self.next()
+                return Whenever(cond, hold, body, self.tagged())
             leave = None
             if self.at("onleave"):
                 self.next()

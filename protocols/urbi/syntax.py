@@ -218,11 +218,13 @@ class At:
 
 @dataclass(frozen=True, slots=True)
 class Whenever:
-    """``whenever (cond [~ hold]) body``: ``body`` again and again while ``cond`` is true."""
+    """``whenever (cond [~ hold]) body [else orelse]``: ``body`` again and again while ``cond``
+    is true, ``orelse`` (if any) again and again while it is false."""
 
     cond: Expr
     hold: Expr | None
     body: Node
+    orelse: Node | None = None
 
 
 @dataclass(frozen=True, slots=True)

@@ -401,7 +401,10 @@ def test_at_and_whenever_as_urbi_ini_writes_them() -> None:
     (track,) = bodies(b"w: whenever (ball) {t: 1},")
     body = Block(((Tagged("t", ExprStatement(Number(1.0))), ";"),))
     assert track == Tagged("w", Whenever(Name(("ball",)), None, body))
+    (both,) = bodies(b"whenever (ball) {t: 1} else f: 0,")
+    assert both == Whenever(Name(("ball",)), None, body, Tagged("f", ExprStatement(Number(0.0))))
+    assert bodies(b"whenever (ball) t: 1;")[0].orelse is None
     assert bodies(b"onleave x;") == [Unsupported("onleave")]  # only after an at
-    for text in (b"at x;", b"at (1) x onleave;", b"whenever (1 ~) x;"):
+    for text in (b"at x;", b"at (1) x onleave;", b"whenever (1 ~) x;", b"whenever (1) x else;"):
         (err,) = parse_script(text)
         assert isinstance(err, ScriptError), text
