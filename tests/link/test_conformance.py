@@ -50,7 +50,7 @@ def test_the_conformance_suite_passes_over_link(served_url, tmp_path):
         env={**os.environ, "PYTHONPATH": str(ROOT)},
     )
     assert run.returncode == 0, run.stdout[-4000:] + run.stderr[-2000:]
-    passed, skipped = [], {}
+    passed, skipped, script_forms = [], {}, 0
     for case in ET.parse(report).iter("testcase"):
         name = case.get("name")
         skip = case.find("skipped")
@@ -59,6 +59,8 @@ def test_the_conformance_suite_passes_over_link(served_url, tmp_path):
             passed.append(name)
         else:
             skipped[name] = skip.get("message", "")
+            # URBI script forms, raw on the robot's own socket: never for link://, by design
+            script_forms += case.get("classname", "").endswith("conformance.test_script")
     reasons = {why.format(scheme="link") for _, why in NEEDS.values()}
     assert all(any(r in m for r in reasons) for m in skipped.values()), skipped
     # What link:// must do like any robot: streams, devices, motion, e-stop, the speaker.
@@ -72,4 +74,4 @@ def test_the_conformance_suite_passes_over_link(served_url, tmp_path):
         "test_format_and_resolution_decode_to_the_right_size[jpeg-0]",
     ):
         assert wanted in passed, f"{wanted} did not pass over link://"
-    assert len(passed) > 3 * len(skipped)
+    assert len(passed) > 3 * (len(skipped) - script_forms)
