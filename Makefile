@@ -7,7 +7,7 @@ PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 DEB_PACKAGES := libportaudio2
 
-.PHONY: setup test demo bench lint clean system-deps
+.PHONY: setup test chaos demo bench lint clean system-deps
 
 setup: $(STAMP)
 
@@ -30,7 +30,12 @@ system-deps:
 	fi
 
 test: $(STAMP) lint
-	$(PY) -m pytest -q
+	$(PY) -m pytest -q -m "not chaos"
+
+# The fault suite (kills, freezes, floods; a few minutes): tests/chaos/ and the existing tests
+# that cover a fault; it ends by writing docs/FAULTS.md from the figures it measured.
+chaos: $(STAMP)
+	$(PY) -m tests.chaos.report
 
 demo: $(STAMP)
 	$(VENV)/bin/aibo demo
