@@ -193,8 +193,10 @@ def _print_status(robot, stats, sensors, camera, chunks, rtts, ages, span, cam0)
     version = next((line for line in stats.banner if "Kernel version" in line), first)
     print(f"kernel    {version.strip()}")
     mode = "lockstep" if robot.lockstep else "real time"
+    offset = robot.clock.offset  # None until a ping met the robot's clock (Tekkotsu: ~2 s in)
     print(
-        f"clock     {mode}; robot time {robot.time():.3f} s; offset {robot.clock.offset:+.3f} s; "
+        f"clock     {mode}; robot time {robot.time():.3f} s; offset "
+        f"{'?' if offset is None else f'{offset:+.3f} s'}; "
         f"RTT median {statistics.median(rtts) * ms:.2f} ms, p99 {_percentile(rtts, 99) * ms:.2f} ms"
     )
     if camera is not None:

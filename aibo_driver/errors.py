@@ -60,9 +60,10 @@ class LinkLost(RetryableError):
     def __init__(self, url: str, detail: str = "", reconnecting: bool = True) -> None:
         why = f" ({detail})" if detail else ""
         then = "; the driver is reconnecting" if reconnecting else ""
+        stick = "Tekkotsu" if url.startswith("tekkotsu:") or "firmware=tekkotsu" in url else "URBI"
         super().__init__(
             f"link to {url} lost{why}{then}. Check that the robot is powered, booted from the "
-            "URBI memory stick and on the same Wi-Fi network, and the address and port "
+            f"{stick} memory stick and on the same Wi-Fi network, and the address and port "
             "(for emulator:// check the emulator log)."
         )
         self.url = url

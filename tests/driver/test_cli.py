@@ -1,5 +1,6 @@
 """`aibo check` and `aibo status`, run as a user would (in a fresh process)."""
 
+import re
 import socket
 import subprocess
 import sys
@@ -49,6 +50,15 @@ def test_status_of_a_tekkotsu_robot():
     assert "kernel id Tekkotsu" in text and "kernel    Tekkotsu ControllerGUI menu" in text
     assert "camera    jpeg 208x160" in text and "0 malformed" in text
     assert "joints    (deg) legLF1" in text and "audio     31.2 chunks/s, 0 missing" in text
+
+
+def test_status_of_a_real_time_tekkotsu_robot_before_its_clock_is_known():
+    # The clock-seeding pings go out before the first WorldState, so for ~2 s no ping has met
+    # the robot's clock: the offset is unknown, not a crash.
+    out = aibo("status", "emulator://?firmware=tekkotsu", "--seconds", "0.5", "--pings", "2")
+    assert out.returncode == 0, out.stderr
+    assert re.search(r"^clock     real time; robot time [\d.]+ s; offset (\?|[+-][\d.]+ s);",
+                     out.stdout, re.MULTILINE), out.stdout
 
 
 def test_status_of_an_unreachable_robot_says_what_to_check():
