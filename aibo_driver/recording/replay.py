@@ -101,6 +101,20 @@ class RecordedMessage:
     channel_metadata: dict[str, str] = field(default_factory=dict)
     channel_id: int = 0
 
+    @classmethod
+    def of(cls, record: Message, channel: Channel, schema: Schema | None) -> RecordedMessage:
+        """The message of an MCAP ``record`` on ``channel`` (whose schema is ``schema``)."""
+        return cls(
+            topic=channel.topic,
+            schema=schema.name if schema is not None else "",
+            log_time=record.log_time,
+            publish_time=record.publish_time,
+            sequence=record.sequence,
+            data=record.data,
+            channel_metadata=channel.metadata,
+            channel_id=channel.id,
+        )
+
     def json(self) -> Any:
         """The decoded JSON payload; :class:`BadRecording` if it is not JSON."""
         try:
@@ -203,17 +217,7 @@ class RecordingReader:
                     raise BadRecording(
                         f"{self.path}: message on unknown channel {record.channel_id}"
                     )
-                schema = self._schemas.get(channel.schema_id)
-                yield RecordedMessage(
-                    topic=channel.topic,
-                    schema=schema.name if schema is not None else "",
-                    log_time=record.log_time,
-                    publish_time=record.publish_time,
-                    sequence=record.sequence,
-                    data=record.data,
-                    channel_metadata=channel.metadata,
-                    channel_id=channel.id,
-                )
+                yield RecordedMessage.of(record, channel, self._schemas.get(channel.schema_id))
 
     def channel(self, channel_id: int) -> tuple[Channel, Schema | None]:
         """The channel (and its schema) of a message already read."""
@@ -321,17 +325,7 @@ class SegmentedReader:
                 channel = channels.get(record.channel_id)
                 if channel is None:
                     raise BadRecording(f"{path}: message on unknown channel {record.channel_id}")
-                schema = schemas.get(channel.schema_id)
-                yield RecordedMessage(
-                    topic=channel.topic,
-                    schema=schema.name if schema is not None else "",
-                    log_time=record.log_time,
-                    publish_time=record.publish_time,
-                    sequence=record.sequence,
-                    data=record.data,
-                    channel_metadata=channel.metadata,
-                    channel_id=channel.id,
-                )
+                yield RecordedMessage.of(record, channel, schemas.get(channel.schema_id))
 
     def close(self) -> None:
         self._closed = True
