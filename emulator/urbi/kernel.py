@@ -307,23 +307,24 @@ class Kernel(Repeats):
                     touched.append(session)
                 if session.cursor is not None and job.serial < session.cursor:
                     wrapped.append(job)
-                elif session.steps < budget:
-                    session.steps += 1
-                    self._run(job)
-                elif session.held is None:
-                    session.held = job.serial
+                else:
+                    self._take_turn(job, budget)
         for job in wrapped:
-            session = job.session
-            if job.done or job.running or job.joining:
-                continue
-            if session.steps < budget:
-                session.steps += 1
-                self._run(job)
-            elif session.held is None:
-                session.held = job.serial
+            if not (job.done or job.running or job.joining):
+                self._take_turn(job, budget)
         for session in touched:
             session.cursor = session.held
         self._jobs = [j for j in self._jobs if not j.done]
+
+    def _take_turn(self, job: Job, budget: int) -> None:
+        """Run a due job if its connection has steps left this cycle; else hold it back (the
+        first held back is where the connection starts next cycle)."""
+        session = job.session
+        if session.steps < budget:
+            session.steps += 1
+            self._run(job)
+        elif session.held is None:
+            session.held = job.serial
 
     def _check_battery(self, session: Session) -> None:
         """CLIENT.INI: ``power:at (current_power - power() >= 0.01) power:echo ...``."""
