@@ -244,6 +244,7 @@ class OptionExecution:
     skills: int = 0
     end: float | None = None  # its last skill so far ended
     reached: float | None = None  # its event happened on one of its skills, first at this time
+    ended: str | None = None  # why it ended (brain.core.imrl.STOP_REASONS); None: still running
 
 
 @dataclass
@@ -437,6 +438,9 @@ class AiboAgent:
         path = self.agent.option_path
         name = path[0] if path else None
         rec = self.record
+        new = name is None or self.agent.option_steps == 1 or self._execution is None
+        if new and self._execution is not None:  # the previous execution has ended
+            self._execution.ended = self.agent.last_stop
         if name is None:
             self._execution = None
         else:
@@ -444,7 +448,7 @@ class AiboAgent:
             if name != self._last_option:
                 rec.option_starts[name] += 1
             rec.option_calls.update(path[1:])
-            if self.agent.option_steps == 1 or self._execution is None:  # a new execution
+            if new:
                 self._execution = OptionExecution(name, now)
                 rec.executions.append(self._execution)
             self._execution.skills += 1

@@ -29,6 +29,7 @@ import os
 import shutil
 import tempfile
 import time
+from collections import Counter
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import replace
 from pathlib import Path
@@ -39,6 +40,7 @@ import numpy as np
 import aibo_driver
 from brain.aibo.agent import ACTIONS, AiboAgent, AiboConfig, PlayroomSkills, RunRecord
 from brain.aibo.state import ARRIVE_AT_SOUND, ARRIVE_WITH_BALL, BALL_TO_SOUND, EVENTS
+from brain.core.imrl import STOP_REASONS
 from protocols.errors import BadArgument, WrongType
 
 __all__ = [
@@ -278,14 +280,17 @@ def _results(header: dict[str, Any], cfg: AiboConfig, rec: RunRecord, wall: floa
 
 def _executions(rec: RunRecord) -> dict[str, dict[str, Any]]:
     """Per learned option: its executions of at least two skills, how many reached the option's
-    event and the median robot s from the start to it, and its one-step uses apart."""
+    event and the median robot s from the start to it, why they ended, and its one-step uses
+    apart."""
     out: dict[str, dict[str, Any]] = {}
     for name in sorted({x.option for x in rec.executions}):
         mine = [x for x in rec.executions if x.option == name]
         long = [x for x in mine if x.skills >= 2]
         times = [x.reached - x.start for x in long if x.reached is not None]
+        ended = Counter(x.ended for x in long if x.ended is not None)
         out[name] = {"executions": len(long), "reached": len(times),
                      "median_seconds_to_event": float(np.median(times)) if times else None,
+                     "ended": {why: ended[why] for why in STOP_REASONS if ended[why]},
                      "one_step": len(mine) - len(long),
                      "one_step_reached": sum(x.reached is not None for x in mine
                                              if x.skills < 2)}

@@ -31,6 +31,9 @@ from brain.core.options import Action, Option, SkillKB
 from protocols.errors import BadArgument, WrongState, WrongType
 
 State = Hashable
+# Why an option execution ends: its beta, leaving its initiation set, the step limit (D8), the
+# SPS-99 interruption (D19), the episode's end.
+STOP_REASONS = ("terminated", "left_initiation", "time_out", "interrupted", "episode_end")
 log = logging.getLogger(__name__)
 
 
@@ -67,6 +70,9 @@ class IMRLParams:
     # Fig. 2's initiation growth on a step that ends the episode (D18): True (as before) links
     # s to whatever state the caller reports after the end, though no action led there.
     grow_at_episode_end: bool = True
+    # SPS-99 interruption (D19): an executing option stops in s as soon as the behaviour values
+    # another choice available in s higher, Q_B(s, o) < max_c Q_B(s, c).
+    interrupt_options: bool = False
 
     def __post_init__(self) -> None:
         for name in ("alpha", "alpha_model"):
@@ -121,6 +127,7 @@ LogRecord = SalientEvent | OptionCreated
 @dataclass
 class _Execution:
     option: Option
+    choice: int  # its index among the behaviour's choices (its column of Q_B)
     steps: int = 0  # primitive actions taken so far
     path: tuple[Option, ...] = ()  # option, then the sub-options that chose the last action
 
@@ -173,6 +180,7 @@ class IMRLAgent:
         self._s: State | None = None
         self._a: int | None = None
         self._exec: _Execution | None = None
+        self.last_stop: str | None = None  # why the last option execution ended (STOP_REASONS)
 
     # -- public view ----------------------------------------------------------------------------
 
@@ -297,6 +305,8 @@ class IMRLAgent:
 
         if terminated or truncated:
             self._s = self._a = None
+            if self._exec is not None:
+                self.last_stop = "episode_end"
             self._exec = None
             return None
         return self._act(next_state)
@@ -388,26 +398,41 @@ class IMRLAgent:
 
     def _act(self, s: State) -> Action:
         kb, ex = self.skills, self._exec
-        if ex is not None and self._should_stop(ex, s):
-            self._exec = ex = None
+        if ex is not None:
+            reason = self._stop_reason(ex, s)
+            if reason is not None:
+                self.last_stop = reason
+                self._exec = ex = None
         if ex is None:
             c = self._choose(s)
             if c < kb.n_actions:
                 self._s, self._a = s, c
                 return kb.actions[c]
-            ex = self._exec = _Execution(kb.options[c - kb.n_actions])
+            ex = self._exec = _Execution(kb.options[c - kb.n_actions], c)
         a, ex.path = kb.flat_path(ex.option, s)
         ex.steps += 1
         self._s, self._a = s, a
         return kb.actions[a]
 
-    def _should_stop(self, ex: _Execution, s: State) -> bool:
-        """Termination of the executing option in s (beta, leaving I, time-out: D8)."""
-        o = ex.option
+    def _stop_reason(self, ex: _Execution, s: State) -> str | None:
+        """Why the executing option ends in s (:data:`STOP_REASONS`: beta, leaving I, the
+        time-out of D8, D19's interruption), or None if it goes on."""
+        o, p = ex.option, self.params
         b = o.beta(s)
         if b >= 1.0 or (b > 0.0 and self.rng.random() < b):
-            return True
+            return "terminated"
         if not o.can_start(s):
-            return True
-        limit = self.params.max_option_steps
-        return limit is not None and ex.steps >= limit
+            return "left_initiation"
+        limit = p.max_option_steps
+        if limit is not None and ex.steps >= limit:
+            return "time_out"
+        if p.interrupt_options and self._interrupts(ex.choice, s):
+            return "interrupted"
+        return None
+
+    def _interrupts(self, choice: int, s: State) -> bool:
+        """SPS-99's interruption test in s: another available choice is worth more than going
+        on with ``choice``, Q_B(s, choice) < V(s) (ties go on: nothing better is known)."""
+        row = self._q.get(s)
+        q = row[choice] if row is not None and choice < len(row) else self.params.q_init
+        return q < self._value(s)

@@ -27,6 +27,7 @@ from brain.aibo.plots import make_plots
 from brain.aibo.skills import SkillResult
 from brain.aibo.state import EVENTS, NearnessThresholds
 from brain.core.hillclimb import HillClimber
+from brain.core.imrl import STOP_REASONS
 
 pytestmark = pytest.mark.timeout(120)
 
@@ -86,12 +87,16 @@ def test_experiment_2_writes_results_log_and_options(exp2: tuple[Path, dict]) ->
         assert x["reached"] is None or x["start"] <= x["reached"] <= x["end"] + 1e-6
         if x["reached"] is not None:
             assert any(abs(t - x["reached"]) < 1e-9 for t, _ in run["events"][x["option"]])
+    # Every execution but the last one running at the run's end says why it ended.
+    assert all(x["ended"] in STOP_REASONS for x in executions[:-1])
     for name, starts in run["option_starts"].items():  # back-to-back executions count apart
         assert sum(x["option"] == name for x in executions) >= starts
     for name, per in m["option_executions"].items():
         mine = [x for x in executions if x["option"] == name]
         assert per["executions"] + per["one_step"] == len(mine)
         assert per["reached"] == sum(x["skills"] >= 2 and x["reached"] is not None for x in mine)
+        assert sum(per["ended"].values()) == sum(
+            x["skills"] >= 2 and x["ended"] is not None for x in mine)
     assert m["options_executed"] == sorted(
         n for n, per in m["option_executions"].items() if per["executions"])
 
@@ -101,17 +106,17 @@ def test_option_executions_are_summarised_apart_from_one_step_uses() -> None:
     from brain.aibo.experiments import _executions
 
     rec = RunRecord(executions=[
-        OptionExecution("a", 10.0, skills=3, end=30.0, reached=25.0),
-        OptionExecution("a", 40.0, skills=2, end=50.0, reached=None),
-        OptionExecution("a", 60.0, skills=4, end=90.0, reached=80.0),
-        OptionExecution("a", 95.0, skills=1, end=96.0, reached=96.0),
+        OptionExecution("a", 10.0, skills=3, end=30.0, reached=25.0, ended="terminated"),
+        OptionExecution("a", 40.0, skills=2, end=50.0, reached=None, ended="interrupted"),
+        OptionExecution("a", 60.0, skills=4, end=90.0, reached=80.0, ended="terminated"),
+        OptionExecution("a", 95.0, skills=1, end=96.0, reached=96.0, ended="time_out"),
         OptionExecution("b", 100.0, skills=1, end=101.0, reached=None),
     ])
     assert _executions(rec) == {
-        "a": {"executions": 3, "reached": 2, "median_seconds_to_event": 17.5, "one_step": 1,
-              "one_step_reached": 1},
-        "b": {"executions": 0, "reached": 0, "median_seconds_to_event": None, "one_step": 1,
-              "one_step_reached": 0},
+        "a": {"executions": 3, "reached": 2, "median_seconds_to_event": 17.5,
+              "ended": {"terminated": 2, "interrupted": 1}, "one_step": 1, "one_step_reached": 1},
+        "b": {"executions": 0, "reached": 0, "median_seconds_to_event": None, "ended": {},
+              "one_step": 1, "one_step_reached": 0},
     }
 
 

@@ -412,3 +412,51 @@ def test_initiation_growth_across_an_episodes_end_is_optional(grow):
     agent.start("before")
     agent.step(1.0, "p", terminated=True)  # the pat; the next state is the reset's
     assert ("before" in agent.skills["e"].initiation) is grow
+
+
+# -- SPS-99 interruption (D19) and why executions end ---------------------------------------------
+
+
+def option_at_0_after_a_reward_in_1(interrupt: bool) -> IMRLAgent:
+    """An agent that was rewarded for a primitive in state 1 (Q_B(1, it) = alpha > 0 = Q_B(1, go):
+    "go" has no model yet), then chose "go" in 0."""
+    for seed in range(100):
+        agent = agent_for(["left", "right"], seed, skills=chain_kb(), epsilon=1.0,
+                          learn_options=False, interrupt_options=interrupt)
+        agent.start(1)
+        agent.step(1.0, 3, terminated=True)
+        agent.start(0)
+        if agent.current_option == "go":
+            return agent
+    raise AssertionError("the option was never chosen")
+
+
+def test_an_option_is_interrupted_where_another_choice_is_worth_more():
+    q1 = option_at_0_after_a_reward_in_1(interrupt=True).q_values(1)
+    assert max(q1.values()) > q1[next(o for o in q1 if getattr(o, "name", None) == "go")]
+    going_on = option_at_0_after_a_reward_in_1(interrupt=False)
+    going_on.step(0.0, 1)
+    assert going_on.current_option == "go" and going_on.option_steps == 2
+    interrupted = option_at_0_after_a_reward_in_1(interrupt=True)
+    interrupted.step(0.0, 1)
+    assert interrupted.last_stop == "interrupted"
+    assert interrupted.current_option != "go" or interrupted.option_steps == 1  # a new choice
+
+
+def test_ties_do_not_interrupt_and_every_end_has_its_reason():
+    agent, _ = start_with_option(chain_kb(), 0, "go", learn_options=False, interrupt_options=True)
+    assert agent.last_stop is None
+    agent.step(0.0, 1)  # Q_B(1) all zero: nothing is known to be better
+    agent.step(0.0, 2)
+    assert agent.current_option == "go" and agent.option_steps == 3
+    agent.step(0.0, 3)
+    assert agent.last_stop == "terminated"
+    agent, _ = start_with_option(chain_kb(), 0, "go", learn_options=False)
+    agent.step(0.0, 7)
+    assert agent.last_stop == "left_initiation"
+    agent, _ = start_with_option(chain_kb(), 0, "go", learn_options=False, max_option_steps=1)
+    agent.step(0.0, 0)
+    assert agent.last_stop == "time_out"
+    agent, _ = start_with_option(chain_kb(), 0, "go", learn_options=False)
+    agent.step(1.0, 1, terminated=True)
+    assert agent.last_stop == "episode_end"
