@@ -20,6 +20,7 @@ _COMMANDS: dict[str, tuple[str, str]] = {
     "experiment": ("brain.aibo.cli", "run the paper's experiments 1, 2, 3 or the lighting study"),
     "plot": ("brain.aibo.cli:plot", "draw Figs. 5-8 from experiment results"),
     "report": ("brain.aibo.cli:report", "the findings (effects, 95%% CIs) of experiment results"),
+    "ablation": ("brain.aibo.cli:ablation", "findings of learner settings side by side"),
     "emulator": ("emulator.cli", "run the socket-level ERS-7 emulator (URBI on TCP)"),
     "check": ("aibo_driver.cli:check", "run the conformance suite against a robot URL"),
     "status": ("aibo_driver.cli:status", "live sensors, camera rate and link figures of a robot"),

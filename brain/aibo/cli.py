@@ -38,6 +38,7 @@ if TYPE_CHECKING:
 __all__ = [
     "ProgressBar",
     "SweepProgress",
+    "add_ablation_parser",
     "add_parser",
     "add_plot_parser",
     "add_report_parser",
@@ -46,6 +47,7 @@ __all__ = [
     "print_summary",
     "report",
     "run",
+    "run_ablation",
     "run_plot",
     "run_report",
     "write_plots",
@@ -140,6 +142,54 @@ def run_report(args: argparse.Namespace) -> int:
     print(f"wrote {args.dir / 'findings.md'}")
     if not args.no_plots:
         write_plots(args.dir)
+    return 0
+
+
+def add_ablation_parser(subparsers: Any) -> None:
+    """Add ``aibo ablation BASE NAME=DIR [NAME=DIR ...] [--out FILE]``."""
+    parser = subparsers.add_parser(
+        "ablation", help="findings of several learner settings side by side, against a baseline",
+        description="Set the findings of `aibo experiment all` directories side by side: the "
+        "baseline's and each variant's, what each variant changes against the baseline paired "
+        "by seed, and how many learned-option executions reach their events. A variant "
+        "directory without an experiment uses the baseline's runs of it.")
+    parser.add_argument("base", type=Path, help="the baseline's results directory")
+    parser.add_argument("variants", nargs="+", metavar="NAME=DIR",
+                        help="a variant's label and results directory")
+    parser.add_argument("--shared", action="append", default=[], metavar="EXPERIMENT",
+                        choices=["1", "2", "3", "lighting"],
+                        help="an experiment the variants take from the baseline when they lack "
+                        "it (one their change cannot touch; e.g. 1 for changes to learned "
+                        "options); repeatable")
+    parser.add_argument("--out", type=Path, help="also write the table to this file")
+
+
+def run_ablation(args: argparse.Namespace) -> int:
+    """``aibo ablation``: print (and write) the table; 2 for a bad argument or no results."""
+    from brain.aibo.findings import ablation, load_runs
+
+    try:
+        variants = {}
+        for spec in args.variants:
+            name, sep, directory = spec.partition("=")
+            if not sep or not name or not directory:
+                raise BadArgument(f"{spec!r}: give a variant as NAME=DIR")
+            variants[name] = load_runs(directory)
+        base = load_runs(args.base)
+        seeds = sorted({s for by_seed in base.values() for s in by_seed})
+        text = (f"Ablation against `{args.base}` ({len(seeds)} seeds, {_seed_span(seeds)}); "
+                + "; ".join(f"{spec.partition('=')[0]}: `{spec.partition('=')[2]}`"
+                            for spec in args.variants) + ". Cells: mean [95% CI] seeds "
+                "holding/seeds; bold: holds"
+                + (f"; a variant without experiment {', '.join(args.shared)} uses the "
+                   "baseline's runs of it" if args.shared else "")
+                + ".\n\n" + ablation(base, variants, args.shared))
+    except BadArgument as err:
+        print(f"aibo ablation: {err}", file=sys.stderr)
+        return 2
+    print(text, end="")
+    if args.out is not None:
+        args.out.write_text(text, encoding="utf-8")
     return 0
 
 

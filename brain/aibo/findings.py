@@ -12,7 +12,8 @@ run never reached counts as the run's end, so a seed that never succeeds cannot 
 
 Results are read from a directory laid out by ``aibo experiment all`` (``exp1/``, ``exp2/``,
 ``exp3/``, ``lighting/``, each with ``seed_<S>/results.json``): :func:`load_runs`, then
-:func:`findings`, then :func:`markdown`.
+:func:`findings`, then :func:`markdown`. An ablation (:func:`ablation`) sets the findings of
+several such directories side by side, each learner change against a baseline on the same seeds.
 """
 
 from __future__ import annotations
@@ -31,7 +32,8 @@ from brain.aibo.experiments import RESULTS
 from brain.aibo.state import ARRIVE_AT_SOUND, ARRIVE_WITH_BALL
 from protocols.errors import BadArgument
 
-__all__ = ["CONFIDENCE", "Finding", "findings", "load_runs", "markdown", "mean_band", "paired"]
+__all__ = ["CONFIDENCE", "Finding", "ablation", "findings", "load_runs", "markdown", "mean_band",
+           "paired"]
 
 CONFIDENCE = 0.95
 RESAMPLES = 9999
@@ -238,3 +240,85 @@ def markdown(found: Sequence[Finding]) -> str:
                      f"[{_number(f.low)}, {_number(f.high)}] | {f.seeds_holding} of {f.n} | "
                      f"{verdict} |")
     return "\n".join(lines) + "\n"
+
+
+# ---------------------------------------------------------------------------- ablations
+
+# What a learner change does to each experiment itself, paired by seed against the baseline:
+# (experiment, label, per-run value, the better direction).
+_CHANGES: tuple[tuple[str, str, Callable[[Run], float], int], ...] = (
+    ("1", "exp 1 pats", successes, +1),
+    ("1", "exp 1 first pat (robot s)", first_success, -1),
+    ("2", "exp 2 pats", successes, +1),
+    ("3", "exp 3 pats", successes, +1),
+    ("3", "exp 3 first pat (robot s)", first_success, -1),
+    ("3", "exp 3 pats in the second half", late_successes, +1),
+)
+
+
+def _cell(f: Finding) -> str:
+    """An effect, its interval and seeds holding; bold when the finding holds."""
+    text = f"{_number(f.estimate)} [{_number(f.low)}, {_number(f.high)}] {f.seeds_holding}/{f.n}"
+    return f"**{text}**" if f.holds else text
+
+
+def _reached(runs: Mapping[str, Runs], which: str) -> str:
+    """Executions of at least two skills, over all seeds, that reached their option's event."""
+    done = total = 0
+    for res in runs.get(which, {}).values():
+        for per in res["metrics"].get("option_executions", {}).values():
+            done, total = done + per["reached"], total + per["executions"]
+    return f"{done}/{total} ({100 * done / total:.0f}%)" if total else "-"
+
+
+def ablation(base: Mapping[str, Runs], variants: Mapping[str, Mapping[str, Runs]],
+             shared: Sequence[str] = ()) -> str:
+    """Markdown: each finding under the baseline and under each variant (a learner change, or
+    several), then what each variant changes in every experiment against the baseline, paired by
+    seed, then how many learned-option executions reached their events. A variant without one
+    of the ``shared`` experiments (one its change cannot touch, e.g. experiment 1 has no learned
+    options) uses the baseline's runs of it, marked "= baseline".
+
+    Raises :class:`~protocols.errors.BadArgument` if a variant shares no seed with the baseline,
+    or ``shared`` names an unknown experiment.
+    """
+    if set(shared) - set(DIRECTORIES):
+        raise BadArgument(f"shared experiments must be among {sorted(DIRECTORIES)}, got "
+                          f"{sorted(shared)}")
+    names = list(variants)
+    merged = {}
+    for name, runs in variants.items():
+        if not set().union(*(set(r) for r in runs.values())) & set().union(
+                *(set(r) for r in base.values())):
+            raise BadArgument(f"{name}: no seed in common with the baseline")
+        taken = {k: base[k] for k in shared if k in base and k not in runs}
+        merged[name] = {**runs, **taken}
+    head = "| finding (effect) | baseline | " + " | ".join(names) + " |"
+    rule = "|---|" + "---|" * (len(names) + 1)
+    rows = [head, rule]
+    found = {n: {f.effect: f for f in findings(merged[n])} for n in names}
+    for f in findings(base):
+        cells = [_cell(found[n][f.effect]) if f.effect in found[n] else "-" for n in names]
+        rows.append(f"| {f.claim} ({f.effect}) | {_cell(f)} | " + " | ".join(cells) + " |")
+    rows += ["", "Each change against the baseline, paired by seed (variant - baseline; seeds "
+             "where the variant is better):", "", "| | " + " | ".join(names) + " |",
+             "|---|" + "---|" * len(names)]
+    for which, label, value, direction in _CHANGES:
+        if which not in base:
+            continue
+        cells = []
+        for n in names:
+            if which not in variants[n]:
+                cells.append("= baseline" if which in shared else "-")
+                continue
+            f = paired(_between(variants[n][which], base[which], value), label, label,
+                       direction=direction)
+            cells.append(_cell(f))
+        rows.append(f"| {label} | " + " | ".join(cells) + " |")
+    rows += ["", "Executions of learned options (two skills or more) that reached their "
+             "event, all seeds:", "", "| | baseline | " + " | ".join(names) + " |",
+             "|---|" + "---|" * (len(names) + 1)]
+    for which in ("2", "3"):
+        rows.append(f"| exp {which} | {_reached(base, which)} | "
+                    + " | ".join(_reached(merged[n], which) for n in names) + " |")
+    return "\n".join(rows) + "\n"

@@ -168,3 +168,45 @@ def test_aibo_report_writes_the_findings(tmp_path, capsys):
     assert "| exp 3 - exp 1, first pat (robot s) | -300 [-300, -300] | 5 of 5 | yes |" in out
     assert main(["report", str(tmp_path / "nothing")]) == 2
     assert "holds no results" in capsys.readouterr().err
+
+
+def write_runs(root, sub: str, pats_of) -> None:
+    for s in range(5):
+        path = root / sub / f"seed_{s}" / "results.json"
+        path.parent.mkdir(parents=True)
+        path.write_text(json.dumps(run(s, pats_of(s))))
+
+
+def test_an_ablation_sets_the_findings_side_by_side_and_pairs_each_change(tmp_path, capsys):
+    from aibo_cli import main
+    from brain.aibo.findings import ablation
+
+    base, fix = tmp_path / "base", tmp_path / "fix"
+    write_runs(base, "exp1", lambda s: [500.0 + 30 * s])
+    write_runs(base, "exp3", lambda s: [520.0 + 30 * s])
+    write_runs(fix, "exp3", lambda s: [200.0 + 30 * s, 900.0])  # exp 1 untouched by the fix
+    runs, variant = load_runs(base), load_runs(fix)
+    table = ablation(runs, {"fix": variant}, shared=["1"])
+    lines = table.splitlines()
+    assert lines[0] == "| finding (effect) | baseline | fix |"
+    first = next(line for line in lines if "first pat (robot s)) |" in line)
+    assert first.endswith("| 20 [20, 20] 0/5 | **-300 [-300, -300] 5/5** |")
+    assert "| exp 1 pats | = baseline |" in lines
+    assert "| exp 3 first pat (robot s) | **-320 [-320, -320] 5/5** |" in lines
+    assert "| exp 3 pats | **1 [1, 1] 5/5** |" in lines
+    # without shared experiments a variant's missing experiment is missing, not the baseline's
+    alone = ablation(runs, {"fix": variant}).splitlines()
+    assert next(line for line in alone if "first pat (robot s)) |" in line).endswith("| - |")
+    assert "| exp 1 pats | - |" in alone
+    with pytest.raises(BadArgument, match="no seed in common"):
+        ablation(runs, {"other": {"3": {99: variant["3"][0]}}})
+    with pytest.raises(BadArgument, match="shared"):
+        ablation(runs, {"fix": variant}, shared=["4"])
+    out = tmp_path / "ablation.md"
+    assert main(["ablation", str(base), f"fix={fix}", "--shared", "1", "--out", str(out)]) == 0
+    printed = capsys.readouterr().out
+    assert printed == out.read_text()
+    assert "bold: holds; a variant without experiment 1 uses" in printed
+    assert main(["ablation", str(base), "fix"]) == 2
+    assert "NAME=DIR" in capsys.readouterr().err
+    assert main(["ablation", str(base), f"fix={tmp_path / 'none'}"]) == 2
