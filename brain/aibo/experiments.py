@@ -26,7 +26,6 @@ import json
 import logging
 import math
 import os
-import shutil
 import tempfile
 import time
 from collections import Counter
@@ -52,6 +51,7 @@ __all__ = [
     "config_for",
     "falloff_time",
     "lighting_result",
+    "lighting_start",
     "options_path",
     "robot_url",
     "run_experiment",
@@ -297,18 +297,11 @@ def _executions(rec: RunRecord) -> dict[str, dict[str, Any]]:
     return out
 
 
-def _reusable(run_dir: Path, seed: int, minutes: float, url: str) -> dict[str, Any] | None:
-    """The results of an experiment-2 run in ``run_dir`` made exactly as asked, else None."""
-    try:
-        with open(run_dir / RESULTS, encoding="utf-8") as fh:
-            res = json.load(fh)
-    except (OSError, ValueError):
-        return None
-    same = (res.get("format") == FORMAT and res.get("version") == VERSION
-            and res.get("experiment") == "2"
-            and res.get("seed") == seed and res.get("minutes") == minutes
-            and res.get("light") == "bright" and res.get("robot") == url)
-    return res if same else None
+def lighting_start(config: AiboConfig | None = None) -> float:
+    """E6: where the lighting study's runs start Approach Ball's threshold, the middle of its
+    climber's range (``config.ball_bounds``), the same for both lights."""
+    lower, upper = (config or AiboConfig()).ball_bounds
+    return (lower + upper) / 2.0
 
 
 def run_lighting(
@@ -318,32 +311,24 @@ def run_lighting(
     minutes: float = 30.0,
     robot: str | None = None,
     config: AiboConfig | None = None,
+    start: float | None = None,
     progress: Callable[[str], Progress] | None = None,
-    bright_from: str | os.PathLike[str] | None = None,
 ) -> dict[str, Any]:
     """Experiment 2 in bright and in dim light (``out/bright``, ``out/dim``); Fig. 8 data.
 
-    ``bright_from``: an experiment-2 run directory; if it holds a run with this seed, duration
-    and robot in bright light (on the emulator, lockstep runs are reproducible), it is copied
-    into ``out/bright`` instead of being run again (``aibo experiment all`` does this). On a
-    real robot (``robot`` given) the experimenter must change the room's lighting between the
-    two runs; the URL is the same for both.
+    Both runs start the Approach Ball threshold at ``start`` (default :func:`lighting_start`,
+    E6). On a real robot (``robot`` given) the experimenter must change the room's lighting
+    between the two runs; the URL is the same for both. Raises what :func:`run_experiment`
+    raises.
     """
+    cfg = config or AiboConfig()
+    start = lighting_start(cfg) if start is None else start
+    cfg = replace(cfg, thresholds=replace(cfg.thresholds, ball_pixels=start))
     outdir = Path(out)
-    runs = {}
-    for light in ("bright", "dim"):
-        url = robot_url(robot, seed, light)
-        done = (_reusable(Path(bright_from), seed, minutes, url)
-                if light == "bright" and bright_from is not None and robot is None
-                and config is None else None)
-        if done is not None:
-            log.info("lighting, seed %d: bright run taken from %s", seed, bright_from)
-            shutil.copytree(bright_from, outdir / light, dirs_exist_ok=True)
-            runs[light] = done
-            continue
-        runs[light] = run_experiment("2", outdir / light, seed=seed, minutes=minutes, light=light,
-                                     robot=robot, config=config,
-                                     progress=progress(light) if progress else None)
+    runs = {light: run_experiment("2", outdir / light, seed=seed, minutes=minutes, light=light,
+                                  robot=robot, config=cfg,
+                                  progress=progress(light) if progress else None)
+            for light in ("bright", "dim")}
     result = lighting_result(seed, minutes, runs)
     write_json(outdir / RESULTS, result)
     return result

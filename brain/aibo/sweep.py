@@ -13,8 +13,8 @@ configuration and of the code that made it, :func:`code_revision`): a re-run of 
 skips the runs that are there, so a killed sweep (SIGINT, SIGKILL) loses only the runs in
 flight, and a sweep of another configuration into the same directory is refused
 (:class:`SweepError`) before anything runs. On the default emulator (lockstep, one seed gives
-one run) two runs of one configuration are made once and copied, e.g. the lighting study's
-bright runs in ``aibo experiment all`` are copies of experiment 2's.
+one run) two runs of one configuration are made once and copied (e.g. the lighting study's
+bright runs are experiment 2's when a setting gives both one start threshold).
 
 Layout under the root: ``seed_<S>/`` per seed and ``summary.json`` (``aibo experiment 1``);
 ``exp1/``, ``exp2/``, ``exp3/``, ``lighting/`` (``all``); with parameter settings
@@ -59,6 +59,7 @@ from brain.aibo.experiments import (
     ExperimentError,
     check_run,
     lighting_result,
+    lighting_start,
     options_path,
     robot_url,
     run_experiment,
@@ -97,6 +98,7 @@ SWEEP_FORMAT, SWEEP_FILE, SUMMARY, LOCK = "aibo-imrl-sweep", "sweep.json", "summ
 ALIASES = {"learner": "imrl"}
 #: What the experiment itself sets (config_for): a sweep over them would be silently undone.
 FIXED = frozenset({"imrl.intrinsic", "imrl.salient_events"})
+_LIGHTING_START = "thresholds.ball_pixels"  # the lighting study's own start (E6)
 #: The packages whose code makes the results (their source is hashed into every run's key)...
 CODE_PACKAGES = ("protocols", "emulator", "aibo_driver", "brain")
 #: ... but for the modules that only run, show or draw them.
@@ -308,7 +310,7 @@ def plan(
             for seed in seeds:
                 name = "/".join(p for p in (group, f"seed_{seed}") if p)
                 made = make(seed, name)
-                runs.extend(replace(r, overrides=setting) for r in made)
+                runs.extend(replace(r, overrides=setting + r.overrides) for r in made)
                 names.append(name)
             groups[group] = (experiment, setting, tuple(names))
 
@@ -321,8 +323,12 @@ def plan(
                             needs=needs)]
             return make
 
-        def lighting(seed: int, name: str) -> list[Run]:
-            bright, dim = (Run(f"{name}/{li}", "2", seed, minutes, li, robot)
+        # E6: both lights start at the middle of the climber's range, unless the setting says.
+        start: Overrides = () if any(n == _LIGHTING_START for n, _ in setting) else (
+            (_LIGHTING_START, lighting_start(with_overrides(AiboConfig(), setting))),)
+
+        def lighting(seed: int, name: str, start: Overrides = start) -> list[Run]:
+            bright, dim = (Run(f"{name}/{li}", "2", seed, minutes, li, robot, overrides=start)
                            for li in ("bright", "dim"))
             return [bright, dim, Run(name, "lighting", seed, minutes, "bright", robot,
                                      needs=(bright.name, dim.name))]

@@ -12,12 +12,13 @@ import numpy as np
 import pytest
 
 from aibo_driver.perception.perceiver import Observation
-from brain.aibo import cli, experiments
+from brain.aibo import cli
 from brain.aibo.agent import ACTIONS, BallTuner, PlayroomSkills
 from brain.aibo.experiments import (
     ExperimentError,
     acceptance,
     falloff_time,
+    lighting_start,
     options_path,
     run_experiment,
     run_lighting,
@@ -140,31 +141,20 @@ def test_experiment_3_starts_with_the_options_of_experiment_2(
     assert [o["name"] for o in saved["options"]] == [o.name for o in loaded.options]
 
 
-def test_lighting_study_reuses_the_bright_run_of_experiment_2(
-    exp2: tuple[Path, dict], tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+def test_lighting_study_starts_both_lights_in_the_middle_of_the_climbers_range(
+    tmp_path: Path,
 ) -> None:
-    out2, results2 = exp2
-    lights: list[str] = []
-
-    def recording(*args, **kwargs):
-        lights.append(kwargs["light"])
-        return run_experiment(*args, **kwargs)
-
-    monkeypatch.setattr(experiments, "run_experiment", recording)
-    study = run_lighting(tmp_path, seed=SEED, minutes=3.0, bright_from=out2)
-    assert lights == ["dim"]  # only the dim run was made
-    assert (tmp_path / "bright" / "events.jsonl").read_bytes() == (
-        out2 / "events.jsonl").read_bytes()
-    bright = json.loads((tmp_path / "bright" / "results.json").read_text())
-    assert bright["metrics"] == results2["metrics"]
-    assert study["final_ball_threshold"]["bright"] == results2["metrics"]["final_ball_threshold"]
-    dim = json.loads((tmp_path / "dim" / "results.json").read_text())
-    assert dim["light"] == "dim" and dim["robot"].endswith("light=dim")
-    # A run made otherwise (another duration) is not taken for this study's bright run.
-    from brain.aibo.experiments import _reusable
-    assert _reusable(out2, SEED, 3.0, bright["robot"]) is not None
-    assert _reusable(out2, SEED, 30.0, bright["robot"]) is None
-    assert _reusable(out2, SEED + 1, 3.0, bright["robot"]) is None
+    assert lighting_start() == 6250.0  # E6: (500 + 12000) / 2, A9's bounds
+    study = run_lighting(tmp_path, seed=SEED, minutes=1.0)
+    for light in ("bright", "dim"):
+        res = json.loads((tmp_path / light / "results.json").read_text())
+        assert res["light"] == light and res["robot"].endswith(f"light={light}")
+        assert res["config"]["thresholds"]["ball_pixels"] == 6250.0
+        assert study["ball_threshold"][light][0] == [0, 6250.0]
+    assert study["metrics"]["dim_minus_bright"] == (
+        study["final_ball_threshold"]["dim"] - study["final_ball_threshold"]["bright"])
+    other = run_lighting(tmp_path / "other", seed=SEED, minutes=0.2, start=3000.0)
+    assert other["ball_threshold"]["dim"][0] == [0, 3000.0]
 
 
 def test_experiment_arguments_are_checked(tmp_path: Path) -> None:

@@ -204,7 +204,7 @@ def test_a_failed_run_is_reported_with_its_seed_and_traceback_and_the_sweep_goes
     assert again.skipped == 1 and list(again.failed) == ["seed_1"]
 
 
-def test_all_runs_experiment_3_after_2_and_copies_the_bright_runs(
+def test_all_runs_experiment_3_after_2_and_the_lighting_study_from_its_own_start(
     tmp_path: Path, capsys: pytest.CaptureFixture[str],
 ) -> None:
     out = tmp_path / "all"
@@ -218,13 +218,22 @@ def test_all_runs_experiment_3_after_2_and_copies_the_bright_runs(
     assert exp3["options_from"] == "imrl.alpha=0.3/exp2/seed_0"
     assert exp3["sweep"]["setting"] == {"imrl.alpha": 0.3} and exp3["config"]["imrl"]["alpha"] \
         == 0.3
-    # The lighting study's bright run is experiment 2's (one configuration, one run).
-    assert digest(setting / "lighting" / "seed_0" / "bright") == digest(
-        setting / "exp2" / "seed_0")
+    # The lighting study's runs start at the middle of the climber's range (E6), experiment 2
+    # at A9's start: two configurations, two runs.
+    bright = json.loads((setting / "lighting" / "seed_0" / "bright" / "results.json").read_text())
+    assert bright["config"]["thresholds"]["ball_pixels"] == 6250.0
+    assert bright["sweep"]["setting"] == {"imrl.alpha": 0.3, "thresholds.ball_pixels": 6250.0}
+    assert exp3["config"]["thresholds"]["ball_pixels"] == 4000.0
     study = json.loads((setting / "lighting" / "seed_0" / "results.json").read_text())
     assert set(study["final_ball_threshold"]) == {"bright", "dim"}
     summary = json.loads((setting / "exp1" / "summary.json").read_text())
     assert summary["setting"] == {"imrl.alpha": 0.3} and summary["seeds"] == [0]
+    # A setting that names the start itself: the lighting study's bright run is experiment 2's
+    # (one configuration, one run: made once, copied).
+    assert cli.main(["all", "--seeds", "1", "--minutes", "0.2", "--jobs", "2", "--out",
+                     str(tmp_path / "same"), "--set", "thresholds.ball_pixels=5000"]) == 0
+    same = tmp_path / "same" / "thresholds.ball_pixels=5000.0"
+    assert digest(same / "lighting" / "seed_0" / "bright") == digest(same / "exp2" / "seed_0")
 
 
 def test_the_progress_line_on_a_terminal_and_quiet_off_one() -> None:
