@@ -1,23 +1,34 @@
-"""The MCAP format of a recording: topics, JSON schemas and each message's encoding.
+"""The MCAP format of a recording: topics, schemas and each message's encoding.
 
-One MCAP message per camera frame, sensor frame, microphone chunk and observation, plus the
-events a brain adds. Messages are JSON with a JSON schema: Foxglove's own
-``foxglove.CompressedImage``/``RawImage``/``RawAudio`` for the camera and the microphones (so its
-Image and Audio panels work), ``aibo.*`` schemas for the rest. Every message also carries its
-exact ``robot_time`` in seconds, so that a replay rebuilds the frames bit for bit. Log and
-publish times are robot time in nanoseconds. RECORDING.md is the reference.
+Format 2 (this one): the camera and the microphones are Foxglove's official
+``foxglove.CompressedImage`` / ``foxglove.RawImage`` / ``foxglove.RawAudio`` messages, and log
+lines ``foxglove.Log``, all protobuf-encoded by ``foxglove-sdk`` with its schemas (so Foxglove's
+Image, Audio and Log panels work and any reader checks them against the official definitions).
+What the project adds to a frame (its exact ``robot_time``, ``seq``, the size, an audio chunk's
+``gap``) goes on a companion JSON channel (``<topic>/meta``, ``aibo.ImageMeta`` /
+``aibo.AudioMeta``) written just before the frame at the same log time. Sensors, observations
+and events are JSON with the ``aibo.*`` JSON schemas of :data:`SCHEMAS`. Log and publish times
+are robot time in nanoseconds. RECORDING.md is the reference.
 
-Both sides use this module: :mod:`aibo_driver.recording.writer` encodes with the ``*_message``
-functions, :mod:`aibo_driver.recording.replay` decodes with the ``*_from_message`` ones (every
-mismatch is a :class:`~aibo_driver.errors.BadRecording`).
+Format 1 (files written before format 2; no ``format`` key in the ``aibo.recording``
+metadata) put the camera and the microphones in JSON with the extras inside; its decoders
+(``camera_from_message``, ``audio_from_message``) stay so that ``replay://`` plays those files.
+
+Both sides use this module: :mod:`aibo_driver.recording.writer` and the live viewer
+(:mod:`aibo_driver.view`) encode with the ``*_records`` / ``*_message`` functions,
+:mod:`aibo_driver.recording.replay` decodes with the ``*_from_*`` ones (every mismatch is a
+:class:`~aibo_driver.errors.BadRecording`).
 """
 
 from __future__ import annotations
 
 import base64
+import functools
 import json
+import logging
 import math
 from collections.abc import Mapping
+from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -29,24 +40,37 @@ if TYPE_CHECKING:
     from aibo_driver.perception.perceiver import Observation
 
 __all__ = [
+    "AUDIO_META_TOPIC",
     "AUDIO_TOPIC",
     "CAMERA_JPEG_TOPIC",
     "CAMERA_RAW_TOPIC",
+    "FORMAT",
+    "LOG_TOPIC",
+    "META_SUFFIX",
     "NS",
     "OBSERVATION_TOPIC",
     "RECORDING_METADATA",
+    "RESERVED_TOPICS",
     "SCHEMAS",
     "SENSORS_TOPIC",
     "STREAM_TOPICS",
     "BadRecording",
+    "Record",
+    "Schema",
     "audio_from_message",
-    "audio_message",
+    "audio_from_records",
+    "audio_records",
     "camera_from_message",
-    "camera_message",
+    "camera_from_records",
+    "camera_records",
+    "decode_foxglove",
     "encode",
     "event_message",
+    "json_record",
+    "log_record",
     "observation_from_message",
     "observation_message",
+    "schema_of",
     "sensors_from_message",
     "sensors_message",
     "to_ns",
@@ -57,11 +81,24 @@ CAMERA_RAW_TOPIC = "/camera/raw"
 SENSORS_TOPIC = "/sensors"
 AUDIO_TOPIC = "/audio"
 OBSERVATION_TOPIC = "/observation"
+LOG_TOPIC = "/log"
+#: A foxglove.* stream's companion channel: its topic plus this (``/camera/compressed/meta``).
+META_SUFFIX = "/meta"
+AUDIO_META_TOPIC = AUDIO_TOPIC + META_SUFFIX
 STREAM_TOPICS = frozenset(
     {CAMERA_JPEG_TOPIC, CAMERA_RAW_TOPIC, SENSORS_TOPIC, AUDIO_TOPIC, OBSERVATION_TOPIC}
 )
+#: Topics the recorder writes itself: a brain's events go elsewhere.
+RESERVED_TOPICS = STREAM_TOPICS | {
+    CAMERA_JPEG_TOPIC + META_SUFFIX,
+    CAMERA_RAW_TOPIC + META_SUFFIX,
+    AUDIO_META_TOPIC,
+    LOG_TOPIC,
+}
 #: Name of the MCAP metadata record that describes the recording (URL, start time, versions).
 RECORDING_METADATA = "aibo.recording"
+#: The format this module writes (the ``format`` key of that metadata; absent: format 1).
+FORMAT = 2
 
 #: Nanoseconds per second: MCAP log and publish times are integer robot nanoseconds.
 NS = 1_000_000_000
@@ -79,7 +116,6 @@ _TIME = {
     },
     "required": ["sec", "nsec"],
 }
-_BYTES = {"type": "string", "contentEncoding": "base64"}
 _ROBOT_TIME = {"type": "number", "description": "robot time (s), exact"}
 _SEQ = {"type": "integer", "minimum": 0, "description": "32 ms robot work cycle number"}
 _NUMBER_MAP = {"type": "object", "additionalProperties": {"type": ["number", "null"]}}
@@ -96,44 +132,24 @@ def _schema(name: str, description: str, properties: dict, extra: bool = False) 
     }
 
 
-#: JSON schema of every message kind, by schema name (the ``foxglove.*`` names are Foxglove's).
+#: JSON schema of every JSON message kind, by schema name (the project's own ``aibo.*``; the
+#: ``foxglove.*`` schemas are foxglove-sdk's, see :func:`schema_of`).
 SCHEMAS: dict[str, dict] = {
-    "foxglove.CompressedImage": _schema(
-        "foxglove.CompressedImage",
-        "One ERS-7 camera frame as the robot compressed it",
+    "aibo.ImageMeta": _schema(
+        "aibo.ImageMeta",
+        "What the project adds to the camera frame of the same log time on the topic without "
+        "/meta: its exact robot time, work cycle and size",
         {
-            "frame_id": {"type": "string"},
-            "format": {"type": "string", "enum": ["jpeg"]},
-            "data": _BYTES,
             "robot_time": _ROBOT_TIME,
             "seq": _SEQ,
-            "width": {"type": "integer", "minimum": 0},
-            "height": {"type": "integer", "minimum": 0},
+            "width": {"type": "integer", "minimum": 1},
+            "height": {"type": "integer", "minimum": 1},
         },
     ),
-    "foxglove.RawImage": _schema(
-        "foxglove.RawImage",
-        "One raw ERS-7 camera frame: interleaved Y, Cb, Cr bytes exactly as sent (8UC3)",
+    "aibo.AudioMeta": _schema(
+        "aibo.AudioMeta",
+        "What the project adds to the microphone chunk of the same log time on /audio",
         {
-            "frame_id": {"type": "string"},
-            "width": {"type": "integer", "minimum": 0},
-            "height": {"type": "integer", "minimum": 0},
-            "encoding": {"type": "string"},
-            "step": {"type": "integer", "minimum": 0},
-            "data": _BYTES,
-            "robot_time": _ROBOT_TIME,
-            "seq": _SEQ,
-            "color_space": {"type": "string", "enum": ["YCbCr"]},
-        },
-    ),
-    "foxglove.RawAudio": _schema(
-        "foxglove.RawAudio",
-        "One 32 ms microphone buffer, interleaved little-endian int16, left then right",
-        {
-            "format": {"type": "string", "enum": ["pcm-s16"]},
-            "sample_rate": {"type": "integer", "minimum": 1},
-            "number_of_channels": {"type": "integer", "minimum": 1},
-            "data": _BYTES,
             "robot_time": _ROBOT_TIME,
             "seq": _SEQ,
             "gap": {"type": "integer", "minimum": 0, "description": "chunks missing before"},
@@ -201,10 +217,6 @@ def _num(value: float | None) -> float | None:
     return value if math.isfinite(value) else None
 
 
-def _b64(data: bytes) -> str:
-    return base64.b64encode(data).decode("ascii")
-
-
 def sensors_message(frame: SensorFrame) -> dict:
     """A :class:`SensorFrame` as an ``aibo.SensorFrame`` message. Raises
     :class:`~aibo_driver.errors.InvalidCommand` if its robot time is negative or not finite."""
@@ -221,47 +233,159 @@ def sensors_message(frame: SensorFrame) -> dict:
     }
 
 
-def camera_message(frame: CameraFrame) -> tuple[str, str, dict]:
-    """A :class:`CameraFrame` as (topic, schema name, message): JPEG frames as
-    ``foxglove.CompressedImage``, raw YCbCr frames as ``foxglove.RawImage`` (8UC3). Raises
+@dataclass(frozen=True, slots=True)
+class Schema:
+    """A schema as MCAP and the Foxglove WebSocket protocol carry it: ``encoding`` is
+    ``protobuf`` (a FileDescriptorSet) or ``jsonschema``; ``message_encoding`` what the messages
+    of its channels are (``protobuf`` or ``json``)."""
+
+    name: str
+    encoding: str
+    data: bytes
+    message_encoding: str
+
+
+@dataclass(frozen=True, slots=True)
+class Record:
+    """One message to write or publish: ``topic``, its ``schema`` name, the robot time ``ns``
+    (log and publish time), the encoded ``data`` and the ``seq`` MCAP carries."""
+
+    topic: str
+    schema: str
+    ns: int
+    data: bytes
+    seq: int = 0
+
+
+@functools.cache
+def schema_of(name: str) -> Schema:
+    """The schema called ``name``: a ``foxglove.*`` one as foxglove-sdk defines it (protobuf),
+    an ``aibo.*`` one from :data:`SCHEMAS` (JSON). Raises
+    :class:`~aibo_driver.errors.InvalidCommand` for another name."""
+    if name.startswith("foxglove."):
+        cls = getattr(_fox(), name.removeprefix("foxglove."), None)
+        if cls is None or not hasattr(cls, "get_schema"):
+            raise InvalidCommand(f"foxglove-sdk has no message schema {name!r}")
+        sdk = cls.get_schema()
+        return Schema(sdk.name, sdk.encoding, bytes(sdk.data), "protobuf")
+    if name not in SCHEMAS:
+        raise InvalidCommand(f"no recording schema {name!r}")
+    return Schema(name, "jsonschema", json.dumps(SCHEMAS[name]).encode(), "json")
+
+
+def _fox() -> Any:
+    """foxglove-sdk's message classes (imported on first use: it is a compiled extension)."""
+    import foxglove.messages
+
+    return foxglove.messages
+
+
+def _fox_time(ns: int) -> Any:
+    return _fox().Timestamp(ns // NS, ns % NS)
+
+
+def json_record(topic: str, schema: str, msg: Mapping[str, Any], seq: int = 0) -> Record:
+    """A JSON message (one with ``robot_time``) as a :class:`Record`. Raises
+    :class:`~aibo_driver.errors.InvalidCommand` if it is not JSON-serialisable or its robot time
+    is negative or not finite."""
+    return Record(topic, schema, to_ns(msg["robot_time"]), encode(msg), seq)
+
+
+def camera_records(frame: CameraFrame) -> list[Record]:
+    """A :class:`CameraFrame` as its ``aibo.ImageMeta`` on ``<topic>/meta`` and then the frame:
+    JPEG as ``foxglove.CompressedImage`` on :data:`CAMERA_JPEG_TOPIC` (the bytes as they came),
+    raw YCbCr as ``foxglove.RawImage`` (8UC3) on :data:`CAMERA_RAW_TOPIC`. Raises
     :class:`~aibo_driver.errors.InvalidCommand` for another format or a robot time that is
     negative or not finite."""
-    common = {
+    ns = to_ns(frame.robot_time)
+    fox = _fox()
+    if frame.format == "jpeg":
+        topic, schema = CAMERA_JPEG_TOPIC, "foxglove.CompressedImage"
+        image = fox.CompressedImage(
+            timestamp=_fox_time(ns), frame_id="camera", data=frame.data, format="jpeg"
+        )
+    elif frame.format == "YCbCr":
+        topic, schema = CAMERA_RAW_TOPIC, "foxglove.RawImage"
+        image = fox.RawImage(
+            timestamp=_fox_time(ns),
+            frame_id="camera",
+            width=int(frame.width),
+            height=int(frame.height),
+            encoding=_RAW_ENCODING,
+            step=int(frame.width) * 3,
+            data=frame.data,
+        )
+    else:
+        raise InvalidCommand(f"cannot record camera format {frame.format!r}: only jpeg and YCbCr")
+    meta = {
         "timestamp": _stamp(frame.robot_time),
-        "frame_id": "camera",
-        "data": _b64(frame.data),
         "robot_time": float(frame.robot_time),
         "seq": int(frame.seq),
         "width": int(frame.width),
         "height": int(frame.height),
     }
-    if frame.format == "jpeg":
-        return CAMERA_JPEG_TOPIC, "foxglove.CompressedImage", {**common, "format": "jpeg"}
-    if frame.format == "YCbCr":
-        raw = {"encoding": _RAW_ENCODING, "step": int(frame.width) * 3, "color_space": "YCbCr"}
-        return CAMERA_RAW_TOPIC, "foxglove.RawImage", {**common, **raw}
-    raise InvalidCommand(f"cannot record camera format {frame.format!r}: only jpeg and YCbCr")
+    seq = int(frame.seq)
+    return [
+        Record(topic + META_SUFFIX, "aibo.ImageMeta", ns, encode(meta), seq),
+        Record(topic, schema, ns, image.encode(), seq),
+    ]
 
 
-def audio_message(chunk: AudioChunk) -> dict:
-    """An :class:`AudioChunk` as a ``foxglove.RawAudio`` message (with ``seq`` and ``gap``).
-    Raises :class:`~aibo_driver.errors.InvalidCommand` if its samples are not (N, channels)
-    int16 or its robot time is negative or not finite."""
+def audio_records(chunk: AudioChunk) -> list[Record]:
+    """An :class:`AudioChunk` as its ``aibo.AudioMeta`` (``seq``, ``gap``) on
+    :data:`AUDIO_META_TOPIC` and then a ``foxglove.RawAudio`` on :data:`AUDIO_TOPIC`
+    (interleaved little-endian int16). Raises :class:`~aibo_driver.errors.InvalidCommand` if its
+    samples are not (N, channels) int16 or its robot time is negative or not finite."""
     samples = np.asarray(chunk.samples)
     if samples.dtype != np.int16 or samples.ndim != 2:
         raise InvalidCommand(
             f"audio must be (N, channels) int16, got {samples.shape} {samples.dtype}"
         )
-    return {
+    ns = to_ns(chunk.robot_time)
+    sound = _fox().RawAudio(
+        timestamp=_fox_time(ns),
+        data=np.ascontiguousarray(samples, dtype="<i2").tobytes(),
+        format="pcm-s16",
+        sample_rate=int(chunk.rate),
+        number_of_channels=int(samples.shape[1]),
+    )
+    meta = {
         "timestamp": _stamp(chunk.robot_time),
-        "format": "pcm-s16",
-        "sample_rate": int(chunk.rate),
-        "number_of_channels": int(samples.shape[1]),
-        "data": _b64(np.ascontiguousarray(samples, dtype="<i2").tobytes()),
         "robot_time": float(chunk.robot_time),
         "seq": int(chunk.seq),
         "gap": int(chunk.gap),
     }
+    seq = int(chunk.seq)
+    return [
+        Record(AUDIO_META_TOPIC, "aibo.AudioMeta", ns, encode(meta), seq),
+        Record(AUDIO_TOPIC, "foxglove.RawAudio", ns, sound.encode(), seq),
+    ]
+
+
+#: :mod:`logging` levels -> foxglove.Log levels (names of foxglove-sdk's LogLevel).
+_LOG_LEVELS = (
+    (logging.CRITICAL, "Fatal"),
+    (logging.ERROR, "Error"),
+    (logging.WARNING, "Warning"),
+    (logging.INFO, "Info"),
+    (0, "Debug"),
+)
+
+
+def log_record(ns: int, record: logging.LogRecord, seq: int = 0) -> Record:
+    """A :mod:`logging` record as a ``foxglove.Log`` on :data:`LOG_TOPIC`, stamped ``ns``
+    (robot time)."""
+    fox = _fox()
+    level = next(name for floor, name in _LOG_LEVELS if record.levelno >= floor)
+    line = fox.Log(
+        timestamp=_fox_time(ns),
+        level=getattr(fox.LogLevel, level),
+        message=record.getMessage(),
+        name=record.name,
+        file=record.pathname,
+        line=int(record.lineno or 0),
+    )
+    return Record(LOG_TOPIC, "foxglove.Log", ns, line.encode(), seq)
 
 
 def event_message(robot_time: float, data: Mapping[str, Any]) -> dict:
@@ -375,7 +499,7 @@ def sensors_from_message(msg: object) -> SensorFrame:
 
 
 def camera_from_message(topic: str, msg: object) -> CameraFrame:
-    """The :class:`CameraFrame` of a camera message on ``topic``. Raises
+    """The :class:`CameraFrame` of a format-1 (JSON) camera message on ``topic``. Raises
     :class:`~aibo_driver.errors.BadRecording` if ``topic`` is not a camera topic or the message
     breaks its schema."""
     f = _Fields(topic, msg)
@@ -396,8 +520,9 @@ def camera_from_message(topic: str, msg: object) -> CameraFrame:
 
 
 def audio_from_message(msg: object) -> AudioChunk:
-    """The :class:`AudioChunk` of a ``foxglove.RawAudio`` message (with ``seq`` and ``gap``).
-    Raises :class:`~aibo_driver.errors.BadRecording` if the message breaks its schema."""
+    """The :class:`AudioChunk` of a format-1 (JSON) audio message (with ``seq`` and ``gap``
+    inside). Raises :class:`~aibo_driver.errors.BadRecording` if the message breaks its
+    schema."""
     f = _Fields(AUDIO_TOPIC, msg)
     if f.text("format") != "pcm-s16":
         raise BadRecording(f"{AUDIO_TOPIC}: format must be pcm-s16, got {f.text('format')!r}")
@@ -412,6 +537,82 @@ def audio_from_message(msg: object) -> AudioChunk:
         samples=samples,
         gap=f.integer("gap"),
     )
+
+
+@functools.cache
+def _protobuf_class(name: str) -> Any:
+    """The protobuf message class of a foxglove.* schema, built from foxglove-sdk's own
+    FileDescriptorSet (the one recordings carry)."""
+    from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
+
+    files = descriptor_pb2.FileDescriptorSet.FromString(schema_of(name).data)
+    pool = descriptor_pool.DescriptorPool()
+    for proto in files.file:
+        pool.Add(proto)
+    return message_factory.GetMessageClass(pool.FindMessageTypeByName(name))
+
+
+def decode_foxglove(schema: str, data: bytes) -> Any:
+    """A protobuf-encoded ``foxglove.*`` message (``schema`` is its name) as a protobuf
+    message. Raises :class:`~aibo_driver.errors.BadRecording` if it does not decode, and
+    :class:`~aibo_driver.errors.InvalidCommand` for a schema foxglove-sdk does not have."""
+    from google.protobuf.message import DecodeError
+
+    msg = _protobuf_class(schema)()
+    try:
+        msg.ParseFromString(data)
+    except DecodeError as err:
+        raise BadRecording(f"{schema}: bad protobuf ({err})") from None
+    return msg
+
+
+def _meta_ns(what: str, meta: _Fields, ns: int) -> float:
+    robot_time = meta.time()
+    if to_ns(robot_time) != ns:
+        raise BadRecording(f"{what}: its meta is for {robot_time} s, the frame for {ns} ns")
+    return robot_time
+
+
+def camera_from_records(topic: str, meta: object, data: bytes, ns: int) -> CameraFrame:
+    """The :class:`CameraFrame` of a format-2 camera message on ``topic`` (its protobuf
+    ``data``, logged at ``ns``) and the ``aibo.ImageMeta`` written before it. Raises
+    :class:`~aibo_driver.errors.BadRecording` if either breaks its schema or they disagree."""
+    f = _Fields(topic + META_SUFFIX, meta)
+    robot_time = _meta_ns(topic, f, ns)
+    width, height = f.integer("width", 1, 1 << 16), f.integer("height", 1, 1 << 16)
+    if topic == CAMERA_JPEG_TOPIC:
+        image = decode_foxglove("foxglove.CompressedImage", data)
+        if image.format != "jpeg":
+            raise BadRecording(f"{topic}: format must be jpeg, got {image.format!r}")
+        fmt = "jpeg"
+    elif topic == CAMERA_RAW_TOPIC:
+        image = decode_foxglove("foxglove.RawImage", data)
+        if image.encoding != _RAW_ENCODING or (image.width, image.height) != (width, height):
+            raise BadRecording(f"{topic}: only {width}x{height} 8UC3 YCbCr frames are replayed")
+        if len(image.data) != width * height * 3:
+            raise BadRecording(f"{topic}: {len(image.data)} bytes for a {width}x{height} frame")
+        fmt = "YCbCr"
+    else:
+        raise BadRecording(f"{topic} is not a camera topic")
+    return CameraFrame(robot_time, f.integer("seq"), width, height, fmt, bytes(image.data))
+
+
+def audio_from_records(meta: object, data: bytes, ns: int) -> AudioChunk:
+    """The :class:`AudioChunk` of a format-2 ``foxglove.RawAudio`` (logged at ``ns``) and the
+    ``aibo.AudioMeta`` written before it. Raises :class:`~aibo_driver.errors.BadRecording` if
+    either breaks its schema or they disagree."""
+    f = _Fields(AUDIO_META_TOPIC, meta)
+    robot_time = _meta_ns(AUDIO_TOPIC, f, ns)
+    sound = decode_foxglove("foxglove.RawAudio", data)
+    if sound.format != "pcm-s16":
+        raise BadRecording(f"{AUDIO_TOPIC}: format must be pcm-s16, got {sound.format!r}")
+    channels = sound.number_of_channels
+    if not 1 <= channels <= 16 or len(sound.data) % (2 * channels):
+        raise BadRecording(f"{AUDIO_TOPIC}: {len(sound.data)} bytes in {channels} channels")
+    if not 1 <= sound.sample_rate <= 1_000_000:
+        raise BadRecording(f"{AUDIO_TOPIC}: sample rate {sound.sample_rate}")
+    samples = np.frombuffer(sound.data, dtype="<i2").astype(np.int16).reshape(-1, channels)
+    return AudioChunk(robot_time, f.integer("seq"), sound.sample_rate, samples, f.integer("gap"))
 
 
 def observation_from_message(msg: object, fields: int | None = None) -> np.ndarray:

@@ -47,6 +47,7 @@ from mcap.stream_reader import breakup_chunk
 
 from aibo_driver.base import StreamingRobot
 from aibo_driver.clock import RobotClock
+from aibo_driver.recording.messages import META_SUFFIX
 from aibo_driver.recording.segments import is_complete, is_glob, list_segments, recover, salvage
 from aibo_driver.recording.writer import (
     AUDIO_TOPIC,
@@ -57,7 +58,9 @@ from aibo_driver.recording.writer import (
     SENSORS_TOPIC,
     BadRecording,
     audio_from_message,
+    audio_from_records,
     camera_from_message,
+    camera_from_records,
     observation_from_message,
     sensors_from_message,
 )
@@ -100,6 +103,7 @@ class RecordedMessage:
     data: bytes
     channel_metadata: dict[str, str] = field(default_factory=dict)
     channel_id: int = 0
+    message_encoding: str = "json"  # the channel's: json, or protobuf (foxglove.* in format 2)
 
     @classmethod
     def of(cls, record: Message, channel: Channel, schema: Schema | None) -> RecordedMessage:
@@ -113,6 +117,7 @@ class RecordedMessage:
             data=record.data,
             channel_metadata=channel.metadata,
             channel_id=channel.id,
+            message_encoding=channel.message_encoding,
         )
 
     def json(self) -> Any:
@@ -456,6 +461,7 @@ class ReplayRobot(StreamingRobot):
         self._start_ns = start_ns
         self.start_time = start_ns / _NS
         self._recorded_obs: np.ndarray | None = None
+        self._meta: dict[str, RecordedMessage] = {}  # format 2: a frame's companion, by topic
         self._deliver_lock = threading.Lock()
         self._estop = False
         self._bytes = 0
@@ -490,10 +496,20 @@ class ReplayRobot(StreamingRobot):
             if topic == SENSORS_TOPIC:
                 frame = sensors_from_message(msg.json())
                 self._sensors.put(_received(frame))
+            elif topic.endswith(META_SUFFIX):
+                self._meta[topic] = msg  # its frame follows, at the same log time
             elif topic in (CAMERA_JPEG_TOPIC, CAMERA_RAW_TOPIC):
-                self._camera.put(_received(camera_from_message(topic, msg.json())))
+                if msg.message_encoding == "json":  # format 1
+                    frame = camera_from_message(topic, msg.json())
+                else:
+                    meta = self._companion(msg)
+                    frame = camera_from_records(topic, meta, msg.data, msg.log_time)
+                self._camera.put(_received(frame))
             elif topic == AUDIO_TOPIC:
-                chunk = audio_from_message(msg.json())
+                if msg.message_encoding == "json":  # format 1
+                    chunk = audio_from_message(msg.json())
+                else:
+                    chunk = audio_from_records(self._companion(msg), msg.data, msg.log_time)
                 self._audio.publish(chunk.robot_time, chunk.samples, chunk.rate)
             elif topic == OBSERVATION_TOPIC:
                 self._recorded_obs = observation_from_message(msg.json())
@@ -502,6 +518,13 @@ class ReplayRobot(StreamingRobot):
             self._bad += 1
             if self._bad <= 20:
                 log.warning("skipped a recorded message: %s", err)
+
+    def _companion(self, msg: RecordedMessage) -> Any:
+        """The decoded ``<topic>/meta`` message written just before ``msg`` (format 2)."""
+        meta = self._meta.pop(msg.topic + META_SUFFIX, None)
+        if meta is None or meta.log_time != msg.log_time:
+            raise BadRecording(f"{msg.topic} at {msg.log_time} ns has no {META_SUFFIX} before it")
+        return meta.json()
 
     def _play(self) -> None:
         """Real time: hand out each message when its (scaled) robot time comes."""

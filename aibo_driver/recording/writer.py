@@ -45,21 +45,29 @@ from aibo_driver.recording.messages import (
     AUDIO_TOPIC,
     CAMERA_JPEG_TOPIC,
     CAMERA_RAW_TOPIC,
+    FORMAT,
+    LOG_TOPIC,
     NS,
     OBSERVATION_TOPIC,
     RECORDING_METADATA,
+    RESERVED_TOPICS,
     SCHEMAS,
     SENSORS_TOPIC,
     STREAM_TOPICS,
     BadRecording,
+    Record,
     audio_from_message,
-    audio_message,
+    audio_from_records,
+    audio_records,
     camera_from_message,
-    camera_message,
-    encode,
+    camera_from_records,
+    camera_records,
     event_message,
+    json_record,
+    log_record,
     observation_from_message,
     observation_message,
+    schema_of,
     sensors_from_message,
     sensors_message,
     to_ns,
@@ -83,18 +91,23 @@ __all__ = [
     "AUDIO_TOPIC",
     "CAMERA_JPEG_TOPIC",
     "CAMERA_RAW_TOPIC",
+    "FORMAT",
+    "LOG_TOPIC",
     "OBSERVATION_TOPIC",
     "RECORDING_METADATA",
     "SCHEMAS",
     "SENSORS_TOPIC",
     "STREAM_TOPICS",
     "BadRecording",
+    "LogLines",
     "Recorder",
     "RecorderStats",
     "audio_from_message",
-    "audio_message",
+    "audio_from_records",
+    "audio_records",
     "camera_from_message",
-    "camera_message",
+    "camera_from_records",
+    "camera_records",
     "observation_from_message",
     "observation_message",
     "sensors_from_message",
@@ -238,6 +251,7 @@ class Recorder:
         self._sensor_missed = 0
         self._errors = 0
         self._last_ns = 0
+        self._last_log_ns = 0
         self._last_sensors: SensorFrame | None = None
         self._last_camera: CameraFrame | None = None
         self._stop = threading.Event()
@@ -251,6 +265,7 @@ class Recorder:
         self._info = {
             "url": self._url,
             "start_time_ns": str(to_ns(self.start_time)),
+            "format": str(FORMAT),
             "lockstep": "1" if robot.lockstep else "0",
             "observation_version": str(Observation.VERSION),
             "recorder": f"aibo-imrl {_package_version()}",
@@ -351,25 +366,26 @@ class Recorder:
             if last is not None and frame.seq > last.seq + 1:
                 self._sensor_missed += frame.seq - last.seq - 1
             self._last_sensors = frame
-            self._write(SENSORS_TOPIC, "aibo.SensorFrame", sensors_message(frame), frame.seq)
+            msg = sensors_message(frame)
+            self._write(json_record(SENSORS_TOPIC, "aibo.SensorFrame", msg, frame.seq))
 
     def write_camera(self, frame: CameraFrame) -> None:
         """Record one camera frame (JPEG or raw YCbCr). Raises
         :class:`~aibo_driver.errors.InvalidCommand` if its format is another, the recorder is
         closed or its robot time is negative or not finite."""
-        topic, schema, msg = camera_message(frame)
+        records = camera_records(frame)
         with self._lock:
             self._last_camera = frame
-            self._write(topic, schema, msg, frame.seq)
+            self._write(*records)
 
     def write_audio(self, chunk: AudioChunk) -> None:
         """Record one microphone chunk; its ``gap`` says how many chunks are missing before it.
         Raises :class:`~aibo_driver.errors.InvalidCommand` if its samples are not (N, channels)
         int16, the recorder is closed or its robot time is negative or not finite."""
-        msg = audio_message(chunk)
+        records = audio_records(chunk)
         with self._lock:
             self._audio_gaps += chunk.gap
-            self._write(AUDIO_TOPIC, "foxglove.RawAudio", msg, chunk.seq)
+            self._write(*records)
 
     def write_observation(self, obs: Observation) -> None:
         """Record one observation vector (skipped while no stream has reported: no robot time).
@@ -385,7 +401,8 @@ class Recorder:
                     "aibo.Observation",
                     {"version": str(Observation.VERSION), "fields": json.dumps(Observation.FIELDS)},
                 )
-            self._write(OBSERVATION_TOPIC, "aibo.Observation", observation_message(obs), 0)
+            msg = observation_message(obs)
+            self._write(json_record(OBSERVATION_TOPIC, "aibo.Observation", msg))
 
     def write_event(
         self, topic: str, data: Mapping[str, Any], robot_time: float | None = None
@@ -396,9 +413,9 @@ class Recorder:
         Thread-safe. Raises :class:`~aibo_driver.errors.InvalidCommand` if ``topic`` is empty or
         a stream's, ``data`` is not a mapping, sets ``timestamp``/``robot_time`` or is not
         JSON-serialisable, ``robot_time`` is negative or not finite, or the recorder is closed."""
-        if not isinstance(topic, str) or not topic or topic in STREAM_TOPICS:
+        if not isinstance(topic, str) or not topic or topic in RESERVED_TOPICS:
             raise InvalidCommand(
-                f"event topic must be a non-empty string other than {sorted(STREAM_TOPICS)}: "
+                f"event topic must be a non-empty string other than {sorted(RESERVED_TOPICS)}: "
                 f"{topic!r}"
             )
         if not isinstance(data, Mapping):
@@ -411,43 +428,69 @@ class Recorder:
         with self._lock:
             seq = self._event_seq.get(topic, 0)
             self._event_seq[topic] = seq + 1
-            self._write(topic, "aibo.Event", msg, seq)
+            self._write(json_record(topic, "aibo.Event", msg, seq))
+
+    def write_record(self, record: Record) -> None:
+        """Write one already encoded message (a brain's publisher shares its encoding with
+        the live viewer this way). Thread-safe. Raises
+        :class:`~aibo_driver.errors.InvalidCommand` if its topic is one the recorder writes
+        itself, its schema is unknown or the recorder is closed."""
+        if record.topic in RESERVED_TOPICS:
+            raise InvalidCommand(f"{record.topic} is written by the recorder itself")
+        schema_of(record.schema)
+        with self._lock:
+            self._write(record)
+
+    def write_log(self, record: logging.LogRecord) -> None:
+        """Record a :mod:`logging` record as a ``foxglove.Log`` line on ``/log``, stamped with
+        the robot's time now (never earlier than the line before). Raises
+        :class:`~aibo_driver.errors.InvalidCommand` if the recorder is closed."""
+        ns = to_ns(max(0.0, float(self._robot.time())))
+        with self._lock:
+            ns = max(ns, self._last_log_ns)
+            self._last_log_ns = ns
+            seq = self._event_seq.get(LOG_TOPIC, 0)
+            self._event_seq[LOG_TOPIC] = seq + 1
+            self._write(log_record(ns, record, seq))
 
     def _channel(self, topic: str, schema: str, metadata: dict[str, str] | None = None) -> int:
+        fmt = schema_of(schema)
         if schema not in self._schemas:
-            text = json.dumps(SCHEMAS[schema]).encode()
-            self._schemas[schema] = self._writer.register_schema(schema, "jsonschema", text)
+            self._schemas[schema] = self._writer.register_schema(schema, fmt.encoding, fmt.data)
         channel = self._writer.register_channel(
-            topic, "json", self._schemas[schema], metadata or {}
+            topic, fmt.message_encoding, self._schemas[schema], metadata or {}
         )
         self._channels[topic] = channel
         if metadata:  # registered again, the same, in every segment
             self._channel_metadata[topic] = metadata
         return channel
 
-    def _write(self, topic: str, schema: str, msg: Mapping[str, Any], seq: int) -> None:
-        """Caller holds the lock."""
+    def _write(self, *records: Record) -> None:
+        """Write ``records`` (a frame's meta and the frame stay in one segment). Caller holds
+        the lock."""
         if self._closed:
             raise InvalidCommand(f"the recorder of {self.path} is closed")
-        data = encode(msg)
-        ns = to_ns(msg["robot_time"])
+        ns = records[0].ns
         if (
             self._policy is not None
             and self._segment_messages
             and self._policy.due(self._segment_start_ns, ns, self._file.tell())
         ):
             self._roll(ns)
-        channel = self._channels.get(topic)
-        if channel is None:
-            channel = self._channel(topic, schema, self._channel_metadata.get(topic))
-        self._writer.add_message(channel, ns, data, ns, seq & 0xFFFFFFFF)
-        self._messages[topic] = self._messages.get(topic, 0) + 1
-        self._segment_messages += 1
-        if self._segment_first_ns is None:
-            self._segment_first_ns = ns
-        self._segment_last_ns = ns
-        self._unflushed += 1
-        self._last_ns = max(self._last_ns, ns)
+        for record in records:
+            topic = record.topic
+            channel = self._channels.get(topic)
+            if channel is None:
+                channel = self._channel(topic, record.schema, self._channel_metadata.get(topic))
+            ns = record.ns
+            self._writer.add_message(channel, ns, record.data, ns, record.seq & 0xFFFFFFFF)
+            self._messages[topic] = self._messages.get(topic, 0) + 1
+            self._segment_messages += 1
+            if self._segment_first_ns is None:
+                self._segment_first_ns = ns
+            self._segment_last_ns = ns
+            self._unflushed += 1
+            self._last_ns = max(self._last_ns, ns)
         self._maybe_flush()
 
     def _maybe_flush(self) -> None:
@@ -623,6 +666,36 @@ class Recorder:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+class LogLines(logging.Handler):
+    """A :mod:`logging` handler that records every line at ``level`` or above as
+    ``foxglove.Log`` through ``recorder`` (:meth:`Recorder.write_log`), robot-time stamped. A
+    line logged while one is being written (the recorder's own) is skipped, and so is every
+    line once the recorder is closed. Use it as a context manager around the recording."""
+
+    def __init__(self, recorder: Recorder, level: int = logging.INFO) -> None:
+        super().__init__(level)
+        self._recorder = recorder
+        self._busy = threading.local()
+
+    def emit(self, record: logging.LogRecord) -> None:
+        if getattr(self._busy, "on", False) or self._recorder.closed:
+            return
+        self._busy.on = True
+        try:
+            self._recorder.write_log(record)
+        except AiboError:
+            pass  # closed meanwhile: the line is lost, the program goes on
+        finally:
+            self._busy.on = False
+
+    def __enter__(self) -> LogLines:
+        logging.getLogger().addHandler(self)
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        logging.getLogger().removeHandler(self)
 
 
 def _package_version() -> str:

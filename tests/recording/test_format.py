@@ -1,11 +1,13 @@
-"""The recording format: schemas Foxglove reads, exact codecs, events, and a reader that survives
-truncation and corruption (fuzzed)."""
+"""The recording format: schemas Foxglove reads, exact codecs, events, files of format 1 still
+replayed, and a reader that survives truncation and corruption (fuzzed)."""
 
-import base64
 import contextlib
+import itertools
 import json
 import math
+from pathlib import Path
 
+import jsonschema
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -19,25 +21,31 @@ from aibo_driver.recording.messages import (
     AUDIO_TOPIC,
     CAMERA_JPEG_TOPIC,
     CAMERA_RAW_TOPIC,
+    META_SUFFIX,
     OBSERVATION_TOPIC,
     SCHEMAS,
     SENSORS_TOPIC,
     BadRecording,
     audio_from_message,
-    audio_message,
+    audio_from_records,
+    audio_records,
     camera_from_message,
-    camera_message,
+    camera_from_records,
+    camera_records,
+    decode_foxglove,
     observation_from_message,
     observation_message,
     sensors_from_message,
     sensors_message,
     to_ns,
 )
-from aibo_driver.recording.replay import RecordingReader
+from aibo_driver.recording.replay import RecordingReader, ReplayRobot
 from aibo_driver.recording.writer import Recorder
 from aibo_driver.types import AudioChunk, CameraFrame, SensorFrame
 
 URL = "emulator://?lockstep=1&seed=11"
+#: 0.8 s of the lockstep emulator (seed 5) as the format-1 recorder wrote it, before format 2.
+FORMAT1 = Path(__file__).parent / "data" / "format1.mcap"
 
 
 @pytest.fixture(scope="module")
@@ -57,49 +65,8 @@ def _messages(path):
         return list(reader.messages())
 
 
-# ---------------------------------------------------------------------------- a JSON schema check
-
-_TYPES = {
-    "object": lambda v: isinstance(v, dict),
-    "array": lambda v: isinstance(v, list),
-    "string": lambda v: isinstance(v, str),
-    "integer": lambda v: isinstance(v, int) and not isinstance(v, bool),
-    "number": lambda v: isinstance(v, int | float) and not isinstance(v, bool),
-    "boolean": lambda v: isinstance(v, bool),
-    "null": lambda v: v is None,
-}
-
-
-def validate(value, schema, where="$"):
-    """The JSON-schema keywords our schemas use: type, enum, properties, required,
-    additionalProperties, items, minItems/maxItems, minimum/maximum, contentEncoding."""
-    kinds = schema.get("type")
-    if kinds is not None:
-        kinds = [kinds] if isinstance(kinds, str) else kinds
-        assert any(_TYPES[k](value) for k in kinds), f"{where}: {value!r} is not {kinds}"
-    if "enum" in schema:
-        assert value in schema["enum"], f"{where}: {value!r} not in {schema['enum']}"
-    if isinstance(value, dict):
-        for key in schema.get("required", []):
-            assert key in value, f"{where}: {key} missing"
-        props, extra = schema.get("properties", {}), schema.get("additionalProperties", True)
-        for key, item in value.items():
-            if key in props:
-                validate(item, props[key], f"{where}.{key}")
-            else:
-                assert extra is not False, f"{where}: unexpected field {key}"
-                if isinstance(extra, dict):
-                    validate(item, extra, f"{where}.{key}")
-    if isinstance(value, list):
-        assert len(value) >= schema.get("minItems", 0)
-        assert len(value) <= schema.get("maxItems", len(value))
-        for i, item in enumerate(value):
-            validate(item, schema.get("items", {}), f"{where}[{i}]")
-    if _TYPES["number"](value):
-        assert value >= schema.get("minimum", -math.inf), where
-        assert value <= schema.get("maximum", math.inf), where
-    if schema.get("contentEncoding") == "base64":
-        base64.b64decode(value, validate=True)
+def validate(value, schema):
+    jsonschema.Draft202012Validator(schema).validate(value)
 
 
 # ---------------------------------------------------------------------------- the file
@@ -109,17 +76,32 @@ def test_every_message_matches_its_schema_and_robot_time(short):
     messages = _messages(short)
     assert {m.topic for m in messages} == {
         CAMERA_JPEG_TOPIC,
+        CAMERA_JPEG_TOPIC + META_SUFFIX,
         SENSORS_TOPIC,
         AUDIO_TOPIC,
+        AUDIO_TOPIC + META_SUFFIX,
         OBSERVATION_TOPIC,
         "/brain/option",
     }
     for m in messages:
+        assert m.log_time == m.publish_time
+        if m.schema.startswith("foxglove."):
+            assert m.message_encoding == "protobuf"
+            stamp = decode_foxglove(m.schema, m.data).timestamp
+            assert m.log_time == stamp.seconds * 10**9 + stamp.nanos
+            continue
         msg = m.json()
         validate(msg, SCHEMAS[m.schema])
         stamp = msg["timestamp"]
-        assert m.log_time == m.publish_time == stamp["sec"] * 10**9 + stamp["nsec"]
+        assert m.log_time == stamp["sec"] * 10**9 + stamp["nsec"]
         assert m.log_time == to_ns(msg["robot_time"])
+
+
+def test_each_frame_follows_its_meta_at_the_same_log_time(short):
+    messages = _messages(short)
+    for before, m in itertools.pairwise(messages):
+        if m.topic in (CAMERA_JPEG_TOPIC, AUDIO_TOPIC):
+            assert before.topic == m.topic + META_SUFFIX and before.log_time == m.log_time
 
 
 def test_streams_use_foxglove_schemas_with_the_robot_formats(short):
@@ -127,15 +109,17 @@ def test_streams_use_foxglove_schemas_with_the_robot_formats(short):
     for m in _messages(short):
         by_topic.setdefault(m.topic, []).append(m)
     image = by_topic[CAMERA_JPEG_TOPIC][0]
-    assert image.schema == "foxglove.CompressedImage" and image.json()["format"] == "jpeg"
-    assert base64.b64decode(image.json()["data"])[:2] == b"\xff\xd8"  # a JPEG start marker
-    sound = by_topic[AUDIO_TOPIC][0].json()
+    assert image.schema == "foxglove.CompressedImage"
+    decoded = decode_foxglove(image.schema, image.data)
+    assert decoded.format == "jpeg" and decoded.frame_id == "camera"
+    assert decoded.data[:2] == b"\xff\xd8"  # a JPEG start marker: the bytes as they came
+    meta = by_topic[CAMERA_JPEG_TOPIC + META_SUFFIX][0]
+    assert meta.schema == "aibo.ImageMeta"
+    assert (meta.json()["width"], meta.json()["height"]) == (208, 160)
     assert by_topic[AUDIO_TOPIC][0].schema == "foxglove.RawAudio"
-    assert (sound["format"], sound["sample_rate"], sound["number_of_channels"]) == (
-        "pcm-s16",
-        16000,
-        2,
-    )
+    sound = decode_foxglove("foxglove.RawAudio", by_topic[AUDIO_TOPIC][0].data)
+    assert (sound.format, sound.sample_rate, sound.number_of_channels) == ("pcm-s16", 16000, 2)
+    assert set(by_topic[AUDIO_TOPIC + META_SUFFIX][0].json()) >= {"seq", "gap", "robot_time"}
     obs = by_topic[OBSERVATION_TOPIC][0]
     assert obs.channel_metadata["version"] == str(Observation.VERSION)
     assert tuple(json.loads(obs.channel_metadata["fields"])) == Observation.FIELDS
@@ -153,15 +137,43 @@ def test_a_closed_file_has_the_summary_seeking_readers_need(short):
         assert summary.statistics.message_count == len(messages)
         assert len(summary.chunk_indexes) >= 10  # flushed every 0.1 s of robot time
         for schema in summary.schemas.values():
-            assert schema.encoding == "jsonschema"
-            assert json.loads(schema.data) == SCHEMAS[schema.name]
-        assert {c.message_encoding for c in summary.channels.values()} == {"json"}
+            if schema.name.startswith("foxglove."):
+                assert schema.encoding == "protobuf"
+            else:
+                assert schema.encoding == "jsonschema"
+                assert json.loads(schema.data) == SCHEMAS[schema.name]
+        assert {c.message_encoding for c in summary.channels.values()} == {"json", "protobuf"}
         times = [msg.log_time for _, _, msg in reader.iter_messages(log_time_order=True)]
     assert len(times) == len(messages) and times == sorted(times)
     with RecordingReader(short) as ours:
         list(ours.messages())
         assert ours.complete and not ours.truncated
         assert ours.metadata["aibo.recording"]["url"] == URL
+        assert ours.metadata["aibo.recording"]["format"] == "2"
+
+
+def test_a_format_1_file_still_replays():
+    """Files from before the official schemas: JSON camera and audio with the extras inside."""
+    with RecordingReader(FORMAT1) as reader:
+        old = list(reader.messages())
+        assert "format" not in reader.metadata["aibo.recording"]
+    assert {m.message_encoding for m in old} == {"json"}
+    robot = ReplayRobot(FORMAT1)  # real-time player: check it opens; then lockstep below
+    robot.close()
+    with ReplayRobot(FORMAT1, speed=None) as robot:
+        frames, chunks, equal = set(), 0, 0
+        for _ in range(20):
+            robot.advance(0.032)
+            image = robot.camera()
+            if image is not None:
+                assert image.format == "jpeg" and image.data[:2] == b"\xff\xd8"
+                frames.add(image.seq)
+            chunks += sum(1 for _ in robot.audio(timeout=0))
+            recorded = robot.recorded_observation()
+            live = robot.observe().to_vector(np.float64)
+            equal += recorded is not None and np.array_equal(recorded, live, equal_nan=True)
+        assert robot.stats.protocol_errors == 0
+    assert len(frames) >= 15 and chunks >= 15 and equal >= 15
 
 
 def test_reader_refuses_what_is_not_a_recording(tmp_path):
@@ -208,15 +220,20 @@ def test_codecs_round_trip_frames_exactly():
     )
     jpeg = CameraFrame(1.5, 47, 208, 160, "jpeg", b"\xff\xd8 not decoded here \xff\xd9")
     for image in (raw, jpeg):
-        topic, schema, msg = camera_message(image)
-        assert camera_from_message(topic, _json_round_trip(msg)) == image
-        validate(msg, SCHEMAS[schema])
-    assert camera_message(raw)[0] == CAMERA_RAW_TOPIC
-    assert camera_message(raw)[2]["encoding"] == "8UC3"
+        meta, frame = camera_records(image)
+        assert meta.topic == frame.topic + META_SUFFIX and meta.ns == frame.ns == to_ns(1.5)
+        back = camera_from_records(frame.topic, json.loads(meta.data), frame.data, frame.ns)
+        assert back == image
+        validate(json.loads(meta.data), SCHEMAS[meta.schema])
+        with pytest.raises(BadRecording, match="meta is for"):
+            camera_from_records(frame.topic, json.loads(meta.data), frame.data, frame.ns + 1)
+    assert camera_records(raw)[1].topic == CAMERA_RAW_TOPIC
+    assert decode_foxglove("foxglove.RawImage", camera_records(raw)[1].data).encoding == "8UC3"
 
     samples = rng.integers(-32768, 32768, (512, 2)).astype(np.int16)
     chunk = AudioChunk(2.048, 64, 16000, samples, gap=3)
-    back = audio_from_message(_json_round_trip(audio_message(chunk)))
+    meta, sound = audio_records(chunk)
+    back = audio_from_records(_json_round_trip(json.loads(meta.data)), sound.data, sound.ns)
     assert (back.robot_time, back.seq, back.rate, back.gap) == (2.048, 64, 16000, 3)
     assert back.samples.dtype == np.int16 and np.array_equal(back.samples, samples)
 
@@ -243,6 +260,8 @@ def test_recorder_refuses_bad_arguments_and_events(tmp_path):
         rec = Recorder(robot, tmp_path / "b.mcap")
         with pytest.raises(InvalidCommand, match="topic"):
             rec.write_event(SENSORS_TOPIC, {"x": 1})
+        with pytest.raises(InvalidCommand, match="topic"):
+            rec.write_event(AUDIO_TOPIC + META_SUFFIX, {"x": 1})
         with pytest.raises(InvalidCommand, match="set by the recorder"):
             rec.write_event("/brain/x", {"robot_time": 1.0})
         with pytest.raises(InvalidCommand, match="JSON"):
@@ -270,8 +289,13 @@ def test_the_writer_still_exports_the_format_names_replay_imports():
     for name in messages.__all__:
         if name in writer.__all__:
             assert getattr(writer, name) is getattr(messages, name)
-    format_names = set(messages.__all__) - {"NS", "encode", "event_message"}
-    assert format_names <= set(writer.__all__)
+    # the names users imported from the writer before format 2 (the format-1 encoders are gone)
+    before = {"AUDIO_TOPIC", "CAMERA_JPEG_TOPIC", "CAMERA_RAW_TOPIC", "OBSERVATION_TOPIC",
+              "RECORDING_METADATA", "SCHEMAS", "SENSORS_TOPIC", "STREAM_TOPICS", "BadRecording",
+              "audio_from_message", "camera_from_message", "observation_from_message",
+              "observation_message", "sensors_from_message", "sensors_message", "to_ns"}
+    assert before <= set(writer.__all__) <= set(messages.__all__) | {"Recorder", "RecorderStats",
+                                                                     "LogLines"}
 
 
 # ---------------------------------------------------------------------------- fuzzing
@@ -312,13 +336,12 @@ def test_a_corrupted_file_reads_or_raises_bad_recording(original, tmp_path_facto
 
 
 def _decode(m):
+    if m.message_encoding == "protobuf":
+        decode_foxglove(m.schema, m.data)
+        return
     msg = m.json()
     if m.topic == SENSORS_TOPIC:
         sensors_from_message(msg)
-    elif m.topic in (CAMERA_JPEG_TOPIC, CAMERA_RAW_TOPIC):
-        camera_from_message(m.topic, msg)
-    elif m.topic == AUDIO_TOPIC:
-        audio_from_message(msg)
     elif m.topic == OBSERVATION_TOPIC:
         observation_from_message(msg)
 
@@ -334,22 +357,55 @@ _JSON = st.recursive(
     ),
     max_leaves=12,
 )
+
+
+def _format1_message(topic):
+    with RecordingReader(FORMAT1) as reader:
+        return next(m for m in reader.messages() if m.topic == topic).json()
+
+
+_IMAGE = camera_records(CameraFrame(1.0, 31, 4, 2, "jpeg", b"xy"))
+_RAW = camera_records(CameraFrame(1.0, 31, 1, 1, "YCbCr", b"abc"))
+_SOUND = audio_records(AudioChunk(1.0, 31, 16000, np.zeros((4, 2), np.int16)))
 _VALID = {
     SENSORS_TOPIC: sensors_message(
         SensorFrame(1.0, 31, {"neck": 0.1}, {"headSensor": 0.0}, {"pawLF": False}, {}, (0, 0, -9.8))
     ),
-    CAMERA_JPEG_TOPIC: camera_message(CameraFrame(1.0, 31, 4, 2, "jpeg", b"xy"))[2],
-    CAMERA_RAW_TOPIC: camera_message(CameraFrame(1.0, 31, 1, 1, "YCbCr", b"abc"))[2],
-    AUDIO_TOPIC: audio_message(AudioChunk(1.0, 31, 16000, np.zeros((4, 2), np.int16))),
+    "format1 " + CAMERA_JPEG_TOPIC: _format1_message(CAMERA_JPEG_TOPIC),
+    "format1 " + AUDIO_TOPIC: _format1_message(AUDIO_TOPIC),
+    CAMERA_JPEG_TOPIC: json.loads(_IMAGE[0].data),
+    CAMERA_RAW_TOPIC: json.loads(_RAW[0].data),
+    AUDIO_TOPIC: json.loads(_SOUND[0].data),
     OBSERVATION_TOPIC: {"timestamp": {"sec": 1, "nsec": 0}, "robot_time": 1.0, "vector": [1.0]},
 }
+_NS1 = to_ns(1.0)
 _DECODERS = {
     SENSORS_TOPIC: (sensors_from_message, SensorFrame),
-    CAMERA_JPEG_TOPIC: (lambda m: camera_from_message(CAMERA_JPEG_TOPIC, m), CameraFrame),
-    CAMERA_RAW_TOPIC: (lambda m: camera_from_message(CAMERA_RAW_TOPIC, m), CameraFrame),
-    AUDIO_TOPIC: (audio_from_message, AudioChunk),
+    "format1 " + CAMERA_JPEG_TOPIC: (
+        lambda m: camera_from_message(CAMERA_JPEG_TOPIC, m),
+        CameraFrame,
+    ),
+    "format1 " + AUDIO_TOPIC: (audio_from_message, AudioChunk),
+    CAMERA_JPEG_TOPIC: (
+        lambda m: camera_from_records(CAMERA_JPEG_TOPIC, m, _IMAGE[1].data, _NS1),
+        CameraFrame,
+    ),
+    CAMERA_RAW_TOPIC: (
+        lambda m: camera_from_records(CAMERA_RAW_TOPIC, m, _RAW[1].data, _NS1),
+        CameraFrame,
+    ),
+    AUDIO_TOPIC: (lambda m: audio_from_records(m, _SOUND[1].data, _NS1), AudioChunk),
     OBSERVATION_TOPIC: (observation_from_message, np.ndarray),
 }
+
+
+@settings(max_examples=200, deadline=None)
+@given(data=st.binary(max_size=64), schema=st.sampled_from(
+    ["foxglove.CompressedImage", "foxglove.RawImage", "foxglove.RawAudio", "foxglove.Log"]
+))
+def test_the_protobuf_decoder_reads_or_raises_bad_recording(data, schema):
+    with contextlib.suppress(BadRecording):
+        decode_foxglove(schema, data)
 
 
 @settings(max_examples=300, deadline=None)
