@@ -29,6 +29,7 @@ _COMMANDS: dict[str, tuple[str, str]] = {
         "aibo_driver.recording.cli",
         "record every stream of a robot to an MCAP file (Foxglove)",
     ),
+    "view": ("aibo_driver.view.cli", "a live Foxglove WebSocket view of a robot (and the brain)"),
     "tone": ("aibo_driver.pcaudio.cli", "play the play room's pure tone on the PC speaker"),
     "listen": ("aibo_driver.pcaudio.cli", "play a robot's microphones on the PC"),
     "say": ("aibo_driver.pcaudio.cli", "send a WAV file or the PC microphone to a robot's speaker"),

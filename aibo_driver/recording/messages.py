@@ -49,6 +49,8 @@ __all__ = [
     "META_SUFFIX",
     "NS",
     "OBSERVATION_TOPIC",
+    "PERCEPTION_FIELDS",
+    "PERCEPTION_TOPIC",
     "RECORDING_METADATA",
     "RESERVED_TOPICS",
     "SCHEMAS",
@@ -73,6 +75,7 @@ __all__ = [
     "schema_of",
     "sensors_from_message",
     "sensors_message",
+    "stamp",
     "to_ns",
 ]
 
@@ -82,6 +85,23 @@ SENSORS_TOPIC = "/sensors"
 AUDIO_TOPIC = "/audio"
 OBSERVATION_TOPIC = "/observation"
 LOG_TOPIC = "/log"
+#: What a live view (and an experiment's recording) measures on the frames it shows: the
+#: pink-pixel count and the sound levels, as the skills see them (``aibo.Perception``).
+PERCEPTION_TOPIC = "/perception"
+#: The observation fields ``/perception`` carries (OBSERVATION.md's names, dots as ``_``).
+PERCEPTION_FIELDS = (
+    "ball.pink_pixels",
+    "ball.pink_pixels_208",
+    "ball.visible",
+    "tone.left_db",
+    "tone.right_db",
+    "whistle.left_db",
+    "whistle.right_db",
+    "broadband.left_db",
+    "broadband.right_db",
+    "clap",
+    "back_pat",
+)
 #: A foxglove.* stream's companion channel: its topic plus this (``/camera/compressed/meta``).
 META_SUFFIX = "/meta"
 AUDIO_META_TOPIC = AUDIO_TOPIC + META_SUFFIX
@@ -184,6 +204,14 @@ SCHEMAS: dict[str, dict] = {
             "vector": {"type": "array", "items": {"type": ["number", "null"]}},
         },
     ),
+    "aibo.Perception": _schema(
+        "aibo.Perception",
+        "The pink-pixel count and sound levels (dB) measured on the frames shown",
+        {
+            "robot_time": _ROBOT_TIME,
+            **{k.replace(".", "_"): {"type": ["number", "null"]} for k in PERCEPTION_FIELDS},
+        },
+    ),
     "aibo.Event": _schema(
         "aibo.Event",
         "An event of the brain or an experiment (free-form fields)",
@@ -204,9 +232,14 @@ def to_ns(robot_time: float) -> int:
     return round(robot_time * NS)
 
 
-def _stamp(robot_time: float) -> dict[str, int]:
+def stamp(robot_time: float) -> dict[str, int]:
+    """Robot time (s) as a JSON message's ``timestamp`` ({``sec``, ``nsec``}). Raises
+    :class:`~aibo_driver.errors.InvalidCommand` if it is negative or not finite."""
     ns = to_ns(robot_time)
     return {"sec": ns // NS, "nsec": ns % NS}
+
+
+_stamp = stamp
 
 
 def _num(value: float | None) -> float | None:
