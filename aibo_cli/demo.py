@@ -14,7 +14,7 @@ import sys
 import time
 from pathlib import Path
 
-from brain.aibo.cli import ProgressBar, write_plots
+from brain.aibo.cli import run_progress, write_plots
 
 __all__ = ["add_parser", "run"]
 
@@ -49,6 +49,7 @@ def run(args: argparse.Namespace) -> int:
     )
     print("  emulator (URBI on 127.0.0.1) -> socket -> aibo_driver -> perception -> brain")
     wall0 = time.monotonic()
+    bar, progress = run_progress("exp 2", args.minutes)
     try:
         result = run_experiment(
             "2",
@@ -56,11 +57,13 @@ def run(args: argparse.Namespace) -> int:
             seed=args.seed,
             minutes=args.minutes,
             light=args.light,
-            progress=ProgressBar("exp 2", args.minutes),
+            progress=progress,
         )
     except ExperimentError as err:
         print(f"aibo demo: {err}", file=sys.stderr)
         return 2
+    finally:
+        bar.close()
     wall = time.monotonic() - wall0
     m = result["metrics"]
     print(

@@ -20,6 +20,7 @@ draws Figs. 5-8 from any of those directories. In ``aibo_cli``'s registry:
 from __future__ import annotations
 
 import argparse
+import contextlib
 import logging
 import sys
 import time
@@ -36,7 +37,6 @@ if TYPE_CHECKING:
     from brain.aibo.agent import RunRecord
 
 __all__ = [
-    "ProgressBar",
     "SweepProgress",
     "add_parser",
     "add_plot_parser",
@@ -47,6 +47,7 @@ __all__ = [
     "report",
     "run",
     "run_plot",
+    "run_progress",
     "run_report",
     "write_plots",
 ]
@@ -77,6 +78,16 @@ def _experiment_parser(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--set", action="append", default=[], metavar="NAME=V1,V2",
                         help="sweep a parameter of the agent's configuration (e.g. imrl.alpha="
                         "0.1,0.3; learner.X is imrl.X); several --set: their product")
+    parser.add_argument("--view", action="store_true",
+                        help="watch the run live in Foxglove: the robot's streams and the "
+                        "brain's state on a WebSocket server (one run: --jobs 1, no --cluster)")
+    parser.add_argument("--view-host", default="127.0.0.1",
+                        help="--view's address (default 127.0.0.1: this machine only)")
+    parser.add_argument("--view-port", type=int, default=8765,
+                        help="--view's port (default 8765; 0: any free port)")
+    parser.add_argument("--record", action="store_true",
+                        help="also record the run's streams and the brain's channels to "
+                        "recording.mcap in each run's directory (--jobs 1, no --cluster)")
 
 
 def add_parser(subparsers: Any) -> None:
@@ -175,37 +186,24 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-class ProgressBar:
-    """``[#####.....] 50% exp 2 seed 0  15.0/30.0 robot min  2 successes  12x`` on stderr."""
+def run_progress(label: str, minutes: float) -> tuple[Any, Callable[[float, RunRecord], None]]:
+    """A rich progress line for one run of ``minutes`` robot minutes (robot seconds, pats,
+    learned options, ETA; silent off a terminal) and the run's progress callback feeding it.
+    Close the first when the run ends."""
+    from aibo_driver.progress import Progress
 
-    def __init__(self, label: str, minutes: float, width: int = 30) -> None:
-        self.label = label
-        self.minutes = minutes
-        self.width = width
-        self.wall0 = time.monotonic()
-        self._last = -1.0
+    bar = Progress(label, minutes * 60.0)
 
-    def __call__(self, fraction: float, record: RunRecord) -> None:
-        now = time.monotonic()
-        if now - self._last < 0.2 and fraction < 1.0:
-            return
-        self._last = now
-        filled = round(fraction * self.width)
-        elapsed = fraction * self.minutes
-        speed = elapsed * 60.0 / max(now - self.wall0, 1e-9)
-        sys.stderr.write(
-            f"\r[{'#' * filled}{'.' * (self.width - filled)}] {fraction * 100:3.0f}% {self.label}"
-            f"  {elapsed:5.1f}/{self.minutes:g} robot min  {len(record.successes)} successes"
-            f"  {speed:4.1f}x real time ")
-        if fraction >= 1.0:
-            sys.stderr.write("\n")
-        sys.stderr.flush()
+    def progress(fraction: float, record: RunRecord) -> None:
+        bar.update(fraction * minutes * 60.0, f"{len(record.successes)} pats, "
+                   f"{len(record.options_created)} options")
+    return bar, progress
 
 
 class SweepProgress:
-    """The sweep's one live line on stderr (rich if installed, else plain): runs done / running /
-    failed of all, robot seconds per wall second, ETA; finished runs and failures (with their
-    traceback) above it. Off a terminal only failures are written."""
+    """The sweep's one live line on stderr, drawn by rich: runs done / running / failed of all,
+    robot seconds per wall second, ETA; finished runs and failures (with their traceback)
+    above it. Off a terminal only failures are written."""
 
     def __init__(self, stream: Any = None) -> None:
         self.stream = stream or sys.stderr
@@ -256,15 +254,12 @@ class SweepProgress:
         if self._rich is not None:
             self._rich.update(self._task, completed=done + failed, total=total,
                               status=self._status())
-        else:
-            self.stream.write(f"\rsweep {done + failed}/{total} done  {self._status()} ")
-            self.stream.flush()
 
     def _say(self, text: str) -> None:
         if self._rich is not None:
             self._rich.console.print(text, markup=False, highlight=False)
-        else:
-            self.stream.write(("\n" if self.live else "") + text + "\n")
+        else:  # off a terminal: the line alone
+            self.stream.write(text + "\n")
             self.stream.flush()
 
     def finished(self, run: Any, results: dict[str, Any]) -> None:
@@ -283,8 +278,6 @@ class SweepProgress:
         self._draw(force=True)
         if self._rich is not None:
             self._rich.stop()
-        elif self.live:
-            self.stream.write("\n")
 
 
 def _format_stats(stats: dict[str, Any]) -> str:
@@ -336,12 +329,13 @@ def _run_sweep(args: argparse.Namespace, out: Path) -> int:
     settings = parse_settings(args.set)
     sweep = plan(which, out, seeds, minutes=args.minutes, light=args.light, robot=args.robot,
                  options_from=args.options_from, settings=settings)
-    display = SweepProgress()
-    try:
-        executor = executor_for(args.cluster, args.jobs, progress=display.run_progress)
+    with contextlib.ExitStack() as stack:
+        attach = _watching(args, stack)
+        display = SweepProgress()
+        stack.callback(display.close)
+        executor = executor_for(args.cluster, args.jobs, progress=display.run_progress,
+                                attach=attach)
         result = run_sweep(sweep, executor, display)
-    finally:
-        display.close()
     for group, summary in result.summaries.items():
         _print_group(group, summary, result.results, out)
     _print_settings(result.summaries)
@@ -363,6 +357,32 @@ def _run_sweep(args: argparse.Namespace, out: Path) -> int:
     print(f"results in {out}" + (f"; {len(result.failed)} run(s) failed" if result.failed
                                  else ""))
     return 1 if result.failed else 0
+
+
+def _watching(args: argparse.Namespace, stack: contextlib.ExitStack) -> Any:
+    """``--view`` / ``--record``: the sweep's per-run ``attach`` hook (None without them); the
+    view server lives in ``stack``. Raises :class:`ExperimentError` if they are asked of
+    several jobs or a cluster, and :class:`~protocols.errors.BadArgument` if the view cannot
+    listen."""
+    if not (getattr(args, "view", False) or getattr(args, "record", False)):
+        return None
+    from brain.aibo.experiments import ExperimentError, robot_url
+    from brain.aibo.view import watcher
+
+    if args.jobs != 1 or args.cluster is not None:
+        raise ExperimentError("--view and --record watch runs made in this process: --jobs 1, "
+                              "no --cluster")
+    server = None
+    if args.view:
+        from aibo_driver.view.server import ViewServer
+
+        server = stack.enter_context(ViewServer(args.view_host, args.view_port))
+        print(f"aibo experiment: the live view is on {server.url}", file=sys.stderr)
+
+    def attach(task: Any) -> Any:
+        target = Path(task.workdir) / "recording.mcap" if args.record and task.workdir else None
+        return watcher(server, target, url=robot_url(task.robot, task.seed, task.light))
+    return attach
 
 
 def write_plots(directory: Path, indent: str = "") -> list[Path]:
@@ -391,7 +411,7 @@ def run(args: argparse.Namespace) -> int:
 
     try:
         return _run_sweep(args, out)
-    except (ExperimentError, MissingExtra) as err:
+    except (ExperimentError, MissingExtra, BadArgument) as err:
         print(f"aibo experiment: {err}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

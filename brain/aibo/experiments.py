@@ -22,6 +22,7 @@ reproducible), ``emulator://?lockstep=1&pipeline=1&seed=S&light=L``.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import logging
 import math
@@ -30,6 +31,7 @@ import shutil
 import tempfile
 import time
 from collections.abc import Callable, Iterable, Sequence
+from contextlib import AbstractContextManager
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
@@ -68,6 +70,8 @@ FORMAT, VERSION = "aibo-imrl-results", 1
 FALLOFF = 0.5
 
 Progress = Callable[[float, RunRecord], None]
+#: run_experiment's ``attach`` hook: robot -> a context manager yielding a record observer.
+Attach = Callable[[Any], AbstractContextManager[Callable[[dict[str, Any]], None] | None]]
 
 
 class ExperimentError(BadArgument):
@@ -176,9 +180,13 @@ def run_experiment(
     config: AiboConfig | None = None,
     progress: Progress | None = None,
     options_label: str | None = None,
+    attach: Attach | None = None,
 ) -> dict[str, Any]:
     """Run experiment 1, 2 or 3 for ``minutes`` of robot time; returns the results written.
 
+    ``attach``: called with the connected robot, a context manager around the run whose value
+    is called with every record of the event log as it is written (the live view and the
+    run's recording, :func:`brain.aibo.view.watcher`); it must not drive the robot.
     ``options_from`` (experiment 3 only, required there): an experiment-2 output directory.
     ``options_label``: what the results and the event log name as the options' source (default:
     the file's path; a sweep names the run that learned them, not a scratch copy).
@@ -213,13 +221,20 @@ def run_experiment(
               "options_from": options_label or (str(loaded) if loaded else None)}
     wall0 = time.monotonic()
     with open(outdir / EVENT_LOG, "w", encoding="utf-8") as log_file:
+        watchers: list[Callable[[dict[str, Any]], None]] = []
+
         def sink(record: dict[str, Any]) -> None:
             log_file.write(json.dumps(record, default=_jsonable, allow_nan=True) + "\n")
+            for watch in watchers:
+                watch(record)
 
         sink(header)
         log.info("experiment %s, seed %d, %s, %.1f robot min -> %s", experiment, seed, url,
                  minutes, outdir)
-        with aibo_driver.connect(url) as bot:
+        with aibo_driver.connect(url) as bot, (
+                attach(bot) if attach is not None else contextlib.nullcontext()) as watch:
+            if watch is not None:
+                watchers.append(watch)
             agent = AiboAgent(bot, np.random.default_rng(seed), cfg, skills=skills, sink=sink)
             record = agent.run(minutes * 60.0, progress)
             agent.save_options(str(outdir / OPTIONS))

@@ -56,6 +56,7 @@ from brain.aibo.experiments import (
     EXPERIMENTS,
     OPTIONS,
     RESULTS,
+    Attach,
     ExperimentError,
     check_run,
     lighting_result,
@@ -423,9 +424,11 @@ class Outcome:
     files: dict[str, bytes] | None = None
 
 
-def execute(task: Task, progress: Callable[[float, RunRecord], None] | None = None) -> Outcome:
+def execute(task: Task, progress: Callable[[float, RunRecord], None] | None = None,
+            attach: Attach | None = None) -> Outcome:
     """Make one run (in a worker process or a Ray task); never raises: a failure comes back as
-    its traceback. A worker whose code is not the sweep's fails its runs (SweepError)."""
+    its traceback. A worker whose code is not the sweep's fails its runs (SweepError).
+    ``attach``: :func:`~brain.aibo.experiments.run_experiment`'s hook (runs in this process)."""
     try:
         here = code_revision()
         if here != task.sweep["code"]:
@@ -441,7 +444,7 @@ def execute(task: Task, progress: Callable[[float, RunRecord], None] | None = No
             results = run_experiment(task.experiment, out, seed=task.seed, minutes=task.minutes,
                                      light=task.light, robot=task.robot, options_from=options,
                                      config=config, progress=progress,
-                                     options_label=task.options_label)
+                                     options_label=task.options_label, attach=attach)
             results["sweep"] = task.sweep
             write_json(out / RESULTS, results)
             files = (None if task.workdir else
@@ -480,17 +483,22 @@ def _die_with(parent: int) -> None:
 
 class LocalPool:
     """The runs on this machine: in this process with one job (``progress(task)`` gives each
-    run's progress callback), else in a pool of ``jobs`` processes."""
+    run's progress callback, ``attach(task)`` its run_experiment hook, e.g. the live view),
+    else in a pool of ``jobs`` processes. Raises :class:`ExperimentError` if ``jobs`` < 1 or
+    ``attach`` is given with more than one job."""
 
     local = True
 
     def __init__(self, jobs: int = 1,
                  progress: Callable[[Task], Callable[[float, RunRecord], None]] | None = None,
-                 ) -> None:
+                 attach: Callable[[Task], Attach | None] | None = None) -> None:
         if jobs < 1:
             raise ExperimentError(f"jobs must be >= 1, got {jobs}")
+        if attach is not None and jobs != 1:
+            raise ExperimentError("the live view and the run's recording need --jobs 1")
         self.slots = jobs
         self._progress = progress
+        self._attach = attach
         self._queue: list[Task] = []
         self._pool: ProcessPoolExecutor | None = None
         self._futures: dict[Future[Outcome], str] = {}
@@ -507,7 +515,8 @@ class LocalPool:
     def poll(self, timeout: float) -> list[Outcome]:
         if self._queue:
             task = self._queue.pop(0)
-            return [execute(task, self._progress(task) if self._progress else None)]
+            return [execute(task, self._progress(task) if self._progress else None,
+                            self._attach(task) if self._attach else None)]
         if not self._futures:
             return []
         finished, _ = wait_futures(self._futures, timeout=timeout, return_when=FIRST_COMPLETED)
@@ -603,12 +612,16 @@ class RayCluster:
 
 
 def executor_for(cluster: str | None, jobs: int = 1, progress: Callable[
-        [Task], Callable[[float, RunRecord], None]] | None = None) -> Executor:
+        [Task], Callable[[float, RunRecord], None]] | None = None,
+        attach: Callable[[Task], Attach | None] | None = None) -> Executor:
     """``--cluster`` and ``--jobs`` as an executor: a :class:`LocalPool` of ``jobs`` without a
     cluster, else a :class:`RayCluster` (``"auto"`` or an address; a local Ray gets ``jobs``
-    CPUs when ``jobs`` > 1, else all of them)."""
+    CPUs when ``jobs`` > 1, else all of them). ``attach`` (local, one job only): each run's
+    hook. Raises :class:`ExperimentError` for ``attach`` with a cluster or several jobs."""
     if cluster is None:
-        return LocalPool(jobs, progress)
+        return LocalPool(jobs, progress, attach)
+    if attach is not None:
+        raise ExperimentError("the live view and the run's recording run without --cluster")
     return RayCluster(cluster, cpus=jobs if jobs > 1 else None)
 
 

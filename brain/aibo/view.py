@@ -1,0 +1,131 @@
+"""The brain's state on the live view (``aibo experiment --view``) and in the run's recording
+(``--record``).
+
+:func:`watcher` makes the ``attach`` hook of :func:`brain.aibo.experiments.run_experiment`:
+given the run's robot it starts a :class:`~aibo_driver.view.publisher.StreamTap` (camera,
+sensors, microphones, ``/perception``) to the sinks asked for, and returns a
+:class:`BrainChannels` that turns each record the agent logs (its event log's lines) into
+messages on ``/brain/*`` topics, robot-time stamped:
+
+============================  ===========================================================
+``/brain/state``              per decision: the abstract state (Fig. 4: ball, destination)
+                              it led to, the skill, the learned option in charge, outcome
+``/brain/decision``           per decision: the whole record (events, intrinsic reward...)
+``/brain/salient``            a salient event and its intrinsic reward
+``/brain/pat``                the experimenter's pat (the task's reward)
+``/brain/thresholds``         the hill-climbed thresholds, per decision and per trial
+``/brain/option_created``     a learned option is made
+``/brain/run``                the run's start and end
+============================  ===========================================================
+
+The brain is never delayed: the view's ``publish`` does not block, a recorder writes as the
+agent's event log does, and the tap reads the robot like any other consumer.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import math
+from collections.abc import Callable, Iterator, Sequence
+from pathlib import Path
+from typing import Any
+
+from aibo_driver.api import RobotAPI
+from aibo_driver.recording.messages import event_message, json_record
+
+__all__ = ["TOPICS", "BrainChannels", "watcher"]
+
+log = logging.getLogger(__name__)
+
+#: The agent's record kind -> its topic.
+TOPICS = {
+    "decision": "/brain/decision",
+    "salient": "/brain/salient",
+    "pat": "/brain/pat",
+    "tune": "/brain/thresholds",
+    "option_created": "/brain/option_created",
+    "start": "/brain/run",
+    "end": "/brain/run",
+}
+
+Observer = Callable[[dict[str, Any]], None]
+
+
+class BrainChannels:
+    """The agent's records -> ``/brain/*`` messages handed to every sink's ``write_record``
+    (a view's or a Recorder's). Robot time: the run's start (the robot's time at its
+    ``start`` record) plus the record's ``t``; a record without a finite ``t`` takes the
+    previous one's, and times never go back on a topic."""
+
+    def __init__(self, robot: RobotAPI, sinks: Sequence[Any]) -> None:
+        self._robot = robot
+        self._sinks = list(sinks)
+        self._t0: float | None = None
+        self._last: dict[str, float] = {}
+        self._seq: dict[str, int] = {}
+        self.published = 0
+
+    def __call__(self, record: dict[str, Any]) -> None:
+        kind = record.get("kind")
+        topic = TOPICS.get(str(kind))
+        if topic is None:  # the header: not a brain event
+            return
+        t = record.get("t")
+        if self._t0 is None:
+            self._t0 = float(self._robot.time()) - (t if isinstance(t, int | float) else 0.0)
+        data = {k: v for k, v in record.items() if k != "t"}
+        when = self._t0 + t if isinstance(t, int | float) and math.isfinite(t) else None
+        if kind == "decision":
+            state = list(record.get("next_state") or [None, None])
+            self._send("/brain/state", when, {
+                "ball": state[0], "destination": state[1], "skill": record.get("skill"),
+                "option": record.get("option"), "outcome": record.get("outcome"),
+                "intrinsic_reward": record.get("intrinsic_reward"),
+                "events": record.get("events", []),
+            })
+            self._send("/brain/thresholds", when, dict(record.get("thresholds") or {}))
+            self._send(topic, when, data)
+        else:
+            self._send(topic, when, data)
+
+    def _send(self, topic: str, when: float | None, data: dict[str, Any]) -> None:
+        last = self._last.get(topic, 0.0)
+        robot_time = max(last, when if when is not None else max(self._last.values(), default=0))
+        self._last[topic] = robot_time
+        seq = self._seq.get(topic, 0)
+        self._seq[topic] = seq + 1
+        record = json_record(topic, "aibo.Event", event_message(robot_time, data), seq)
+        for sink in self._sinks:
+            sink.write_record(record)
+        self.published += 1
+
+
+def watcher(
+    view: Any | None = None, record: Path | None = None, url: str = ""
+) -> Callable[[RobotAPI], contextlib.AbstractContextManager[Observer]]:
+    """The ``attach`` hook for :func:`~brain.aibo.experiments.run_experiment`: on the run's
+    robot, publish its streams and the brain's channels on ``view`` (a
+    :class:`~aibo_driver.view.server.ViewServer`) and/or record them to the MCAP file
+    ``record``. Raises what :class:`~aibo_driver.recording.writer.Recorder` raises when the
+    run starts (``record`` cannot be written)."""
+
+    @contextlib.contextmanager
+    def attach(robot: RobotAPI) -> Iterator[Observer]:
+        from aibo_driver.recording.writer import Recorder
+        from aibo_driver.view.publisher import StreamTap, ViewSink
+
+        with contextlib.ExitStack() as stack:
+            sinks: list[Any] = []
+            if view is not None:
+                sinks.append(ViewSink(view))
+            if record is not None:
+                # No observations: the recorder must not call the brain's robot.observe().
+                rec = Recorder(robot, record, url=url, observations=False)
+                stack.callback(rec.close)
+                sinks.append(rec)
+            tap = StreamTap(robot, sinks)
+            stack.callback(tap.close)
+            yield BrainChannels(robot, sinks)
+
+    return attach
