@@ -35,7 +35,7 @@ from aibo_driver.clock import RobotClock
 from aibo_driver.errors import AiboError, CorruptFrame, InvalidCommand, Timeout, Unsupported
 from aibo_driver.observing import ObservationFeeder
 from aibo_driver.safety import Backoff, check_sound, clamp_joints, clamp_led
-from aibo_driver.streams import AudioStream, LatestSlot
+from aibo_driver.streams import AudioStream, AudioSubscription, LatestSlot
 from aibo_driver.types import AudioChunk, CameraFrame, LinkStats, SensorFrame
 
 if TYPE_CHECKING:
@@ -213,6 +213,12 @@ class StreamingRobot(ABC):
         ``timeout`` s (0: only what is queued now), so in real time it runs for as long as the
         robot streams. Chunks are never dropped silently: see :attr:`AudioChunk.gap`."""
         return self._audio_sub.iterate(timeout)
+
+    def subscribe_audio(self, maxlen: int = 64) -> AudioSubscription:
+        """A microphone queue of the caller's own, receiving every chunk from now on (its
+        ``iterate(timeout)`` as :meth:`audio`; beyond ``maxlen`` chunks the oldest go, without a
+        warning): for a viewer beside a program that reads :meth:`audio`. ``close()`` it."""
+        return self._audio.subscribe(maxlen, warn=False)
 
     def observe(self) -> Observation:
         """Feed the latest streams to this robot's Perception and return its observation

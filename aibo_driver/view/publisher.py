@@ -6,7 +6,8 @@ what is new on the Robot API and hands it to its sinks: a
 :class:`~aibo_driver.recording.writer.Recorder`. The robot is never delayed by them: the
 camera and the sensors are latest-wins slots the tap only reads (a slow tap sees fewer
 frames, the robot and a brain the same ones), and the microphone queue it drains is the
-Robot's consumer queue, not the one a brain's ``observe()`` reads.
+tap's own subscription (``subscribe_audio``) where the robot has one, else the Robot's
+consumer queue (``audio()``), never the one a brain's ``observe()`` reads.
 
 The tap also runs its own :class:`~aibo_driver.perception.perceiver.Perception` on the frames
 it hands out and publishes the pink-pixel count and the sound levels on ``/perception``
@@ -96,6 +97,8 @@ class StreamTap:
             from aibo_driver.perception.perceiver import Perception
 
             self._perception = Perception()
+        subscribe = getattr(robot, "subscribe_audio", None)
+        self._audio_sub = subscribe() if subscribe is not None else None
         self.counts = {"camera": 0, "sensors": 0, "audio": 0}
         self.errors = 0
         self._threads = [
@@ -162,7 +165,8 @@ class StreamTap:
         self._hand("write_record", json_record(PERCEPTION_TOPIC, "aibo.Perception", msg))
 
     def _audio(self) -> None:
-        for chunk in self._robot.audio(timeout=0.25):
+        sub = self._audio_sub
+        for chunk in sub.iterate(0.25) if sub is not None else self._robot.audio(timeout=0.25):
             if self._stop.is_set():
                 return
             self.counts["audio"] += 1
@@ -177,6 +181,8 @@ class StreamTap:
         deadline = time.monotonic() + 2.0
         for thread in self._threads:
             thread.join(max(0.0, deadline - time.monotonic()))
+        if self._audio_sub is not None:
+            self._audio_sub.close()
 
     def __enter__(self) -> StreamTap:
         return self
