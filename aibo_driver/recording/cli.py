@@ -87,7 +87,7 @@ def run(args: argparse.Namespace) -> int:
         parse_size,
         remove_recording,
     )
-    from aibo_driver.recording.writer import Recorder
+    from aibo_driver.recording.writer import LogLines, Recorder
 
     if args.recover is not None:
         if args.url is not None or args.out is not None:
@@ -153,7 +153,8 @@ def run(args: argparse.Namespace) -> int:
                 _report(f"aibo record: {err}")
                 return 2
             try:
-                _record(robot, recorder, args.seconds, stop)
+                with LogLines(recorder):  # the driver's log lines, as foxglove.Log on /log
+                    _record(robot, recorder, args.seconds, stop)
             except KeyboardInterrupt:
                 pass  # Ctrl-C is how a real-time recording normally ends
             except AiboError as err:
