@@ -22,6 +22,7 @@ from __future__ import annotations
 import asyncio
 import collections
 import contextlib
+import dataclasses
 import json
 import logging
 import struct
@@ -51,6 +52,8 @@ class ClientStats:
     sent: int = 0
     images_replaced: int = 0
     dropped: int = 0
+    queued: int = 0  # frames waiting for it now
+    most_queued: int = 0  # the most that ever waited
 
 
 class Outbox:
@@ -86,6 +89,8 @@ class Outbox:
                     self._drop_oldest_data()
         else:
             self._items.append(("frame", frame))
+        self.stats.queued = len(self._items)
+        self.stats.most_queued = max(self.stats.most_queued, self.stats.queued)
         self._ready.set()
 
     def _drop_oldest_data(self) -> None:
@@ -101,6 +106,7 @@ class Outbox:
             self._ready.clear()
             await self._ready.wait()
         kind, item = self._items.popleft()
+        self.stats.queued = len(self._items)
         if kind == "image":
             return self._latest.pop(item)
         if kind == "data":
@@ -169,10 +175,7 @@ class Front:
         from websockets.asyncio.client import connect
         from websockets.exceptions import ConnectionClosed
 
-        name = client.subprotocol
-        if name is None:
-            await client.close(1002, f"offer one of the subprotocols {', '.join(SUBPROTOCOLS)}")
-            return
+        name = client.subprotocol  # websockets refused a client offering neither (HTTP 400)
         stats = ClientStats(name)
         self.clients.append(stats)
         outbox = Outbox(stats, self._limit)
@@ -221,7 +224,7 @@ class Front:
 
     def stats(self) -> list[ClientStats]:
         """The connected clients' counters (a copy)."""
-        return [ClientStats(**vars(s)) for s in list(self.clients)]
+        return [dataclasses.replace(s) for s in list(self.clients)]
 
     def close(self) -> None:
         """Stop listening and drop the clients (idempotent)."""
