@@ -18,6 +18,7 @@ import sys
 import time
 from pathlib import Path
 
+from aibo_driver.progress import Progress
 from protocols.extras import MissingExtra
 
 # Nothing heavy at the top: building the parser (and --help) must not wait for numpy or pytest;
@@ -48,8 +49,21 @@ def add_check_parser(subparsers) -> argparse.ArgumentParser:
 class _Collector:
     """A pytest plugin that keeps one row per test."""
 
-    def __init__(self) -> None:
+    def __init__(self, progress: Progress | None = None) -> None:
         self.rows: list[tuple[str, str, float, str]] = []
+        self._progress = progress
+        self._total: int | None = None
+
+    def pytest_collection_finish(self, session) -> None:
+        self._total = len(session.items)
+        if self._progress is not None:
+            self._progress.set_total(self._total)
+
+    def pytest_runtest_logfinish(self, nodeid, location) -> None:
+        if self._progress is not None:
+            bad = sum(1 for r in self.rows if r[1] in ("FAIL", "ERROR"))
+            done = len({r[0] for r in self.rows})
+            self._progress.update(done, f"{bad} failed" if bad else "")
 
     def pytest_runtest_logreport(self, report) -> None:
         if report.when == "call" or (report.when != "call" and not report.passed):
@@ -109,10 +123,11 @@ def run_check(args: argparse.Namespace) -> int:
         argv += ["-k", args.keyword]
     if args.exitfirst:
         argv.append("-x")
-    collector = _Collector()
     print(f"conformance of {args.url} ({suite})")
     t0 = time.monotonic()
-    code = pytest.main(argv, plugins=[collector])
+    with Progress("check", None, unit="tests") as progress:
+        collector = _Collector(progress)
+        code = pytest.main(argv, plugins=[collector])
     rows = collector.rows
     width = max([len(r[0]) for r in rows] + [20])
     print(f"{'test':<{width}}  result  time")

@@ -18,16 +18,16 @@ class Progress:
         self, label: str, total: float | None, unit: str = "robot s", stream: Any = None
     ) -> None:
         from rich.console import Console
-        from rich.progress import BarColumn, TextColumn, TimeRemainingColumn
+        from rich.progress import BarColumn, MofNCompleteColumn, TextColumn, TimeRemainingColumn
         from rich.progress import Progress as RichProgress
 
         self.stream = stream or sys.stderr
         self.live = bool(getattr(self.stream, "isatty", lambda: False)())
-        amount = "{task.completed:.0f}" + ("/{task.total:.0f}" if total is not None else "")
         self._rich = RichProgress(
             TextColumn(label),
             BarColumn(),
-            TextColumn(f"{amount} {unit}"),
+            MofNCompleteColumn(),
+            TextColumn(unit),
             TimeRemainingColumn(),
             TextColumn("{task.fields[status]}"),
             console=Console(file=self.stream),
@@ -36,6 +36,10 @@ class Progress:
         )
         self._task = self._rich.add_task(label, total=total, status="")
         self._rich.start()
+
+    def set_total(self, total: float | None) -> None:
+        """The total, once known (the bar and the ETA appear)."""
+        self._rich.update(self._task, total=total)
 
     def update(self, done: float, status: str = "") -> None:
         """``done`` of the total so far, and the status text after it."""

@@ -192,19 +192,30 @@ def _recover(path: Path) -> int:
 
 
 def _record(robot, recorder, seconds: float | None, stop: threading.Event) -> None:
-    if robot.lockstep:  # whole milliseconds, as advance() counts them
-        left = max(1, round(seconds * 1000))
-        while left > 0 and not stop.is_set():
-            step = min(1000, left)
-            recorder.advance(step / 1000)
-            left -= step
-        return
-    start = robot.time()
-    recorder.start()
-    while not stop.is_set():
-        if seconds is not None and robot.time() - start >= seconds:
+    from aibo_driver.progress import Progress
+
+    with Progress("record", seconds) as progress:
+
+        def show() -> None:
+            s = recorder.stats
+            progress.update(max(0.0, s.last_time - s.start_time),
+                            f"{sum(s.messages.values())} messages, {s.bytes_written / 1e6:.1f} MB")
+
+        if robot.lockstep:  # whole milliseconds, as advance() counts them
+            left = max(1, round(seconds * 1000))
+            while left > 0 and not stop.is_set():
+                step = min(200, left)
+                recorder.advance(step / 1000)
+                left -= step
+                show()
             return
-        stop.wait(0.05)
+        start = robot.time()
+        recorder.start()
+        while not stop.is_set():
+            if seconds is not None and robot.time() - start >= seconds:
+                return
+            stop.wait(0.05)
+            show()
 
 
 def _summary(recorder, out: Path) -> None:
