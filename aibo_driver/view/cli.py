@@ -93,6 +93,8 @@ def _serve(robot, seconds: float | None, stop: threading.Event) -> None:
             stop.wait(max(0.0, min(cycle, behind)))
         else:
             stop.wait(0.1)
+        for _ in robot.audio(timeout=0):  # the tap hears its own queue; keep this one empty
+            pass
 
 
 def main(argv: list[str] | None = None) -> int:

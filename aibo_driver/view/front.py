@@ -25,6 +25,7 @@ import contextlib
 import dataclasses
 import json
 import logging
+import socket
 import struct
 import threading
 from dataclasses import dataclass
@@ -41,6 +42,7 @@ SUBPROTOCOLS = ("foxglove.sdk.v1", "foxglove.websocket.v1")
 #: Channels whose messages are images: a client gets only the newest one not yet sent.
 IMAGE_SCHEMAS = frozenset({"foxglove.CompressedImage", "foxglove.RawImage"})
 _MESSAGE_DATA = 0x01  # server -> client binary opcode: u32 subscription id, u64 log time, data
+_SNDBUF = 128 * 1024  # bytes the kernel holds for one client: ~0.4 s of every channel
 
 
 @dataclass(slots=True)
@@ -176,6 +178,9 @@ class Front:
         from websockets.exceptions import ConnectionClosed
 
         name = client.subprotocol  # websockets refused a client offering neither (HTTP 400)
+        sock = client.transport.get_extra_info("socket")
+        if sock is not None:  # a few frames in the kernel, not megabytes of stale ones
+            sock.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, _SNDBUF)
         stats = ClientStats(name)
         self.clients.append(stats)
         outbox = Outbox(stats, self._limit)

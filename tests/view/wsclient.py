@@ -3,6 +3,7 @@ protocol's text ops (serverInfo, advertise, subscribe) and decodes message-data 
 
 import asyncio
 import json
+import socket
 import struct
 import time
 from dataclasses import dataclass, field
@@ -28,11 +29,19 @@ class Session:
     channels: dict = field(default_factory=dict)  # channel id -> advertised channel
 
 
-async def open_session(port, subprotocols, topics=None, wait_for=(), timeout=20.0):
+async def open_session(port, subprotocols, topics=None, wait_for=(), timeout=20.0,
+                       rcvbuf=None):
     """Connect, collect the advertised channels until every topic of ``wait_for`` is there,
-    subscribe to ``topics`` (None: all advertised). Returns (websocket, session, subs)."""
+    subscribe to ``topics`` (None: all advertised). ``rcvbuf``: the socket's receive buffer
+    (small: a client that stops reading pushes back at once, not after the kernel's megabytes).
+    Returns (websocket, session, subs)."""
+    sock = None
+    if rcvbuf is not None:
+        sock = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, rcvbuf)
+        sock.connect(("127.0.0.1", port))
     ws = await websockets.connect(f"ws://127.0.0.1:{port}", subprotocols=subprotocols,
-                                  max_size=None, compression=None)
+                                  max_size=None, compression=None, sock=sock, max_queue=4)
     info = json.loads(await asyncio.wait_for(ws.recv(), timeout))
     assert info["op"] == "serverInfo"
     session = Session(ws.subprotocol, info)
