@@ -129,3 +129,47 @@ def watcher(
             yield BrainChannels(robot, sinks)
 
     return attach
+
+
+def layout() -> str:
+    """The Foxglove layout shipped as ``docs/foxglove/aibo-layout.json`` (built with
+    foxglove-sdk's layout model): the camera, pink pixels against the hill-climbed ball
+    threshold, sound levels against the sound threshold, the intrinsic reward of each salient
+    event, the abstract state as a table, and the log."""
+    import foxglove.layouts as fl
+
+    def plot(title: str, *series: tuple[str, str]) -> Any:
+        return fl.PlotPanel(title=title, config=fl.PlotConfig(paths=[
+            fl.PlotSeries(value=value, label=label, enabled=True, timestamp_method="receiveTime")
+            for value, label in series]))
+
+    camera = fl.ImagePanel(title="camera", config=fl.ImageConfig(
+        image_mode=fl.ImageModeConfig(image_topic="/camera/compressed")))
+    pink = plot("pink pixels and the ball threshold",
+                ("/perception.ball_pink_pixels_208", "pink pixels (208x160)"),
+                ("/brain/thresholds.ball_pixels", "ball threshold"))
+    sound = plot("sound levels (dB) and the sound threshold",
+                 ("/perception.tone_left_db", "tone left"),
+                 ("/perception.tone_right_db", "tone right"),
+                 ("/brain/thresholds.sound_db", "sound threshold"))
+    reward = plot("intrinsic reward per salient event",
+                  ("/brain/salient.intrinsic_reward", "intrinsic reward"))
+    state = fl.TablePanel(title="abstract state", config=fl.TableConfig(topic_path="/brain/state"))
+    logs = fl.LogPanel(title="log", config=fl.LogConfig(topic_to_render="/log"))
+
+    def split(direction: str, *items: tuple[float, Any]) -> Any:
+        return fl.SplitContainer(direction=direction, items=[
+            fl.SplitItem(proportion=p, content=c) for p, c in items])
+
+    return fl.Layout(content=split(
+        "row",
+        (1.0, split("column", (2.0, camera), (1.0, state), (1.0, logs))),
+        (1.2, split("column", (1.0, pink), (1.0, sound), (1.0, reward))),
+    )).to_json()
+
+
+if __name__ == "__main__":  # python -m brain.aibo.view > docs/foxglove/aibo-layout.json
+    import json
+    import sys
+
+    sys.stdout.write(json.dumps(json.loads(layout()), indent=2) + "\n")
