@@ -87,7 +87,7 @@ def run(args: argparse.Namespace) -> int:
         parse_size,
         remove_recording,
     )
-    from aibo_driver.recording.writer import Recorder
+    from aibo_driver.recording.writer import LogLines, Recorder
 
     if args.recover is not None:
         if args.url is not None or args.out is not None:
@@ -153,7 +153,8 @@ def run(args: argparse.Namespace) -> int:
                 _report(f"aibo record: {err}")
                 return 2
             try:
-                _record(robot, recorder, args.seconds, stop)
+                with LogLines(recorder):  # the driver's log lines, as foxglove.Log on /log
+                    _record(robot, recorder, args.seconds, stop)
             except KeyboardInterrupt:
                 pass  # Ctrl-C is how a real-time recording normally ends
             except AiboError as err:
@@ -191,19 +192,30 @@ def _recover(path: Path) -> int:
 
 
 def _record(robot, recorder, seconds: float | None, stop: threading.Event) -> None:
-    if robot.lockstep:  # whole milliseconds, as advance() counts them
-        left = max(1, round(seconds * 1000))
-        while left > 0 and not stop.is_set():
-            step = min(1000, left)
-            recorder.advance(step / 1000)
-            left -= step
-        return
-    start = robot.time()
-    recorder.start()
-    while not stop.is_set():
-        if seconds is not None and robot.time() - start >= seconds:
+    from aibo_driver.progress import Progress
+
+    with Progress("record", seconds) as progress:
+
+        def show() -> None:
+            s = recorder.stats
+            progress.update(max(0.0, s.last_time - s.start_time),
+                            f"{sum(s.messages.values())} messages, {s.bytes_written / 1e6:.1f} MB")
+
+        if robot.lockstep:  # whole milliseconds, as advance() counts them
+            left = max(1, round(seconds * 1000))
+            while left > 0 and not stop.is_set():
+                step = min(200, left)
+                recorder.advance(step / 1000)
+                left -= step
+                show()
             return
-        stop.wait(0.05)
+        start = robot.time()
+        recorder.start()
+        while not stop.is_set():
+            if seconds is not None and robot.time() - start >= seconds:
+                return
+            stop.wait(0.05)
+            show()
 
 
 def _summary(recorder, out: Path) -> None:
