@@ -73,6 +73,8 @@ class StreamingRobot(ABC):
         self._where = where
         self.clock = clock
         self.on_reconnect: list[Callable[[int], None]] = []
+        # Told of every LED command once sent: (name, value as clamped); a recorder's /leds.
+        self.on_led: list[Callable[[str, float], None]] = []
         # the backend's own logger, so that a line keeps its name whichever class writes it
         self._log = logging.getLogger(type(self).__module__)
         self._sensors: LatestSlot[SensorFrame] = sensors if sensors is not None else LatestSlot()
@@ -334,12 +336,19 @@ class StreamingRobot(ABC):
             self._send_stop()
 
     def set_led(self, name: str, value: float) -> None:
-        """Set an LED (0..1; on/off LEDs round). Raises
+        """Set an LED (0..1; on/off LEDs round), then call every :attr:`on_led` callback with
+        the name and the value sent (a failing callback is logged, never raised). Raises
         :class:`~aibo_driver.errors.InvalidCommand` for an unknown LED or a value that is not
         a finite number, :class:`~aibo_driver.errors.LinkLost` while the link is down,
         :class:`~aibo_driver.errors.Unsupported` on a read-only robot."""
         self._writable("set_led")
-        self._send_led(name, clamp_led(name, value))
+        value = clamp_led(name, value)
+        self._send_led(name, value)
+        for callback in list(self.on_led):  # the one place LED commands go out
+            try:
+                callback(name, value)
+            except Exception:
+                self._log.exception("on_led callback failed")
 
     def play_sound(self, samples: np.ndarray, rate: int = 16000) -> float:
         """Queue mono int16 samples on the robot's speaker; returns the duration (s). Raises

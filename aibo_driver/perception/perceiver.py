@@ -25,6 +25,7 @@ import numpy as np
 
 from aibo_driver.errors import BadArgument, UnknownName
 from aibo_driver.perception.hearing import band_mask, band_power, ild, power_spectrum
+from aibo_driver.perception.touch import TOUCH_PADS, pad_pressed
 from aibo_driver.perception.vision import (
     NO_BLOB,
     REFERENCE_PIXELS,
@@ -56,16 +57,11 @@ __all__ = [
 ]
 
 
-TOUCH_PADS: tuple[str, ...] = tuple(b.name for b in ers7.BUTTONS if b.kind == "touch")
 BACK_PADS: tuple[str, ...] = tuple(n for n in TOUCH_PADS if n.startswith("back"))
 SWITCHES: tuple[str, ...] = tuple(b.name for b in ers7.BUTTONS if b.kind == "switch")
 DISTANCES: tuple[str, ...] = tuple(s.name for s in ers7.SENSORS if s.unit == "cm")
 ACCEL: tuple[str, ...] = tuple(s.name for s in ers7.SENSORS if s.unit == "m/s2")
 JOINTS: tuple[str, ...] = ers7.URBI_JOINT_ORDER
-# Sony's touch hysteresis per pad: (off below, on at or above).
-_TOUCH_THRESHOLDS = {
-    n: (ers7.device(n).off_threshold, ers7.device(n).on_threshold) for n in TOUCH_PADS
-}
 
 _NAN = math.nan
 _DEFER_MAX = 32  # deferred camera frames kept at most (~100 kB of JPEG) before one is decoded
@@ -626,9 +622,7 @@ class Perception:
         t = float(frame.robot_time)
         for name, value in frame.touch.items():
             if name in self._touch and math.isfinite(value):
-                off, on = _TOUCH_THRESHOLDS[name]
-                # on at >= on_threshold, off again below off_threshold
-                self._touch[name] = value >= (off if self._touch[name] else on)
+                self._touch[name] = pad_pressed(name, value, self._touch[name])
         if any(self._touch[n] for n in BACK_PADS):
             self._back_touch_time = t
         _merge(self._buttons, frame.buttons, bool)  # type: ignore[arg-type]

@@ -44,7 +44,9 @@ __all__ = [
     "AUDIO_TOPIC",
     "CAMERA_JPEG_TOPIC",
     "CAMERA_RAW_TOPIC",
+    "DERIVED_TOPICS",
     "FORMAT",
+    "LEDS_TOPIC",
     "LOG_TOPIC",
     "META_SUFFIX",
     "NS",
@@ -56,6 +58,9 @@ __all__ = [
     "SCHEMAS",
     "SENSORS_TOPIC",
     "STREAM_TOPICS",
+    "TF_TOPIC",
+    "TOUCH_TOPIC",
+    "WORLD_FRAME",
     "BadRecording",
     "Record",
     "Schema",
@@ -68,7 +73,9 @@ __all__ = [
     "decode_foxglove",
     "encode",
     "event_message",
+    "ground_truth_record",
     "json_record",
+    "led_record",
     "log_record",
     "observation_from_message",
     "observation_message",
@@ -77,6 +84,7 @@ __all__ = [
     "sensors_message",
     "stamp",
     "to_ns",
+    "touch_record",
 ]
 
 CAMERA_JPEG_TOPIC = "/camera/compressed"
@@ -108,6 +116,15 @@ AUDIO_META_TOPIC = AUDIO_TOPIC + META_SUFFIX
 STREAM_TOPICS = frozenset(
     {CAMERA_JPEG_TOPIC, CAMERA_RAW_TOPIC, SENSORS_TOPIC, AUDIO_TOPIC, OBSERVATION_TOPIC}
 )
+#: The emulator's ground truth (``foxglove.FrameTransforms``; only where the pose is known),
+#: the touch sensors' presses and releases, and the LED commands sent (``aibo.Touch``,
+#: ``aibo.Led``): derived by :mod:`aibo_driver.recording.derived`, not streams of the robot.
+TF_TOPIC = "/tf"
+TOUCH_TOPIC = "/touch"
+LEDS_TOPIC = "/leds"
+DERIVED_TOPICS = frozenset({TF_TOPIC, TOUCH_TOPIC, LEDS_TOPIC})
+#: The parent frame of every ``/tf`` transform: the room's floor (x east, y north, z up).
+WORLD_FRAME = "world"
 #: Topics the recorder writes itself: a brain's events go elsewhere.
 RESERVED_TOPICS = STREAM_TOPICS | {
     CAMERA_JPEG_TOPIC + META_SUFFIX,
@@ -210,6 +227,27 @@ SCHEMAS: dict[str, dict] = {
         {
             "robot_time": _ROBOT_TIME,
             **{k.replace(".", "_"): {"type": ["number", "null"]} for k in PERCEPTION_FIELDS},
+        },
+    ),
+    "aibo.Touch": _schema(
+        "aibo.Touch",
+        "A touch sensor pressed or released (Sony's on/off hysteresis on the head and back "
+        "pads; the chin is a switch)",
+        {
+            "robot_time": _ROBOT_TIME,
+            "sensor": {"type": "string", "description": "headSensor, chinSensor, backSensorF..."},
+            "event": {"enum": ["press", "release"]},
+            "value": {"type": "number", "description": "the reading: raw AD, or 0/1 (chin)"},
+            "held": {"type": ["number", "null"], "minimum": 0, "description": "s pressed"},
+        },
+    ),
+    "aibo.Led": _schema(
+        "aibo.Led",
+        "An LED command as the driver sent it (the value after clamping)",
+        {
+            "robot_time": _ROBOT_TIME,
+            "led": {"type": "string", "description": "the ERS-7 LED (ledF1, ledBFC...)"},
+            "value": {"type": "number", "minimum": 0, "maximum": 1},
         },
     ),
     "aibo.Event": _schema(
@@ -393,6 +431,72 @@ def audio_records(chunk: AudioChunk) -> list[Record]:
         Record(AUDIO_META_TOPIC, "aibo.AudioMeta", ns, encode(meta), seq),
         Record(AUDIO_TOPIC, "foxglove.RawAudio", ns, sound.encode(), seq),
     ]
+
+
+def ground_truth_record(truth: Any, seq: int = 0) -> Record:
+    """The emulator's ground truth (an :class:`emulator.world.simulation.GroundTruth`: its
+    ``time_ms`` and ``frames``, name -> ((x, y, z) m, (x, y, z, w))) as one
+    ``foxglove.FrameTransforms`` on :data:`TF_TOPIC`: each frame a child of
+    :data:`WORLD_FRAME`, stamped at the world's robot time. Raises
+    :class:`~aibo_driver.errors.InvalidCommand` if the time is not an integer >= 0 ms or a frame
+    is not three finite numbers and a unit quaternion."""
+    time_ms = getattr(truth, "time_ms", None)
+    frames = getattr(truth, "frames", None)
+    if isinstance(time_ms, bool) or not isinstance(time_ms, int) or time_ms < 0:
+        raise InvalidCommand(f"a ground truth's time must be an integer >= 0 ms: {time_ms!r}")
+    if not isinstance(frames, Mapping) or not frames:
+        raise InvalidCommand("a ground truth needs a mapping of frames")
+    fox = _fox()
+    ns = time_ms * 1_000_000
+    transforms = []
+    for name, pose in frames.items():
+        try:
+            (x, y, z), (qx, qy, qz, qw) = pose
+            values = [float(v) for v in (x, y, z, qx, qy, qz, qw)]
+        except (TypeError, ValueError):
+            what = f"frame {name!r}: not ((x, y, z), (x, y, z, w)): {pose!r}"
+            raise InvalidCommand(what) from None
+        if not all(math.isfinite(v) for v in values) or abs(math.hypot(*values[3:]) - 1) > 1e-6:
+            raise InvalidCommand(f"frame {name!r}: not finite or not a unit quaternion: {pose!r}")
+        transforms.append(
+            fox.FrameTransform(
+                timestamp=_fox_time(ns),
+                parent_frame_id=WORLD_FRAME,
+                child_frame_id=str(name),
+                translation=fox.Vector3(x=values[0], y=values[1], z=values[2]),
+                rotation=fox.Quaternion(x=values[3], y=values[4], z=values[5], w=values[6]),
+            )
+        )
+    data = fox.FrameTransforms(transforms=transforms).encode()
+    return Record(TF_TOPIC, "foxglove.FrameTransforms", ns, data, seq)
+
+
+def touch_record(edge: Any, seq: int = 0) -> Record:
+    """A :class:`~aibo_driver.perception.touch.TouchEdge` as an ``aibo.Touch`` on
+    :data:`TOUCH_TOPIC`. Raises :class:`~aibo_driver.errors.InvalidCommand` if its robot time
+    is negative or not finite."""
+    msg = {
+        "timestamp": _stamp(edge.robot_time),
+        "robot_time": float(edge.robot_time),
+        "sensor": str(edge.sensor),
+        "event": "press" if edge.pressed else "release",
+        "value": float(edge.value),
+        "held": _num(edge.held),
+    }
+    return json_record(TOUCH_TOPIC, "aibo.Touch", msg, seq)
+
+
+def led_record(robot_time: float, led: str, value: float, seq: int = 0) -> Record:
+    """An LED command (``led`` set to ``value``, 0..1, at ``robot_time``) as an ``aibo.Led``
+    on :data:`LEDS_TOPIC`. Raises :class:`~aibo_driver.errors.InvalidCommand` if the robot
+    time is negative or not finite."""
+    msg = {
+        "timestamp": _stamp(robot_time),
+        "robot_time": float(robot_time),
+        "led": str(led),
+        "value": float(value),
+    }
+    return json_record(LEDS_TOPIC, "aibo.Led", msg, seq)
 
 
 #: :mod:`logging` levels -> foxglove.Log levels (names of foxglove-sdk's LogLevel).

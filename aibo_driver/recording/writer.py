@@ -1,8 +1,10 @@
 """Recording every stream of a robot to MCAP, with schemas Foxglove opens.
 
 A :class:`Recorder` reads a robot through the Robot API, like any other consumer, and writes one
-MCAP message per camera frame, sensor frame, microphone chunk and observation, plus whatever
-events the brain adds (:meth:`Recorder.write_event`). The topics, schemas and message encodings
+MCAP message per camera frame, sensor frame, microphone chunk and observation, the touch
+events, LED commands and (on an embedded emulator) ground-truth poses derived from them
+(:mod:`aibo_driver.recording.derived`), plus whatever events the brain adds
+(:meth:`Recorder.write_event`). The topics, schemas and message encodings
 are :mod:`aibo_driver.recording.messages` (re-exported here); RECORDING.md is the reference.
 
 The file is written in chunks and flushed at least every ``flush_interval`` seconds (PC time or
@@ -41,10 +43,12 @@ from typing import TYPE_CHECKING, Any, BinaryIO
 from mcap.writer import CompressionType, Writer
 
 from aibo_driver.errors import AiboError, BadArgument, InvalidCommand, Timeout, Unsupported
+from aibo_driver.recording.derived import Derived
 from aibo_driver.recording.messages import (
     AUDIO_TOPIC,
     CAMERA_JPEG_TOPIC,
     CAMERA_RAW_TOPIC,
+    DERIVED_TOPICS,
     FORMAT,
     LOG_TOPIC,
     NS,
@@ -145,8 +149,11 @@ class Recorder:
     """Writes every stream of ``robot`` to the MCAP file ``path`` (see the module docstring).
 
     ``observations``: also record ``robot.observe()`` after each capture (lockstep) or each sensor
-    frame (real time). ``compression``: ``zstd`` (default), ``lz4`` or ``none``. The file starts
-    with the robot's current state (one capture at construction).
+    frame (real time). ``derived``: also record ``/touch``, ``/leds`` and, where the emulator's
+    ground truth is known, ``/tf`` (:mod:`aibo_driver.recording.derived`); a recorder fed by a
+    :class:`~aibo_driver.view.publisher.StreamTap` leaves them to the tap (``derived=False``).
+    ``compression``: ``zstd`` (default), ``lz4`` or ``none``. The file starts with the robot's
+    current state (one capture at construction).
 
     ``segment_seconds`` (robot time) and/or ``segment_bytes``: ``path`` is a directory (made if
     missing) of segments ``NAME_0000.mcap``, ... and ``manifest.json``; :attr:`segments` lists
@@ -166,6 +173,7 @@ class Recorder:
         *,
         url: str | None = None,
         observations: bool = True,
+        derived: bool = True,
         compression: str = "zstd",
         chunk_size: int = 1 << 20,
         flush_interval: float = 1.0,
@@ -188,6 +196,7 @@ class Recorder:
         self._robot = robot
         self.path = os.fspath(path)
         self._observations = observations
+        self._derive = derived
         self._flush_interval = flush_interval
         self._chunk_size = chunk_size
         self._compression = compression
@@ -257,6 +266,7 @@ class Recorder:
         self._stop = threading.Event()
         self._threads: list[threading.Thread] = []
         self._closed = False
+        self._extras: Derived | None = None
         self.start_time = float(robot.time())
         from aibo_driver.perception.perceiver import (
             Observation,  # here, so the codecs above load without OpenCV
@@ -275,6 +285,8 @@ class Recorder:
         self._flushed_ns = to_ns(self.start_time)
         self._start_segment(to_ns(self.start_time))
         self._write_manifest()
+        if self._derive:
+            self._extras = Derived(robot, emit=self._write_derived)
         self.capture()
 
     def _start_segment(self, start_ns: int) -> None:
@@ -435,11 +447,19 @@ class Recorder:
         the live viewer this way). Thread-safe. Raises
         :class:`~aibo_driver.errors.InvalidCommand` if its topic is one the recorder writes
         itself, its schema is unknown or the recorder is closed."""
-        if record.topic in RESERVED_TOPICS:
+        if record.topic in RESERVED_TOPICS or (
+            self._extras is not None and record.topic in DERIVED_TOPICS
+        ):
             raise InvalidCommand(f"{record.topic} is written by the recorder itself")
         schema_of(record.schema)
         with self._lock:
             self._write(record)
+
+    def _write_derived(self, *records: Record) -> None:
+        """Write what :class:`Derived` made (each record on its own: another log time)."""
+        with self._lock:
+            for record in records:
+                self._write(record)
 
     def write_log(self, record: logging.LogRecord) -> None:
         """Record a :mod:`logging` record as a ``foxglove.Log`` line on ``/log``, stamped with
@@ -522,6 +542,8 @@ class Recorder:
         if image is not None and image is not self._last_camera:
             self.write_camera(image)
             written += 1
+            if self._extras is not None:
+                self._write_derived(*self._extras.camera(image))
         for chunk in robot.audio(timeout=0):
             self.write_audio(chunk)
             written += 1
@@ -532,6 +554,8 @@ class Recorder:
         if frame is not None and frame is not self._last_sensors:
             self.write_sensors(frame)
             written += 1
+            if self._extras is not None:
+                self._write_derived(*self._extras.sensors(frame))
         if written and self._observations:
             self.write_observation(robot.observe())
             written += 1
@@ -604,6 +628,8 @@ class Recorder:
             if self._stop.is_set():
                 return
             self.write_sensors(frame)
+            if self._extras is not None:
+                self._write_derived(*self._extras.sensors(frame))
             if obs is not None:
                 self.write_observation(obs)
 
@@ -611,6 +637,8 @@ class Recorder:
         frame = self._robot.wait_camera(timeout=0.25)
         if frame is not None and frame is not self._last_camera and not self._stop.is_set():
             self.write_camera(frame)
+            if self._extras is not None:
+                self._write_derived(*self._extras.camera(frame))
 
     def _audio_loop(self) -> None:
         for chunk in self._robot.audio(timeout=0.25):
@@ -646,6 +674,8 @@ class Recorder:
         """Stop the threads, write the summary and close the file (the open segment, and mark
         the manifest finished) (idempotent). The robot stays open: the recorder does not own
         it."""
+        if self._extras is not None:
+            self._extras.close()
         self._stop.set()
         for thread in self._threads:
             thread.join(timeout=5.0)

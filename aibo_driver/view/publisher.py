@@ -13,7 +13,8 @@ The tap also runs its own :class:`~aibo_driver.perception.perceiver.Perception` 
 it hands out and publishes the pink-pixel count and the sound levels on ``/perception``
 (:data:`PERCEPTION_TOPIC`): the same measurement a brain's skills make on the same frames,
 without calling the robot's ``observe()`` (which would change what a brain's next
-observation hears).
+observation hears), and :class:`~aibo_driver.recording.derived.Derived`'s ``/touch``,
+``/leds`` and (where the emulator's ground truth is known) ``/tf``.
 """
 
 from __future__ import annotations
@@ -26,6 +27,7 @@ from collections.abc import Sequence
 from typing import TYPE_CHECKING, Any, Protocol
 
 from aibo_driver.errors import AiboError
+from aibo_driver.recording.derived import Derived
 from aibo_driver.recording.messages import (
     PERCEPTION_FIELDS,
     PERCEPTION_TOPIC,
@@ -82,11 +84,17 @@ class ViewSink:
 class StreamTap:
     """Reads ``robot``'s streams in three threads and hands each new frame to every sink in
     ``sinks`` (see the module docstring); :meth:`close` stops them. ``perception``: also
-    publish ``/perception``. A sink that raises is logged and skipped for that frame.
-    :attr:`counts` has the frames handed out per stream."""
+    publish ``/perception``; ``derived``: also ``/touch``, ``/leds`` and ``/tf``. A sink that
+    raises is logged and skipped for that frame. :attr:`counts` has the frames handed out per
+    stream."""
 
     def __init__(
-        self, robot: RobotAPI, sinks: Sequence[Sink], *, perception: bool = True
+        self,
+        robot: RobotAPI,
+        sinks: Sequence[Sink],
+        *,
+        perception: bool = True,
+        derived: bool = True,
     ) -> None:
         self._robot = robot
         self._sinks = list(sinks)
@@ -99,6 +107,7 @@ class StreamTap:
             self._perception = Perception()
         subscribe = getattr(robot, "subscribe_audio", None)
         self._audio_sub = subscribe() if subscribe is not None else None
+        self._extras = Derived(robot, emit=self._record) if derived else None
         self.counts = {"camera": 0, "sensors": 0, "audio": 0}
         self.errors = 0
         self._threads = [
@@ -132,12 +141,18 @@ class StreamTap:
                 if self.errors <= 20:
                     log.warning("view: a sink refused a frame: %s", err)
 
+    def _record(self, record: Record) -> None:
+        self._hand("write_record", record)
+
     def _camera(self) -> None:
         frame = self._robot.wait_camera(timeout=0.25)
         if frame is None or self._stop.is_set():
             return
         self.counts["camera"] += 1
         self._hand("write_camera", frame)
+        if self._extras is not None:
+            for record in self._extras.camera(frame):
+                self._record(record)
         if self._perception is not None:
             with self._perception_lock:
                 try:
@@ -151,6 +166,9 @@ class StreamTap:
             return
         self.counts["sensors"] += 1
         self._hand("write_sensors", frame)
+        if self._extras is not None:
+            for record in self._extras.sensors(frame):
+                self._record(record)
         if self._perception is None:
             return
         with self._perception_lock:
@@ -177,6 +195,8 @@ class StreamTap:
 
     def close(self) -> None:
         """Stop the threads (idempotent; waits up to 2 s for each)."""
+        if self._extras is not None:
+            self._extras.close()
         self._stop.set()
         deadline = time.monotonic() + 2.0
         for thread in self._threads:

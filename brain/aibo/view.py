@@ -120,8 +120,9 @@ def watcher(
             if view is not None:
                 sinks.append(ViewSink(view))
             if record is not None:
-                # No observations: the recorder must not call the brain's robot.observe().
-                rec = Recorder(robot, record, url=url, observations=False)
+                # No observations: the recorder must not call the brain's robot.observe(); the
+                # tap derives /touch, /leds and /tf for every sink.
+                rec = Recorder(robot, record, url=url, observations=False, derived=False)
                 stack.callback(rec.close)
                 sinks.append(rec)
             tap = StreamTap(robot, sinks)
@@ -135,8 +136,12 @@ def layout() -> str:
     """The Foxglove layout shipped as ``docs/foxglove/aibo-layout.json`` (built with
     foxglove-sdk's layout model): the camera, pink pixels against the hill-climbed ball
     threshold, sound levels against the sound threshold, the intrinsic reward of each salient
-    event, the abstract state as a table, and the log."""
+    event, the abstract state as a table, the room in 3D from the emulator's ground truth
+    (``/tf``), the touch sensors' presses and releases, and the log."""
     import foxglove.layouts as fl
+
+    from aibo_driver.perception.touch import TOUCH_SENSORS
+    from aibo_driver.recording.messages import TOUCH_TOPIC, WORLD_FRAME
 
     def plot(title: str, *series: tuple[str, str]) -> Any:
         return fl.PlotPanel(title=title, config=fl.PlotConfig(paths=[
@@ -156,6 +161,13 @@ def layout() -> str:
                   ("/brain/salient.intrinsic_reward", "intrinsic reward"))
     state = fl.TablePanel(title="abstract state", config=fl.TableConfig(topic_path="/brain/state"))
     logs = fl.LogPanel(title="log", config=fl.LogConfig(topic_to_render="/log"))
+    # /tf: the emulator's ground truth (absent on a real robot: the panel stays empty)
+    room = fl.ThreeDeePanel(title="the room (emulator ground truth, /tf)", config=fl.ThreeDeeConfig(
+        fixed_frame=WORLD_FRAME, follow_tf=WORLD_FRAME, follow_mode="follow-none"))
+    touch = fl.StateTransitionsPanel(title="touch", config=fl.StateTransitionsConfig(paths=[
+        fl.StateTransitionsSeries(value=f'{TOUCH_TOPIC}{{sensor=="{name}"}}.event', label=name,
+                                  enabled=True, timestamp_method="receiveTime")
+        for name in TOUCH_SENSORS]))
 
     def split(direction: str, *items: tuple[float, Any]) -> Any:
         return fl.SplitContainer(direction=direction, items=[
@@ -163,8 +175,8 @@ def layout() -> str:
 
     return fl.Layout(content=split(
         "row",
-        (1.0, split("column", (2.0, camera), (1.0, state), (1.0, logs))),
-        (1.2, split("column", (1.0, pink), (1.0, sound), (1.0, reward))),
+        (1.0, split("column", (2.0, camera), (2.0, room), (1.0, state))),
+        (1.2, split("column", (1.0, pink), (1.0, sound), (1.0, reward), (1.0, touch), (1.0, logs))),
     )).to_json()
 
 

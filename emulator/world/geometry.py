@@ -30,6 +30,7 @@ __all__ = [
     "closer",
     "head_frame",
     "offsets",
+    "quaternion",
     "room_hit",
     "rot_pitch",
     "rot_z",
@@ -73,6 +74,29 @@ def head_frame(
     r_neck = r_body @ rot_pitch(neck)
     origin = p_body + r_body @ neck_base + r_neck @ neck_up
     return origin, r_neck @ rot_z(head_pan) @ rot_pitch(head_tilt)
+
+
+def quaternion(r: np.ndarray) -> tuple[float, float, float, float]:
+    """The unit quaternion ``(x, y, z, w)`` (``w >= 0``) of the rotation matrix ``r``
+    (Shepperd's method: the largest of the four squares is taken first, so it stays accurate
+    for every angle)."""
+    m = np.asarray(r, dtype=float)
+    trace = m[0, 0] + m[1, 1] + m[2, 2]
+    if trace > max(m[0, 0], m[1, 1], m[2, 2]):
+        s = 2.0 * math.sqrt(1.0 + trace)
+        q = ((m[2, 1] - m[1, 2]) / s, (m[0, 2] - m[2, 0]) / s, (m[1, 0] - m[0, 1]) / s, s / 4)
+    elif m[0, 0] >= m[1, 1] and m[0, 0] >= m[2, 2]:
+        s = 2.0 * math.sqrt(max(1.0 + m[0, 0] - m[1, 1] - m[2, 2], 0.0))
+        q = (s / 4, (m[0, 1] + m[1, 0]) / s, (m[0, 2] + m[2, 0]) / s, (m[2, 1] - m[1, 2]) / s)
+    elif m[1, 1] >= m[2, 2]:
+        s = 2.0 * math.sqrt(max(1.0 - m[0, 0] + m[1, 1] - m[2, 2], 0.0))
+        q = ((m[0, 1] + m[1, 0]) / s, s / 4, (m[1, 2] + m[2, 1]) / s, (m[0, 2] - m[2, 0]) / s)
+    else:
+        s = 2.0 * math.sqrt(max(1.0 - m[0, 0] - m[1, 1] + m[2, 2], 0.0))
+        q = ((m[0, 2] + m[2, 0]) / s, (m[1, 2] + m[2, 1]) / s, s / 4, (m[1, 0] - m[0, 1]) / s)
+    norm = math.copysign(math.sqrt(sum(v * v for v in q)), q[3] or 1.0)
+    x, y, z, w = (float(v / norm) for v in q)
+    return (x, y, z, w)
 
 
 def offsets(cfg: RoomConfig) -> tuple[np.ndarray, ...]:

@@ -41,6 +41,7 @@ from __future__ import annotations
 import logging
 import math
 from collections.abc import Callable
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -50,16 +51,33 @@ from emulator.world.body import SIT, STAND, Body, Pose, number
 from emulator.world.camera import Camera
 from emulator.world.config import RoomConfig
 from emulator.world.experimenter import Experimenter
+from emulator.world.geometry import quaternion
 from emulator.world.room import Room
 from emulator.world.sensing import Sensing, ball_xyz
 from protocols import ers7
 from protocols.errors import BadArgument, UnknownName
 
-__all__ = ["SIT", "STAND", "World", "check_light", "check_seed"]
+__all__ = ["SIT", "STAND", "GroundTruth", "World", "check_light", "check_seed"]
 
 log = logging.getLogger(__name__)
 
 _FRAME_MS = round(ers7.TIMING.frame * 1000)
+# The camera's optical frame (x image right, y image down, z along the view, the convention of
+# Foxglove's and ROS's camera models) in the camera columns (view, image left, image up).
+_OPTICAL = np.array(((0.0, 0.0, 1.0), (-1.0, 0.0, 0.0), (0.0, -1.0, 0.0)))
+
+
+@dataclass(frozen=True, slots=True)
+class GroundTruth:
+    """Where everything is at robot time ``time_ms``: each frame's origin (m) and rotation (unit
+    quaternion ``x, y, z, w``) in the room's frame (:mod:`emulator.world.geometry`: the floor,
+    x east, y north, z up). Frames: ``body`` (the trunk centre; x forward, y left, z up),
+    ``head`` (the nod joint), ``camera`` (optical: x image right, y image down, z the view),
+    ``ball`` (its centre), ``speaker`` (the tone box's centre) and ``experimenter`` (where they
+    stand, on the floor). Plain floats: it crosses threads and processes as it is."""
+
+    time_ms: int
+    frames: dict[str, tuple[tuple[float, float, float], tuple[float, float, float, float]]]
 
 
 def check_seed(seed: int) -> int:
@@ -326,6 +344,32 @@ class World:
     def camera_pose(self) -> tuple[np.ndarray, np.ndarray]:
         """The camera's position and rotation (columns: view direction, image left, image up)."""
         return self._pose()[2]
+
+    def ground_truth(self) -> GroundTruth:
+        """The robot's, its head's and camera's, the ball's, the speaker's and the
+        experimenter's poses now (see :class:`GroundTruth`); for tools that show the room
+        (``aibo record``, ``aibo view``), never for a robot's decisions."""
+        body, head, camera, _ = self._pose()
+        cfg = self.config
+        sx, sy = cfg.speaker_position
+        ex, ey = cfg.experimenter_position
+        still = (0.0, 0.0, 0.0, 1.0)
+
+        def frame(origin: np.ndarray, rotation: np.ndarray) -> tuple:
+            x, y, z = (float(v) for v in origin)
+            return (x, y, z), quaternion(rotation)
+
+        return GroundTruth(
+            self._time_ms,
+            {
+                "body": frame(*body),
+                "head": frame(*head),
+                "camera": frame(camera[0], camera[1] @ _OPTICAL),
+                "ball": (tuple(float(v) for v in self._ball_xyz()), still),
+                "speaker": ((float(sx), float(sy), cfg.speaker_size[2] / 2), still),
+                "experimenter": ((float(ex), float(ey), 0.0), still),
+            },
+        )
 
     @property
     def ball_position(self) -> tuple[float, float]:

@@ -25,7 +25,10 @@ _EXPECTED = {
     "foxglove.RawImage": {"frame_id": "camera", "encoding": "8UC3"},
     "foxglove.RawAudio": {"format": "pcm-s16", "sample_rate": 16000, "number_of_channels": 2},
     "foxglove.Log": {},
+    "foxglove.FrameTransforms": {},
 }
+# The emulator's ground truth on /tf: these frames, each a child of the room's.
+_FRAMES = {"body", "head", "camera", "ball", "speaker", "experimenter"}
 
 
 def _official(name):
@@ -36,13 +39,25 @@ def _official(name):
 
 @pytest.fixture(scope="module")
 def recordings(tmp_path_factory):
-    """`aibo record` for 10 s of the lockstep emulator (JPEG), and 2 s of raw YCbCr frames."""
+    """`aibo record` for 10 s of the lockstep emulator (JPEG), and 2 s of raw YCbCr frames; and
+    2 s recorded through the API while the head, chin and back are touched and an LED set."""
+    from aibo_driver import connect
+    from aibo_driver.recording.writer import Recorder
+
     root = tmp_path_factory.mktemp("official")
-    jpeg, raw = root / "out.mcap", root / "raw.mcap"
+    jpeg, raw, touched = root / "out.mcap", root / "raw.mcap", root / "touched.mcap"
     assert cli.main(["emulator://?lockstep=1&seed=2", str(jpeg), "--seconds", "10"]) == 0
     url = "emulator://?lockstep=1&seed=2&camera=YCbCr&resolution=2"
     assert cli.main([url, str(raw), "--seconds", "2"]) == 0
-    return jpeg, raw
+    with connect("emulator://?lockstep=1&seed=3") as robot, Recorder(robot, touched) as rec:
+        rec.advance(0.3)
+        for pad, seconds in (("headSensor", 0.3), ("chinSensor", 0.2), ("backSensorM", 0.5)):
+            robot.emulator.with_world(lambda w, p=pad, s=seconds: w.press(p, s))
+        rec.advance(1.0)
+        robot.set_led("ledF1", 0.7)
+        robot.set_led("ledBFC", 2.0)  # clamped to 1 before it goes out, and so recorded
+        rec.advance(0.7)
+    return jpeg, raw, touched
 
 
 def _read(path):
@@ -61,23 +76,34 @@ def test_every_foxglove_channel_is_the_official_schema(recordings):
             if not schema.name.startswith("foxglove."):
                 continue
             assert schema.encoding == "protobuf"
-            official = _official(schema.name).DESCRIPTOR
             files = descriptor_pb2.FileDescriptorSet.FromString(schema.data)
-            mine = next(f for f in files.file if f.package == "foxglove")
-            message = next(m for m in mine.message_type if m.name == official.name)
-            expected = descriptor_pb2.DescriptorProto()
-            official.CopyToProto(expected)
-            for field in (*message.field, *expected.field):
-                field.ClearField("json_name")  # protoc's default from the name, written or not
-            assert message == expected, f"{schema.name} is not the official definition"
+            # the message and every foxglove.* message it holds (FrameTransform, Vector3...)
+            mine = [m for f in files.file if f.package == "foxglove" for m in f.message_type]
+            assert schema.name.split(".")[1] in {m.name for m in mine}
+            for message in mine:
+                expected = descriptor_pb2.DescriptorProto()
+                _official(f"foxglove.{message.name}").DESCRIPTOR.CopyToProto(expected)
+                for field in (*message.field, *expected.field):
+                    field.ClearField("json_name")  # protoc's default from the name, or not
+                assert message == expected, f"{message.name} is not the official definition"
         for schema, channel, message in messages:
             if not schema.name.startswith("foxglove."):
                 continue
             assert channel.message_encoding == "protobuf"
             decoded = _official(schema.name).FromString(message.data)
             assert len(UnknownFieldSet(decoded)) == 0, "a field the official schema lacks"
-            stamp = decoded.timestamp
-            assert stamp.seconds * NS + stamp.nanos == message.log_time == message.publish_time
+            stamps = [t.timestamp for t in decoded.transforms] if schema.name.endswith(
+                "FrameTransforms") else [decoded.timestamp]
+            assert stamps
+            for stamp in stamps:
+                assert stamp.seconds * NS + stamp.nanos == message.log_time == message.publish_time
+            if schema.name == "foxglove.FrameTransforms":
+                assert channel.topic == "/tf"
+                assert {t.child_frame_id for t in decoded.transforms} == _FRAMES
+                for t in decoded.transforms:
+                    q = t.rotation
+                    assert t.parent_frame_id == "world"
+                    assert q.x**2 + q.y**2 + q.z**2 + q.w**2 == pytest.approx(1.0)
             for field, value in _EXPECTED[schema.name].items():
                 assert getattr(decoded, field) == value, (schema.name, field)
             if schema.name == "foxglove.CompressedImage":
@@ -86,7 +112,10 @@ def test_every_foxglove_channel_is_the_official_schema(recordings):
                 assert decoded.step == 3 * decoded.width
                 assert len(decoded.data) == decoded.step * decoded.height
             seen.add(schema.name)
-    assert seen >= {"foxglove.CompressedImage", "foxglove.RawImage", "foxglove.RawAudio"}
+    assert seen >= {
+        "foxglove.CompressedImage", "foxglove.RawImage", "foxglove.RawAudio",
+        "foxglove.FrameTransforms",
+    }
 
 
 def test_json_channels_match_their_schemas_and_log_times_never_go_back(recordings):
@@ -144,3 +173,55 @@ def test_the_new_files_replay(recordings):
         chunks = list(robot.audio(timeout=0))
         assert chunks and all(c.samples.dtype == np.int16 for c in chunks)
         assert robot.stats.protocol_errors == 0
+
+
+def test_the_pose_is_the_emulators_at_10_hz_on_the_camera_times(recordings):
+    from emulator.world.config import RoomConfig
+
+    _, messages = _read(recordings[0])
+    poses = [(m.log_time, _official(s.name).FromString(m.data)) for s, _, m in messages
+             if s.name == "foxglove.FrameTransforms"]
+    cameras = {m.log_time for _, c, m in messages if c.topic == "/camera/compressed"}
+    assert 95 <= len(poses) <= 101  # 10 s at 10 Hz, sampled with the 32 ms camera frames
+    assert {t for t, _ in poses} <= cameras  # lockstep: the world's time is the frame's
+    first = {t.child_frame_id: t for t in poses[0][1].transforms}
+    start = RoomConfig().robot_start
+    body = first["body"]
+    assert (body.translation.x, body.translation.y) == pytest.approx(start[:2], abs=0.01)
+    yaw = 2 * np.arctan2(body.rotation.z, body.rotation.w)
+    assert yaw == pytest.approx(start[2], abs=0.01)
+    assert (first["speaker"].translation.x, first["speaker"].translation.y) == pytest.approx(
+        RoomConfig().speaker_position)
+
+
+def test_touch_and_led_events(recordings):
+    _, messages = _read(recordings[2])
+    touch = [json.loads(m.data) for _, c, m in messages if c.topic == "/touch"]
+    leds = [json.loads(m.data) for _, c, m in messages if c.topic == "/leds"]
+    events = [(e["sensor"], e["event"]) for e in touch]
+    for pad in ("headSensor", "chinSensor", "backSensorM"):
+        assert events.count((pad, "press")) == 1 and events.count((pad, "release")) == 1
+    held = {e["sensor"]: e["held"] for e in touch if e["event"] == "release"}
+    assert held["chinSensor"] == pytest.approx(0.2, abs=0.05)
+    assert held["backSensorM"] == pytest.approx(0.5, abs=0.1)
+    assert all(e["held"] is None for e in touch if e["event"] == "press")
+    assert [(e["led"], e["value"]) for e in leds] == [("ledF1", 0.7), ("ledBFC", 1.0)]
+    assert 1.3 <= leds[0]["robot_time"] <= 1.4
+
+
+def test_no_pose_channel_without_a_known_pose(tmp_path):
+    """A child-process emulator, like a real robot, keeps its world to itself: no /tf."""
+    from aibo_driver import connect
+    from aibo_driver.recording.derived import Derived
+
+    out = tmp_path / "child.mcap"
+    assert cli.main(["emulator://?lockstep=1&process=1&seed=2", str(out), "--seconds", "1"]) == 0
+    summary, _ = _read(out)
+    topics = {c.topic for c in summary.channels.values()}
+    assert "/camera/compressed" in topics and "/sensors" in topics
+    assert "/tf" not in topics
+    assert "foxglove.FrameTransforms" not in {s.name for s in summary.schemas.values()}
+    with ReplayRobot(out, speed=None) as robot:
+        assert not Derived(robot).pose_known  # nor a replay
+    with connect("emulator://?lockstep=1&seed=2") as robot:
+        assert Derived(robot).pose_known

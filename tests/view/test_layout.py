@@ -5,7 +5,13 @@ import json
 import re
 from pathlib import Path
 
-from aibo_driver.recording.messages import PERCEPTION_FIELDS, PERCEPTION_TOPIC, RESERVED_TOPICS
+from aibo_driver.perception.touch import TOUCH_SENSORS
+from aibo_driver.recording.messages import (
+    DERIVED_TOPICS,
+    PERCEPTION_FIELDS,
+    PERCEPTION_TOPIC,
+    RESERVED_TOPICS,
+)
 from brain.aibo.view import TOPICS, layout
 
 SHIPPED = Path(__file__).resolve().parents[2] / "docs" / "foxglove" / "aibo-layout.json"
@@ -17,8 +23,10 @@ def test_the_shipped_layout_is_the_built_one():
 
 def test_every_panel_reads_a_published_topic_and_field():
     text = SHIPPED.read_text()
-    topics = set(re.findall(r'"(/[a-z_/]+)(?:\.|")', text))
-    known = RESERVED_TOPICS | {PERCEPTION_TOPIC, "/brain/state", *TOPICS.values()}
+    topics = set(re.findall(r'"(/[a-z_/]+)(?:\.|"|\{)', text))
+    known = RESERVED_TOPICS | DERIVED_TOPICS | {PERCEPTION_TOPIC, "/brain/state", *TOPICS.values()}
     assert topics and topics <= known, topics - known
     fields = set(re.findall(r'"/perception\.([a-z0-9_]+)"', text))
     assert fields <= {f.replace(".", "_") for f in PERCEPTION_FIELDS}
+    touched = re.findall(r'/touch\{sensor==\\"([A-Za-z]+)\\"\}\.event', text)
+    assert set(touched) == set(TOUCH_SENSORS)

@@ -179,3 +179,25 @@ def test_a_stuck_viewer_changes_nothing_and_its_queue_stays_bounded(tmp_path):
     assert grown < 64 * 2**20, f"the process grew {grown / 2**20:.0f} MiB while the viewer hung"
     assert after, "the viewer gets messages again once it reads"
     assert len(clients) == 1 and clients[0].dropped + clients[0].images_replaced > 0
+
+
+@pytest.mark.realtime
+def test_the_view_publishes_the_emulators_pose_at_10_hz(aibo_view):
+    from foxglove_schemas_protobuf.FrameTransforms_pb2 import FrameTransforms
+
+    async def scenario():
+        ws, session, subs = await open_session(aibo_view, ["foxglove.websocket.v1"], {"/tf"},
+                                               wait_for={"/tf"})
+        async with ws:
+            got = await receive(ws, subs, 3.0)
+        return session, got
+
+    session, got = _run(scenario())
+    tf = next(c for c in session.channels.values() if c["topic"] == "/tf")
+    assert (tf["schemaName"], tf["encoding"]) == ("foxglove.FrameTransforms", "protobuf")
+    poses = [FrameTransforms.FromString(m.data) for m in got if m.topic == "/tf"]
+    assert 20 <= len(poses) <= 32, f"{len(poses)} poses in 3 s (10 Hz of robot time)"
+    frames = {t.child_frame_id for t in poses[-1].transforms}
+    assert frames == {"body", "head", "camera", "ball", "speaker", "experimenter"}
+    times = [m.log_time for m in got if m.topic == "/tf"]
+    assert times == sorted(times) and len(set(times)) == len(times)
