@@ -25,6 +25,7 @@ from aibo_driver.recording.messages import (
     OBSERVATION_TOPIC,
     SCHEMAS,
     SENSORS_TOPIC,
+    TF_TOPIC,
     BadRecording,
     audio_from_message,
     audio_from_records,
@@ -81,14 +82,16 @@ def test_every_message_matches_its_schema_and_robot_time(short):
         AUDIO_TOPIC,
         AUDIO_TOPIC + META_SUFFIX,
         OBSERVATION_TOPIC,
+        TF_TOPIC,  # the embedded emulator's ground truth
         "/brain/option",
     }
     for m in messages:
         assert m.log_time == m.publish_time
         if m.schema.startswith("foxglove."):
             assert m.message_encoding == "protobuf"
-            stamp = decode_foxglove(m.schema, m.data).timestamp
-            assert m.log_time == stamp.seconds * 10**9 + stamp.nanos
+            decoded = decode_foxglove(m.schema, m.data)
+            stamps = [t.timestamp for t in getattr(decoded, "transforms", [decoded])]
+            assert stamps and all(m.log_time == s.seconds * 10**9 + s.nanos for s in stamps)
             continue
         msg = m.json()
         validate(msg, SCHEMAS[m.schema])
