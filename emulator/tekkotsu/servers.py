@@ -145,6 +145,12 @@ class _TcpServer:
 
     async def _session(self, conn: socket.socket) -> bool:
         """Serve one client; returns whether to listen again."""
+        # asyncio turns Nagle off only on sockets made with proto=IPPROTO_TCP, which these
+        # (socket(family, SOCK_STREAM)) are not. With Nagle on, a camera packet could wait for
+        # the client's delayed ACK (~40 ms of wall time, a dozen lockstep cycles, at random): a
+        # lockstep run was not reproducible. Link delays are the emulator's to model, not the
+        # host TCP stack's.
+        conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
         reader, writer = await asyncio.open_connection(sock=conn)
         self.writer = writer
         try:

@@ -71,6 +71,22 @@ def test_camera_frames_decode_in_both_formats(robot):
     assert frame.bgr().shape == (80, 104, 3)
 
 
+def test_each_lockstep_advance_brings_its_cycles_camera_frame(robot):
+    """A lockstep advance ends with the camera frame of its last cycle (the camera's ~30 fps
+    skips one cycle in 25), never an older one: the robot's camera socket must not hold a
+    frame back (Nagle's algorithm waiting for the driver's delayed ACK stalled it for ~40 ms
+    of wall time, a dozen lockstep cycles, at random)."""
+    robot.head(pan=0.0, tilt=-0.3, duration=None)  # a busy picture: big JPEGs
+    ages = []
+    for i in range(400):
+        robot.walk(0.0, 1.0 if i % 100 < 50 else -1.0)  # turning: each frame differs
+        robot.advance(CYCLE)
+        obs = robot.observe()
+        ages.append(obs.camera_age)
+    stale = [round(a, 3) for a in ages if not a <= CYCLE + 1e-6]
+    assert not stale, f"{len(stale)} of {len(ages)} advances without a fresh frame: {stale[:20]}"
+
+
 def test_walk_moves_the_robot_then_it_stops(robot):
     robot.motors_on()
     start = _pose(robot)
