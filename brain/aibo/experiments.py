@@ -35,6 +35,7 @@ from contextlib import AbstractContextManager
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
+from urllib.parse import parse_qsl, urlsplit
 
 import numpy as np
 
@@ -82,7 +83,9 @@ class ExperimentError(BadArgument):
 
 
 def robot_url(robot: str | None, seed: int, light: str) -> str:
-    """The URL to connect to: the default emulator with this seed and light, or ``robot``.
+    """The URL to connect to: the default emulator with this seed and light, or ``robot``; an
+    ``emulator://`` URL that names no ``seed`` or ``light`` gets this run's (each seed of a
+    sweep its own room, as with the default), one that names them keeps its own.
 
     Raises :class:`ExperimentError` if ``light`` is not "bright" or "dim".
     """
@@ -90,7 +93,15 @@ def robot_url(robot: str | None, seed: int, light: str) -> str:
         raise ExperimentError(f"light must be 'bright' or 'dim', got {light!r}")
     if robot is None:
         return DEFAULT_ROBOT.format(seed=seed, light=light)
-    return robot
+    parts = urlsplit(robot)
+    if parts.scheme.lower() != "emulator":
+        return robot
+    named = {key for key, _ in parse_qsl(parts.query, keep_blank_values=True)}
+    extra = [f"{key}={value}" for key, value in (("seed", seed), ("light", light))
+             if key not in named]
+    if not extra:
+        return robot
+    return robot + ("&" if parts.query else "" if robot.endswith("?") else "?") + "&".join(extra)
 
 
 def config_for(experiment: str, base: AiboConfig | None = None) -> AiboConfig:

@@ -157,6 +157,20 @@ def test_lighting_study_starts_both_lights_in_the_middle_of_the_climbers_range(
     assert other["ball_threshold"]["dim"][0] == [0, 3000.0]
 
 
+def test_an_emulator_url_without_a_seed_or_light_gets_the_runs() -> None:
+    from brain.aibo.experiments import robot_url
+
+    tek = "emulator://?firmware=tekkotsu&lockstep=1"
+    assert [robot_url(tek, s, "dim") for s in (0, 1)] == [
+        tek + "&seed=0&light=dim", tek + "&seed=1&light=dim"]
+    assert robot_url("emulator://", 4, "bright") == "emulator://?seed=4&light=bright"
+    assert robot_url("emulator://?seed=7&light=dim", 4, "bright") == "emulator://?seed=7&light=dim"
+    assert robot_url("urbi://aibo.local", 4, "bright") == "urbi://aibo.local"  # a real robot
+    assert robot_url(None, 2, "dim").endswith("seed=2&light=dim")
+    with pytest.raises(ExperimentError, match="light"):
+        robot_url(tek, 0, "dusk")
+
+
 def test_experiment_arguments_are_checked(tmp_path: Path) -> None:
     with pytest.raises(ExperimentError, match="options"):
         run_experiment("3", tmp_path, minutes=1.0)
