@@ -77,6 +77,11 @@ def _experiment_parser(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--cluster", metavar="ADDRESS", default=None,
                         help="run on Ray (the [cluster] extra): ray://HOST:PORT, or auto (the "
                         "cluster RAY_ADDRESS names, else a local Ray for this sweep)")
+    parser.add_argument("--without", action="append", default=[], metavar="EXPERIMENT",
+                        choices=["1", "2", "3", "lighting"],
+                        help="all: leave this experiment out (e.g. 1 for a change to learned "
+                        "options, which experiment 1 has none of; `aibo ablation --shared 1` "
+                        "then takes the baseline's); repeatable")
     parser.add_argument("--set", action="append", default=[], metavar="NAME=V1,V2",
                         help="sweep a parameter of the agent's configuration (e.g. imrl.alpha="
                         "0.1,0.3; learner.X is imrl.X); several --set: their product")
@@ -378,7 +383,7 @@ def _run_sweep(args: argparse.Namespace, out: Path) -> int:
     seeds = list(range(args.seed, args.seed + args.seeds))
     settings = parse_settings(args.set)
     sweep = plan(which, out, seeds, minutes=args.minutes, light=args.light, robot=args.robot,
-                 options_from=args.options_from, settings=settings)
+                 options_from=args.options_from, settings=settings, without=args.without)
     with contextlib.ExitStack() as stack:
         attach = _watching(args, stack)
         display = SweepProgress()
@@ -396,11 +401,13 @@ def _run_sweep(args: argparse.Namespace, out: Path) -> int:
             def at(sub: str, base: str = base) -> str:
                 return "/".join(p for p in (base, sub) if p)
 
-            print(f"\nacceptance{f' [{base}]' if base else ''} (medians over seeds):")
             s = result.summaries
-            for claim, held, figures in acceptance(s[at("exp1")], s[at("exp2")], s[at("exp3")],
-                                                   s[at("lighting")], args.minutes):
-                print(f"  [{'PASS' if held else 'FAIL'}] {claim}\n         {figures}")
+            if not args.without:  # the acceptance lines need every experiment
+                print(f"\nacceptance{f' [{base}]' if base else ''} (medians over seeds):")
+                for claim, held, figures in acceptance(s[at("exp1")], s[at("exp2")],
+                                                       s[at("exp3")], s[at("lighting")],
+                                                       args.minutes):
+                    print(f"  [{'PASS' if held else 'FAIL'}] {claim}\n         {figures}")
             print("\nfindings as effects over the seeds (aibo report):")
             print(report(out / base if base else out), end="")
             write_plots(out / base if base else out)

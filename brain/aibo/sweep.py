@@ -274,16 +274,27 @@ def plan(
     robot: str | None = None,
     options_from: str | os.PathLike[str] | None = None,
     settings: Sequence[Overrides] = ((),),
+    without: Sequence[str] = (),
 ) -> Sweep:
     """The sweep of experiment ``which`` ("1", "2", "3", "lighting" or "all": 1, 2, 3 with 2's
-    options and the lighting study) over ``seeds`` and parameter ``settings``.
+    options and the lighting study) over ``seeds`` and parameter ``settings``; ``without``
+    leaves experiments out of "all" (e.g. experiment 1 for a change to learned options, which
+    cannot touch it: ``aibo ablation --shared 1`` then takes the baseline's).
 
     Raises :class:`ExperimentError` for an unknown experiment, no seeds or a bad one, minutes
-    not > 0, a bad light, experiment 3 without ``options_from`` (or another with it), or an
-    ``options_from`` without options for a seed.
+    not > 0, a bad light, experiment 3 without ``options_from`` (or another with it), an
+    ``options_from`` without options for a seed, or ``without`` that is not a part of "all"
+    (or leaves out experiment 2 but not 3, whose options it learns).
     """
     if which not in (*EXPERIMENTS, "all"):
         raise ExperimentError(f"unknown experiment {which!r}; use one of {(*EXPERIMENTS, 'all')}")
+    without = sorted(set(without))
+    if without and which != "all":
+        raise ExperimentError("only `all` leaves experiments out")
+    if set(without) - set(EXPERIMENTS):
+        raise ExperimentError(f"unknown experiments to leave out: {without}; use {EXPERIMENTS}")
+    if "2" in without and "3" not in without:
+        raise ExperimentError("experiment 3 needs experiment 2's options: leave out both")
     seeds = list(seeds)
     if not seeds:
         raise ExperimentError("no seeds to run")
@@ -335,11 +346,15 @@ def plan(
                                      needs=(bright.name, dim.name))]
 
         if which == "all":
-            add("2", "exp2", one("2"))
-            add("1", "exp1", one("1"))
+            if "2" not in without:
+                add("2", "exp2", one("2"))
+            if "1" not in without:
+                add("1", "exp1", one("1"))
             exp2 = "/".join(p for p in (base, "exp2") if p)
-            add("3", "exp3", one("3", options=lambda seed, exp2=exp2: f"{exp2}/seed_{seed}"))
-            add("lighting", "lighting", lighting)
+            if "3" not in without:
+                add("3", "exp3", one("3", options=lambda seed, exp2=exp2: f"{exp2}/seed_{seed}"))
+            if "lighting" not in without:
+                add("lighting", "lighting", lighting)
         elif which == "lighting":
             add("lighting", "", lighting)
         elif which == "3":
@@ -351,7 +366,8 @@ def plan(
     spec = {"format": SWEEP_FORMAT, "experiment": which, "minutes": minutes, "light": light,
             "robot": robot,
             "options_from": str(Path(options_from).resolve()) if options_from else None,
-            "settings": [dict(s) for s in settings]}
+            "settings": [dict(s) for s in settings],
+            **({"without": without} if without else {})}
     return Sweep(Path(out), tuple(runs), groups, spec)
 
 

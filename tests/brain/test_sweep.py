@@ -140,6 +140,25 @@ def test_all_is_one_plan_with_experiment_3_after_its_experiment_2_run(tmp_path: 
         plan("3", tmp_path, [0])
 
 
+def test_all_can_leave_experiments_out(tmp_path: Path) -> None:
+    """An ablation of a change to learned options needs no experiment-1 runs (it has none)."""
+    sweep = plan("all", tmp_path, [0], minutes=1.0, without=["1", "lighting"],
+                 settings=parse_settings(["imrl.interrupt_options=true"]))
+    assert {r.name for r in sweep.runs} == {"imrl.interrupt_options=true/exp2/seed_0",
+                                            "imrl.interrupt_options=true/exp3/seed_0"}
+    assert sweep.spec["without"] == ["1", "lighting"]
+    assert "without" not in plan("all", tmp_path, [0]).spec  # a whole sweep's spec as before
+    out = tmp_path / "only1"
+    assert cli.main(["all", "--seeds", "1", "--minutes", "0.1", "--out", str(out), "--without",
+                     "2", "--without", "3", "--without", "lighting"]) == 0
+    assert sorted(p.name for p in out.iterdir() if p.is_dir()) == ["exp1"]
+    for bad, match in ((dict(which="1", without=["3"]), "only `all`"),
+                       (dict(which="all", without=["4"]), "unknown experiments"),
+                       (dict(which="all", without=["2"]), "leave out both")):
+        with pytest.raises(ExperimentError, match=match):
+            plan(bad["which"], tmp_path, [0], without=bad["without"])
+
+
 # ----------------------------------------------------------------------------- the runner
 
 
