@@ -239,13 +239,19 @@ class Front:
         self._thread.join(5.0)
 
 
-def _note_server(text: str, channels: dict[int, str]) -> None:
-    """Advertised and removed channels (their schema names say which carry images)."""
+def _json_object(text: str) -> dict[str, Any] | None:
+    """A text frame as a JSON object, or None (the front only watches; the SDK judges frames)."""
     try:
         msg = json.loads(text)
     except ValueError:
-        return
-    if not isinstance(msg, dict):
+        return None
+    return msg if isinstance(msg, dict) else None
+
+
+def _note_server(text: str, channels: dict[int, str]) -> None:
+    """Advertised and removed channels (their schema names say which carry images)."""
+    msg = _json_object(text)
+    if msg is None:
         return
     if msg.get("op") == "advertise":
         for ch in msg.get("channels", []):
@@ -258,11 +264,8 @@ def _note_server(text: str, channels: dict[int, str]) -> None:
 
 def _note_client(text: str, subs: dict[int, int]) -> None:
     """The client's subscriptions (subscription id -> channel id)."""
-    try:
-        msg = json.loads(text)
-    except ValueError:
-        return
-    if not isinstance(msg, dict):
+    msg = _json_object(text)
+    if msg is None:
         return
     if msg.get("op") == "subscribe":
         for sub in msg.get("subscriptions", []):
