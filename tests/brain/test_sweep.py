@@ -223,6 +223,20 @@ def test_a_failed_run_is_reported_with_its_seed_and_traceback_and_the_sweep_goes
     assert again.skipped == 1 and list(again.failed) == ["seed_1"]
 
 
+def test_a_setting_whose_every_run_failed_still_gets_its_summary(tmp_path: Path) -> None:
+    options = tmp_path / "options" / "seed_1"
+    options.mkdir(parents=True)
+    (options / "options.json").write_text("{not json")
+    result = run_sweep(plan("3", tmp_path / "out", [1], minutes=0.2,
+                            options_from=tmp_path / "options",
+                            settings=parse_settings(["imrl.alpha=0.1,0.3"])), LocalPool(1))
+    assert sorted(result.failed) == ["imrl.alpha=0.1/seed_1", "imrl.alpha=0.3/seed_1"]
+    for alpha in ("0.1", "0.3"):
+        summary = json.loads((tmp_path / "out" / f"imrl.alpha={alpha}" / "summary.json")
+                             .read_text())
+        assert summary["seeds"] == [] and "cannot load options" in summary["failed"]["1"]
+
+
 def test_all_runs_experiment_3_after_2_and_the_lighting_study_from_its_own_start(
     tmp_path: Path, capsys: pytest.CaptureFixture[str],
 ) -> None:
