@@ -262,12 +262,29 @@ SCHEMAS: dict[str, dict] = {
 # ---------------------------------------------------------------------------- message codecs
 
 
+def _time_ns(robot_time: object) -> int | None:
+    """``robot_time`` (s) in MCAP nanoseconds, or None if it is not a number with
+    0 <= ns < 2**64 (MCAP's log time is a uint64; a huge int or 1e300 must not overflow)."""
+    if isinstance(robot_time, bool) or not isinstance(robot_time, int | float):
+        return None
+    try:
+        if not math.isfinite(robot_time) or robot_time < 0:
+            return None
+        ns = round(robot_time * NS)
+    except OverflowError:  # an int too large for a float
+        return None
+    return ns if ns < 1 << 64 else None
+
+
 def to_ns(robot_time: float) -> int:
     """Robot time (s) -> MCAP nanoseconds. Raises :class:`~aibo_driver.errors.InvalidCommand`
-    if it is negative or not finite."""
-    if not isinstance(robot_time, int | float) or not math.isfinite(robot_time) or robot_time < 0:
-        raise InvalidCommand(f"a recorded robot time must be finite and >= 0 s: {robot_time!r}")
-    return round(robot_time * NS)
+    if it is negative, not finite or beyond MCAP's uint64 nanoseconds."""
+    ns = _time_ns(robot_time)
+    if ns is None:
+        raise InvalidCommand(
+            f"a recorded robot time must be finite, >= 0 s and < 2**64 ns: {robot_time!r}"
+        )
+    return ns
 
 
 def stamp(robot_time: float) -> dict[str, int]:
@@ -566,8 +583,10 @@ class _Fields:
         value = self._get(key)
         if isinstance(value, bool) or not isinstance(value, int | float):
             raise BadRecording(f"{self.what}: {key} must be a number: {value!r}")
-        if not (math.isfinite(value) and value >= 0):
-            raise BadRecording(f"{self.what}: {key} must be a finite time >= 0 s: {value!r}")
+        if _time_ns(value) is None:
+            raise BadRecording(
+                f"{self.what}: {key} must be a finite time >= 0 s and < 2**64 ns: {value!r}"
+            )
         return float(value)
 
     def integer(self, key: str, minimum: int = 0, maximum: int = 1 << 63) -> int:
@@ -615,7 +634,10 @@ def _read_number(what: str, key: str, value: object) -> float:
         return math.nan
     if isinstance(value, bool) or not isinstance(value, int | float):
         raise BadRecording(f"{what}: {key} must be a number or null: {value!r}")
-    return float(value)
+    try:
+        return float(value)
+    except OverflowError:  # a JSON int too large for a float
+        raise BadRecording(f"{what}: {key} is out of range: {value!r}") from None
 
 
 def sensors_from_message(msg: object) -> SensorFrame:

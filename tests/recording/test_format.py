@@ -353,6 +353,7 @@ _JSON = st.recursive(
     st.none()
     | st.booleans()
     | st.integers(-(2**70), 2**70)
+    | st.sampled_from([10**400, -(10**400), 2**64, 1e300, 1.8446744073709552e10])
     | st.floats(allow_nan=False)
     | st.text(max_size=8),
     lambda inner: (
@@ -421,3 +422,26 @@ def test_decoders_accept_valid_messages_and_reject_the_rest(data):
     for candidate in ({**_VALID[topic], field: data.draw(_JSON)}, data.draw(_JSON)):
         with contextlib.suppress(BadRecording):
             assert isinstance(decode(candidate), kind)
+
+
+
+@pytest.mark.parametrize("topic", sorted(set(_VALID) - {OBSERVATION_TOPIC}))  # no time read
+@pytest.mark.parametrize("huge", [10**400, 1e300, 2**64 / 1e9, -(10**400)])
+def test_a_huge_robot_time_is_a_bad_recording_not_an_overflow(topic, huge):
+    decode, _ = _DECODERS[topic]
+    with pytest.raises(BadRecording):
+        decode({**_VALID[topic], "robot_time": huge})
+
+
+@pytest.mark.parametrize("field", ["battery", "joints"])
+def test_a_huge_json_int_in_a_reading_is_a_bad_recording(field):
+    msg = _VALID[SENSORS_TOPIC]
+    value = 10**400 if field == "battery" else {"neck": 10**400}
+    with pytest.raises(BadRecording):
+        sensors_from_message({**msg, field: value})
+
+
+@pytest.mark.parametrize("huge", [10**400, 1e300, 2**64 / 1e9])
+def test_a_time_beyond_mcap_nanoseconds_is_an_invalid_command(huge):
+    with pytest.raises(InvalidCommand):
+        to_ns(huge)
