@@ -235,11 +235,18 @@ def run_experiment(
     wall0 = time.monotonic()
     with open(outdir / EVENT_LOG, "w", encoding="utf-8") as log_file:
         watchers: list[Callable[[dict[str, Any]], None]] = []
+        watch_errors = [0]
 
         def sink(record: dict[str, Any]) -> None:
             log_file.write(json.dumps(record, default=_jsonable, allow_nan=True) + "\n")
             for watch in watchers:
-                watch(record)
+                # A watcher (the view, a recording) must never stop the experiment it watches.
+                try:
+                    watch(record)
+                except Exception:
+                    watch_errors[0] += 1
+                    if watch_errors[0] == 1:
+                        log.exception("a watcher of the run failed; the run goes on")
 
         sink(header)
         log.info("experiment %s, seed %d, %s, %.1f robot min -> %s", experiment, seed, url,
@@ -251,6 +258,8 @@ def run_experiment(
             agent = AiboAgent(bot, np.random.default_rng(seed), cfg, skills=skills, sink=sink)
             record = agent.run(minutes * 60.0, progress)
             agent.save_options(str(outdir / OPTIONS))
+    if watch_errors[0]:
+        log.warning("the run's watchers failed on %d records", watch_errors[0])
     os.chmod(outdir / OPTIONS, 0o644)
     wall = time.monotonic() - wall0
     results = _results(header, cfg, record, wall, agent)

@@ -32,6 +32,7 @@ from pathlib import Path
 from typing import Any
 
 from aibo_driver.api import RobotAPI
+from aibo_driver.errors import AiboError
 from aibo_driver.recording.messages import event_message, json_record
 
 __all__ = ["TOPICS", "BrainChannels", "watcher"]
@@ -65,6 +66,8 @@ class BrainChannels:
         self._last: dict[str, float] = {}
         self._seq: dict[str, int] = {}
         self.published = 0
+        #: per sink (by position in ``sinks``), the records it refused (closed, disk full...)
+        self.errors = [0] * len(self._sinks)
 
     def __call__(self, record: dict[str, Any]) -> None:
         kind = record.get("kind")
@@ -96,8 +99,14 @@ class BrainChannels:
         seq = self._seq.get(topic, 0)
         self._seq[topic] = seq + 1
         record = json_record(topic, "aibo.Event", event_message(robot_time, data), seq)
-        for sink in self._sinks:
-            sink.write_record(record)
+        for i, sink in enumerate(self._sinks):
+            try:
+                sink.write_record(record)
+            except (AiboError, OSError) as err:  # a closed recorder, a full disk: the run goes on
+                self.errors[i] += 1
+                if self.errors[i] == 1:
+                    log.warning("brain channels: %s refused %s (%s); counting further refusals",
+                                type(sink).__name__, topic, err)
         self.published += 1
 
 
