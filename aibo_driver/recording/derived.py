@@ -57,13 +57,14 @@ _WORLD_TIMEOUT = 2.0  # s to wait for the emulator's thread before a sample is s
 def ground_truth_reader(robot: RobotAPI) -> Callable[[], Any] | None:
     """A function returning the emulator's ground truth now
     (:meth:`emulator.world.simulation.World.ground_truth`), or None where the pose is not
-    known (anything but an emulator embedded in this process)."""
+    known (anything but an emulator embedded in this process). The function raises
+    ``TimeoutError`` if the emulator's thread has not answered within 2 s."""
     with_world = getattr(getattr(robot, "emulator", None), "with_world", None)
     if with_world is None:
         return None
 
     def read() -> Any:
-        return with_world(lambda world: world.ground_truth())
+        return with_world(lambda world: world.ground_truth(), timeout=_WORLD_TIMEOUT)
 
     return read
 
@@ -135,6 +136,11 @@ class Derived:
         except (WrongState, TimeoutError) as err:  # stopped, restarting, or a stuck emulator
             self.pose_errors += 1
             log.debug("no ground truth now: %s", err)
+            return []
+        except Exception:  # a world that cannot say where it is must not stop the recording
+            self.pose_errors += 1
+            if self.pose_errors == 1:
+                log.exception("no ground truth now")
             return []
         with self._lock:
             record = ground_truth_record(truth, self._seq[TF_TOPIC])

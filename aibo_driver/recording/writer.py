@@ -214,6 +214,9 @@ class Recorder:
         try:
             self._open()
         except BaseException:
+            extras = getattr(self, "_extras", None)
+            if extras is not None:  # hooked on robot.on_led before the first capture()
+                extras.close()
             self._file.close()
             raise
 
@@ -496,7 +499,7 @@ class Recorder:
             and self._segment_messages
             and self._policy.due(self._segment_start_ns, ns, self._file.tell())
         ):
-            self._roll(ns)
+            self._roll(ns)  # (it logs: the recorder's lock is an RLock, LogLines takes no other)
         for record in records:
             topic = record.topic
             channel = self._channels.get(topic)
@@ -708,6 +711,15 @@ class LogLines(logging.Handler):
         super().__init__(level)
         self._recorder = recorder
         self._busy = threading.local()
+
+    def handle(self, record: logging.LogRecord) -> bool:  # type: ignore[override]
+        """Emit without the handler's lock: the recorder's lock orders the writes, and taking
+        both (the handler's, then the recorder's) deadlocks against a thread that logs while
+        it holds the recorder's (a segment rolling over, a derived message)."""
+        rv = self.filter(record)
+        if rv:
+            self.emit(record)
+        return bool(rv)
 
     def emit(self, record: logging.LogRecord) -> None:
         if getattr(self._busy, "on", False) or self._recorder.closed:

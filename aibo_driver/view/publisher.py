@@ -136,7 +136,7 @@ class StreamTap:
         for sink in self._sinks:
             try:
                 getattr(sink, method)(item)
-            except AiboError as err:
+            except (AiboError, OSError) as err:  # a refused frame, a full disk
                 self.errors += 1
                 if self.errors <= 20:
                     log.warning("view: a sink refused a frame: %s", err)

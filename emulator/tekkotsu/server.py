@@ -293,9 +293,10 @@ class TekkotsuEmulator:
 
         return self._call(queue, timeout)
 
-    def with_world(self, fn: Callable[[World], T]) -> T:
-        """Run ``fn(world)`` in the servers' thread (tests and tools)."""
-        return self._call(lambda: fn(self._world))  # type: ignore[arg-type]
+    def with_world(self, fn: Callable[[World], T], timeout: float | None = 30.0) -> T:
+        """Run ``fn(world)`` in the servers' thread (tests and tools). Raises ``TimeoutError``
+        if it has not run within ``timeout`` s."""
+        return self._call(lambda: fn(self._world), timeout)  # type: ignore[arg-type]
 
     def with_robot(self, fn: Callable[[TekkotsuRobot], T]) -> T:
         """Run ``fn(robot)`` (the Tekkotsu state) in the servers' thread (tests and tools)."""

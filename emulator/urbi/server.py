@@ -487,9 +487,10 @@ class Emulator:
         """Cut every client connection at once (a lost Wi-Fi link); returns how many."""
         return self._call(lambda core: core.drop_connections())
 
-    def with_world(self, fn: Callable[[Any], T]) -> T:
-        """Run ``fn(world)`` in the emulator thread (for tests and tools; drivers never do)."""
-        return self._call(lambda core: fn(core.world))
+    def with_world(self, fn: Callable[[Any], T], timeout: float | None = 30.0) -> T:
+        """Run ``fn(world)`` in the emulator thread (for tests and tools; drivers never do).
+        Raises ``TimeoutError`` if it has not run within ``timeout`` s."""
+        return self._call(lambda core: fn(core.world), timeout)
 
     @property
     def time_ms(self) -> int:

@@ -135,3 +135,29 @@ def test_pose_interval_is_checked_and_the_led_hook_goes_with_close():
         assert robot.emulator.with_world(lambda w: w.led("ledF2")) == pytest.approx(0.75)
         truth = ground_truth_reader(robot)()
         assert truth.time_ms == round(robot.time() * 1000)
+
+
+def test_a_stuck_emulator_costs_a_pose_sample_not_the_recorders_30_s():
+    import threading
+    import time
+
+    with connect("emulator://?lockstep=1&seed=1") as robot:
+        robot.advance(0.128)
+        frame = robot.camera()
+        assert frame is not None
+        derived = Derived(robot)
+        started = threading.Event()
+
+        def stick(world):
+            started.set()
+            time.sleep(4.0)  # the emulator's thread is busy: no ground truth for 4 s
+
+        blocker = threading.Thread(target=robot.emulator.with_world, args=(stick,))
+        blocker.start()
+        started.wait(5)
+        t0 = time.monotonic()
+        records = derived.camera(frame)
+        waited = time.monotonic() - t0
+        blocker.join(10)
+    assert records == [] and derived.pose_errors == 1
+    assert waited < 3.5, f"waited {waited:.1f} s for the world"

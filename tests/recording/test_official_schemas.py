@@ -225,3 +225,41 @@ def test_no_pose_channel_without_a_known_pose(tmp_path):
         assert not Derived(robot).pose_known  # nor a replay
     with connect("emulator://?lockstep=1&seed=2") as robot:
         assert Derived(robot).pose_known
+
+
+@pytest.mark.timeout(30)
+def test_logging_from_two_threads_while_one_holds_the_recorder_does_not_deadlock(tmp_path):
+    """A thread logging while it holds the recorder's lock (a segment rolling over) and another
+    logging at the same time: both lines are recorded, neither thread hangs."""
+    import logging
+    import threading
+    import time
+
+    from aibo_driver import connect
+    from aibo_driver.recording.writer import LogLines, Recorder
+
+    url = "emulator://?lockstep=1&seed=2"
+    logger = logging.getLogger("tests.deadlock")
+    with connect(url) as robot, Recorder(robot, tmp_path / "log.mcap", url=url,
+                                         observations=False, derived=False) as rec:
+        with LogLines(rec):
+            held = threading.Event()
+
+            def holder():
+                with rec._lock:  # as _roll does when it logs the segment it opened
+                    held.set()
+                    time.sleep(0.3)  # the other thread is now waiting inside the handler
+                    logger.warning("logged under the recorder's lock")
+
+            def other():
+                held.wait(5)
+                logger.warning("logged from another thread")
+
+            threads = [threading.Thread(target=f, daemon=True) for f in (holder, other)]
+            for t in threads:
+                t.start()
+            for t in threads:
+                t.join(5)
+            assert not any(t.is_alive() for t in threads), "the logging threads deadlocked"
+        counts = rec.stats.messages
+    assert counts.get("/log", 0) >= 2
