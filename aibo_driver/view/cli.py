@@ -20,6 +20,7 @@ import threading
 import time
 
 from aibo_driver.view.server import DEFAULT_PORT
+from protocols.ers7 import TIMING
 
 __all__ = ["add_parser", "main", "run"]
 
@@ -69,7 +70,11 @@ def run(args: argparse.Namespace) -> int:
                 return 1
             with robot, StreamTap(robot, [ViewSink(server)]):
                 print(f"aibo view: {args.url} on {server.url} (Ctrl-C ends)", file=sys.stderr)
-                _serve(robot, args.seconds, stop)
+                try:
+                    _serve(robot, args.seconds, stop)
+                except AiboError as err:  # the link lost, the emulator gone: one line, not a trace
+                    print(f"aibo view: {args.url}: {err}", file=sys.stderr)
+                    return 1
     except KeyboardInterrupt:
         pass
     finally:
@@ -78,19 +83,28 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
+#: Cycles a lockstep robot may fall behind real time (a stall) before the pace restarts from
+#: now instead of racing to catch up.
+_RESYNC_CYCLES = 4
+
+
 def _serve(robot, seconds: float | None, stop: threading.Event) -> None:
-    """Until ``seconds`` of PC time pass or ``stop``; a lockstep robot is advanced one 32 ms
-    cycle per 32 ms of PC time (nothing else moves it)."""
+    """Until ``seconds`` of PC time pass or ``stop``; a lockstep robot is advanced one work
+    cycle (32 ms) per cycle of PC time (nothing else moves it). Raises what
+    ``robot.advance`` raises (:class:`~aibo_driver.errors.LinkLost`...)."""
     start = time.monotonic()
-    cycle = 0.032
+    cycle = TIMING.cycle
+    next_tick = start
     while not stop.is_set():
-        now = time.monotonic()
-        if seconds is not None and now - start >= seconds:
+        if seconds is not None and time.monotonic() - start >= seconds:
             return
         if robot.lockstep:
             robot.advance(cycle)
-            behind = start + cycle * round((time.monotonic() - start) / cycle + 1) - now
-            stop.wait(max(0.0, min(cycle, behind)))
+            next_tick += cycle  # on a fixed grid: the advance's own time is not added per cycle
+            now = time.monotonic()
+            if now - next_tick > _RESYNC_CYCLES * cycle:
+                next_tick = now
+            stop.wait(max(0.0, next_tick - now))
         else:
             stop.wait(0.1)
         for _ in robot.audio(timeout=0):  # the tap hears its own queue; keep this one empty
