@@ -31,7 +31,7 @@ import threading
 from dataclasses import dataclass
 from typing import Any
 
-from aibo_driver.errors import BadArgument
+from aibo_driver.errors import BadArgument, WrongState
 
 __all__ = ["IMAGE_SCHEMAS", "SUBPROTOCOLS", "ClientStats", "Front", "Outbox"]
 
@@ -43,6 +43,12 @@ SUBPROTOCOLS = ("foxglove.sdk.v1", "foxglove.websocket.v1")
 IMAGE_SCHEMAS = frozenset({"foxglove.CompressedImage", "foxglove.RawImage"})
 _MESSAGE_DATA = 0x01  # server -> client binary opcode: u32 subscription id, u64 log time, data
 _SNDBUF = 128 * 1024  # bytes the kernel holds for one client: ~0.4 s of every channel
+#: The largest frame a client may send (its ops are small JSON; a client publishing big
+#: messages is not what the view is for).
+CLIENT_MAX_SIZE = 1 << 20
+_FRAMES_PER_LIMIT = 4  # protocol frames queued for a client, per message-data frame of limit
+_START_TIMEOUT = 10.0  # s for the front's thread to listen
+_CONNECT_TIMEOUT = 10.0  # s for the SDK server to accept the front's connection
 
 
 @dataclass(slots=True)
@@ -66,16 +72,21 @@ class Outbox:
     def __init__(self, stats: ClientStats, limit: int = 256) -> None:
         self.stats = stats
         self.limit = limit
+        #: protocol frames (text, other binary ops) past which the client is too far behind
+        self.frame_limit = _FRAMES_PER_LIMIT * limit
         self._items: collections.deque[tuple[str, Any]] = collections.deque()
         self._latest: dict[int, bytes] = {}
         self._data = 0  # message-data frames in _items
+        self._frames = 0  # protocol frames in _items
         self._ready = asyncio.Event()
         self.image_subscriptions: set[int] = set()
 
     def __len__(self) -> int:
         return len(self._items)
 
-    def put(self, frame: str | bytes) -> None:
+    def put(self, frame: str | bytes) -> bool:
+        """Queue ``frame``; False once more than :attr:`frame_limit` protocol frames wait (they
+        cannot be dropped without breaking the session: the caller drops the client)."""
         if isinstance(frame, bytes) and len(frame) >= 13 and frame[0] == _MESSAGE_DATA:
             (sub,) = struct.unpack_from("<I", frame, 1)
             if sub in self.image_subscriptions:
@@ -91,9 +102,11 @@ class Outbox:
                     self._drop_oldest_data()
         else:
             self._items.append(("frame", frame))
+            self._frames += 1
         self.stats.queued = len(self._items)
         self.stats.most_queued = max(self.stats.most_queued, self.stats.queued)
         self._ready.set()
+        return self._frames <= self.frame_limit
 
     def _drop_oldest_data(self) -> None:
         for i, (kind, _) in enumerate(self._items):
@@ -113,6 +126,8 @@ class Outbox:
             return self._latest.pop(item)
         if kind == "data":
             self._data -= 1
+        else:
+            self._frames -= 1
         return item
 
 
@@ -121,7 +136,8 @@ class Front:
     relays each client to the SDK server on ``127.0.0.1:upstream_port`` (see the module
     docstring). ``limit``: message-data frames queued per client. Raises
     :class:`~aibo_driver.errors.BadArgument` if it cannot listen there (the port is taken, the
-    host is not this machine's)."""
+    host is not this machine's), :class:`~aibo_driver.errors.WrongState` if its thread is not
+    listening within 10 s."""
 
     def __init__(self, host: str, port: int, upstream_port: int, *, limit: int = 256) -> None:
         import websockets  # noqa: F401  (a core dependency; checked before the thread starts)
@@ -138,7 +154,10 @@ class Front:
             target=self._run, args=(host, port), name="aibo-view-front", daemon=True
         )
         self._thread.start()
-        self._ready.wait(10.0)
+        if not self._ready.wait(_START_TIMEOUT):
+            self.close()
+            raise WrongState(f"aibo view: the front on {host}:{port} did not start within "
+                             f"{_START_TIMEOUT:g} s")
         if self._error is not None:
             self._thread.join(5.0)
             raise BadArgument(f"aibo view cannot listen on {host}:{port}: {self._error}")
@@ -161,7 +180,7 @@ class Front:
                 port,
                 subprotocols=list(SUBPROTOCOLS),  # type: ignore[arg-type]
                 compression=None,
-                max_size=None,
+                max_size=CLIENT_MAX_SIZE,
             )
         except OSError as err:
             self._error = err
@@ -175,7 +194,7 @@ class Front:
 
     async def _client(self, client: Any) -> None:
         from websockets.asyncio.client import connect
-        from websockets.exceptions import ConnectionClosed
+        from websockets.exceptions import ConnectionClosed, WebSocketException
 
         name = client.subprotocol  # websockets refused a client offering neither (HTTP 400)
         sock = client.transport.get_extra_info("socket")
@@ -189,14 +208,17 @@ class Front:
         try:
             async with connect(
                 self._upstream, subprotocols=[SUBPROTOCOLS[0]],  # type: ignore[list-item]
-                compression=None, max_size=None,
+                compression=None, max_size=None, open_timeout=_CONNECT_TIMEOUT,
             ) as upstream:
 
                 async def down() -> None:  # SDK server -> outbox: never waits for the client
                     async for frame in upstream:
                         if isinstance(frame, str):
                             _note_server(frame, channels)
-                        outbox.put(frame)
+                        if not outbox.put(frame):
+                            log.warning("aibo view: client (%s) %d protocol frames behind; "
+                                        "dropped", name, outbox.frame_limit)
+                            return
 
                 async def send() -> None:  # outbox -> client, as fast as it reads
                     while True:
@@ -223,6 +245,8 @@ class Front:
                             await task
         except (OSError, ConnectionClosed) as err:
             log.info("aibo view: client (%s) gone: %s", name, err)
+        except (TimeoutError, WebSocketException) as err:  # the SDK server refused or hung
+            log.warning("aibo view: cannot relay client (%s) to the SDK server: %s", name, err)
         finally:
             with contextlib.suppress(ValueError):
                 self.clients.remove(stats)
@@ -248,29 +272,43 @@ def _json_object(text: str) -> dict[str, Any] | None:
     return msg if isinstance(msg, dict) else None
 
 
+def _list(msg: dict[str, Any], key: str) -> list[Any]:
+    """``msg[key]`` if it is a list, else nothing (a malformed op is the SDK's to refuse)."""
+    value = msg.get(key)
+    return value if isinstance(value, list) else []
+
+
+def _id(value: Any) -> int | None:
+    return value if isinstance(value, int) and not isinstance(value, bool) else None
+
+
 def _note_server(text: str, channels: dict[int, str]) -> None:
     """Advertised and removed channels (their schema names say which carry images)."""
     msg = _json_object(text)
     if msg is None:
         return
     if msg.get("op") == "advertise":
-        for ch in msg.get("channels", []):
-            if isinstance(ch, dict) and isinstance(ch.get("id"), int):
-                channels[ch["id"]] = str(ch.get("schemaName", ""))
+        for ch in _list(msg, "channels"):
+            if isinstance(ch, dict) and (cid := _id(ch.get("id"))) is not None:
+                channels[cid] = str(ch.get("schemaName", ""))
     elif msg.get("op") == "unadvertise":
-        for cid in msg.get("channelIds", []):
-            channels.pop(cid, None)
+        for cid in _list(msg, "channelIds"):
+            if _id(cid) is not None:
+                channels.pop(cid, None)
 
 
 def _note_client(text: str, subs: dict[int, int]) -> None:
-    """The client's subscriptions (subscription id -> channel id)."""
+    """The client's subscriptions (subscription id -> channel id); ids that are not integers
+    are ignored."""
     msg = _json_object(text)
     if msg is None:
         return
     if msg.get("op") == "subscribe":
-        for sub in msg.get("subscriptions", []):
-            if isinstance(sub, dict) and isinstance(sub.get("id"), int):
-                subs[sub["id"]] = sub.get("channelId", -1)
+        for sub in _list(msg, "subscriptions"):
+            if isinstance(sub, dict) and (sid := _id(sub.get("id"))) is not None:
+                cid = _id(sub.get("channelId"))
+                subs[sid] = -1 if cid is None else cid
     elif msg.get("op") == "unsubscribe":
-        for sid in msg.get("subscriptionIds", []):
-            subs.pop(sid, None)
+        for sid in _list(msg, "subscriptionIds"):
+            if _id(sid) is not None:
+                subs.pop(sid, None)
