@@ -86,7 +86,10 @@ class StreamTap:
     ``sinks`` (see the module docstring); :meth:`close` stops them. ``perception``: also
     publish ``/perception``; ``derived``: also ``/touch``, ``/leds`` and ``/tf``. A sink that
     raises is logged and skipped for that frame. :attr:`counts` has the frames handed out per
-    stream."""
+    stream, :attr:`skipped` the ones it never saw (sequence gaps: latest-wins camera and
+    sensors read too late, microphone chunks beyond ``audio_queue`` dropped in a stall, or
+    frames the robot never sent); :meth:`close` logs them. Raises what starting a thread
+    raises (nothing is left hooked on the robot then)."""
 
     def __init__(
         self,
@@ -95,6 +98,7 @@ class StreamTap:
         *,
         perception: bool = True,
         derived: bool = True,
+        audio_queue: int = 64,
     ) -> None:
         self._robot = robot
         self._sinks = list(sinks)
@@ -105,19 +109,36 @@ class StreamTap:
             from aibo_driver.perception.perceiver import Perception
 
             self._perception = Perception()
-        subscribe = getattr(robot, "subscribe_audio", None)
-        self._audio_sub = subscribe() if subscribe is not None else None
-        self._extras = Derived(robot, emit=self._record) if derived else None
         self.counts = {"camera": 0, "sensors": 0, "audio": 0}
+        self.skipped = {"camera": 0, "sensors": 0, "audio": 0}
+        self._last_seq: dict[str, int] = {}
         self.errors = 0
-        self._threads = [
-            threading.Thread(target=self._guard, args=(loop,), name=f"aibo-tap-{name}", daemon=True)
+        self._threads: list[threading.Thread] = []
+        subscribe = getattr(robot, "subscribe_audio", None)
+        self._audio_sub = subscribe(audio_queue) if subscribe is not None else None
+        self._extras: Derived | None = None
+        try:
+            self._extras = Derived(robot, emit=self._record) if derived else None
             for name, loop in (
                 ("camera", self._camera), ("sensors", self._sensors), ("audio", self._audio)
-            )
-        ]
-        for thread in self._threads:
-            thread.start()
+            ):
+                thread = threading.Thread(
+                    target=self._guard, args=(loop,), name=f"aibo-tap-{name}", daemon=True
+                )
+                thread.start()
+                self._threads.append(thread)
+        except BaseException:  # (no threads left: the machine's limit) unhook, stop what started
+            self.close()
+            raise
+
+    def _count(self, stream: str, seq: int, gap: int = 0) -> None:
+        last = self._last_seq.get(stream)
+        if last is not None and seq > last + 1:
+            self.skipped[stream] += seq - last - 1
+        elif gap > 0:  # (audio: the queue says how many it dropped)
+            self.skipped[stream] += gap
+        self._last_seq[stream] = seq
+        self.counts[stream] += 1
 
     def _guard(self, loop: Any) -> None:
         while not self._stop.is_set():
@@ -148,7 +169,7 @@ class StreamTap:
         frame = self._robot.wait_camera(timeout=0.25)
         if frame is None or self._stop.is_set():
             return
-        self.counts["camera"] += 1
+        self._count("camera", frame.seq)
         self._hand("write_camera", frame)
         if self._extras is not None:
             for record in self._extras.camera(frame):
@@ -164,7 +185,7 @@ class StreamTap:
         frame = self._robot.wait_sensors(timeout=0.25)
         if frame is None or self._stop.is_set():
             return
-        self.counts["sensors"] += 1
+        self._count("sensors", frame.seq)
         self._hand("write_sensors", frame)
         if self._extras is not None:
             for record in self._extras.sensors(frame):
@@ -187,22 +208,27 @@ class StreamTap:
         for chunk in sub.iterate(0.25) if sub is not None else self._robot.audio(timeout=0.25):
             if self._stop.is_set():
                 return
-            self.counts["audio"] += 1
+            self._count("audio", chunk.seq, chunk.gap)
             self._hand("write_audio", chunk)
             if self._perception is not None:
                 with self._perception_lock:
                     self._perception.update_audio(chunk)
 
     def close(self) -> None:
-        """Stop the threads (idempotent; waits up to 2 s for each)."""
+        """Stop the threads (idempotent; waits up to 2 s for each) and log the frames the tap
+        never saw, if any."""
         if self._extras is not None:
             self._extras.close()
+        already = self._stop.is_set()
         self._stop.set()
         deadline = time.monotonic() + 2.0
         for thread in self._threads:
             thread.join(max(0.0, deadline - time.monotonic()))
         if self._audio_sub is not None:
             self._audio_sub.close()
+        if not already and any(self.skipped.values()):
+            log.warning("view: the tap never saw %s (of %s handed out): its sinks (a --record "
+                        "recording) miss them", self.skipped, self.counts)
 
     def __enter__(self) -> StreamTap:
         return self

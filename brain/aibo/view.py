@@ -52,6 +52,9 @@ TOPICS = {
 
 Observer = Callable[[dict[str, Any]], None]
 
+#: Microphone chunks (32 ms each) the tap may queue when a recording is among its sinks.
+_RECORD_AUDIO_QUEUE = 1024
+
 
 class BrainChannels:
     """The agent's records -> ``/brain/*`` messages handed to every sink's ``write_record``
@@ -134,7 +137,10 @@ def watcher(
                 rec = Recorder(robot, record, url=url, observations=False, derived=False)
                 stack.callback(rec.close)
                 sinks.append(rec)
-            tap = StreamTap(robot, sinks)
+            # A recording is fed by the tap: latest-wins camera and sensors (lossy if the tap
+            # falls behind), and an audio queue of ~33 s of chunks instead of the view's ~2 s;
+            # the tap logs at the end what it never saw (docs/VIEW.md).
+            tap = StreamTap(robot, sinks, audio_queue=_RECORD_AUDIO_QUEUE if record else 64)
             stack.callback(tap.close)
             yield BrainChannels(robot, sinks)
 
