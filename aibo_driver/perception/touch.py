@@ -17,12 +17,16 @@ from aibo_driver.errors import InvalidCommand
 from aibo_driver.types import SensorFrame
 from protocols import ers7
 
-__all__ = ["TOUCH_PADS", "TOUCH_SENSORS", "TouchEdge", "TouchEdges", "pad_pressed"]
+__all__ = ["CHIN", "TOUCH_PADS", "TOUCH_SENSORS", "TouchEdge", "TouchEdges", "pad_pressed"]
 
 #: The electrostatic pads (raw AD in ``SensorFrame.touch``).
 TOUCH_PADS: tuple[str, ...] = tuple(b.name for b in ers7.BUTTONS if b.kind == "touch")
-#: Every sensor a person touches: the pads, and the chin switch (in ``SensorFrame.buttons``).
-TOUCH_SENSORS: tuple[str, ...] = ("headSensor", "chinSensor", *TOUCH_PADS[1:])
+# By name (ers7.device raises for a name the ERS-7 does not have), not by position in BUTTONS.
+_HEAD = ers7.device("headSensor").name
+#: The chin switch (in ``SensorFrame.buttons``, a bool).
+CHIN = ers7.device("chinSensor").name
+#: Every sensor a person touches: the head pad, the chin switch, then the back pads.
+TOUCH_SENSORS: tuple[str, ...] = (_HEAD, CHIN, *(p for p in TOUCH_PADS if p != _HEAD))
 # Sony's hysteresis per pad: (off below, on at or above).
 _THRESHOLDS = {n: (ers7.device(n).off_threshold, ers7.device(n).on_threshold) for n in TOUCH_PADS}
 
@@ -77,13 +81,13 @@ class TouchEdges:
             raise InvalidCommand(f"a sensor frame's robot time must be finite and >= 0: {t!r}")
         readings: dict[str, float] = {}
         for name in TOUCH_SENSORS:
-            source = frame.buttons if name == "chinSensor" else frame.touch
+            source = frame.buttons if name == CHIN else frame.touch
             if name not in source:
                 continue
             value = source[name]
-            if name == "chinSensor":
+            if name == CHIN:
                 if not isinstance(value, bool):
-                    raise InvalidCommand(f"chinSensor must be true/false: {value!r}")
+                    raise InvalidCommand(f"{CHIN} must be true/false: {value!r}")
             elif isinstance(value, bool) or not isinstance(value, int | float):
                 raise InvalidCommand(f"{name} must be a number (raw AD): {value!r}")
             if math.isfinite(value):
@@ -95,7 +99,7 @@ class TouchEdges:
         edges: list[TouchEdge] = []
         for name, value in readings.items():
             was = self._pressed[name]
-            now = bool(value) if name == "chinSensor" else pad_pressed(name, value, was)
+            now = bool(value) if name == CHIN else pad_pressed(name, value, was)
             if now == was:
                 continue
             self._pressed[name] = now

@@ -46,6 +46,8 @@ __all__ = [
     "CAMERA_RAW_TOPIC",
     "DERIVED_TOPICS",
     "FORMAT",
+    "IMAGE_SCHEMAS",
+    "JPEG_IMAGE_SCHEMA",
     "LEDS_TOPIC",
     "LOG_TOPIC",
     "META_SUFFIX",
@@ -53,6 +55,7 @@ __all__ = [
     "OBSERVATION_TOPIC",
     "PERCEPTION_FIELDS",
     "PERCEPTION_TOPIC",
+    "RAW_IMAGE_SCHEMA",
     "RECORDING_METADATA",
     "RESERVED_TOPICS",
     "SCHEMAS",
@@ -89,6 +92,10 @@ __all__ = [
 
 CAMERA_JPEG_TOPIC = "/camera/compressed"
 CAMERA_RAW_TOPIC = "/camera/raw"
+#: The camera topics' foxglove-sdk schemas (the view keeps only the newest image per client).
+JPEG_IMAGE_SCHEMA = "foxglove.CompressedImage"
+RAW_IMAGE_SCHEMA = "foxglove.RawImage"
+IMAGE_SCHEMAS = frozenset({JPEG_IMAGE_SCHEMA, RAW_IMAGE_SCHEMA})
 SENSORS_TOPIC = "/sensors"
 AUDIO_TOPIC = "/audio"
 OBSERVATION_TOPIC = "/observation"
@@ -388,12 +395,12 @@ def camera_records(frame: CameraFrame) -> list[Record]:
     ns = to_ns(frame.robot_time)
     fox = _fox()
     if frame.format == "jpeg":
-        topic, schema = CAMERA_JPEG_TOPIC, "foxglove.CompressedImage"
+        topic, schema = CAMERA_JPEG_TOPIC, JPEG_IMAGE_SCHEMA
         image = fox.CompressedImage(
             timestamp=_fox_time(ns), frame_id="camera", data=frame.data, format="jpeg"
         )
     elif frame.format == "YCbCr":
-        topic, schema = CAMERA_RAW_TOPIC, "foxglove.RawImage"
+        topic, schema = CAMERA_RAW_TOPIC, RAW_IMAGE_SCHEMA
         image = fox.RawImage(
             timestamp=_fox_time(ns),
             frame_id="camera",
@@ -740,12 +747,12 @@ def camera_from_records(topic: str, meta: object, data: bytes, ns: int) -> Camer
     robot_time = _meta_ns(topic, f, ns)
     width, height = f.integer("width", 1, 1 << 16), f.integer("height", 1, 1 << 16)
     if topic == CAMERA_JPEG_TOPIC:
-        image = decode_foxglove("foxglove.CompressedImage", data)
+        image = decode_foxglove(JPEG_IMAGE_SCHEMA, data)
         if image.format != "jpeg":
             raise BadRecording(f"{topic}: format must be jpeg, got {image.format!r}")
         fmt = "jpeg"
     elif topic == CAMERA_RAW_TOPIC:
-        image = decode_foxglove("foxglove.RawImage", data)
+        image = decode_foxglove(RAW_IMAGE_SCHEMA, data)
         if image.encoding != _RAW_ENCODING or (image.width, image.height) != (width, height):
             raise BadRecording(f"{topic}: only {width}x{height} 8UC3 YCbCr frames are replayed")
         if len(image.data) != width * height * 3:

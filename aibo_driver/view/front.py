@@ -32,6 +32,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from aibo_driver.errors import BadArgument, WrongState
+from aibo_driver.recording.messages import IMAGE_SCHEMAS  # a client gets only the newest image
 
 __all__ = ["IMAGE_SCHEMAS", "SUBPROTOCOLS", "ClientStats", "Front", "Outbox"]
 
@@ -39,8 +40,6 @@ log = logging.getLogger(__name__)
 
 #: The protocol's two names, the SDK's first (what the front asks of the SDK server).
 SUBPROTOCOLS = ("foxglove.sdk.v1", "foxglove.websocket.v1")
-#: Channels whose messages are images: a client gets only the newest one not yet sent.
-IMAGE_SCHEMAS = frozenset({"foxglove.CompressedImage", "foxglove.RawImage"})
 _MESSAGE_DATA = 0x01  # server -> client binary opcode: u32 subscription id, u64 log time, data
 _SNDBUF = 128 * 1024  # bytes the kernel holds for one client: ~0.4 s of every channel
 #: The largest frame a client may send (its ops are small JSON; a client publishing big

@@ -55,6 +55,8 @@ __all__ = [
 ]
 
 def _experiment_parser(parser: argparse.ArgumentParser) -> None:
+    from aibo_driver.view.server import DEFAULT_PORT  # (no SDK loaded: it starts in ViewServer)
+
     parser.add_argument("which", choices=("1", "2", "3", "lighting", "all"),
                         help="experiment 1 (external reward only), 2 (plus intrinsic reward and "
                         "options), 3 (options from experiment 2), the lighting study, or all")
@@ -90,8 +92,8 @@ def _experiment_parser(parser: argparse.ArgumentParser) -> None:
                         "brain's state on a WebSocket server (one run: --jobs 1, no --cluster)")
     parser.add_argument("--view-host", default="127.0.0.1",
                         help="--view's address (default 127.0.0.1: this machine only)")
-    parser.add_argument("--view-port", type=int, default=8765,
-                        help="--view's port (default 8765; 0: any free port)")
+    parser.add_argument("--view-port", type=int, default=DEFAULT_PORT,
+                        help=f"--view's port (default {DEFAULT_PORT}; 0: any free port)")
     parser.add_argument("--record", action="store_true",
                         help="also record the run's streams and the brain's channels to "
                         "recording.mcap in each run's directory (--jobs 1, no --cluster)")

@@ -59,3 +59,23 @@ def test_the_session_survives_malformed_ops_and_an_oversized_frame_ends_only_tha
     with ViewServer("127.0.0.1", 0) as server:
         code = asyncio.run(session(server.port))
         assert code == 1009  # message too big
+
+
+def test_one_place_for_the_image_schemas_the_port_and_the_touch_sensors():
+    import argparse
+
+    from aibo_driver.perception.touch import CHIN, TOUCH_PADS, TOUCH_SENSORS
+    from aibo_driver.recording.messages import IMAGE_SCHEMAS, camera_records
+    from aibo_driver.types import CameraFrame
+    from aibo_driver.view import front
+    from aibo_driver.view.server import DEFAULT_PORT
+    from brain.aibo import cli
+
+    made = {camera_records(CameraFrame(1.0, 1, 1, 1, fmt, data))[1].schema
+            for fmt, data in (("jpeg", b"xy"), ("YCbCr", b"abc"))}
+    assert made == IMAGE_SCHEMAS and front.IMAGE_SCHEMAS is IMAGE_SCHEMAS
+    parser = argparse.ArgumentParser()
+    cli.add_parser(parser.add_subparsers())
+    assert parser.parse_args(["experiment", "2"]).view_port == DEFAULT_PORT
+    assert TOUCH_SENSORS[:2] == ("headSensor", CHIN)
+    assert sorted(TOUCH_SENSORS) == sorted({*TOUCH_PADS, CHIN})
