@@ -58,9 +58,13 @@ _RECORD_AUDIO_QUEUE = 1024
 
 class BrainChannels:
     """The agent's records -> ``/brain/*`` messages handed to every sink's ``write_record``
-    (a view's or a Recorder's). Robot time: the run's start (the robot's time at its
-    ``start`` record) plus the record's ``t``; a record without a finite ``t`` takes the
-    previous one's, and times never go back on a topic."""
+    (a view's or a Recorder's). Robot time: the run's start plus the record's ``t``; a record
+    without a finite ``t`` takes the previous one's, and times never go back on a topic. The
+    agent's ``t`` counts from its first observation's robot time, which it does not emit: the
+    start is taken as the latest sensor frame's time at the first record (an observation's
+    time is its sensor frame's), exact unless a frame arrived between the agent's observation
+    and its record (then one 32 ms cycle late); the robot's clock estimate, which runs ahead of
+    the frames by their latency, is the fallback before any frame."""
 
     def __init__(self, robot: RobotAPI, sinks: Sequence[Any]) -> None:
         self._robot = robot
@@ -79,7 +83,7 @@ class BrainChannels:
             return
         t = record.get("t")
         if self._t0 is None:
-            self._t0 = float(self._robot.time()) - (t if isinstance(t, int | float) else 0.0)
+            self._t0 = self._frame_time() - (t if isinstance(t, int | float) else 0.0)
         data = {k: v for k, v in record.items() if k != "t"}
         when = self._t0 + t if isinstance(t, int | float) and math.isfinite(t) else None
         if kind == "decision":
@@ -94,6 +98,12 @@ class BrainChannels:
             self._send(topic, when, data)
         else:
             self._send(topic, when, data)
+
+    def _frame_time(self) -> float:
+        try:
+            return float(self._robot.sensors(timeout=0).robot_time)
+        except AiboError:  # no frame yet (Timeout): the clock's estimate
+            return float(self._robot.time())
 
     def _send(self, topic: str, when: float | None, data: dict[str, Any]) -> None:
         last = self._last.get(topic, 0.0)

@@ -61,3 +61,29 @@ def test_an_experiment_goes_on_when_its_watcher_fails(tmp_path: Path) -> None:
     kinds = [json.loads(line)["kind"] for line in (tmp_path / EVENT_LOG).read_text().splitlines()]
     assert kinds[-1] == "end" and calls == kinds[1:]  # every record after the header was watched
     assert results["experiment"] == "1"
+
+
+class _Kept:
+    """A sink that keeps what it is handed."""
+
+    def __init__(self) -> None:
+        self.records: list = []
+
+    def write_record(self, record: object) -> None:
+        self.records.append(record)
+
+
+@pytest.mark.timeout(60)
+def test_in_real_time_the_brains_start_is_a_sensor_frames_time_not_the_clocks_estimate():
+    import time
+
+    with connect("emulator://?seed=3") as robot:
+        robot.sensors(timeout=10)
+        time.sleep(0.3)
+        kept = _Kept()
+        channels = BrainChannels(robot, [kept])
+        frame = robot.sensors(timeout=0)
+        channels({"kind": "start", "t": 0.0})
+        after = robot.sensors(timeout=0)
+    start = kept.records[0].ns / 1e9
+    assert start in (pytest.approx(frame.robot_time), pytest.approx(after.robot_time))
