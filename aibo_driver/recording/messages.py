@@ -46,6 +46,8 @@ __all__ = [
     "CAMERA_RAW_TOPIC",
     "DERIVED_TOPICS",
     "FORMAT",
+    "IMAGE_SCHEMAS",
+    "JPEG_IMAGE_SCHEMA",
     "LEDS_TOPIC",
     "LOG_TOPIC",
     "META_SUFFIX",
@@ -53,6 +55,7 @@ __all__ = [
     "OBSERVATION_TOPIC",
     "PERCEPTION_FIELDS",
     "PERCEPTION_TOPIC",
+    "RAW_IMAGE_SCHEMA",
     "RECORDING_METADATA",
     "RESERVED_TOPICS",
     "SCHEMAS",
@@ -89,6 +92,10 @@ __all__ = [
 
 CAMERA_JPEG_TOPIC = "/camera/compressed"
 CAMERA_RAW_TOPIC = "/camera/raw"
+#: The camera topics' foxglove-sdk schemas (the view keeps only the newest image per client).
+JPEG_IMAGE_SCHEMA = "foxglove.CompressedImage"
+RAW_IMAGE_SCHEMA = "foxglove.RawImage"
+IMAGE_SCHEMAS = frozenset({JPEG_IMAGE_SCHEMA, RAW_IMAGE_SCHEMA})
 SENSORS_TOPIC = "/sensors"
 AUDIO_TOPIC = "/audio"
 OBSERVATION_TOPIC = "/observation"
@@ -262,12 +269,29 @@ SCHEMAS: dict[str, dict] = {
 # ---------------------------------------------------------------------------- message codecs
 
 
+def _time_ns(robot_time: object) -> int | None:
+    """``robot_time`` (s) in MCAP nanoseconds, or None if it is not a number with
+    0 <= ns < 2**64 (MCAP's log time is a uint64; a huge int or 1e300 must not overflow)."""
+    if isinstance(robot_time, bool) or not isinstance(robot_time, int | float):
+        return None
+    try:
+        if not math.isfinite(robot_time) or robot_time < 0:
+            return None
+        ns = round(robot_time * NS)
+    except OverflowError:  # an int too large for a float
+        return None
+    return ns if ns < 1 << 64 else None
+
+
 def to_ns(robot_time: float) -> int:
     """Robot time (s) -> MCAP nanoseconds. Raises :class:`~aibo_driver.errors.InvalidCommand`
-    if it is negative or not finite."""
-    if not isinstance(robot_time, int | float) or not math.isfinite(robot_time) or robot_time < 0:
-        raise InvalidCommand(f"a recorded robot time must be finite and >= 0 s: {robot_time!r}")
-    return round(robot_time * NS)
+    if it is negative, not finite or beyond MCAP's uint64 nanoseconds."""
+    ns = _time_ns(robot_time)
+    if ns is None:
+        raise InvalidCommand(
+            f"a recorded robot time must be finite, >= 0 s and < 2**64 ns: {robot_time!r}"
+        )
+    return ns
 
 
 def stamp(robot_time: float) -> dict[str, int]:
@@ -371,12 +395,12 @@ def camera_records(frame: CameraFrame) -> list[Record]:
     ns = to_ns(frame.robot_time)
     fox = _fox()
     if frame.format == "jpeg":
-        topic, schema = CAMERA_JPEG_TOPIC, "foxglove.CompressedImage"
+        topic, schema = CAMERA_JPEG_TOPIC, JPEG_IMAGE_SCHEMA
         image = fox.CompressedImage(
             timestamp=_fox_time(ns), frame_id="camera", data=frame.data, format="jpeg"
         )
     elif frame.format == "YCbCr":
-        topic, schema = CAMERA_RAW_TOPIC, "foxglove.RawImage"
+        topic, schema = CAMERA_RAW_TOPIC, RAW_IMAGE_SCHEMA
         image = fox.RawImage(
             timestamp=_fox_time(ns),
             frame_id="camera",
@@ -566,8 +590,10 @@ class _Fields:
         value = self._get(key)
         if isinstance(value, bool) or not isinstance(value, int | float):
             raise BadRecording(f"{self.what}: {key} must be a number: {value!r}")
-        if not (math.isfinite(value) and value >= 0):
-            raise BadRecording(f"{self.what}: {key} must be a finite time >= 0 s: {value!r}")
+        if _time_ns(value) is None:
+            raise BadRecording(
+                f"{self.what}: {key} must be a finite time >= 0 s and < 2**64 ns: {value!r}"
+            )
         return float(value)
 
     def integer(self, key: str, minimum: int = 0, maximum: int = 1 << 63) -> int:
@@ -615,7 +641,10 @@ def _read_number(what: str, key: str, value: object) -> float:
         return math.nan
     if isinstance(value, bool) or not isinstance(value, int | float):
         raise BadRecording(f"{what}: {key} must be a number or null: {value!r}")
-    return float(value)
+    try:
+        return float(value)
+    except OverflowError:  # a JSON int too large for a float
+        raise BadRecording(f"{what}: {key} is out of range: {value!r}") from None
 
 
 def sensors_from_message(msg: object) -> SensorFrame:
@@ -718,12 +747,12 @@ def camera_from_records(topic: str, meta: object, data: bytes, ns: int) -> Camer
     robot_time = _meta_ns(topic, f, ns)
     width, height = f.integer("width", 1, 1 << 16), f.integer("height", 1, 1 << 16)
     if topic == CAMERA_JPEG_TOPIC:
-        image = decode_foxglove("foxglove.CompressedImage", data)
+        image = decode_foxglove(JPEG_IMAGE_SCHEMA, data)
         if image.format != "jpeg":
             raise BadRecording(f"{topic}: format must be jpeg, got {image.format!r}")
         fmt = "jpeg"
     elif topic == CAMERA_RAW_TOPIC:
-        image = decode_foxglove("foxglove.RawImage", data)
+        image = decode_foxglove(RAW_IMAGE_SCHEMA, data)
         if image.encoding != _RAW_ENCODING or (image.width, image.height) != (width, height):
             raise BadRecording(f"{topic}: only {width}x{height} 8UC3 YCbCr frames are replayed")
         if len(image.data) != width * height * 3:

@@ -32,6 +32,7 @@ from pathlib import Path
 from typing import Any
 
 from aibo_driver.api import RobotAPI
+from aibo_driver.errors import AiboError
 from aibo_driver.recording.messages import event_message, json_record
 
 __all__ = ["TOPICS", "BrainChannels", "watcher"]
@@ -51,12 +52,19 @@ TOPICS = {
 
 Observer = Callable[[dict[str, Any]], None]
 
+#: Microphone chunks (32 ms each) the tap may queue when a recording is among its sinks.
+_RECORD_AUDIO_QUEUE = 1024
+
 
 class BrainChannels:
     """The agent's records -> ``/brain/*`` messages handed to every sink's ``write_record``
-    (a view's or a Recorder's). Robot time: the run's start (the robot's time at its
-    ``start`` record) plus the record's ``t``; a record without a finite ``t`` takes the
-    previous one's, and times never go back on a topic."""
+    (a view's or a Recorder's). Robot time: the run's start plus the record's ``t``; a record
+    without a finite ``t`` takes the previous one's, and times never go back on a topic. The
+    agent's ``t`` counts from its first observation's robot time, which it does not emit: the
+    start is taken as the latest sensor frame's time at the first record (an observation's
+    time is its sensor frame's), exact unless a frame arrived between the agent's observation
+    and its record (then one 32 ms cycle late); the robot's clock estimate, which runs ahead of
+    the frames by their latency, is the fallback before any frame."""
 
     def __init__(self, robot: RobotAPI, sinks: Sequence[Any]) -> None:
         self._robot = robot
@@ -65,6 +73,8 @@ class BrainChannels:
         self._last: dict[str, float] = {}
         self._seq: dict[str, int] = {}
         self.published = 0
+        #: per sink (by position in ``sinks``), the records it refused (closed, disk full...)
+        self.errors = [0] * len(self._sinks)
 
     def __call__(self, record: dict[str, Any]) -> None:
         kind = record.get("kind")
@@ -73,7 +83,7 @@ class BrainChannels:
             return
         t = record.get("t")
         if self._t0 is None:
-            self._t0 = float(self._robot.time()) - (t if isinstance(t, int | float) else 0.0)
+            self._t0 = self._frame_time() - (t if isinstance(t, int | float) else 0.0)
         data = {k: v for k, v in record.items() if k != "t"}
         when = self._t0 + t if isinstance(t, int | float) and math.isfinite(t) else None
         if kind == "decision":
@@ -89,6 +99,12 @@ class BrainChannels:
         else:
             self._send(topic, when, data)
 
+    def _frame_time(self) -> float:
+        try:
+            return float(self._robot.sensors(timeout=0).robot_time)
+        except AiboError:  # no frame yet (Timeout): the clock's estimate
+            return float(self._robot.time())
+
     def _send(self, topic: str, when: float | None, data: dict[str, Any]) -> None:
         last = self._last.get(topic, 0.0)
         robot_time = max(last, when if when is not None else max(self._last.values(), default=0))
@@ -96,8 +112,14 @@ class BrainChannels:
         seq = self._seq.get(topic, 0)
         self._seq[topic] = seq + 1
         record = json_record(topic, "aibo.Event", event_message(robot_time, data), seq)
-        for sink in self._sinks:
-            sink.write_record(record)
+        for i, sink in enumerate(self._sinks):
+            try:
+                sink.write_record(record)
+            except (AiboError, OSError) as err:  # a closed recorder, a full disk: the run goes on
+                self.errors[i] += 1
+                if self.errors[i] == 1:
+                    log.warning("brain channels: %s refused %s (%s); counting further refusals",
+                                type(sink).__name__, topic, err)
         self.published += 1
 
 
@@ -125,7 +147,10 @@ def watcher(
                 rec = Recorder(robot, record, url=url, observations=False, derived=False)
                 stack.callback(rec.close)
                 sinks.append(rec)
-            tap = StreamTap(robot, sinks)
+            # A recording is fed by the tap: latest-wins camera and sensors (lossy if the tap
+            # falls behind), and an audio queue of ~33 s of chunks instead of the view's ~2 s;
+            # the tap logs at the end what it never saw (docs/VIEW.md).
+            tap = StreamTap(robot, sinks, audio_queue=_RECORD_AUDIO_QUEUE if record else 64)
             stack.callback(tap.close)
             yield BrainChannels(robot, sinks)
 
