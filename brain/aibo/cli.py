@@ -130,10 +130,10 @@ def report(directory: Path) -> str:
 
     Raises :class:`~protocols.errors.BadArgument` if the directory holds no results.
     """
-    from brain.aibo.findings import findings, load_runs, markdown
+    from brain.aibo.findings import findings, load_runs, markdown, seeds_of
 
     runs = load_runs(directory)
-    seeds = sorted({s for by_seed in runs.values() for s in by_seed})
+    seeds = seeds_of(runs)
     minutes = sorted({r["minutes"] for by_seed in runs.values() for r in by_seed.values()})
     head = (f"Findings of `{directory}`: {len(seeds)} seeds ({_seed_span(seeds)}), "
             f"{', '.join(f'{m:g}' for m in minutes)} robot minutes a run; experiments "
@@ -184,20 +184,21 @@ def add_ablation_parser(subparsers: Any) -> None:
 
 def run_ablation(args: argparse.Namespace) -> int:
     """``aibo ablation``: print (and write) the table; 2 for a bad argument or no results."""
-    from brain.aibo.findings import ablation, load_runs
+    from brain.aibo.findings import ablation, load_runs, seeds_of
 
     try:
-        variants = {}
+        named = {}
         for spec in args.variants:
             name, sep, directory = spec.partition("=")
             if not sep or not name or not directory:
                 raise BadArgument(f"{spec!r}: give a variant as NAME=DIR")
-            variants[name] = load_runs(directory)
+            named[name] = directory
+        variants = {name: load_runs(directory) for name, directory in named.items()}
         base = load_runs(args.base)
-        seeds = sorted({s for by_seed in base.values() for s in by_seed})
+        seeds = seeds_of(base)
         text = (f"Ablation against `{args.base}` ({len(seeds)} seeds, {_seed_span(seeds)}); "
-                + "; ".join(f"{spec.partition('=')[0]}: `{spec.partition('=')[2]}`"
-                            for spec in args.variants) + ". Cells: mean [95% CI] seeds "
+                + "; ".join(f"{name}: `{directory}`" for name, directory in named.items())
+                + ". Cells: mean [95% CI] seeds "
                 "holding/seeds; bold: holds"
                 + (f"; a variant without experiment {', '.join(args.shared)} uses the "
                    "baseline's runs of it" if args.shared else "")

@@ -33,7 +33,7 @@ from brain.aibo.state import ARRIVE_AT_SOUND, ARRIVE_WITH_BALL
 from protocols.errors import BadArgument
 
 __all__ = ["CONFIDENCE", "Finding", "ablation", "findings", "load_runs", "markdown", "mean_band",
-           "paired"]
+           "paired", "seeds_of"]
 
 CONFIDENCE = 0.95
 RESAMPLES = 9999
@@ -225,6 +225,11 @@ def load_runs(directory: str | Path) -> dict[str, dict[int, dict[str, Any]]]:
     return out
 
 
+def seeds_of(runs: Mapping[str, Runs]) -> list[int]:
+    """Every seed any experiment in ``runs`` ran, in order."""
+    return sorted({seed for by_seed in runs.values() for seed in by_seed})
+
+
 def _number(x: float) -> str:
     return "-" if math.isnan(x) else f"{x:.3g}" if abs(x) < 10 else f"{x:.0f}"
 
@@ -288,8 +293,7 @@ def ablation(base: Mapping[str, Runs], variants: Mapping[str, Mapping[str, Runs]
     names = list(variants)
     merged = {}
     for name, runs in variants.items():
-        if not set().union(*(set(r) for r in runs.values())) & set().union(
-                *(set(r) for r in base.values())):
+        if not set(seeds_of(runs)) & set(seeds_of(base)):
             raise BadArgument(f"{name}: no seed in common with the baseline")
         taken = {k: base[k] for k in shared if k in base and k not in runs}
         merged[name] = {**runs, **taken}
