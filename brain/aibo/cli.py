@@ -126,10 +126,12 @@ def add_report_parser(subparsers: Any) -> None:
 
 def report(directory: Path) -> str:
     """The findings of an ``aibo experiment all`` directory as markdown, headed by what they
-    come from; also written to ``directory/findings.md``.
+    come from, then what the runs did (:mod:`brain.aibo.breakdown`); also written to
+    ``directory/findings.md``.
 
     Raises :class:`~protocols.errors.BadArgument` if the directory holds no results.
     """
+    from brain.aibo.breakdown import breakdown
     from brain.aibo.findings import findings, load_runs, markdown, seeds_of
 
     runs = load_runs(directory)
@@ -139,6 +141,11 @@ def report(directory: Path) -> str:
             f"{', '.join(f'{m:g}' for m in minutes)} robot minutes a run; experiments "
             f"{', '.join(sorted(runs))}.\n\n")
     text = head + markdown(findings(runs))
+    if any(k in runs for k in ("1", "2", "3")):
+        try:
+            text += "\n" + breakdown(directory, runs)
+        except BadArgument as err:  # the findings stand without it
+            text += f"\nNo breakdown of the runs: {err}\n"
     (Path(directory) / "findings.md").write_text(text, encoding="utf-8")
     return text
 

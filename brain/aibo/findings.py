@@ -29,7 +29,7 @@ import numpy as np
 from scipy import stats
 
 from brain.aibo.experiments import RESULTS
-from brain.aibo.state import ARRIVE_AT_SOUND, ARRIVE_WITH_BALL
+from brain.aibo.state import ARRIVE_AT_SOUND, ARRIVE_WITH_BALL, EVENTS
 from protocols.errors import BadArgument
 
 __all__ = ["CONFIDENCE", "Finding", "ablation", "findings", "load_runs", "markdown", "mean_band",
@@ -149,6 +149,16 @@ def late_successes(run: Run) -> float:
     return float(sum(end / 2.0 < t <= end for t in run["run"]["successes"]))
 
 
+def first_event(event: str) -> Callable[[Run], float]:
+    """Robot seconds to the event's first occurrence (logged in every experiment, with no
+    reward where it is not salient); the run's end if it never happened."""
+    def value(run: Run) -> float:
+        t = run["metrics"].get("first_event", {}).get(event)
+        return _end(run) if t is None else float(t)
+
+    return value
+
+
 def falloff(event: str) -> Callable[[Run], float]:
     def value(run: Run) -> float:
         t = run["metrics"]["falloff"][event]
@@ -179,6 +189,11 @@ def findings(runs: Mapping[str, Runs]) -> list[Finding]:
                    "fairly consistent thereafter: more pats in the second half",
                    "exp 3 - exp 1, pats in the run's second half", direction=+1),
         ]
+        # Fig. 7: with the loaded options "the Aibo achieved all three salient events quite
+        # early"; measured against experiment 1, which meets the same events without options.
+        out += [paired(_between(e3, e1, first_event(e)),
+                       f"the loaded options reach their events early (Fig. 7): {e}",
+                       f"exp 3 - exp 1, first {e} (robot s)", direction=-1) for e in EVENTS]
     if e1 and e2:
         out.append(paired(_between(e2, e1, successes),
                           "learning options while playing does not impede the task much",

@@ -8,19 +8,20 @@ import numpy as np
 import pytest
 
 from brain.aibo.findings import Finding, findings, late_successes, load_runs, markdown, paired
-from brain.aibo.state import ARRIVE_AT_SOUND, ARRIVE_WITH_BALL
+from brain.aibo.state import ACQUIRE_BALL, ARRIVE_AT_SOUND, ARRIVE_WITH_BALL, EVENTS
 from protocols.errors import BadArgument
 
 
 def run(seed: int, pats: list[float], minutes: float = 30.0, falloff=(None, None),
-        dim_minus_bright: float | None = None) -> dict:
+        dim_minus_bright: float | None = None, first_event: dict | None = None) -> dict:
     """The parts of a results.json the findings read."""
     if dim_minus_bright is not None:
         return {"seed": seed, "minutes": minutes, "metrics": {"dim_minus_bright": dim_minus_bright}}
     return {
         "seed": seed, "minutes": minutes,
         "metrics": {"successes": len(pats), "first_success": pats[0] if pats else None,
-                    "falloff": {ARRIVE_AT_SOUND: falloff[0], ARRIVE_WITH_BALL: falloff[1]}},
+                    "falloff": {ARRIVE_AT_SOUND: falloff[0], ARRIVE_WITH_BALL: falloff[1]},
+                    "first_event": first_event or {e: None for e in EVENTS}},
         "run": {"successes": pats},
     }
 
@@ -81,6 +82,21 @@ def test_findings_pair_experiments_by_seed_and_count_never_as_the_end():
     assert findings({"2": e2}) == [fall]
 
 
+def test_fig7_pairs_each_events_first_time_and_counts_never_as_the_end():
+    e1 = {s: run(s, [], first_event={ACQUIRE_BALL: 50.0 + s, ARRIVE_AT_SOUND: 100.0,
+                                     ARRIVE_WITH_BALL: None}) for s in range(5)}
+    e3 = {s: run(s, [], first_event={ACQUIRE_BALL: 30.0, ARRIVE_AT_SOUND: 100.0 + s,
+                                     ARRIVE_WITH_BALL: 200.0 + s}) for s in range(5)}
+    found = {f.effect: f for f in findings({"1": e1, "3": e3})}
+    ball = found["exp 3 - exp 1, first acquire_ball (robot s)"]
+    assert ball.estimate == pytest.approx(-22.0) and ball.holds and ball.seeds_holding == 5
+    sound = found["exp 3 - exp 1, first arrive_at_sound (robot s)"]
+    assert sound.estimate == pytest.approx(2.0) and not sound.holds and sound.seeds_holding == 0
+    legs = found["exp 3 - exp 1, first arrive_at_sound_with_ball (robot s)"]
+    assert legs.estimate == pytest.approx(202.0 - 1800.0) and legs.holds  # exp 1 never: 1800 s
+    assert legs.claim == "the loaded options reach their events early (Fig. 7): " + ARRIVE_WITH_BALL
+
+
 def test_late_successes_counts_the_second_half_only():
     # 900 s is the half (not after it), 1900 s past the run's end
     assert late_successes(run(0, [100.0, 900.0, 901.0, 1800.0, 1900.0])) == 2.0
@@ -97,7 +113,8 @@ def test_report_from_a_results_directory(tmp_path):
     assert set(runs) == {"1", "3"} and sorted(runs["3"]) == [0, 1, 2, 3]
     table = markdown(findings(runs))
     lines = table.splitlines()
-    assert len(lines) == 2 + 3 and lines[0].startswith("| finding | effect | mean [95% CI]")
+    assert len(lines) == 2 + 3 + len(EVENTS)
+    assert lines[0].startswith("| finding | effect | mean [95% CI]")
     assert "| 4 of 4 | yes |" in lines[2]  # first pat: earlier in every seed
     (tmp_path / "exp1" / "seed_0" / "results.json").write_text("{not json")
     with pytest.raises(BadArgument, match="not a results file"):

@@ -1,0 +1,132 @@
+"""What the runs did, beside the findings: where the robot's time went along the task, and where
+the learned options ran and whether they reached their events.
+
+The findings (:mod:`brain.aibo.findings`) say whether the paper's claims hold; these tables say
+why one does not. The task's legs are the destinations of the abstract state (Fig. 4): finding
+the ball and the sound (``near_no_destination``, ``near_sound_first_time``, ``near_sound``), then
+the last leg once the ball was at the sound (``ball_taken_to_sound``, until the pat or S5's
+time-out). Read from an ``aibo experiment all`` directory: each run's ``results.json`` (the
+robot time per destination, the pats, the sound legs, the options' executions) and its
+``events.jsonl`` (the state each skill began in, and the learned option in charge).
+"""
+
+from __future__ import annotations
+
+import bisect
+import json
+from collections import Counter
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+from brain.aibo.experiments import EVENT_LOG
+from brain.aibo.findings import DIRECTORIES, Runs
+from brain.aibo.state import ARRIVE_WITH_BALL, DESTINATIONS
+from protocols.errors import BadArgument
+
+__all__ = ["breakdown", "executions_by_start", "load_decisions", "time_by_destination"]
+
+Decisions = Mapping[int, Sequence[Mapping[str, Any]]]  # seed -> the run's decision records
+_TASK = ("1", "2", "3")  # the experiments that run the task (the lighting study is apart)
+_SLACK = 0.002  # robot s: the event log rounds times to the millisecond
+
+
+def load_decisions(directory: str | Path, runs: Mapping[str, Runs]) -> dict[str, dict[int, list]]:
+    """The ``decision`` records of every run of experiments 1-3 in ``runs`` (experiment -> seed
+    -> results, :func:`brain.aibo.findings.load_runs` of ``directory``), in their order.
+
+    Raises :class:`~protocols.errors.BadArgument` if a run's event log is missing or is not
+    JSON lines.
+    """
+    root = Path(directory)
+    out: dict[str, dict[int, list]] = {}
+    for which in _TASK:
+        for seed in runs.get(which, {}):
+            path = root / DIRECTORIES[which] / f"seed_{seed}" / EVENT_LOG
+            try:
+                with open(path, encoding="utf-8") as fh:
+                    records = [json.loads(line) for line in fh if line.strip()]
+            except (OSError, ValueError) as err:
+                raise BadArgument(f"{path}: not a readable event log ({err})") from None
+            out.setdefault(which, {})[seed] = [r for r in records if r.get("kind") == "decision"]
+    return out
+
+
+def time_by_destination(runs: Mapping[str, Runs], decisions: Mapping[str, Decisions]) -> str:
+    """Markdown: per experiment, the mean robot s a run spent at each destination (skills begun
+    there), in brackets the part a learned option was in charge of, then the sound legs done a
+    run and the pats per sound leg."""
+    head = ("| experiment | " + " | ".join(f"`{d}`" for d in DESTINATIONS)
+            + " | sound legs a run | pats per sound leg |")
+    rows = [head, "|---|" + "---|" * (len(DESTINATIONS) + 2)]
+    for which in _TASK:
+        by_seed = runs.get(which, {})
+        if not by_seed:
+            continue
+        n = len(by_seed)
+        total: Counter[str] = Counter()
+        under: Counter[str] = Counter()
+        for seed, res in by_seed.items():
+            total.update(res["run"]["destination_time"])
+            for d in decisions.get(which, {}).get(seed, ()):
+                if d["option"] is not None:
+                    under[d["state"][1]] += d["duration"]
+        legs = sum(len(r["run"]["events"].get(ARRIVE_WITH_BALL, [])) for r in by_seed.values())
+        pats = sum(int(r["metrics"]["successes"]) for r in by_seed.values())
+        cells = [f"{total[d] / n:.0f}" + (f" ({under[d] / n:.0f})" if under else "")
+                 for d in DESTINATIONS]
+        rows.append(f"| exp {which} ({n} seeds) | " + " | ".join(cells)
+                    + f" | {legs / n:.2f} | {pats / legs if legs else float('nan'):.2f} |")
+    return "\n".join(rows) + "\n"
+
+
+def executions_by_start(runs: Mapping[str, Runs], decisions: Mapping[str, Decisions]) -> str:
+    """Markdown: the learned options' executions of at least two skills, over all seeds, by the
+    destination they began in: how many reached the option's own event, of how many.
+
+    Raises :class:`~protocols.errors.BadArgument` if an execution begins at no logged skill.
+    """
+    counts: Counter[tuple[str, str, str]] = Counter()  # (option, destination, experiment)
+    reached: Counter[tuple[str, str, str]] = Counter()
+    for which in ("2", "3"):
+        for seed, res in runs.get(which, {}).items():
+            log = decisions.get(which, {}).get(seed, ())
+            starts = [d["t"] - d["duration"] for d in log]
+            for x in res["run"]["option_executions"]:
+                if x["skills"] < 2:
+                    continue
+                i = bisect.bisect_left(starts, x["start"] - _SLACK)
+                if i == len(starts) or abs(starts[i] - x["start"]) > _SLACK:
+                    raise BadArgument(f"exp {which} seed {seed}: {x['option']}'s execution at "
+                                      f"{x['start']:.3f} s begins at no logged skill")
+                key = (x["option"], log[i]["state"][1], which)
+                counts[key] += 1
+                reached[key] += x["reached"] is not None
+    options = sorted({k[0] for k in counts})
+    rows = ["| option | begun at | exp 2: reached / executions | exp 3: reached / executions |",
+            "|---|---|---|---|"]
+    for o in options:
+        for d in DESTINATIONS:
+            cells = []
+            for which in ("2", "3"):
+                n, done = counts[(o, d, which)], reached[(o, d, which)]
+                cells.append(f"{done}/{n} ({100 * done / n:.0f}%)" if n else "-")
+            if any(c != "-" for c in cells):
+                rows.append(f"| {o} | `{d}` | " + " | ".join(cells) + " |")
+    return "\n".join(rows) + "\n"
+
+
+def breakdown(directory: str | Path, runs: Mapping[str, Runs]) -> str:
+    """Both tables of ``directory`` as markdown, each under a line saying what it is.
+
+    Raises :class:`~protocols.errors.BadArgument` as :func:`load_decisions` and
+    :func:`executions_by_start` do.
+    """
+    decisions = load_decisions(directory, runs)
+    text = ("Robot s a run by destination, mean over the seeds (in brackets: with a learned "
+            "option in charge):\n\n" + time_by_destination(runs, decisions))
+    if runs.get("2") or runs.get("3"):
+        text += ("\nLearned options' executions of two skills or more, by the destination they "
+                 "began in, that reached their own event (all seeds):\n\n"
+                 + executions_by_start(runs, decisions))
+    return text

@@ -1,0 +1,94 @@
+"""What the runs did: robot time by destination and the options' executions by where they began,
+read from a real run (experiment 3, tuning seed 0, 30 robot minutes, options from its experiment
+2: ``tests/brain/data/exp3/seed_0``, the run of the session-7 sweep at 78cbffc)."""
+
+from __future__ import annotations
+
+import json
+import re
+import shutil
+from pathlib import Path
+
+import pytest
+
+from brain.aibo.breakdown import breakdown, executions_by_start, load_decisions
+from brain.aibo.findings import load_runs
+from brain.aibo.state import BALL_TO_SOUND, DESTINATIONS
+from protocols.errors import BadArgument
+
+DATA = Path(__file__).parent / "data"
+
+
+@pytest.fixture
+def results(tmp_path: Path) -> Path:
+    """A copy of the real run, laid out as ``aibo experiment all`` writes it."""
+    shutil.copytree(DATA, tmp_path, dirs_exist_ok=True)
+    return tmp_path
+
+
+def test_every_skills_time_counts_where_it_began_and_under_whom(results: Path) -> None:
+    runs = load_runs(results)
+    run = runs["3"][0]
+    decisions = load_decisions(results, runs)
+    log = decisions["3"][0]
+    assert len(log) == run["metrics"]["decisions"]
+    spent = run["run"]["destination_time"]
+    assert sum(spent.values()) == pytest.approx(sum(d["duration"] for d in log), abs=0.01)
+    row = next(line for line in breakdown(results, runs).splitlines()
+               if line.startswith("| exp 3 (1 seeds) |"))
+    cells = [c.strip() for c in row.split("|")[2:2 + len(DESTINATIONS)]]
+    under_options = 0.0
+    for d, cell in zip(DESTINATIONS, cells, strict=True):
+        total, under = map(int, re.fullmatch(r"(\d+) \((\d+)\)", cell).groups())
+        mine = sum(x["duration"] for x in log if x["state"][1] == d and x["option"] is not None)
+        assert total == round(spent.get(d, 0.0)) and under == round(mine) <= total + 1
+        under_options += mine
+    assert under_options > 60.0  # the loaded options ran: the brackets are not all zero
+    legs = len(run["run"]["events"]["arrive_at_sound_with_ball"])
+    assert row.endswith(f"| {legs:.2f} | {run['metrics']['successes'] / legs:.2f} |")
+
+
+def test_each_execution_is_found_at_the_skill_it_began_with(results: Path) -> None:
+    runs = load_runs(results)
+    table = executions_by_start(runs, load_decisions(results, runs))
+    rows = re.findall(r"\| (\w+) \| `(\w+)` \| - \| (\d+)/(\d+) \(\d+%\) \|", table)
+    per_option = runs["3"][0]["metrics"]["option_executions"]
+    for name, summary in per_option.items():
+        mine = [r for r in rows if r[0] == name]
+        assert sum(int(n) for *_, n in mine) == summary["executions"]
+        assert sum(int(k) for *_, k, _ in mine) == summary["reached"]
+    # On the last leg the sound's events cannot happen (S5): none reached from there.
+    assert all(k == "0" for o, d, k, _ in rows if d == BALL_TO_SOUND and o != "acquire_ball")
+
+
+def test_a_log_that_does_not_match_its_results_is_refused(results: Path) -> None:
+    runs = load_runs(results)
+    decisions = load_decisions(results, runs)
+    long = [x for x in runs["3"][0]["run"]["option_executions"] if x["skills"] >= 2]
+    long[0]["start"] += 0.5  # between two skills
+    with pytest.raises(BadArgument, match="begins at no logged skill"):
+        executions_by_start(runs, decisions)
+    log = results / "exp3" / "seed_0" / "events.jsonl"
+    log.write_text(log.read_text()[:-20])  # a torn last line
+    with pytest.raises(BadArgument, match="not a readable event log"):
+        load_decisions(results, runs)
+    log.unlink()
+    with pytest.raises(BadArgument, match="not a readable event log"):
+        load_decisions(results, runs)
+
+
+def test_aibo_report_adds_the_breakdown_or_says_why_not(results: Path, capsys) -> None:
+    from aibo_cli import main
+
+    (results / "exp1" / "seed_0").mkdir(parents=True)
+    exp1 = json.loads((results / "exp3" / "seed_0" / "results.json").read_text())
+    exp1["experiment"], exp1["run"]["option_executions"] = "1", []
+    (results / "exp1" / "seed_0" / "results.json").write_text(json.dumps(exp1))
+    assert main(["report", str(results), "--no-plots"]) == 0
+    out = capsys.readouterr().out
+    assert "No breakdown of the runs" in out and "exp1/seed_0/events.jsonl" in out
+    shutil.copy(results / "exp3" / "seed_0" / "events.jsonl", results / "exp1" / "seed_0")
+    assert main(["report", str(results), "--no-plots"]) == 0
+    out = capsys.readouterr().out
+    assert "| exp 1 (1 seeds) |" in out and "| exp 3 (1 seeds) |" in out
+    assert "first arrive_at_sound_with_ball (robot s) | 0 [-, -] | 0 of 1 | no |" in out
