@@ -21,14 +21,16 @@ from typing import Any
 
 from brain.aibo.experiments import EVENT_LOG
 from brain.aibo.findings import DIRECTORIES, Runs
-from brain.aibo.state import ARRIVE_WITH_BALL, DESTINATIONS
+from brain.aibo.state import ARRIVE_WITH_BALL, DESTINATIONS, EVENTS
 from protocols.errors import BadArgument
 
-__all__ = ["breakdown", "executions_by_start", "load_decisions", "time_by_destination"]
+__all__ = ["breakdown", "executions_by_start", "intrinsic_by_period", "load_decisions",
+           "time_by_destination"]
 
 Decisions = Mapping[int, Sequence[Mapping[str, Any]]]  # seed -> the run's decision records
 _TASK = ("1", "2", "3")  # the experiments that run the task (the lighting study is apart)
 _SLACK = 0.002  # robot s: the event log rounds times to the millisecond
+PERIODS = 6  # intrinsic rewards in sixths of a run (5 robot minutes of 30)
 
 
 def load_decisions(directory: str | Path, runs: Mapping[str, Runs]) -> dict[str, dict[int, list]]:
@@ -116,6 +118,26 @@ def executions_by_start(runs: Mapping[str, Runs], decisions: Mapping[str, Decisi
     return "\n".join(rows) + "\n"
 
 
+def intrinsic_by_period(runs: Runs) -> str:
+    """Markdown: experiment 2's salient events in each sixth of a run, as occurrences a run and
+    their mean intrinsic reward (Fig. 6 in numbers: what a mastered event still pays)."""
+    if not runs:
+        return ""
+    end = max(float(r["minutes"]) * 60.0 for r in runs.values())
+    width = end / PERIODS
+    rows = ["| event | " + " | ".join(f"{i * width / 60:.0f}-{(i + 1) * width / 60:.0f} min"
+                                     for i in range(PERIODS)) + " |",
+            "|---|" + "---|" * PERIODS]
+    for e in EVENTS:
+        got: list[list[float]] = [[] for _ in range(PERIODS)]
+        for res in runs.values():
+            for t, reward in res["run"]["events"].get(e, []):
+                got[min(int(t // width), PERIODS - 1)].append(reward)
+        cells = [f"{len(g) / len(runs):.1f} x {sum(g) / len(g):.2f}" if g else "-" for g in got]
+        rows.append(f"| {e} | " + " | ".join(cells) + " |")
+    return "\n".join(rows) + "\n"
+
+
 def breakdown(directory: str | Path, runs: Mapping[str, Runs]) -> str:
     """Both tables of ``directory`` as markdown, each under a line saying what it is.
 
@@ -129,4 +151,7 @@ def breakdown(directory: str | Path, runs: Mapping[str, Runs]) -> str:
         text += ("\nLearned options' executions of two skills or more, by the destination they "
                  "began in, that reached their own event (all seeds):\n\n"
                  + executions_by_start(runs, decisions))
+    if runs.get("2"):
+        text += ("\nExperiment 2's salient events by the part of the run: occurrences a run x "
+                 "their mean intrinsic reward:\n\n" + intrinsic_by_period(runs["2"]))
     return text

@@ -11,9 +11,14 @@ from pathlib import Path
 
 import pytest
 
-from brain.aibo.breakdown import breakdown, executions_by_start, load_decisions
+from brain.aibo.breakdown import (
+    breakdown,
+    executions_by_start,
+    intrinsic_by_period,
+    load_decisions,
+)
 from brain.aibo.findings import load_runs
-from brain.aibo.state import BALL_TO_SOUND, DESTINATIONS
+from brain.aibo.state import ACQUIRE_BALL, BALL_TO_SOUND, DESTINATIONS, EVENTS
 from protocols.errors import BadArgument
 
 DATA = Path(__file__).parent / "data"
@@ -92,3 +97,20 @@ def test_aibo_report_adds_the_breakdown_or_says_why_not(results: Path, capsys) -
     out = capsys.readouterr().out
     assert "| exp 1 (1 seeds) |" in out and "| exp 3 (1 seeds) |" in out
     assert "first arrive_at_sound_with_ball (robot s) | 0 [-, -] | 0 of 1 | no |" in out
+
+
+def test_intrinsic_rewards_by_sixth_of_a_run(results: Path) -> None:
+    runs = load_runs(results)
+    real = intrinsic_by_period(runs["3"])  # experiment 3 logs its events with no reward
+    events = runs["3"][0]["run"]["events"]
+    for e in EVENTS:
+        row = next(line for line in real.splitlines() if line.startswith(f"| {e} |"))
+        counts = re.findall(r"(\d+\.\d) x (\d\.\d\d)", row)
+        assert sum(float(n) for n, _ in counts) == pytest.approx(len(events[e]), abs=0.3)
+        assert all(r == "0.00" for _, r in counts)
+    made = {s: {"minutes": 30.0, "run": {"events": {
+        ACQUIRE_BALL: [[10.0, 1.0], [20.0, 0.5], [1700.0, 0.2], [1801.0, 0.1]]}}}
+        for s in range(2)}
+    row = intrinsic_by_period(made).splitlines()[2]
+    assert row == "| acquire_ball | 2.0 x 0.75 | - | - | - | - | 2.0 x 0.15 |"  # 1801 s: the last
+    assert intrinsic_by_period({}) == ""
