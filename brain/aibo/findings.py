@@ -149,6 +149,12 @@ def late_successes(run: Run) -> float:
     return float(sum(end / 2.0 < t <= end for t in run["run"]["successes"]))
 
 
+def early_sound_legs(run: Run) -> float:
+    """Sound legs (the ball brought to the sound) in the run's first half."""
+    half = _end(run) / 2.0
+    return float(sum(t <= half for t, _ in run["run"]["events"].get(ARRIVE_WITH_BALL, [])))
+
+
 def first_event(event: str) -> Callable[[Run], float]:
     """Robot seconds to the event's first occurrence (logged in every experiment, with no
     reward where it is not salient); the run's end if it never happened."""
@@ -194,6 +200,11 @@ def findings(runs: Mapping[str, Runs]) -> list[Finding]:
         out += [paired(_between(e3, e1, first_event(e)),
                        f"the loaded options reach their events early (Fig. 7): {e}",
                        f"exp 3 - exp 1, first {e} (robot s)", direction=-1) for e in EVENTS]
+        # Chosen in session 9 after exploring the tuning seeds (EXPERIMENTS.md): the options
+        # cover the task up to the sound, so that is where a bootstrap would show first.
+        out.append(paired(_between(e3, e1, early_sound_legs),
+                          "the loaded options take the ball to the sound more often early",
+                          "exp 3 - exp 1, sound legs in the run's first half", direction=+1))
     if e1 and e2:
         out.append(paired(_between(e2, e1, successes),
                           "learning options while playing does not impede the task much",

@@ -22,7 +22,7 @@ def run(seed: int, pats: list[float], minutes: float = 30.0, falloff=(None, None
         "metrics": {"successes": len(pats), "first_success": pats[0] if pats else None,
                     "falloff": {ARRIVE_AT_SOUND: falloff[0], ARRIVE_WITH_BALL: falloff[1]},
                     "first_event": first_event or {e: None for e in EVENTS}},
-        "run": {"successes": pats},
+        "run": {"successes": pats, "events": {}},
     }
 
 
@@ -97,6 +97,20 @@ def test_fig7_pairs_each_events_first_time_and_counts_never_as_the_end():
     assert legs.claim == "the loaded options reach their events early (Fig. 7): " + ARRIVE_WITH_BALL
 
 
+def test_sound_legs_of_the_first_half_are_paired_by_seed():
+    def legs(seed, times):
+        r = run(seed, [])
+        r["run"]["events"] = {ARRIVE_WITH_BALL: [[t, 0.0] for t in times]}
+        return r
+
+    e1 = {s: legs(s, [800.0, 1000.0]) for s in range(4)}
+    e3 = {s: legs(s, [100.0, 500.0, 900.0, 1700.0][: 2 + s % 2]) for s in range(4)}
+    early = {f.effect: f for f in findings({"1": e1, "3": e3})}[
+        "exp 3 - exp 1, sound legs in the run's first half"]
+    assert early.estimate == pytest.approx(1.5) and early.holds  # 900 s is still the first half
+    assert early.seeds_holding == 4
+
+
 def test_late_successes_counts_the_second_half_only():
     # 900 s is the half (not after it), 1900 s past the run's end
     assert late_successes(run(0, [100.0, 900.0, 901.0, 1800.0, 1900.0])) == 2.0
@@ -113,7 +127,7 @@ def test_report_from_a_results_directory(tmp_path):
     assert set(runs) == {"1", "3"} and sorted(runs["3"]) == [0, 1, 2, 3]
     table = markdown(findings(runs))
     lines = table.splitlines()
-    assert len(lines) == 2 + 3 + len(EVENTS)
+    assert len(lines) == 2 + 3 + len(EVENTS) + 1
     assert lines[0].startswith("| finding | effect | mean [95% CI]")
     assert "| 4 of 4 | yes |" in lines[2]  # first pat: earlier in every seed
     (tmp_path / "exp1" / "seed_0" / "results.json").write_text("{not json")
