@@ -48,10 +48,23 @@ def load_decisions(directory: str | Path, runs: Mapping[str, Runs]) -> dict[str,
             try:
                 with open(path, encoding="utf-8") as fh:
                     records = [json.loads(line) for line in fh if line.strip()]
+                log = [r for r in records if isinstance(r, dict) and r.get("kind") == "decision"]
+                for r in log:
+                    _check_decision(r)
             except (OSError, ValueError) as err:
                 raise BadArgument(f"{path}: not a readable event log ({err})") from None
-            out.setdefault(which, {})[seed] = [r for r in records if r.get("kind") == "decision"]
+            out.setdefault(which, {})[seed] = log
     return out
+
+
+def _check_decision(record: Mapping[str, Any]) -> None:
+    """Raises ValueError unless the decision record has what the tables read."""
+    state, option = record.get("state"), record.get("option")
+    if not (isinstance(record.get("t"), (int, float))
+            and isinstance(record.get("duration"), (int, float))
+            and isinstance(state, list) and len(state) == 2 and state[1] in DESTINATIONS
+            and (option is None or isinstance(option, str))):
+        raise ValueError(f"a decision without a time, duration, state or option: {record!r:.120}")
 
 
 def time_by_destination(runs: Mapping[str, Runs], decisions: Mapping[str, Decisions]) -> str:
@@ -139,19 +152,23 @@ def intrinsic_by_period(runs: Runs) -> str:
 
 
 def breakdown(directory: str | Path, runs: Mapping[str, Runs]) -> str:
-    """Both tables of ``directory`` as markdown, each under a line saying what it is.
+    """The tables of ``directory`` as markdown, each under a line saying what it is.
 
     Raises :class:`~protocols.errors.BadArgument` as :func:`load_decisions` and
-    :func:`executions_by_start` do.
+    :func:`executions_by_start` do, and if a results file lacks what the tables read.
     """
     decisions = load_decisions(directory, runs)
-    text = ("Robot s a run by destination, mean over the seeds (in brackets: with a learned "
-            "option in charge):\n\n" + time_by_destination(runs, decisions))
-    if runs.get("2") or runs.get("3"):
-        text += ("\nLearned options' executions of two skills or more, by the destination they "
-                 "began in, that reached their own event (all seeds):\n\n"
-                 + executions_by_start(runs, decisions))
-    if runs.get("2"):
-        text += ("\nExperiment 2's salient events by the part of the run: occurrences a run x "
-                 "their mean intrinsic reward:\n\n" + intrinsic_by_period(runs["2"]))
+    try:
+        text = ("Robot s a run by destination, mean over the seeds (in brackets: with a learned "
+                "option in charge):\n\n" + time_by_destination(runs, decisions))
+        if runs.get("2") or runs.get("3"):
+            text += ("\nLearned options' executions of two skills or more, by the destination "
+                     "they began in, that reached their own event (all seeds):\n\n"
+                     + executions_by_start(runs, decisions))
+        if runs.get("2"):
+            text += ("\nExperiment 2's salient events by the part of the run: occurrences a run "
+                     "x their mean intrinsic reward:\n\n" + intrinsic_by_period(runs["2"]))
+    except (KeyError, TypeError, ValueError) as err:
+        raise BadArgument(f"{directory}: a results file lacks what the breakdown reads "
+                          f"({type(err).__name__}: {err})") from None
     return text

@@ -74,12 +74,26 @@ def test_a_log_that_does_not_match_its_results_is_refused(results: Path) -> None
     with pytest.raises(BadArgument, match="begins at no logged skill"):
         executions_by_start(runs, decisions)
     log = results / "exp3" / "seed_0" / "events.jsonl"
-    log.write_text(log.read_text()[:-20])  # a torn last line
+    text = log.read_text()
+    log.write_text(text[:-20])  # a torn last line
     with pytest.raises(BadArgument, match="not a readable event log"):
         load_decisions(results, runs)
+    bad = {"kind": "decision", "t": 1.0, "duration": 1.0, "state": ["lost", "nowhere"],
+           "option": None}
+    for record in (bad, {**bad, "state": ["lost", "near_sound"], "duration": "1"}):
+        log.write_text(text + json.dumps(record) + "\n")
+        with pytest.raises(BadArgument, match="a decision without"):
+            load_decisions(results, runs)
     log.unlink()
     with pytest.raises(BadArgument, match="not a readable event log"):
         load_decisions(results, runs)
+
+
+def test_results_without_what_the_tables_read_are_refused(results: Path) -> None:
+    runs = load_runs(results)
+    del runs["3"][0]["run"]["destination_time"]
+    with pytest.raises(BadArgument, match="lacks what the breakdown reads"):
+        breakdown(results, runs)
 
 
 def test_aibo_report_adds_the_breakdown_or_says_why_not(results: Path, capsys) -> None:
