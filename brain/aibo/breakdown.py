@@ -168,6 +168,8 @@ def breakdown(directory: str | Path, runs: Mapping[str, Runs]) -> str:
         if runs.get("2"):
             text += ("\nExperiment 2's salient events by the part of the run: occurrences a run "
                      "x their mean intrinsic reward:\n\n" + intrinsic_by_period(runs["2"]))
+    except BadArgument:
+        raise
     except (KeyError, TypeError, ValueError) as err:
         raise BadArgument(f"{directory}: a results file lacks what the breakdown reads "
                           f"({type(err).__name__}: {err})") from None
