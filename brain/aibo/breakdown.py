@@ -19,6 +19,8 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from brain.aibo.experiments import EVENT_LOG
 from brain.aibo.findings import DIRECTORIES, Runs
 from brain.aibo.state import ARRIVE_WITH_BALL, DESTINATIONS, EVENTS
@@ -97,12 +99,13 @@ def time_by_destination(runs: Mapping[str, Runs], decisions: Mapping[str, Decisi
 
 def executions_by_start(runs: Mapping[str, Runs], decisions: Mapping[str, Decisions]) -> str:
     """Markdown: the learned options' executions of at least two skills, over all seeds, by the
-    destination they began in: how many reached the option's own event, of how many.
+    destination they began in: how many reached the option's own event, of how many, and the
+    median robot s from an execution's start to its event.
 
     Raises :class:`~protocols.errors.BadArgument` if an execution begins at no logged skill.
     """
     counts: Counter[tuple[str, str, str]] = Counter()  # (option, destination, experiment)
-    reached: Counter[tuple[str, str, str]] = Counter()
+    to_event: dict[tuple[str, str, str], list[float]] = {}
     for which in ("2", "3"):
         for seed, res in runs.get(which, {}).items():
             log = decisions.get(which, {}).get(seed, ())
@@ -116,16 +119,19 @@ def executions_by_start(runs: Mapping[str, Runs], decisions: Mapping[str, Decisi
                                       f"{x['start']:.3f} s begins at no logged skill")
                 key = (x["option"], log[i]["state"][1], which)
                 counts[key] += 1
-                reached[key] += x["reached"] is not None
+                if x["reached"] is not None:
+                    to_event.setdefault(key, []).append(x["reached"] - x["start"])
     options = sorted({k[0] for k in counts})
-    rows = ["| option | begun at | exp 2: reached / executions | exp 3: reached / executions |",
+    rows = ["| option | begun at | exp 2: reached / executions, median s to it | exp 3: the same |",
             "|---|---|---|---|"]
     for o in options:
         for d in DESTINATIONS:
             cells = []
             for which in ("2", "3"):
-                n, done = counts[(o, d, which)], reached[(o, d, which)]
-                cells.append(f"{done}/{n} ({100 * done / n:.0f}%)" if n else "-")
+                n, times = counts[(o, d, which)], to_event.get((o, d, which), [])
+                median = f", {float(np.median(times)):.0f} s" if times else ""
+                cells.append(f"{len(times)}/{n} ({100 * len(times) / n:.0f}%){median}"
+                             if n else "-")
             if any(c != "-" for c in cells):
                 rows.append(f"| {o} | `{d}` | " + " | ".join(cells) + " |")
     return "\n".join(rows) + "\n"

@@ -56,14 +56,19 @@ def test_every_skills_time_counts_where_it_began_and_under_whom(results: Path) -
 def test_each_execution_is_found_at_the_skill_it_began_with(results: Path) -> None:
     runs = load_runs(results)
     table = executions_by_start(runs, load_decisions(results, runs))
-    rows = re.findall(r"\| (\w+) \| `(\w+)` \| - \| (\d+)/(\d+) \(\d+%\) \|", table)
+    rows = re.findall(r"\| (\w+) \| `(\w+)` \| - \| (\d+)/(\d+) \(\d+%\)(?:, (\d+) s)? \|",
+                      table)
     per_option = runs["3"][0]["metrics"]["option_executions"]
     for name, summary in per_option.items():
         mine = [r for r in rows if r[0] == name]
-        assert sum(int(n) for *_, n in mine) == summary["executions"]
-        assert sum(int(k) for *_, k, _ in mine) == summary["reached"]
+        assert sum(int(n) for _, _, _, n, _ in mine) == summary["executions"]
+        assert sum(int(k) for _, _, k, _, _ in mine) == summary["reached"]
+        # a median only where some execution reached the event
+        assert all((k != "0") == bool(median) for _, _, k, _, median in mine)
+        if len(mine) == 1 and mine[0][4]:  # one row: its median is the run's
+            assert int(mine[0][4]) == round(summary["median_seconds_to_event"])
     # On the last leg the sound's events cannot happen (S5): none reached from there.
-    assert all(k == "0" for o, d, k, _ in rows if d == BALL_TO_SOUND and o != "acquire_ball")
+    assert all(k == "0" for o, d, k, _, _ in rows if d == BALL_TO_SOUND and o != "acquire_ball")
 
 
 def test_a_log_that_does_not_match_its_results_is_refused(results: Path) -> None:
