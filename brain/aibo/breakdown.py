@@ -21,21 +21,24 @@ from typing import Any
 
 import numpy as np
 
-from brain.aibo.experiments import EVENT_LOG
+from brain.aibo.experiments import EVENT_LOG, LONG_EXECUTION
 from brain.aibo.findings import DIRECTORIES, Runs
 from brain.aibo.state import ARRIVE_WITH_BALL, DESTINATIONS, EVENTS
 from protocols.errors import BadArgument
 
-__all__ = ["breakdown", "executions_by_start", "intrinsic_by_period", "load_decisions",
-           "time_by_destination"]
+__all__ = ["PERIODS", "TASK", "breakdown", "executions_by_start", "intrinsic_by_period",
+           "load_decisions", "time_by_destination"]
 
-Decisions = Mapping[int, Sequence[Mapping[str, Any]]]  # seed -> the run's decision records
-_TASK = ("1", "2", "3")  # the experiments that run the task (the lighting study is apart)
+Decision = dict[str, Any]  # one ``decision`` record of a run's event log
+Decisions = Mapping[int, Sequence[Decision]]  # seed -> the run's decision records
+TASK = ("1", "2", "3")  # the experiments that run the task (the lighting study is apart)
 _SLACK = 0.002  # robot s: the event log rounds times to the millisecond
 PERIODS = 6  # intrinsic rewards in sixths of a run (5 robot minutes of 30)
 
 
-def load_decisions(directory: str | Path, runs: Mapping[str, Runs]) -> dict[str, dict[int, list]]:
+def load_decisions(
+    directory: str | Path, runs: Mapping[str, Runs]
+) -> dict[str, dict[int, list[Decision]]]:
     """The ``decision`` records of every run of experiments 1-3 in ``runs`` (experiment -> seed
     -> results, :func:`brain.aibo.findings.load_runs` of ``directory``), in their order.
 
@@ -43,8 +46,8 @@ def load_decisions(directory: str | Path, runs: Mapping[str, Runs]) -> dict[str,
     JSON lines.
     """
     root = Path(directory)
-    out: dict[str, dict[int, list]] = {}
-    for which in _TASK:
+    out: dict[str, dict[int, list[Decision]]] = {}
+    for which in TASK:
         for seed in runs.get(which, {}):
             path = root / DIRECTORIES[which] / f"seed_{seed}" / EVENT_LOG
             try:
@@ -71,12 +74,16 @@ def _check_decision(record: Mapping[str, Any]) -> None:
 
 def time_by_destination(runs: Mapping[str, Runs], decisions: Mapping[str, Decisions]) -> str:
     """Markdown: per experiment, the mean robot s a run spent at each destination (skills begun
-    there), in brackets the part a learned option was in charge of, then the sound legs done a
-    run and the pats per sound leg."""
+    there), in brackets (experiments 2 and 3) the part a learned option was in charge of, then
+    the sound legs a run and the pats per sound leg, both within the run's duration.
+
+    Raises KeyError or TypeError on results without what it reads (:func:`breakdown` makes
+    that a BadArgument).
+    """
     head = ("| experiment | " + " | ".join(f"`{d}`" for d in DESTINATIONS)
             + " | sound legs a run | pats per sound leg |")
     rows = [head, "|---|" + "---|" * (len(DESTINATIONS) + 2)]
-    for which in _TASK:
+    for which in TASK:
         by_seed = runs.get(which, {})
         if not by_seed:
             continue
@@ -88,9 +95,11 @@ def time_by_destination(runs: Mapping[str, Runs], decisions: Mapping[str, Decisi
             for d in decisions.get(which, {}).get(seed, ()):
                 if d["option"] is not None:
                     under[d["state"][1]] += d["duration"]
-        legs = sum(len(r["run"]["events"].get(ARRIVE_WITH_BALL, [])) for r in by_seed.values())
+        # Within the run's duration, as the pats are (a skill may end after it).
+        legs = sum(sum(t <= float(r["minutes"]) * 60.0 for t, _ in
+                       r["run"]["events"].get(ARRIVE_WITH_BALL, [])) for r in by_seed.values())
         pats = sum(int(r["metrics"]["successes"]) for r in by_seed.values())
-        cells = [f"{total[d] / n:.0f}" + (f" ({under[d] / n:.0f})" if under else "")
+        cells = [f"{total[d] / n:.0f}" + (f" ({under[d] / n:.0f})" if which != "1" else "")
                  for d in DESTINATIONS]
         rows.append(f"| exp {which} ({n} seeds) | " + " | ".join(cells)
                     + f" | {legs / n:.2f} | {pats / legs if legs else float('nan'):.2f} |")
@@ -102,7 +111,8 @@ def executions_by_start(runs: Mapping[str, Runs], decisions: Mapping[str, Decisi
     destination they began in: how many reached the option's own event, of how many, and the
     median robot s from an execution's start to its event.
 
-    Raises :class:`~protocols.errors.BadArgument` if an execution begins at no logged skill.
+    Raises :class:`~protocols.errors.BadArgument` if an execution begins at no logged skill
+    of its own option; KeyError or TypeError on results without what it reads.
     """
     counts: Counter[tuple[str, str, str]] = Counter()  # (option, destination, experiment)
     to_event: dict[tuple[str, str, str], list[float]] = {}
@@ -111,12 +121,13 @@ def executions_by_start(runs: Mapping[str, Runs], decisions: Mapping[str, Decisi
             log = decisions.get(which, {}).get(seed, ())
             starts = [d["t"] - d["duration"] for d in log]
             for x in res["run"]["option_executions"]:
-                if x["skills"] < 2:
+                if x["skills"] < LONG_EXECUTION:
                     continue
                 i = bisect.bisect_left(starts, x["start"] - _SLACK)
-                if i == len(starts) or abs(starts[i] - x["start"]) > _SLACK:
+                if (i == len(starts) or abs(starts[i] - x["start"]) > _SLACK
+                        or log[i]["option"] != x["option"]):
                     raise BadArgument(f"exp {which} seed {seed}: {x['option']}'s execution at "
-                                      f"{x['start']:.3f} s begins at no logged skill")
+                                      f"{x['start']:.3f} s begins at no logged skill of it")
                 key = (x["option"], log[i]["state"][1], which)
                 counts[key] += 1
                 if x["reached"] is not None:
@@ -138,11 +149,19 @@ def executions_by_start(runs: Mapping[str, Runs], decisions: Mapping[str, Decisi
 
 
 def intrinsic_by_period(runs: Runs) -> str:
-    """Markdown: experiment 2's salient events in each sixth of a run, as occurrences a run and
-    their mean intrinsic reward (Fig. 6 in numbers: what a mastered event still pays)."""
+    """Markdown: the salient events of one experiment's runs (experiment 2's in the report) in
+    each sixth of the longest run, as occurrences a run and their mean intrinsic reward (Fig. 6
+    in numbers: what a mastered event still pays); occurrences after the end count in the last
+    sixth.
+
+    Raises ValueError if a run's duration is not positive; KeyError or TypeError on results
+    without what it reads.
+    """
     if not runs:
         return ""
     end = max(float(r["minutes"]) * 60.0 for r in runs.values())
+    if not end > 0.0:
+        raise ValueError(f"a run's duration must be positive, got {end / 60.0} minutes")
     width = end / PERIODS
     rows = ["| event | " + " | ".join(f"{i * width / 60:.0f}-{(i + 1) * width / 60:.0f} min"
                                      for i in range(PERIODS)) + " |",
@@ -151,7 +170,7 @@ def intrinsic_by_period(runs: Runs) -> str:
         got: list[list[float]] = [[] for _ in range(PERIODS)]
         for res in runs.values():
             for t, reward in res["run"]["events"].get(e, []):
-                got[min(int(t // width), PERIODS - 1)].append(reward)
+                got[min(max(int(t // width), 0), PERIODS - 1)].append(reward)
         cells = [f"{len(g) / len(runs):.1f} x {sum(g) / len(g):.2f}" if g else "-" for g in got]
         rows.append(f"| {e} | " + " | ".join(cells) + " |")
     return "\n".join(rows) + "\n"
@@ -176,7 +195,7 @@ def breakdown(directory: str | Path, runs: Mapping[str, Runs]) -> str:
                      "x their mean intrinsic reward:\n\n" + intrinsic_by_period(runs["2"]))
     except BadArgument:
         raise
-    except (KeyError, TypeError, ValueError) as err:
+    except (AttributeError, KeyError, TypeError, ValueError) as err:
         raise BadArgument(f"{directory}: a results file lacks what the breakdown reads "
                           f"({type(err).__name__}: {err})") from None
     return text

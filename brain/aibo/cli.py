@@ -131,7 +131,7 @@ def report(directory: Path) -> str:
 
     Raises :class:`~protocols.errors.BadArgument` if the directory holds no results.
     """
-    from brain.aibo.breakdown import breakdown
+    from brain.aibo.breakdown import TASK, breakdown
     from brain.aibo.findings import findings, load_runs, markdown, seeds_of
 
     runs = load_runs(directory)
@@ -141,7 +141,7 @@ def report(directory: Path) -> str:
             f"{', '.join(f'{m:g}' for m in minutes)} robot minutes a run; experiments "
             f"{', '.join(sorted(runs))}.\n\n")
     text = head + markdown(findings(runs))
-    if any(k in runs for k in ("1", "2", "3")):
+    if any(k in runs for k in TASK):
         try:
             text += "\n" + breakdown(directory, runs)
         except BadArgument as err:  # the findings stand without it

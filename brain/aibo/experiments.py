@@ -267,6 +267,11 @@ def run_experiment(
     return results
 
 
+#: An option's execution counts as one (issue 15, "options that work") from this many skills on;
+#: shorter ones are one-step uses, reported apart.
+LONG_EXECUTION = 2
+
+
 def _results(header: dict[str, Any], cfg: AiboConfig, rec: RunRecord, wall: float,
              agent: AiboAgent) -> dict[str, Any]:
     tau = cfg.imrl.tau
@@ -300,7 +305,8 @@ def _results(header: dict[str, Any], cfg: AiboConfig, rec: RunRecord, wall: floa
                                    if v > 0),
             # Executions of at least two skills apart from one-step uses (issue 15: options
             # that work reach their own event).
-            "options_executed": sorted({x.option for x in rec.executions if x.skills >= 2}),
+            "options_executed": sorted({x.option for x in rec.executions
+                                        if x.skills >= LONG_EXECUTION}),
             "option_executions": _executions(rec),
             "final_ball_threshold": rec.final_thresholds.get("ball_pixels"),
             "final_sound_threshold": rec.final_thresholds.get("sound_db"),
@@ -320,7 +326,7 @@ def _executions(rec: RunRecord) -> dict[str, dict[str, Any]]:
     out: dict[str, dict[str, Any]] = {}
     for name in sorted({x.option for x in rec.executions}):
         mine = [x for x in rec.executions if x.option == name]
-        long = [x for x in mine if x.skills >= 2]
+        long = [x for x in mine if x.skills >= LONG_EXECUTION]
         times = [x.reached - x.start for x in long if x.reached is not None]
         ended = Counter(x.ended for x in long if x.ended is not None)
         out[name] = {"executions": len(long), "reached": len(times),
@@ -328,7 +334,7 @@ def _executions(rec: RunRecord) -> dict[str, dict[str, Any]]:
                      "ended": {why: ended[why] for why in STOP_REASONS if ended[why]},
                      "one_step": len(mine) - len(long),
                      "one_step_reached": sum(x.reached is not None for x in mine
-                                             if x.skills < 2)}
+                                             if x.skills < LONG_EXECUTION)}
     return out
 
 

@@ -157,10 +157,10 @@ def early_sound_legs(run: Run) -> float:
 
 def first_event(event: str) -> Callable[[Run], float]:
     """Robot seconds to the event's first occurrence (logged in every experiment, with no
-    reward where it is not salient); the run's end if it never happened."""
+    reward where it is not salient); the run's end if it never happened within the run."""
     def value(run: Run) -> float:
-        t = run["metrics"].get("first_event", {}).get(event)
-        return _end(run) if t is None else float(t)
+        t = run["metrics"]["first_event"][event]
+        return _end(run) if t is None else min(float(t), _end(run))
 
     return value
 

@@ -32,19 +32,26 @@ def results(tmp_path: Path) -> Path:
 
 
 def test_every_skills_time_counts_where_it_began_and_under_whom(results: Path) -> None:
+    # A second seed, the same run: a mean over the two is seed 0's value, a sum would double it.
+    shutil.copytree(results / "exp3" / "seed_0", results / "exp3" / "seed_1")
+    copy = results / "exp3" / "seed_1" / "results.json"
+    copy.write_text(copy.read_text().replace('"seed": 0,', '"seed": 1,', 1))
     runs = load_runs(results)
+    assert sorted(runs["3"]) == [0, 1]
     run = runs["3"][0]
     decisions = load_decisions(results, runs)
     log = decisions["3"][0]
     assert len(log) == run["metrics"]["decisions"]
     spent = run["run"]["destination_time"]
-    assert sum(spent.values()) == pytest.approx(sum(d["duration"] for d in log), abs=0.01)
     row = next(line for line in breakdown(results, runs).splitlines()
-               if line.startswith("| exp 3 (1 seeds) |"))
+               if line.startswith("| exp 3 (2 seeds) |"))
     cells = [c.strip() for c in row.split("|")[2:2 + len(DESTINATIONS)]]
     under_options = 0.0
     for d, cell in zip(DESTINATIONS, cells, strict=True):
         total, under = map(int, re.fullmatch(r"(\d+) \((\d+)\)", cell).groups())
+        # The results' own count of robot time per destination and the event log's agree ...
+        logged = sum(x["duration"] for x in log if x["state"][1] == d)
+        assert logged == pytest.approx(spent.get(d, 0.0), abs=0.01)
         mine = sum(x["duration"] for x in log if x["state"][1] == d and x["option"] is not None)
         assert total == round(spent.get(d, 0.0)) and under == round(mine) <= total + 1
         under_options += mine
@@ -65,10 +72,31 @@ def test_each_execution_is_found_at_the_skill_it_began_with(results: Path) -> No
         assert sum(int(k) for _, _, k, _, _ in mine) == summary["reached"]
         # a median only where some execution reached the event
         assert all((k != "0") == bool(median) for _, _, k, _, median in mine)
-        if len(mine) == 1 and mine[0][4]:  # one row: its median is the run's
-            assert int(mine[0][4]) == round(summary["median_seconds_to_event"])
-    # On the last leg the sound's events cannot happen (S5): none reached from there.
-    assert all(k == "0" for o, d, k, _, _ in rows if d == BALL_TO_SOUND and o != "acquire_ball")
+
+
+def test_executions_are_counted_at_their_first_skill_with_the_median_time_to_the_event() -> None:
+    def skill(t: float, duration: float, destination: str, option: str | None) -> dict:
+        return {"kind": "decision", "t": t, "duration": duration, "option": option,
+                "state": ["lost", destination]}
+
+    log = [skill(10.0, 10.0, "near_sound", "o"), skill(20.0, 10.0, BALL_TO_SOUND, "o"),
+           skill(30.0, 10.0, "near_sound", "o"), skill(60.0, 30.0, "near_sound", "o"),
+           skill(70.0, 10.0, BALL_TO_SOUND, "o"), skill(80.0, 10.0, "near_sound", None)]
+    executions = [  # (start, skills, reached): at 0 s (near_sound), 20 s (near_sound), 60 s
+        {"option": "o", "start": 0.0, "skills": 2, "reached": 10.0},
+        {"option": "o", "start": 20.0, "skills": 2, "reached": 50.0},
+        {"option": "o", "start": 60.0, "skills": 2, "reached": None},
+        {"option": "o", "start": 70.0, "skills": 1, "reached": None},  # a one-step use: apart
+    ]
+    runs = {"2": {0: {"run": {"option_executions": executions}}}}
+    table = executions_by_start(runs, {"2": {0: log}})
+    assert table.splitlines()[2:] == [
+        "| o | `near_sound` | 2/2 (100%), 20 s | - |",  # 10 and 30 s: the median is 20
+        "| o | `ball_taken_to_sound` | 0/1 (0%) | - |",
+    ]
+    executions[0]["option"] = "p"  # at a skill the log says another option chose
+    with pytest.raises(BadArgument, match="begins at no logged skill of it"):
+        executions_by_start(runs, {"2": {0: log}})
 
 
 def test_a_log_that_does_not_match_its_results_is_refused(results: Path) -> None:
@@ -95,10 +123,11 @@ def test_a_log_that_does_not_match_its_results_is_refused(results: Path) -> None
 
 
 def test_results_without_what_the_tables_read_are_refused(results: Path) -> None:
-    runs = load_runs(results)
-    del runs["3"][0]["run"]["destination_time"]
-    with pytest.raises(BadArgument, match="lacks what the breakdown reads"):
-        breakdown(results, runs)
+    for spoil in (lambda run: run.pop("destination_time"), lambda run: run.update(events=[])):
+        runs = load_runs(results)
+        spoil(runs["3"][0]["run"])
+        with pytest.raises(BadArgument, match="lacks what the breakdown reads"):
+            breakdown(results, runs)
 
 
 def test_aibo_report_adds_the_breakdown_or_says_why_not(results: Path, capsys) -> None:
@@ -128,8 +157,11 @@ def test_intrinsic_rewards_by_sixth_of_a_run(results: Path) -> None:
         assert sum(float(n) for n, _ in counts) == pytest.approx(len(events[e]), abs=0.3)
         assert all(r == "0.00" for _, r in counts)
     made = {s: {"minutes": 30.0, "run": {"events": {
-        ACQUIRE_BALL: [[10.0, 1.0], [20.0, 0.5], [1700.0, 0.2], [1801.0, 0.1]]}}}
-        for s in range(2)}
+        ACQUIRE_BALL: [[10.0, 1.0], [20.0, 0.5], [299.9, 0.3], [300.0, 0.6], [1700.0, 0.2],
+                       [1801.0, 0.1]]}}} for s in range(2)}
     row = intrinsic_by_period(made).splitlines()[2]
-    assert row == "| acquire_ball | 2.0 x 0.75 | - | - | - | - | 2.0 x 0.15 |"  # 1801 s: the last
+    # 299.9 s is the first sixth, 300 s the second; 1801 s (after the end) the last
+    assert row == "| acquire_ball | 3.0 x 0.60 | 1.0 x 0.60 | - | - | - | 2.0 x 0.15 |"
     assert intrinsic_by_period({}) == ""
+    with pytest.raises(ValueError, match="positive"):
+        intrinsic_by_period({0: {"minutes": 0.0, "run": {"events": {}}}})
