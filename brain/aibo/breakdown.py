@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import bisect
 import json
+import math
 from collections import Counter
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -23,11 +24,11 @@ import numpy as np
 
 from brain.aibo.experiments import EVENT_LOG, LONG_EXECUTION
 from brain.aibo.findings import DIRECTORIES, Runs
-from brain.aibo.state import ARRIVE_WITH_BALL, DESTINATIONS, EVENTS
+from brain.aibo.state import ARRIVE_WITH_BALL, BALL_TO_SOUND, DESTINATIONS, EVENTS
 from protocols.errors import BadArgument
 
 __all__ = ["PERIODS", "TASK", "breakdown", "executions_by_start", "intrinsic_by_period",
-           "load_decisions", "time_by_destination"]
+           "last_leg", "load_decisions", "time_by_destination"]
 
 Decision = dict[str, Any]  # one ``decision`` record of a run's event log
 Decisions = Mapping[int, Sequence[Decision]]  # seed -> the run's decision records
@@ -72,6 +73,29 @@ def _check_decision(record: Mapping[str, Any]) -> None:
         raise ValueError(f"a decision without a time, duration, state or option: {record!r:.120}")
 
 
+def _task_time(by_seed: Runs, decisions: Decisions) -> tuple[Counter[str], Counter[str], float,
+                                                            float]:
+    """Of one experiment's runs: robot s a run at each destination, the part under a learned
+    option, sound legs a run and pats per sound leg (legs within the run's duration, as the
+    pats are; a skill may end after it)."""
+    n = len(by_seed)
+    total: Counter[str] = Counter()
+    under: Counter[str] = Counter()
+    legs = pats = 0
+    for seed, res in by_seed.items():
+        total.update(res["run"]["destination_time"])
+        for d in decisions.get(seed, ()):
+            if d["option"] is not None:
+                under[d["state"][1]] += d["duration"]
+        end = float(res["minutes"]) * 60.0
+        legs += sum(t <= end for t, _ in res["run"]["events"].get(ARRIVE_WITH_BALL, []))
+        pats += int(res["metrics"]["successes"])
+    for counter in (total, under):
+        for key in counter:
+            counter[key] /= n
+    return total, under, legs / n, pats / legs if legs else math.nan
+
+
 def time_by_destination(runs: Mapping[str, Runs], decisions: Mapping[str, Decisions]) -> str:
     """Markdown: per experiment, the mean robot s a run spent at each destination (skills begun
     there), in brackets (experiments 2 and 3) the part a learned option was in charge of, then
@@ -87,22 +111,44 @@ def time_by_destination(runs: Mapping[str, Runs], decisions: Mapping[str, Decisi
         by_seed = runs.get(which, {})
         if not by_seed:
             continue
-        n = len(by_seed)
-        total: Counter[str] = Counter()
-        under: Counter[str] = Counter()
-        for seed, res in by_seed.items():
-            total.update(res["run"]["destination_time"])
-            for d in decisions.get(which, {}).get(seed, ()):
-                if d["option"] is not None:
-                    under[d["state"][1]] += d["duration"]
-        # Within the run's duration, as the pats are (a skill may end after it).
-        legs = sum(sum(t <= float(r["minutes"]) * 60.0 for t, _ in
-                       r["run"]["events"].get(ARRIVE_WITH_BALL, [])) for r in by_seed.values())
-        pats = sum(int(r["metrics"]["successes"]) for r in by_seed.values())
-        cells = [f"{total[d] / n:.0f}" + (f" ({under[d] / n:.0f})" if which != "1" else "")
+        total, under, legs, per_leg = _task_time(by_seed, decisions.get(which, {}))
+        cells = [f"{total[d]:.0f}" + (f" ({under[d]:.0f})" if which != "1" else "")
                  for d in DESTINATIONS]
-        rows.append(f"| exp {which} ({n} seeds) | " + " | ".join(cells)
-                    + f" | {legs / n:.2f} | {pats / legs if legs else float('nan'):.2f} |")
+        rows.append(f"| exp {which} ({len(by_seed)} seeds) | " + " | ".join(cells)
+                    + f" | {legs:.2f} | {per_leg:.2f} |")
+    return "\n".join(rows) + "\n"
+
+
+def last_leg(settings: Mapping[str, tuple[str | Path, Mapping[str, Runs]]],
+             shared: Sequence[str] = ()) -> str:
+    """Markdown: per experiment (rows) and setting (columns: name -> its directory and runs), the
+    robot s a run spent on the task's last leg (in brackets: under a learned option) and the
+    pats per sound leg. A setting without one of the ``shared`` experiments shows "= baseline".
+
+    Raises :class:`~protocols.errors.BadArgument` as :func:`breakdown` does.
+    """
+    names = list(settings)
+    rows = ["| | " + " | ".join(names) + " |", "|---|" + "---|" * len(names)]
+    decisions = {n: load_decisions(d, runs) for n, (d, runs) in settings.items()}
+    try:
+        for which in TASK:
+            cells = []
+            for n in names:
+                by_seed = settings[n][1].get(which, {})
+                if not by_seed:
+                    cells.append("= baseline" if which in shared else "-")
+                    continue
+                total, under, _, per_leg = _task_time(by_seed, decisions[n].get(which, {}))
+                leg = f"{total[BALL_TO_SOUND]:.0f} s" + (
+                    f" ({under[BALL_TO_SOUND]:.0f})" if which != "1" else "")
+                cells.append(f"{leg}, {per_leg:.2f} pats a leg")
+            if any(c not in ("-", "= baseline") for c in cells):
+                rows.append(f"| exp {which} | " + " | ".join(cells) + " |")
+    except BadArgument:
+        raise
+    except (AttributeError, KeyError, TypeError, ValueError) as err:
+        raise BadArgument(f"a results file lacks what the last-leg table reads "
+                          f"({type(err).__name__}: {err})") from None
     return "\n".join(rows) + "\n"
 
 

@@ -191,6 +191,7 @@ def add_ablation_parser(subparsers: Any) -> None:
 
 def run_ablation(args: argparse.Namespace) -> int:
     """``aibo ablation``: print (and write) the table; 2 for a bad argument or no results."""
+    from brain.aibo.breakdown import last_leg
     from brain.aibo.findings import ablation, load_runs, seeds_of
 
     try:
@@ -213,6 +214,14 @@ def run_ablation(args: argparse.Namespace) -> int:
     except BadArgument as err:
         print(f"aibo ablation: {err}", file=sys.stderr)
         return 2
+    settings = {"baseline": (args.base, base),
+                **{name: (named[name], variants[name]) for name in named}}
+    try:
+        text += ("\nThe task's last leg (`ball_taken_to_sound`): robot s a run there (in "
+                 "brackets: under a learned option), pats per sound leg:\n\n"
+                 + last_leg(settings, args.shared))
+    except BadArgument as err:  # the findings stand without it
+        text += f"\nNo last-leg table: {err}\n"
     print(text, end="")
     if args.out is not None:
         args.out.write_text(text, encoding="utf-8")

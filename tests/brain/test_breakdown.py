@@ -15,6 +15,7 @@ from brain.aibo.breakdown import (
     breakdown,
     executions_by_start,
     intrinsic_by_period,
+    last_leg,
     load_decisions,
 )
 from brain.aibo.findings import load_runs
@@ -165,3 +166,28 @@ def test_intrinsic_rewards_by_sixth_of_a_run(results: Path) -> None:
     assert intrinsic_by_period({}) == ""
     with pytest.raises(ValueError, match="positive"):
         intrinsic_by_period({0: {"minutes": 0.0, "run": {"events": {}}}})
+
+
+def test_the_last_leg_side_by_side(results: Path, tmp_path_factory, capsys) -> None:
+    from aibo_cli import main
+
+    runs = load_runs(results)
+    run = runs["3"][0]
+    log = load_decisions(results, runs)["3"][0]
+    on_leg = run["run"]["destination_time"][BALL_TO_SOUND]
+    mine = sum(d["duration"] for d in log if d["state"][1] == BALL_TO_SOUND and d["option"])
+    legs = len(run["run"]["events"]["arrive_at_sound_with_ball"])
+    cell = f"{on_leg:.0f} s ({mine:.0f}), {run['metrics']['successes'] / legs:.2f} pats a leg"
+    table = last_leg({"baseline": (results, runs), "fix": (results, runs)}, shared=["1"])
+    assert table.splitlines() == ["| | baseline | fix |", "|---|---|---|",
+                                  f"| exp 3 | {cell} | {cell} |"]
+    # by the command line, with an experiment the variant shares with the baseline
+    other = tmp_path_factory.mktemp("variant")
+    shutil.copytree(results / "exp3", other / "exp3")
+    shutil.copytree(results / "exp3", results / "exp1")
+    assert main(["ablation", str(results), f"fix={other}", "--shared", "1"]) == 0
+    out = capsys.readouterr().out
+    assert "| exp 1 | " in out and "| = baseline |" in out and f"| exp 3 | {cell} | {cell} |" in out
+    (other / "exp3" / "seed_0" / "events.jsonl").unlink()
+    assert main(["ablation", str(results), f"fix={other}"]) == 0
+    assert "No last-leg table:" in capsys.readouterr().out
