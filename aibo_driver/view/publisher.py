@@ -45,9 +45,12 @@ if TYPE_CHECKING:
     from aibo_driver.api import RobotAPI
     from aibo_driver.view.server import ViewServer
 
-__all__ = ["PERCEPTION_FIELDS", "PERCEPTION_TOPIC", "Sink", "StreamTap", "ViewSink"]
+__all__ = ["AUDIO_QUEUE", "PERCEPTION_FIELDS", "PERCEPTION_TOPIC", "Sink", "StreamTap", "ViewSink"]
 
 log = logging.getLogger(__name__)
+
+#: Microphone chunks (32 ms each, ~2 s) the tap queues for a live view: it shows the present.
+AUDIO_QUEUE = 64
 
 class Sink(Protocol):
     """Where the tap hands the streams: a Recorder has these methods, and so has ViewSink."""
@@ -98,7 +101,7 @@ class StreamTap:
         *,
         perception: bool = True,
         derived: bool = True,
-        audio_queue: int = 64,
+        audio_queue: int = AUDIO_QUEUE,
     ) -> None:
         self._robot = robot
         self._sinks = list(sinks)

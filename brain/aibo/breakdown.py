@@ -13,18 +13,19 @@ robot time per destination, the pats, the sound legs, the options' executions) a
 from __future__ import annotations
 
 import bisect
+import contextlib
 import json
 import math
 from collections import Counter
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from brain.aibo.experiments import EVENT_LOG, LONG_EXECUTION
-from brain.aibo.findings import DIRECTORIES, Runs
-from brain.aibo.state import ARRIVE_WITH_BALL, BALL_TO_SOUND, DESTINATIONS, EVENTS
+from brain.aibo.findings import DIRECTORIES, Runs, run_end, sound_legs
+from brain.aibo.state import BALL_TO_SOUND, DESTINATIONS, EVENTS
 from protocols.errors import BadArgument
 
 __all__ = ["PERIODS", "TASK", "breakdown", "executions_by_start", "intrinsic_by_period",
@@ -63,6 +64,18 @@ def load_decisions(
     return out
 
 
+@contextlib.contextmanager
+def _read_as_bad_argument(what: str) -> Iterator[None]:
+    """Results without what a table reads (a missing key, a wrong type) as one BadArgument
+    saying ``what``; a BadArgument of the tables' own passes unchanged."""
+    try:
+        yield
+    except BadArgument:
+        raise
+    except (AttributeError, KeyError, TypeError, ValueError) as err:
+        raise BadArgument(f"{what} ({type(err).__name__}: {err})") from None
+
+
 def _check_decision(record: Mapping[str, Any]) -> None:
     """Raises ValueError unless the decision record has what the tables read."""
     state, option = record.get("state"), record.get("option")
@@ -87,8 +100,7 @@ def _task_time(by_seed: Runs, decisions: Decisions) -> tuple[Counter[str], Count
         for d in decisions.get(seed, ()):
             if d["option"] is not None:
                 under[d["state"][1]] += d["duration"]
-        end = float(res["minutes"]) * 60.0
-        legs += sum(t <= end for t, _ in res["run"]["events"].get(ARRIVE_WITH_BALL, []))
+        legs += int(sound_legs(res))
         pats += int(res["metrics"]["successes"])
     for counter in (total, under):
         for key in counter:
@@ -130,7 +142,7 @@ def last_leg(settings: Mapping[str, tuple[str | Path, Mapping[str, Runs]]],
     names = list(settings)
     rows = ["| | " + " | ".join(names) + " |", "|---|" + "---|" * len(names)]
     decisions = {n: load_decisions(d, runs) for n, (d, runs) in settings.items()}
-    try:
+    with _read_as_bad_argument("a results file lacks what the last-leg table reads"):
         for which in TASK:
             cells = []
             for n in names:
@@ -144,11 +156,6 @@ def last_leg(settings: Mapping[str, tuple[str | Path, Mapping[str, Runs]]],
                 cells.append(f"{leg}, {per_leg:.2f} pats a leg")
             if any(c not in ("-", "= baseline") for c in cells):
                 rows.append(f"| exp {which} | " + " | ".join(cells) + " |")
-    except BadArgument:
-        raise
-    except (AttributeError, KeyError, TypeError, ValueError) as err:
-        raise BadArgument(f"a results file lacks what the last-leg table reads "
-                          f"({type(err).__name__}: {err})") from None
     return "\n".join(rows) + "\n"
 
 
@@ -205,7 +212,7 @@ def intrinsic_by_period(runs: Runs) -> str:
     """
     if not runs:
         return ""
-    end = max(float(r["minutes"]) * 60.0 for r in runs.values())
+    end = max(run_end(r) for r in runs.values())
     if not end > 0.0:
         raise ValueError(f"a run's duration must be positive, got {end / 60.0} minutes")
     width = end / PERIODS
@@ -229,7 +236,7 @@ def breakdown(directory: str | Path, runs: Mapping[str, Runs]) -> str:
     :func:`executions_by_start` do, and if a results file lacks what the tables read.
     """
     decisions = load_decisions(directory, runs)
-    try:
+    with _read_as_bad_argument(f"{directory}: a results file lacks what the breakdown reads"):
         text = ("Robot s a run by destination, mean over the seeds (in brackets: with a learned "
                 "option in charge):\n\n" + time_by_destination(runs, decisions))
         if runs.get("2") or runs.get("3"):
@@ -239,9 +246,4 @@ def breakdown(directory: str | Path, runs: Mapping[str, Runs]) -> str:
         if runs.get("2"):
             text += ("\nExperiment 2's salient events by the part of the run: occurrences a run "
                      "x their mean intrinsic reward:\n\n" + intrinsic_by_period(runs["2"]))
-    except BadArgument:
-        raise
-    except (AttributeError, KeyError, TypeError, ValueError) as err:
-        raise BadArgument(f"{directory}: a results file lacks what the breakdown reads "
-                          f"({type(err).__name__}: {err})") from None
     return text

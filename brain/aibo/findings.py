@@ -33,7 +33,7 @@ from brain.aibo.state import ARRIVE_AT_SOUND, ARRIVE_WITH_BALL, EVENTS
 from protocols.errors import BadArgument
 
 __all__ = ["CONFIDENCE", "Finding", "ablation", "findings", "load_runs", "markdown", "mean_band",
-           "paired", "seeds_of"]
+           "paired", "run_end", "seeds_of", "sound_legs"]
 
 CONFIDENCE = 0.95
 RESAMPLES = 9999
@@ -129,14 +129,14 @@ def mean_band(samples: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 # ---------------------------------------------------------------------------- per-run values
 
 
-def _end(run: Run) -> float:
+def run_end(run: Run) -> float:
     return float(run["minutes"]) * 60.0
 
 
 def first_success(run: Run) -> float:
     """Robot seconds to the first pat; the run's end if there was none."""
     t = run["metrics"]["first_success"]
-    return _end(run) if t is None else float(t)
+    return run_end(run) if t is None else float(t)
 
 
 def successes(run: Run) -> float:
@@ -145,14 +145,20 @@ def successes(run: Run) -> float:
 
 def late_successes(run: Run) -> float:
     """Pats in the run's second half (Fig. 5: consistent once bootstrapped)."""
-    end = _end(run)
+    end = run_end(run)
     return float(sum(end / 2.0 < t <= end for t in run["run"]["successes"]))
 
 
+def sound_legs(run: Run, until: float | None = None) -> float:
+    """Sound legs (the ball brought to the sound) up to robot s ``until`` (default the run's
+    end, as its pats are counted: a skill may end after it)."""
+    until = run_end(run) if until is None else until
+    return float(sum(t <= until for t, _ in run["run"]["events"].get(ARRIVE_WITH_BALL, [])))
+
+
 def early_sound_legs(run: Run) -> float:
-    """Sound legs (the ball brought to the sound) in the run's first half."""
-    half = _end(run) / 2.0
-    return float(sum(t <= half for t, _ in run["run"]["events"].get(ARRIVE_WITH_BALL, [])))
+    """Sound legs in the run's first half."""
+    return sound_legs(run, run_end(run) / 2.0)
 
 
 def first_event(event: str) -> Callable[[Run], float]:
@@ -160,7 +166,7 @@ def first_event(event: str) -> Callable[[Run], float]:
     reward where it is not salient); the run's end if it never happened within the run."""
     def value(run: Run) -> float:
         t = run["metrics"]["first_event"][event]
-        return _end(run) if t is None else min(float(t), _end(run))
+        return run_end(run) if t is None else min(float(t), run_end(run))
 
     return value
 
@@ -168,7 +174,7 @@ def first_event(event: str) -> Callable[[Run], float]:
 def falloff(event: str) -> Callable[[Run], float]:
     def value(run: Run) -> float:
         t = run["metrics"]["falloff"][event]
-        return _end(run) if t is None else float(t)
+        return run_end(run) if t is None else float(t)
 
     return value
 

@@ -135,7 +135,7 @@ def watcher(
     @contextlib.contextmanager
     def attach(robot: RobotAPI) -> Iterator[Observer]:
         from aibo_driver.recording.writer import Recorder
-        from aibo_driver.view.publisher import StreamTap, ViewSink
+        from aibo_driver.view.publisher import AUDIO_QUEUE, StreamTap, ViewSink
 
         with contextlib.ExitStack() as stack:
             sinks: list[Any] = []
@@ -150,7 +150,8 @@ def watcher(
             # A recording is fed by the tap: latest-wins camera and sensors (lossy if the tap
             # falls behind), and an audio queue of ~33 s of chunks instead of the view's ~2 s;
             # the tap logs at the end what it never saw (docs/VIEW.md).
-            tap = StreamTap(robot, sinks, audio_queue=_RECORD_AUDIO_QUEUE if record else 64)
+            queue = _RECORD_AUDIO_QUEUE if record else AUDIO_QUEUE
+            tap = StreamTap(robot, sinks, audio_queue=queue)
             stack.callback(tap.close)
             yield BrainChannels(robot, sinks)
 
