@@ -21,6 +21,7 @@ _COMMANDS: dict[str, tuple[str, str]] = {
     "plot": ("brain.aibo.cli:plot", "draw Figs. 5-8 from experiment results"),
     "report": ("brain.aibo.cli:report", "the findings (effects, 95%% CIs) of experiment results"),
     "ablation": ("brain.aibo.cli:ablation", "findings of learner settings side by side"),
+    "compare": ("brain.aibo.cli:compare", "findings of result directories, each on its seeds"),
     "emulator": ("emulator.cli", "run the socket-level ERS-7 emulator (URBI on TCP)"),
     "check": ("aibo_driver.cli:check", "run the conformance suite against a robot URL"),
     "status": ("aibo_driver.cli:status", "live sensors, camera rate and link figures of a robot"),

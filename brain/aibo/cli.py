@@ -24,7 +24,7 @@ import contextlib
 import logging
 import sys
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -39,6 +39,7 @@ if TYPE_CHECKING:
 __all__ = [
     "SweepProgress",
     "add_ablation_parser",
+    "add_compare_parser",
     "add_parser",
     "add_plot_parser",
     "add_report_parser",
@@ -48,6 +49,7 @@ __all__ = [
     "report",
     "run",
     "run_ablation",
+    "run_compare",
     "run_plot",
     "run_progress",
     "run_report",
@@ -195,12 +197,7 @@ def run_ablation(args: argparse.Namespace) -> int:
     from brain.aibo.findings import ablation, load_runs, seeds_of
 
     try:
-        named = {}
-        for spec in args.variants:
-            name, sep, directory = spec.partition("=")
-            if not sep or not name or not directory:
-                raise BadArgument(f"{spec!r}: give a variant as NAME=DIR")
-            named[name] = directory
+        named = _named_directories(args.variants)
         variants = {name: load_runs(directory) for name, directory in named.items()}
         base = load_runs(args.base)
         seeds = seeds_of(base)
@@ -222,6 +219,54 @@ def run_ablation(args: argparse.Namespace) -> int:
                  + last_leg(settings, args.shared))
     except BadArgument as err:  # the findings stand without it
         text += f"\nNo last-leg table: {err}\n"
+    print(text, end="")
+    if args.out is not None:
+        args.out.write_text(text, encoding="utf-8")
+    return 0
+
+
+def _named_directories(specs: Sequence[str]) -> dict[str, Path]:
+    """``NAME=DIR`` arguments as {name: directory}.
+
+    Raises :class:`~protocols.errors.BadArgument` for a spec without both parts, or a name twice.
+    """
+    named: dict[str, Path] = {}
+    for spec in specs:
+        name, sep, directory = spec.partition("=")
+        if not sep or not name or not directory:
+            raise BadArgument(f"{spec!r}: give a setting as NAME=DIR")
+        if name in named:
+            raise BadArgument(f"{name!r} is named twice")
+        named[name] = Path(directory)
+    return named
+
+
+def add_compare_parser(subparsers: Any) -> None:
+    """Add ``aibo compare NAME=DIR NAME=DIR [...] [--out FILE]``."""
+    parser = subparsers.add_parser(
+        "compare", help="findings of result directories side by side, each on its own seeds",
+        description="Set the findings of `aibo experiment all` directories side by side, each "
+        "over its own seeds and unpaired: e.g. a tuning run beside its confirmation on seeds "
+        "chosen in advance. Rows are the first directory's findings.")
+    parser.add_argument("settings", nargs="+", metavar="NAME=DIR",
+                        help="a column's label and results directory")
+    parser.add_argument("--out", type=Path, help="also write the table to this file")
+
+
+def run_compare(args: argparse.Namespace) -> int:
+    """``aibo compare``: print (and write) the table; 2 for a bad argument or no results."""
+    from brain.aibo.findings import load_runs, seeds_of, side_by_side
+
+    try:
+        named = _named_directories(args.settings)
+        runs = {name: load_runs(directory) for name, directory in named.items()}
+        text = ("; ".join(f"{name}: `{directory}` ({_seed_span(seeds_of(runs[name]))})"
+                          for name, directory in named.items())
+                + ". Cells: mean [95% CI] seeds holding/seeds, each over its own seeds; bold: "
+                "holds.\n\n" + side_by_side(runs))
+    except BadArgument as err:
+        print(f"aibo compare: {err}", file=sys.stderr)
+        return 2
     print(text, end="")
     if args.out is not None:
         args.out.write_text(text, encoding="utf-8")

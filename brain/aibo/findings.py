@@ -13,7 +13,8 @@ run never reached counts as the run's end, so a seed that never succeeds cannot 
 Results are read from a directory laid out by ``aibo experiment all`` (``exp1/``, ``exp2/``,
 ``exp3/``, ``lighting/``, each with ``seed_<S>/results.json``): :func:`load_runs`, then
 :func:`findings`, then :func:`markdown`. An ablation (:func:`ablation`) sets the findings of
-several such directories side by side, each learner change against a baseline on the same seeds.
+several such directories side by side, each learner change against a baseline on the same seeds;
+:func:`side_by_side` sets them side by side unpaired, each on its own seeds.
 """
 
 from __future__ import annotations
@@ -33,7 +34,7 @@ from brain.aibo.state import ARRIVE_AT_SOUND, ARRIVE_WITH_BALL, EVENTS
 from protocols.errors import BadArgument
 
 __all__ = ["CONFIDENCE", "Finding", "ablation", "findings", "load_runs", "markdown", "mean_band",
-           "paired", "run_end", "seeds_of", "sound_legs"]
+           "paired", "run_end", "seeds_of", "side_by_side", "sound_legs"]
 
 CONFIDENCE = 0.95
 RESAMPLES = 9999
@@ -308,6 +309,24 @@ def _reached(runs: Mapping[str, Runs], which: str) -> str:
     return f"{done}/{total} ({100 * done / total:.0f}%)" if total else "-"
 
 
+def side_by_side(settings: Mapping[str, Mapping[str, Runs]]) -> str:
+    """Markdown: each finding of the first setting (a row) under every setting (a column), each
+    over its own seeds and unpaired, e.g. a tuning run beside its confirmation on other seeds.
+    A setting that cannot measure a finding (it lacks an experiment) shows "-".
+
+    Raises :class:`~protocols.errors.BadArgument` without a setting.
+    """
+    if not settings:
+        raise BadArgument("side_by_side needs at least one setting")
+    names = list(settings)
+    found = {n: {f.effect: f for f in findings(runs)} for n, runs in settings.items()}
+    rows = ["| finding (effect) | " + " | ".join(names) + " |", "|---|" + "---|" * len(names)]
+    for f in found[names[0]].values():
+        cells = [_cell(found[n][f.effect]) if f.effect in found[n] else "-" for n in names]
+        rows.append(f"| {f.claim} ({f.effect}) | " + " | ".join(cells) + " |")
+    return "\n".join(rows) + "\n"
+
+
 def ablation(base: Mapping[str, Runs], variants: Mapping[str, Mapping[str, Runs]],
              shared: Sequence[str] = ()) -> str:
     """Markdown: each finding under the baseline and under each variant (a learner change, or
@@ -316,12 +335,14 @@ def ablation(base: Mapping[str, Runs], variants: Mapping[str, Mapping[str, Runs]
     of the ``shared`` experiments (one its change cannot touch, e.g. experiment 1 has no learned
     options) uses the baseline's runs of it, marked "= baseline".
 
-    Raises :class:`~protocols.errors.BadArgument` if a variant shares no seed with the baseline,
-    or ``shared`` names an unknown experiment.
+    Raises :class:`~protocols.errors.BadArgument` if a variant shares no seed with the baseline
+    or is called "baseline", or ``shared`` names an unknown experiment.
     """
     if set(shared) - set(DIRECTORIES):
         raise BadArgument(f"shared experiments must be among {sorted(DIRECTORIES)}, got "
                           f"{sorted(shared)}")
+    if "baseline" in variants:
+        raise BadArgument("a variant cannot be called 'baseline'")
     names = list(variants)
     merged = {}
     for name, runs in variants.items():
@@ -329,13 +350,7 @@ def ablation(base: Mapping[str, Runs], variants: Mapping[str, Mapping[str, Runs]
             raise BadArgument(f"{name}: no seed in common with the baseline")
         taken = {k: base[k] for k in shared if k in base and k not in runs}
         merged[name] = {**runs, **taken}
-    head = "| finding (effect) | baseline | " + " | ".join(names) + " |"
-    rule = "|---|" + "---|" * (len(names) + 1)
-    rows = [head, rule]
-    found = {n: {f.effect: f for f in findings(merged[n])} for n in names}
-    for f in findings(base):
-        cells = [_cell(found[n][f.effect]) if f.effect in found[n] else "-" for n in names]
-        rows.append(f"| {f.claim} ({f.effect}) | {_cell(f)} | " + " | ".join(cells) + " |")
+    rows = side_by_side({"baseline": base, **merged}).splitlines()
     rows += ["", "Each change against the baseline, paired by seed (variant - baseline; seeds "
              "where the variant is better):", "", "| | " + " | ".join(names) + " |",
              "|---|" + "---|" * len(names)]

@@ -241,3 +241,36 @@ def test_an_ablation_sets_the_findings_side_by_side_and_pairs_each_change(tmp_pa
     assert main(["ablation", str(base), "fix"]) == 2
     assert "NAME=DIR" in capsys.readouterr().err
     assert main(["ablation", str(base), f"fix={tmp_path / 'none'}"]) == 2
+
+
+def test_compare_sets_runs_on_different_seeds_side_by_side_unpaired(tmp_path, capsys):
+    from aibo_cli import main
+    from brain.aibo.findings import side_by_side
+
+    tuning, confirm = tmp_path / "tuning", tmp_path / "confirm"
+    write_runs(tuning, "exp1", lambda s: [500.0 + 30 * s])
+    write_runs(tuning, "exp3", lambda s: [200.0 + 30 * s])
+    for s in range(5):  # other seeds: exp 3 later than exp 1 there
+        for sub, first in (("exp1", 300.0), ("exp3", 400.0)):
+            path = confirm / sub / f"seed_{1000 + s}" / "results.json"
+            path.parent.mkdir(parents=True)
+            path.write_text(json.dumps(run(1000 + s, [first + 10 * s])))
+    only1 = tmp_path / "only1"
+    write_runs(only1, "exp1", lambda s: [100.0])
+    table = side_by_side({"tuning": load_runs(tuning), "confirmation": load_runs(confirm),
+                          "exp 1 only": load_runs(only1)}).splitlines()
+    assert table[0] == "| finding (effect) | tuning | confirmation | exp 1 only |"
+    first = next(line for line in table if "first pat (robot s)) |" in line)
+    assert first.endswith("| **-300 [-300, -300] 5/5** | 100 [100, 100] 0/5 | - |")
+    with pytest.raises(BadArgument, match="at least one"):
+        side_by_side({})
+    out = tmp_path / "compare.md"
+    assert main(["compare", f"tuning={tuning}", f"confirmation={confirm}", "--out",
+                 str(out)]) == 0
+    printed = capsys.readouterr().out
+    assert printed == out.read_text()
+    assert printed.startswith(f"tuning: `{tuning}` (0-4); confirmation: `{confirm}` (1000-1004).")
+    assert main(["compare", f"a={tuning}", f"a={confirm}"]) == 2
+    assert "named twice" in capsys.readouterr().err
+    assert main(["compare", f"a={tmp_path / 'none'}"]) == 2
+    assert "holds no results" in capsys.readouterr().err
