@@ -29,7 +29,7 @@ from brain.aibo.state import BALL_TO_SOUND, DESTINATIONS, EVENTS
 from protocols.errors import BadArgument
 
 __all__ = ["PERIODS", "TASK", "breakdown", "executions_by_start", "intrinsic_by_period",
-           "last_leg", "load_decisions", "time_by_destination"]
+           "last_leg", "load_decisions", "thresholds_by_light", "time_by_destination"]
 
 Decision = dict[str, Any]  # one ``decision`` record of a run's event log
 Decisions = Mapping[int, Sequence[Decision]]  # seed -> the run's decision records
@@ -229,6 +229,28 @@ def intrinsic_by_period(runs: Runs) -> str:
     return "\n".join(rows) + "\n"
 
 
+def thresholds_by_light(runs: Runs) -> str:
+    """Markdown: the lighting study's Approach Ball threshold per light (Fig. 8 in numbers):
+    where the climber started, the final threshold's median and quartiles over the seeds, and
+    in how many seeds it ended below, at and above its start (whether the dim one falls).
+
+    Raises KeyError, IndexError or TypeError on results without the thresholds' traces.
+    """
+    if not runs:
+        return ""
+    lights = list(next(iter(runs.values()))["final_ball_threshold"])
+    rows = ["| light | seeds | start (px, median) | final (px): median [quartiles] | "
+            "seeds ending below / at / above the start |", "|---|---|---|---|---|"]
+    for light in lights:
+        starts = np.array([float(r["ball_threshold"][light][0][1]) for r in runs.values()])
+        finals = np.array([float(r["final_ball_threshold"][light]) for r in runs.values()])
+        q1, median, q3 = np.percentile(finals, [25, 50, 75])
+        below, above = int(np.sum(finals < starts)), int(np.sum(finals > starts))
+        rows.append(f"| {light} | {len(finals)} | {np.median(starts):.0f} | {median:.0f} "
+                    f"[{q1:.0f}, {q3:.0f}] | {below} / {len(finals) - below - above} / {above} |")
+    return "\n".join(rows) + "\n"
+
+
 def breakdown(directory: str | Path, runs: Mapping[str, Runs]) -> str:
     """The tables of ``directory`` as markdown, each under a line saying what it is.
 
@@ -236,9 +258,11 @@ def breakdown(directory: str | Path, runs: Mapping[str, Runs]) -> str:
     :func:`executions_by_start` do, and if a results file lacks what the tables read.
     """
     decisions = load_decisions(directory, runs)
+    text = ""
     with _read_as_bad_argument(f"{directory}: a results file lacks what the breakdown reads"):
-        text = ("Robot s a run by destination, mean over the seeds (in brackets: with a learned "
-                "option in charge):\n\n" + time_by_destination(runs, decisions))
+        if any(runs.get(k) for k in TASK):
+            text += ("Robot s a run by destination, mean over the seeds (in brackets: with a "
+                     "learned option in charge):\n\n" + time_by_destination(runs, decisions))
         if runs.get("2") or runs.get("3"):
             text += ("\nLearned options' executions of two skills or more, by the destination "
                      "they began in, that reached their own event (all seeds):\n\n"
@@ -246,4 +270,7 @@ def breakdown(directory: str | Path, runs: Mapping[str, Runs]) -> str:
         if runs.get("2"):
             text += ("\nExperiment 2's salient events by the part of the run: occurrences a run "
                      "x their mean intrinsic reward:\n\n" + intrinsic_by_period(runs["2"]))
-    return text
+        if runs.get("lighting"):
+            text += ("\nThe lighting study's Approach Ball threshold by light (Fig. 8):\n\n"
+                     + thresholds_by_light(runs["lighting"]))
+    return text.removeprefix("\n")

@@ -143,7 +143,7 @@ def report(directory: Path) -> str:
             f"{', '.join(f'{m:g}' for m in minutes)} robot minutes a run; experiments "
             f"{', '.join(sorted(runs))}.\n\n")
     text = head + markdown(findings(runs))
-    if any(k in runs for k in TASK):
+    if any(k in runs for k in (*TASK, "lighting")):
         try:
             text += "\n" + breakdown(directory, runs)
         except BadArgument as err:  # the findings stand without it

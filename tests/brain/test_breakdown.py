@@ -17,6 +17,7 @@ from brain.aibo.breakdown import (
     intrinsic_by_period,
     last_leg,
     load_decisions,
+    thresholds_by_light,
 )
 from brain.aibo.findings import load_runs
 from brain.aibo.state import ACQUIRE_BALL, BALL_TO_SOUND, DESTINATIONS, EVENTS
@@ -191,3 +192,27 @@ def test_the_last_leg_side_by_side(results: Path, tmp_path_factory, capsys) -> N
     (other / "exp3" / "seed_0" / "events.jsonl").unlink()
     assert main(["ablation", str(results), f"fix={other}"]) == 0
     assert "No last-leg table:" in capsys.readouterr().out
+
+
+def test_the_lighting_thresholds_say_where_each_light_ended_against_its_start(tmp_path) -> None:
+    from aibo_cli import main
+
+    finals = {"dim": [5000.0, 6250.0, 7000.0, 4000.0], "bright": [6500.0, 6750.0, 6250.0, 7250.0]}
+    for s in range(4):
+        res = {"seed": s, "minutes": 30.0, "experiment": "lighting",
+               "final_ball_threshold": {light: finals[light][s] for light in finals},
+               "ball_threshold": {light: [[0, 6250.0], [3, finals[light][s]]] for light in finals},
+               "metrics": {"dim_minus_bright": finals["dim"][s] - finals["bright"][s]}}
+        path = tmp_path / "lighting" / f"seed_{s}" / "results.json"
+        path.parent.mkdir(parents=True)
+        path.write_text(json.dumps(res))
+    runs = load_runs(tmp_path)
+    lines = thresholds_by_light(runs["lighting"]).splitlines()
+    assert lines[2] == "| dim | 4 | 6250 | 5625 [4750, 6438] | 2 / 1 / 1 |"
+    assert lines[3] == "| bright | 4 | 6250 | 6625 [6438, 6875] | 0 / 1 / 3 |"
+    assert thresholds_by_light({}) == ""
+    # a lighting study alone still gets its table in the report (no task, no event logs)
+    assert breakdown(tmp_path, runs).startswith("The lighting study's Approach Ball threshold")
+    assert main(["report", str(tmp_path), "--no-plots"]) == 0
+    with pytest.raises(KeyError):
+        thresholds_by_light({0: {"final_ball_threshold": {"dim": 1.0}}})
