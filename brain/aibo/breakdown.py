@@ -13,18 +13,23 @@ robot time per destination, the pats, the sound legs, the options' executions) a
 from __future__ import annotations
 
 import bisect
-import contextlib
 import json
 import math
 from collections import Counter
-from collections.abc import Iterator, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from brain.aibo.experiments import EVENT_LOG, LONG_EXECUTION
-from brain.aibo.findings import DIRECTORIES, Runs, run_end, sound_legs
+from brain.aibo.findings import (
+    DIRECTORIES,
+    Runs,
+    malformed_as_bad_argument,
+    run_end,
+    sound_legs,
+)
 from brain.aibo.state import BALL_TO_SOUND, DESTINATIONS, EVENTS
 from protocols.errors import BadArgument
 
@@ -62,18 +67,6 @@ def load_decisions(
                 raise BadArgument(f"{path}: not a readable event log ({err})") from None
             out.setdefault(which, {})[seed] = log
     return out
-
-
-@contextlib.contextmanager
-def _read_as_bad_argument(what: str) -> Iterator[None]:
-    """Results without what a table reads (a missing key, a wrong type) as one BadArgument
-    saying ``what``; a BadArgument of the tables' own passes unchanged."""
-    try:
-        yield
-    except BadArgument:
-        raise
-    except (AttributeError, KeyError, TypeError, ValueError) as err:
-        raise BadArgument(f"{what} ({type(err).__name__}: {err})") from None
 
 
 def _check_decision(record: Mapping[str, Any]) -> None:
@@ -142,7 +135,7 @@ def last_leg(settings: Mapping[str, tuple[str | Path, Mapping[str, Runs]]],
     names = list(settings)
     rows = ["| | " + " | ".join(names) + " |", "|---|" + "---|" * len(names)]
     decisions = {n: load_decisions(d, runs) for n, (d, runs) in settings.items()}
-    with _read_as_bad_argument("a results file lacks what the last-leg table reads"):
+    with malformed_as_bad_argument("a results file lacks what the last-leg table reads"):
         for which in TASK:
             cells = []
             for n in names:
@@ -232,23 +225,28 @@ def intrinsic_by_period(runs: Runs) -> str:
 def thresholds_by_light(runs: Runs) -> str:
     """Markdown: the lighting study's Approach Ball threshold per light (Fig. 8 in numbers):
     where the climber started, the final threshold's median and quartiles over the seeds, and
-    in how many seeds it ended below, at and above its start (whether the dim one falls).
+    in how many seeds it ended below, at and above its start (whether the dim one falls). A
+    light counts the seeds that ran it.
 
-    Raises KeyError, IndexError or TypeError on results without the thresholds' traces.
+    Raises :class:`~protocols.errors.BadArgument` if a results file lacks a light's trace or
+    final threshold, or holds one that is not a finite number.
     """
-    if not runs:
-        return ""
-    lights = list(next(iter(runs.values()))["final_ball_threshold"])
-    rows = ["| light | seeds | start (px, median) | final (px): median [quartiles] | "
-            "seeds ending below / at / above the start |", "|---|---|---|---|---|"]
-    for light in lights:
-        starts = np.array([float(r["ball_threshold"][light][0][1]) for r in runs.values()])
-        finals = np.array([float(r["final_ball_threshold"][light]) for r in runs.values()])
-        q1, median, q3 = np.percentile(finals, [25, 50, 75])
-        below, above = int(np.sum(finals < starts)), int(np.sum(finals > starts))
-        rows.append(f"| {light} | {len(finals)} | {np.median(starts):.0f} | {median:.0f} "
-                    f"[{q1:.0f}, {q3:.0f}] | {below} / {len(finals) - below - above} / {above} |")
-    return "\n".join(rows) + "\n"
+    with malformed_as_bad_argument("a lighting results file lacks what the thresholds read"):
+        lights = list(dict.fromkeys(light for r in runs.values()
+                                    for light in r["final_ball_threshold"]))
+        rows = ["| light | seeds | start (px, median) | final (px): median [quartiles] | "
+                "seeds ending below / at / above the start |", "|---|---|---|---|---|"]
+        for light in lights:
+            ran = [r for r in runs.values() if light in r["final_ball_threshold"]]
+            starts = np.array([float(r["ball_threshold"][light][0][1]) for r in ran])
+            finals = np.array([float(r["final_ball_threshold"][light]) for r in ran])
+            if not (np.all(np.isfinite(starts)) and np.all(np.isfinite(finals))):
+                raise BadArgument(f"{light}: a threshold is not a finite number")
+            q1, median, q3 = np.percentile(finals, [25, 50, 75])
+            below, above = int(np.sum(finals < starts)), int(np.sum(finals > starts))
+            rows.append(f"| {light} | {len(ran)} | {np.median(starts):.0f} | {median:.0f} "
+                        f"[{q1:.0f}, {q3:.0f}] | {below} / {len(ran) - below - above} / {above} |")
+    return "\n".join(rows) + "\n" if lights else ""
 
 
 def breakdown(directory: str | Path, runs: Mapping[str, Runs]) -> str:
@@ -258,11 +256,9 @@ def breakdown(directory: str | Path, runs: Mapping[str, Runs]) -> str:
     :func:`executions_by_start` do, and if a results file lacks what the tables read.
     """
     decisions = load_decisions(directory, runs)
-    text = ""
-    with _read_as_bad_argument(f"{directory}: a results file lacks what the breakdown reads"):
-        if any(runs.get(k) for k in TASK):
-            text += ("Robot s a run by destination, mean over the seeds (in brackets: with a "
-                     "learned option in charge):\n\n" + time_by_destination(runs, decisions))
+    with malformed_as_bad_argument(f"{directory}: a results file lacks what the breakdown reads"):
+        text = ("Robot s a run by destination, mean over the seeds (in brackets: with a learned "
+                "option in charge):\n\n" + time_by_destination(runs, decisions))
         if runs.get("2") or runs.get("3"):
             text += ("\nLearned options' executions of two skills or more, by the destination "
                      "they began in, that reached their own event (all seeds):\n\n"
@@ -270,7 +266,4 @@ def breakdown(directory: str | Path, runs: Mapping[str, Runs]) -> str:
         if runs.get("2"):
             text += ("\nExperiment 2's salient events by the part of the run: occurrences a run "
                      "x their mean intrinsic reward:\n\n" + intrinsic_by_period(runs["2"]))
-        if runs.get("lighting"):
-            text += ("\nThe lighting study's Approach Ball threshold by light (Fig. 8):\n\n"
-                     + thresholds_by_light(runs["lighting"]))
-    return text.removeprefix("\n")
+    return text

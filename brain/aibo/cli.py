@@ -131,9 +131,10 @@ def report(directory: Path) -> str:
     come from, then what the runs did (:mod:`brain.aibo.breakdown`); also written to
     ``directory/findings.md``.
 
-    Raises :class:`~protocols.errors.BadArgument` if the directory holds no results.
+    Raises :class:`~protocols.errors.BadArgument` if the directory holds no results, or results
+    without what the findings read (a table below them that cannot be made says why instead).
     """
-    from brain.aibo.breakdown import TASK, breakdown
+    from brain.aibo.breakdown import TASK, breakdown, thresholds_by_light
     from brain.aibo.findings import findings, load_runs, markdown, seeds_of
 
     runs = load_runs(directory)
@@ -143,11 +144,18 @@ def report(directory: Path) -> str:
             f"{', '.join(f'{m:g}' for m in minutes)} robot minutes a run; experiments "
             f"{', '.join(sorted(runs))}.\n\n")
     text = head + markdown(findings(runs))
-    if any(k in runs for k in (*TASK, "lighting")):
+    # Each table stands or falls alone, and the findings stand without them.
+    if any(k in runs for k in TASK):
         try:
             text += "\n" + breakdown(directory, runs)
-        except BadArgument as err:  # the findings stand without it
+        except BadArgument as err:
             text += f"\nNo breakdown of the runs: {err}\n"
+    if runs.get("lighting"):
+        try:
+            text += ("\nThe lighting study's Approach Ball threshold by light (Fig. 8):\n\n"
+                     + thresholds_by_light(runs["lighting"]))
+        except BadArgument as err:
+            text += f"\nNo table of the lighting thresholds: {err}\n"
     (Path(directory) / "findings.md").write_text(text, encoding="utf-8")
     return text
 
@@ -220,8 +228,18 @@ def run_ablation(args: argparse.Namespace) -> int:
     except BadArgument as err:  # the findings stand without it
         text += f"\nNo last-leg table: {err}\n"
     print(text, end="")
-    if args.out is not None:
-        args.out.write_text(text, encoding="utf-8")
+    return _write_table(args.out, text, f"aibo {args.command}")
+
+
+def _write_table(out: Path | None, text: str, command: str) -> int:
+    """Write a printed table to ``out`` too (if given): 0, or 2 with the reason if it cannot."""
+    if out is None:
+        return 0
+    try:
+        out.write_text(text, encoding="utf-8")
+    except OSError as err:
+        print(f"{command}: cannot write {out}: {err.strerror or err}", file=sys.stderr)
+        return 2
     return 0
 
 
@@ -268,9 +286,7 @@ def run_compare(args: argparse.Namespace) -> int:
         print(f"aibo compare: {err}", file=sys.stderr)
         return 2
     print(text, end="")
-    if args.out is not None:
-        args.out.write_text(text, encoding="utf-8")
-    return 0
+    return _write_table(args.out, text, f"aibo {args.command}")
 
 
 def _draw_plots(directory: Path, out: Path | None = None) -> tuple[list[Path], str | None]:

@@ -19,9 +19,10 @@ several such directories side by side, each learner change against a baseline on
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal
@@ -33,8 +34,9 @@ from brain.aibo.experiments import RESULTS
 from brain.aibo.state import ARRIVE_AT_SOUND, ARRIVE_WITH_BALL, EVENTS
 from protocols.errors import BadArgument
 
-__all__ = ["CONFIDENCE", "Finding", "ablation", "findings", "load_runs", "markdown", "mean_band",
-           "paired", "run_end", "seeds_of", "side_by_side", "sound_legs"]
+__all__ = ["CONFIDENCE", "Finding", "ablation", "findings", "load_runs",
+           "malformed_as_bad_argument", "markdown", "mean_band", "paired", "run_end", "seeds_of",
+           "side_by_side", "sound_legs"]
 
 CONFIDENCE = 0.95
 RESAMPLES = 9999
@@ -185,9 +187,29 @@ def _between(a: Runs, b: Runs, value: Callable[[Run], float]) -> list[float]:
     return [value(a[s]) - value(b[s]) for s in sorted(set(a) & set(b))]
 
 
+@contextlib.contextmanager
+def malformed_as_bad_argument(what: str) -> Iterator[None]:
+    """Results without what a reader reads (a missing key or entry, a wrong type) as one
+    BadArgument saying ``what``; a BadArgument of the reader's own passes unchanged."""
+    try:
+        yield
+    except BadArgument:
+        raise
+    except (AttributeError, IndexError, KeyError, TypeError, ValueError) as err:
+        raise BadArgument(f"{what} ({type(err).__name__}: {err})") from None
+
+
 def findings(runs: Mapping[str, Runs]) -> list[Finding]:
     """The issue's findings from per-seed results of experiments "1", "2", "3" and "lighting"
-    (any may be missing: its findings are left out)."""
+    (any may be missing: its findings are left out).
+
+    Raises :class:`~protocols.errors.BadArgument` if a results file lacks what a finding reads.
+    """
+    with malformed_as_bad_argument("a results file lacks what the findings read"):
+        return _findings(runs)
+
+
+def _findings(runs: Mapping[str, Runs]) -> list[Finding]:
     out = []
     e1, e2, e3, light = (runs.get(k, {}) for k in ("1", "2", "3", "lighting"))
     if e1 and e3:
@@ -310,20 +332,31 @@ def _reached(runs: Mapping[str, Runs], which: str) -> str:
 
 
 def side_by_side(settings: Mapping[str, Mapping[str, Runs]]) -> str:
-    """Markdown: each finding of the first setting (a row) under every setting (a column), each
-    over its own seeds and unpaired, e.g. a tuning run beside its confirmation on other seeds.
-    A setting that cannot measure a finding (it lacks an experiment) shows "-".
+    """Markdown: each finding (a row, in the order the settings first measure them) under every
+    setting (a column), each over its own seeds and unpaired, e.g. a tuning run beside its
+    confirmation on other seeds. A setting that cannot measure a finding (it lacks an
+    experiment) shows "-".
 
-    Raises :class:`~protocols.errors.BadArgument` without a setting.
+    Raises :class:`~protocols.errors.BadArgument` without a setting, a setting named with a
+    ``|`` (it would split the table), no finding in any setting, or as :func:`findings` does.
     """
     if not settings:
         raise BadArgument("side_by_side needs at least one setting")
+    if any("|" in n for n in settings):
+        raise BadArgument(f"a setting's name cannot hold '|': {list(settings)}")
     names = list(settings)
     found = {n: {f.effect: f for f in findings(runs)} for n, runs in settings.items()}
+    rows_of: dict[str, Finding] = {}
+    for n in names:
+        for effect, f in found[n].items():
+            rows_of.setdefault(effect, f)
+    if not rows_of:
+        raise BadArgument(f"no finding can be measured in any of {names}: each needs two "
+                          "experiments paired by seed, experiment 2, or the lighting study")
     rows = ["| finding (effect) | " + " | ".join(names) + " |", "|---|" + "---|" * len(names)]
-    for f in found[names[0]].values():
-        cells = [_cell(found[n][f.effect]) if f.effect in found[n] else "-" for n in names]
-        rows.append(f"| {f.claim} ({f.effect}) | " + " | ".join(cells) + " |")
+    for effect, f in rows_of.items():
+        cells = [_cell(found[n][effect]) if effect in found[n] else "-" for n in names]
+        rows.append(f"| {f.claim} ({effect}) | " + " | ".join(cells) + " |")
     return "\n".join(rows) + "\n"
 
 

@@ -194,7 +194,9 @@ def test_the_last_leg_side_by_side(results: Path, tmp_path_factory, capsys) -> N
     assert "No last-leg table:" in capsys.readouterr().out
 
 
-def test_the_lighting_thresholds_say_where_each_light_ended_against_its_start(tmp_path) -> None:
+def test_the_lighting_thresholds_say_where_each_light_ended_against_its_start(
+    tmp_path, capsys
+) -> None:
     from aibo_cli import main
 
     finals = {"dim": [5000.0, 6250.0, 7000.0, 4000.0], "bright": [6500.0, 6750.0, 6250.0, 7250.0]}
@@ -207,12 +209,28 @@ def test_the_lighting_thresholds_say_where_each_light_ended_against_its_start(tm
         path.parent.mkdir(parents=True)
         path.write_text(json.dumps(res))
     runs = load_runs(tmp_path)
-    lines = thresholds_by_light(runs["lighting"]).splitlines()
+    table = thresholds_by_light(runs["lighting"])
+    lines = table.splitlines()
     assert lines[2] == "| dim | 4 | 6250 | 5625 [4750, 6438] | 2 / 1 / 1 |"
     assert lines[3] == "| bright | 4 | 6250 | 6625 [6438, 6875] | 0 / 1 / 3 |"
     assert thresholds_by_light({}) == ""
-    # a lighting study alone still gets its table in the report (no task, no event logs)
-    assert breakdown(tmp_path, runs).startswith("The lighting study's Approach Ball threshold")
+    # a lighting study alone gets its table in the report (no task, no event logs)
     assert main(["report", str(tmp_path), "--no-plots"]) == 0
-    with pytest.raises(KeyError):
-        thresholds_by_light({0: {"final_ball_threshold": {"dim": 1.0}}})
+    assert table in capsys.readouterr().out
+    # a light that only some seeds ran counts those seeds
+    one = {0: {"final_ball_threshold": {"dim": 5000.0},
+               "ball_threshold": {"dim": [[0, 6250.0]]}}, 1: runs["lighting"][1]}
+    assert "| dim | 2 | 6250 | 5625 [5312, 5938] | 1 / 1 / 0 |" in thresholds_by_light(one)
+    assert "| bright | 1 | 6250 | 6750 [6750, 6750] | 0 / 0 / 1 |" in thresholds_by_light(one)
+    # what cannot be read is refused as such, and the report says so instead of the table
+    for bad in ({"dim": []}, {"dim": [[0, "x"]]}, {"dim": [[0, float("nan")]]}, {}):
+        broken = {0: {"final_ball_threshold": {"dim": 5000.0}, "ball_threshold": bad}}
+        with pytest.raises(BadArgument, match=r"lighting|finite"):
+            thresholds_by_light(broken)
+    res = json.loads((tmp_path / "lighting" / "seed_2" / "results.json").read_text())
+    res["ball_threshold"]["dim"] = []
+    (tmp_path / "lighting" / "seed_2" / "results.json").write_text(json.dumps(res))
+    assert main(["report", str(tmp_path), "--no-plots"]) == 0
+    out = capsys.readouterr().out
+    assert "No table of the lighting thresholds: a lighting results file lacks" in out
+    assert "| lighting, final threshold: dim - bright (px) |" in out  # the finding stands

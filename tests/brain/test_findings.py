@@ -233,6 +233,8 @@ def test_an_ablation_sets_the_findings_side_by_side_and_pairs_each_change(tmp_pa
         ablation(runs, {"other": {"3": {99: variant["3"][0]}}})
     with pytest.raises(BadArgument, match="shared"):
         ablation(runs, {"fix": variant}, shared=["4"])
+    with pytest.raises(BadArgument, match="baseline"):
+        ablation(runs, {"baseline": variant})
     out = tmp_path / "ablation.md"
     assert main(["ablation", str(base), f"fix={fix}", "--shared", "1", "--out", str(out)]) == 0
     printed = capsys.readouterr().out
@@ -264,6 +266,16 @@ def test_compare_sets_runs_on_different_seeds_side_by_side_unpaired(tmp_path, ca
     assert first.endswith("| **-300 [-300, -300] 5/5** | 100 [100, 100] 0/5 | - |")
     with pytest.raises(BadArgument, match="at least one"):
         side_by_side({})
+    # rows come from every setting, in the order they are first measured
+    later = side_by_side({"exp 1 only": load_runs(only1), "tuning": load_runs(tuning)})
+    assert "| - | **-300 [-300, -300] 5/5** |" in later
+    with pytest.raises(BadArgument, match="no finding can be measured"):
+        side_by_side({"exp 1 only": load_runs(only1)})
+    with pytest.raises(BadArgument, match="cannot hold"):
+        side_by_side({"a|b": load_runs(tuning)})
+    broken = {"1": {0: {"metrics": {}}}, "3": {0: {"metrics": {}}}}
+    with pytest.raises(BadArgument, match="lacks what the findings read"):
+        side_by_side({"broken": broken})
     out = tmp_path / "compare.md"
     assert main(["compare", f"tuning={tuning}", f"confirmation={confirm}", "--out",
                  str(out)]) == 0
@@ -274,3 +286,5 @@ def test_compare_sets_runs_on_different_seeds_side_by_side_unpaired(tmp_path, ca
     assert "named twice" in capsys.readouterr().err
     assert main(["compare", f"a={tmp_path / 'none'}"]) == 2
     assert "holds no results" in capsys.readouterr().err
+    assert main(["compare", f"a={tuning}", "--out", str(tmp_path / "no" / "such.md")]) == 2
+    assert "aibo compare: cannot write" in capsys.readouterr().err
