@@ -228,7 +228,7 @@ def run_ablation(args: argparse.Namespace) -> int:
     except BadArgument as err:  # the findings stand without it
         text += f"\nNo last-leg table: {err}\n"
     print(text, end="")
-    return _write_table(args.out, text, f"aibo {args.command}")
+    return _write_table(args.out, text, "aibo ablation")
 
 
 def _write_table(out: Path | None, text: str, command: str) -> int:
@@ -265,7 +265,8 @@ def add_compare_parser(subparsers: Any) -> None:
         "compare", help="findings of result directories side by side, each on its own seeds",
         description="Set the findings of `aibo experiment all` directories side by side, each "
         "over its own seeds and unpaired: e.g. a tuning run beside its confirmation on seeds "
-        "chosen in advance. Rows are the first directory's findings.")
+        "chosen in advance. A row for every finding any directory measures; \"-\" where one "
+        "cannot.")
     parser.add_argument("settings", nargs="+", metavar="NAME=DIR",
                         help="a column's label and results directory")
     parser.add_argument("--out", type=Path, help="also write the table to this file")
@@ -286,7 +287,7 @@ def run_compare(args: argparse.Namespace) -> int:
         print(f"aibo compare: {err}", file=sys.stderr)
         return 2
     print(text, end="")
-    return _write_table(args.out, text, f"aibo {args.command}")
+    return _write_table(args.out, text, "aibo compare")
 
 
 def _draw_plots(directory: Path, out: Path | None = None) -> tuple[list[Path], str | None]:
