@@ -33,7 +33,8 @@ the current tree and on REV, alternating side by side run by run (ABBA, so that 
 weighs on both alike), each run in its own subprocess with PYTHONPATH at that tree. Every run is
 measured by this file's ``--json`` mode, not by the tree's own bench: the measurement is the same
 on both sides, and a revision from before the refactor of issue 13 (``brain.experiments``, no
-``--json``) is measured too. It prints each side's CPU ms per robot second, split into the
+``--json``) is measured too. Both trees are byte-compiled first (``compileall``), so that neither
+pays for compiling its sources in each run. It prints each side's CPU ms per robot second, split into the
 emulator child's and the driver and brain's (the run's own process), robot seconds per wall
 second, the events digests (equal digests: the same run) and the ratios base/new (with
 ``--mode base`` the emulator runs in the run's process: driver+brain includes it).
@@ -232,6 +233,17 @@ def worktree(rev: str) -> Iterator[Path]:
             signal.signal(signal.SIGTERM, previous)
 
 
+def compile_tree(tree: Path) -> None:
+    """Byte-compile ``tree``'s modules, so that neither side of a comparison pays for compiling
+    its sources in every run: with PYTHONDONTWRITEBYTECODE set (as on some machines) a fresh
+    worktree would otherwise be compiled anew by each process (~0.1 s CPU each), and only the
+    tree that has a ``__pycache__`` would be spared."""
+    done = subprocess.run([sys.executable, "-m", "compileall", "-q", "-j", "0", "-x",
+                           r"[\\/]\.(venv|git)[\\/]", str(tree)], capture_output=True, text=True)
+    if done.returncode != 0:
+        raise SystemExit(f"compileall {tree} failed:\n{done.stdout[-2000:]}{done.stderr[-2000:]}")
+
+
 def run_tree(tree: Path, minutes: float, seed: int, robot: str) -> dict[str, Any]:
     """One run in a subprocess whose code is ``tree``'s: the JSON line of ``--json``."""
     env = dict(os.environ, PYTHONPATH=str(tree))
@@ -275,6 +287,8 @@ def side_by_side(args: argparse.Namespace, robot: str) -> None:
     sides: dict[str, list[dict[str, Any]]] = {"new": [], "base": []}
     with worktree(args.base) as base_tree:
         trees = {"new": ROOT, "base": base_tree}
+        for tree in trees.values():
+            compile_tree(tree)
         head = _git("rev-parse", "--short", "HEAD")
         dirty = " + uncommitted changes" if _git("status", "--porcelain") else ""
         print(f"experiment 2, seed {args.seed}, {args.minutes:g} robot min x {args.repeats}, "
@@ -318,6 +332,7 @@ def side_by_side(args: argparse.Namespace, robot: str) -> None:
           f"events DIFFER: {', '.join(sorted(every))}")
     if args.sweep is not None:
         with worktree(args.base) as base_tree:
+            compile_tree(base_tree)
             timed = {side: time_sweep(tree, args.sweep)
                      for side, tree in (("new", ROOT), ("base", base_tree))}
         for side, (wall, cpu) in timed.items():
