@@ -49,13 +49,12 @@ SIT: dict[str, float] = {
 _POSTURE_TIME = 1.0  # s to reach a posture
 
 # Trot (CMPack walk.prm): LF+RH swing together, RF+LH half a period later.
-_GAIT_OFFSET = np.array([0.0, 0.5, 0.5, 0.0])
+_GAIT_OFFSET = (0.0, 0.5, 0.5, 0.0)
 _SIDES = (1.0, -1.0, 1.0, -1.0)  # left +1, also the J1 mirror sign
-_J1 = np.array([INDEX[f"leg{leg}1"] for leg in LEGS])
-_J3 = np.array([INDEX[f"leg{leg}3"] for leg in LEGS])
-_J1_J3 = np.concatenate([_J1, _J3])
-_LEG_JOINTS = np.array([INDEX[f"leg{leg}{k}"] for leg in LEGS for k in (1, 2, 3)])
-_IS_LEG = np.isin(np.arange(len(_MOTORS)), _LEG_JOINTS)
+_J1 = tuple(INDEX[f"leg{leg}1"] for leg in LEGS)
+_J3 = tuple(INDEX[f"leg{leg}3"] for leg in LEGS)
+_LEG_JOINTS = tuple(INDEX[f"leg{leg}{k}"] for leg in LEGS for k in (1, 2, 3))
+_IS_LEG = tuple(i in _LEG_JOINTS for i in range(len(_MOTORS)))
 _HIND_KNEES = (INDEX["legLH3"], INDEX["legRH3"])
 
 #: A frame: its origin and its rotation (columns = the frame's axes).
@@ -89,29 +88,32 @@ class Body:
 
     def __init__(self, cfg: RoomConfig) -> None:
         self.cfg = cfg
-        self.angle = np.array([j.clamp(0.0) for j in _MOTORS])
+        # Per-joint state as lists of Python floats: _move_joints runs every 8 ms frame, and on 18
+        # joints plain float arithmetic (the same IEEE operations numpy does) costs less than
+        # numpy's per-call overhead.
+        self.angle = [j.clamp(0.0) for j in _MOTORS]
         for name, value in STAND.items():
             self.angle[INDEX[name]] = value
         self._target = self.angle.copy()
         self.blend = self._posture_blend()  # 0 standing .. 1 sitting, kept up to date
-        self._speed = np.array([j.max_speed for j in _MOTORS])
+        self._speed = [j.max_speed for j in _MOTORS]
         self._max_speed = self._speed.copy()
-        self._lo = np.array([j.limit[0] for j in _MOTORS])
-        self._hi = np.array([j.limit[1] for j in _MOTORS])
-        self._load = np.ones(len(_MOTORS), dtype=bool)
+        self._lo = [j.limit[0] for j in _MOTORS]
+        self._hi = [j.limit[1] for j in _MOTORS]
+        self._load = [1.0] * len(_MOTORS)  # 1.0 motor on, 0.0 off: what a step is multiplied by
         self._legs_loaded = True  # every leg motor on: the robot can walk
         self.ears = dict.fromkeys(_EARS, 0.0)
         self._walk: tuple[float, float, float] | None = None  # (until s, +1/-1, period s)
         self._turn: tuple[float, float, float] | None = None
         self.phase = 0.0  # gait phase, cycles
         self.drive = (0.0, 0.0)  # commanded (forward, turn) fractions of the maxima this frame
-        self.swing = np.zeros(4, dtype=bool)
+        self.swing = (False,) * 4  # per leg (LEGS), in the swing phase of the trot
         self._gait_was_on = False
         self._settled = False  # every joint at its target (or unloaded), no gait: nothing to step
         # _move_joints' per-frame step limits, ((dt, walking), limit, -limit), until a joint's
         # speed changes; the trot's ((forward, turn), hip amplitudes, knee lift) for one command.
-        self._limits: tuple[tuple[float, bool], np.ndarray, np.ndarray] | None = None
-        self._trot: tuple[tuple[float, float], np.ndarray, float] | None = None
+        self._limits: tuple[tuple[float, bool], list[float], list[float]] | None = None
+        self._trot: tuple[tuple[float, float], tuple[float, ...], float] | None = None
         self._pose_cache: Pose | None = None  # see pose
         self._pose_time = -1  # the robot time _pose_cache was last checked at
 
@@ -155,8 +157,9 @@ class Body:
         return drive[0], drive[1], period
 
     def _move_joints(self, dt: float, moving: bool) -> None:
-        # Runs every 8 ms frame: numpy calls on 18 joints cost more than their maths, so as few as
-        # can be (np.minimum/np.maximum rather than np.clip, whose Python wrapper costs more).
+        # Runs every 8 ms frame, in plain floats: the same IEEE operations, element by element, as
+        # numpy's on the 18 joints (whose per-call overhead costs more than the maths). The
+        # trot's sines and cosines stay numpy's own (its sin/cos need not round as libm's do).
         target = self._target
         if moving:
             # The trot overrides the leg targets while the robot walks or turns.
@@ -165,20 +168,40 @@ class Body:
             if shape is None or shape[0] != self.drive:  # the same for a whole walk or turn
                 # Per leg: the hip (J1) swings side * stride * sin, the knee (J3) lifts while cos
                 # is > 0.
-                hip = [side * (0.3 * min(max(fwd - side * turn, -1.0), 1.0)) for side in _SIDES]
-                shape = self._trot = (self.drive, np.array(hip), 0.35 * max(abs(fwd), abs(turn)))
+                hip = tuple(
+                    side * (0.3 * min(max(fwd - side * turn, -1.0), 1.0)) for side in _SIDES
+                )
+                shape = self._trot = (self.drive, hip, 0.35 * max(abs(fwd), abs(turn)))
             _, hip, knee = shape
-            cycle = 2.0 * math.pi * (self.phase + _GAIT_OFFSET)
-            lift = np.cos(cycle)
+            phase, two_pi = self.phase, 2.0 * math.pi
+            cycle = np.array([two_pi * (phase + offset) for offset in _GAIT_OFFSET])
+            lift = np.cos(cycle).tolist()
+            sway = np.sin(cycle).tolist()
             target = target.copy()
-            target[_J1_J3] += np.concatenate([hip * np.sin(cycle), knee * np.maximum(lift, 0.0)])
-            np.minimum(np.maximum(target, self._lo, out=target), self._hi, out=target)
-            self.swing = lift > 0.2
+            lo, hi = self._lo, self._hi
+            for k in range(4):
+                j1, j3 = _J1[k], _J3[k]
+                # target + offset, then clamped into the joint's range (np.maximum, np.minimum)
+                v = target[j1] + hip[k] * sway[k]
+                if v < lo[j1]:
+                    v = lo[j1]
+                if v > hi[j1]:
+                    v = hi[j1]
+                target[j1] = v
+                c = lift[k]
+                v = target[j3] + knee * (c if c >= 0.0 else 0.0)
+                if v < lo[j3]:
+                    v = lo[j3]
+                if v > hi[j3]:
+                    v = hi[j3]
+                target[j3] = v
+            self.swing = tuple(c > 0.2 for c in lift)
         elif self._gait_was_on:
             # The gait just ended: the legs go back to their targets at full speed.
-            self._speed[_LEG_JOINTS] = self._max_speed[_LEG_JOINTS]
+            for j in _LEG_JOINTS:
+                self._speed[j] = self._max_speed[j]
             self._limits = None
-            self.swing[:] = False
+            self.swing = (False,) * 4
             self._settled = False
         elif self._settled:
             return  # every joint at its target or unloaded: nothing to step (most frames)
@@ -186,21 +209,34 @@ class Body:
         limits = self._limits
         if limits is None or limits[0] != (dt, moving):  # kept until a joint's speed changes
             # Walking, the legs move at full speed.
-            speed = np.where(_IS_LEG, self._max_speed, self._speed) if moving else self._speed
-            limit = speed * dt
-            limits = self._limits = ((dt, moving), limit, -limit)
+            speed = self._speed
+            if moving:
+                pairs = zip(self._max_speed, speed, _IS_LEG, strict=True)
+                speed = [m if leg else s for m, s, leg in pairs]
+            limit = [s * dt for s in speed]
+            limits = self._limits = ((dt, moving), limit, [-v for v in limit])
         _, limit, neg_limit = limits
-        delta = np.subtract(target, self.angle)
-        np.minimum(np.maximum(delta, neg_limit, out=delta), limit, out=delta)
-        delta *= self._load
-        self.angle += delta
+        angle = self.angle
+        still = True
+        for j, (goal, now, cap, neg_cap, load) in enumerate(
+            zip(target, angle, limit, neg_limit, self._load, strict=True)
+        ):
+            delta = goal - now
+            if delta < neg_cap:  # clamped into [-limit, limit]
+                delta = neg_cap
+            if delta > cap:
+                delta = cap
+            delta *= load
+            if delta != 0.0:
+                still = False
+            angle[j] = now + delta
         self.blend = self._posture_blend()
-        self._settled = not moving and not np.count_nonzero(delta)
+        self._settled = not moving and still
 
     def _posture_blend(self) -> float:
         """0 standing .. 1 sitting, from the hind knees (see ``blend``)."""
         # (Python floats: the same sums as numpy's scalars, at a fraction of their cost.)
-        knee = 0.5 * (float(self.angle[_HIND_KNEES[0]]) + float(self.angle[_HIND_KNEES[1]]))
+        knee = 0.5 * (self.angle[_HIND_KNEES[0]] + self.angle[_HIND_KNEES[1]])
         return min(max((knee - STAND["legLH3"]) / (SIT["legLH3"] - STAND["legLH3"]), 0.0), 1.0)
 
     # ------------------------------------------------------------------------------------------
@@ -262,11 +298,11 @@ class Body:
         """
         i = INDEX.get(name)  # a motor: the usual case, without the lookups below
         if i is not None:
-            return float(self.angle[i])
+            return self.angle[i]
         joint = ers7.joint(name)
         if joint.kind == "bimotor":
             return self.ears[name]
-        return float(self.angle[INDEX[name]])
+        return self.angle[INDEX[name]]
 
     def set_load(self, name: str, on: bool) -> None:
         """Turn a joint's motor on or off (the ears have none to turn off).
@@ -275,8 +311,8 @@ class Body:
         """
         joint = ers7.joint(name)
         if joint.kind == "motor":
-            self._load[INDEX[name]] = bool(on)
-            self._legs_loaded = bool(self._load[_LEG_JOINTS].all())
+            self._load[INDEX[name]] = 1.0 if on else 0.0
+            self._legs_loaded = all(self._load[j] for j in _LEG_JOINTS)
             self._settled = False
 
     def load(self, name: str) -> bool:

@@ -130,7 +130,7 @@ class Sensing:
             if len(self._read_plans) < _READ_PLANS_MAX:
                 self._read_plans[names] = plan
         body = self._body
-        angles = body.angle.tolist()
+        angles = body.angle
         readings = self.readings(time_ms) if any(kind is _SENSOR for kind, _ in plan) else {}
         ears = body.ears
         return [
@@ -213,7 +213,7 @@ class Sensing:
         sitting = body.blend >= 0.5
         out = {
             paw: float(not swing and not (sitting and hind))
-            for paw, hind, swing in zip(_PAWS, _HIND, body.swing.tolist(), strict=True)
+            for paw, hind, swing in zip(_PAWS, _HIND, body.swing, strict=True)
         }
         patting = self._experimenter.patting(t)
         idle = np.abs(rng.normal(0.0, 1.0, len(_PADS))).tolist()
