@@ -73,7 +73,8 @@ class Soundscape:
         self._tone_images = self._images(self._tone_at)  # the speaker never moves
         self._omega = 2.0 * np.pi * cfg.tone_hz / RATE
         self._carrier = np.exp(1j * self._omega * np.arange(FRAMES))
-        self._ramp = np.arange(1, FRAMES + 1)[:, None] / FRAMES  # a whole buffer's interpolation
+        # A whole buffer's interpolation, as the complex numbers numpy casts the float ramp to.
+        self._ramp = (np.arange(1, FRAMES + 1) / FRAMES).astype(complex)
 
     # --- sources
 
@@ -146,9 +147,16 @@ class Soundscape:
         old = phasor if fresh or self._tone_phasor is None else self._tone_phasor
         self._tone_phasor = phasor
         start = cmath.exp(1j * ((self._omega * s0) % (2.0 * math.pi)))
-        ramp = self._ramp if n == FRAMES else np.arange(1, n + 1)[:, None] / n
-        envelope = start * (old[None, :] + (phasor - old)[None, :] * ramp)
-        out = (self._carrier[:n, None] * envelope).imag
+        ramp = self._ramp if n == FRAMES else (np.arange(1, n + 1) / n).astype(complex)
+        # carrier * (start * (old + (phasor - old) * ramp)), one row per ear: the same operations
+        # on the same operands in the same order as on (n, 2) columns, in place, without
+        # broadcasting two-element rows over n (which costs numpy twice as much).
+        tone = (phasor - old)[:, None] * ramp
+        np.add(old[:, None], tone, out=tone)
+        np.multiply(start, tone, out=tone)
+        np.multiply(self._carrier[:n], tone, out=tone)
+        out = np.empty((n, 2))
+        np.copyto(out.T, tone.imag)
         # Finite clips: direct path and echoes at whole-sample delays.
         for clip in self._clips:
             if clip.start >= s1 or clip.end + RATE <= s0:
