@@ -11,6 +11,7 @@ rays are cast against the walls, the floor and the solids (:class:`Box`, :class:
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from enum import IntEnum
 
@@ -53,11 +54,33 @@ def rot_pitch(a: float) -> np.ndarray:
     return np.array((c, 0.0, -s, 0.0, 1.0, 0.0, s, 0.0, c)).reshape(3, 3)
 
 
+def _rotation(
+    make: Callable[[float], np.ndarray], memo: dict[float | tuple[float], np.ndarray], a: float
+) -> np.ndarray:
+    """``make(a)``, read-only, remembered: the head joints and the heading mostly keep their
+    angles from one pose to the next. (A zero is keyed with its sign, whose rotation differs.)"""
+    key: float | tuple[float] = a if a != 0.0 else (math.copysign(1.0, a),)
+    r = memo.get(key)
+    if r is None:
+        if len(memo) >= _ROTATIONS_KEPT:
+            memo.clear()
+        r = memo[key] = make(a)
+        r.setflags(write=False)
+    return r
+
+
+_ROTATIONS_KEPT = 64  # per kind: a few head angles and headings
+_ROT_Z: dict[float | tuple[float], np.ndarray] = {}
+_ROT_PITCH: dict[float | tuple[float], np.ndarray] = {}
+
+
 def body_frame(
     x: float, y: float, heading: float, height: float, pitch: float
 ) -> tuple[np.ndarray, np.ndarray]:
     """The trunk's origin and rotation (columns = body axes in the world)."""
-    return np.array([x, y, height]), rot_z(heading) @ rot_pitch(pitch)
+    return np.array([x, y, height]), _rotation(rot_z, _ROT_Z, heading) @ _rotation(
+        rot_pitch, _ROT_PITCH, pitch
+    )
 
 
 def head_frame(
@@ -71,9 +94,10 @@ def head_frame(
     ``headPan`` yaws (positive = left), as the URBI joints do."""
     p_body, r_body = body
     neck_base, neck_up = offsets(cfg)[:2]
-    r_neck = r_body @ rot_pitch(neck)
+    r_neck = r_body @ _rotation(rot_pitch, _ROT_PITCH, neck)
     origin = p_body + r_body @ neck_base + r_neck @ neck_up
-    return origin, r_neck @ rot_z(head_pan) @ rot_pitch(head_tilt)
+    pan, tilt = _rotation(rot_z, _ROT_Z, head_pan), _rotation(rot_pitch, _ROT_PITCH, head_tilt)
+    return origin, r_neck @ pan @ tilt
 
 
 def quaternion(r: np.ndarray) -> tuple[float, float, float, float]:

@@ -77,6 +77,9 @@ class Sensing:
         self._read_plans: dict[tuple[str, ...], tuple[tuple[object, int | str], ...]] = {}
         self._ir_cache: tuple[int, dict[str, float]] | None = None  # (measured at ms, values)
         self._ir_rays: tuple[bytes, np.ndarray] | None = None  # see _ir_distances
+        # The chest IR's place and direction in the body frame (the direction as the same column
+        # view of its rotation that was always multiplied), made once.
+        self._chest_ir = (np.asarray(cfg.chest_ir_offset), rot_pitch(cfg.chest_ir_pitch)[:, 0])
 
     def press(self, name: str, duration: float, value: float | None, time_ms: int) -> None:
         """See :meth:`World.press <emulator.world.simulation.World.press>`.
@@ -187,8 +190,9 @@ class Sensing:
         key = pose + _BALL.pack(*ball)
         if self._ir_rays is None or self._ir_rays[0] != key:
             cfg = self.cfg
-            chest = p_body + r_body @ np.asarray(cfg.chest_ir_offset)
-            chest_dir = r_body @ rot_pitch(cfg.chest_ir_pitch)[:, 0]
+            offset, axis = self._chest_ir
+            chest = p_body + r_body @ offset
+            chest_dir = r_body @ axis
             origins = np.array([nose, nose, chest]).T  # rows x, y, z; one column per sensor
             dirs = np.array([r_head[:, 0], r_head[:, 0], chest_dir]).T
             dist, _ = cast(cfg, ball, tuple(origins), tuple(dirs))
