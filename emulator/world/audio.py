@@ -66,7 +66,8 @@ class Soundscape:
         self._buf = np.zeros((FRAMES, 2))
         self._recorded_to: int | None = None
         self._tone_phasor: np.ndarray | None = None
-        self._tone_at_ears: tuple[bytes, np.ndarray] | None = None  # see _tone
+        # see _tone: (the ears' and their axes' bytes, the phasor, the arrays they were read from)
+        self._tone_at_ears: tuple[bytes, np.ndarray, np.ndarray, np.ndarray] | None = None
         self._noise_bank: np.ndarray | None = None
         sx, sy = cfg.speaker_position
         self._tone_at = np.array([sx, sy, 0.8 * cfg.speaker_size[2]])
@@ -180,14 +181,21 @@ class Soundscape:
     def _tone(self, ear: Listener) -> np.ndarray:
         """The tone's phasor at each ear, summed over its paths; worked out anew only when the
         ears moved (a robot standing still keeps it)."""
+        last = self._tone_at_ears
+        if last is not None and last[2] is ear.ears and last[3] is ear.axes and not (
+            ear.ears.flags.writeable or ear.axes.flags.writeable
+        ):
+            return last[1]  # the very same read-only arrays: the same places
         key = ear.ears.tobytes() + ear.axes.tobytes()
-        if self._tone_at_ears is None or self._tone_at_ears[0] != key:
+        if last is None or last[0] != key:
             gain, delay = self._paths(self._tone_at, ear, self._tone_images)
             phasor = np.add.reduce(gain * np.exp(-1j * self._omega * delay * RATE), axis=1)
             phasor *= self._cfg.tone_level
             phasor.setflags(write=False)  # kept from buffer to buffer
-            self._tone_at_ears = (key, phasor)
-        return self._tone_at_ears[1]
+        else:
+            phasor = last[1]
+        self._tone_at_ears = (key, phasor, ear.ears, ear.axes)
+        return phasor
 
     def _noise(self, s0: int, s1: int) -> np.ndarray:
         """Unit Gaussian noise for samples [s0, s1), a function of the absolute sample index (so the

@@ -62,6 +62,7 @@ Frame = tuple[np.ndarray, np.ndarray]
 #: Trunk, head and camera frames and the exact pose they come from (packed floats).
 Pose = tuple[Frame, Frame, Frame, bytes]
 _POSE = struct.Struct("8d")  # Body.pose: the floats the frames are made of
+_Step = tuple[float, float, float]  # a joint's step limit, its negation, and its load (1.0/0.0)
 
 
 def number(value: float, *what: str) -> float:
@@ -110,9 +111,10 @@ class Body:
         self.swing = (False,) * 4  # per leg (LEGS), in the swing phase of the trot
         self._gait_was_on = False
         self._settled = False  # every joint at its target (or unloaded), no gait: nothing to step
-        # _move_joints' per-frame step limits, ((dt, walking), limit, -limit), until a joint's
-        # speed changes; the trot's ((forward, turn), hip amplitudes, knee lift) for one command.
-        self._limits: tuple[tuple[float, bool], list[float], list[float]] | None = None
+        # _move_joints' per-frame step limits, ((dt, walking), per joint (limit, -limit, load)),
+        # until a joint's speed or load changes; the trot's ((forward, turn), hip amplitudes, knee
+        # lift) for one command.
+        self._limits: tuple[tuple[float, bool], tuple[_Step, ...]] | None = None
         self._trot: tuple[tuple[float, float], tuple[float, ...], float] | None = None
         self._pose_cache: Pose | None = None  # see pose
         self._pose_time = -1  # the robot time _pose_cache was last checked at
@@ -207,29 +209,37 @@ class Body:
             return  # every joint at its target or unloaded: nothing to step (most frames)
         self._gait_was_on = moving
         limits = self._limits
-        if limits is None or limits[0] != (dt, moving):  # kept until a joint's speed changes
+        if limits is None or limits[0] != (dt, moving):  # until a joint's speed or load changes
             # Walking, the legs move at full speed.
             speed = self._speed
             if moving:
                 pairs = zip(self._max_speed, speed, _IS_LEG, strict=True)
                 speed = [m if leg else s for m, s, leg in pairs]
-            limit = [s * dt for s in speed]
-            limits = self._limits = ((dt, moving), limit, [-v for v in limit])
-        _, limit, neg_limit = limits
-        angle = self.angle
-        still = True
-        for j, (goal, now, cap, neg_cap, load) in enumerate(
-            zip(target, angle, limit, neg_limit, self._load, strict=True)
-        ):
-            delta = goal - now
-            if delta < neg_cap:  # clamped into [-limit, limit]
-                delta = neg_cap
-            if delta > cap:
-                delta = cap
-            delta *= load
-            if delta != 0.0:
-                still = False
-            angle[j] = now + delta
+            steps = tuple((s * dt, -(s * dt), on) for s, on in zip(speed, self._load, strict=True))
+            limits = self._limits = ((dt, moving), steps)
+        # Each joint: delta = target - angle, clamped into [-limit, limit] (as np.maximum then
+        # np.minimum did: limit >= 0), times the load (1.0 or 0.0), added to the angle.
+        if moving:  # (one comprehension: the legs always move, so never settled)
+            self.angle = [
+                now + (cap if (d := goal - now) > cap else neg if d < neg else d) * on
+                for goal, now, (cap, neg, on) in zip(target, self.angle, limits[1], strict=True)
+            ]
+            still = False
+        else:
+            angle = self.angle
+            still = True
+            for j, (goal, now, (cap, neg, on)) in enumerate(
+                zip(target, angle, limits[1], strict=True)
+            ):
+                delta = goal - now
+                if delta < neg:
+                    delta = neg
+                if delta > cap:
+                    delta = cap
+                delta *= on
+                if delta != 0.0:
+                    still = False
+                angle[j] = now + delta
         self.blend = self._posture_blend()
         self._settled = not moving and still
 
@@ -313,6 +323,7 @@ class Body:
         if joint.kind == "motor":
             self._load[INDEX[name]] = 1.0 if on else 0.0
             self._legs_loaded = all(self._load[j] for j in _LEG_JOINTS)
+            self._limits = None
             self._settled = False
 
     def load(self, name: str) -> bool:

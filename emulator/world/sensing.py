@@ -201,14 +201,17 @@ class Sensing:
 
     def _accelerometer(self, body: Frame, rng: np.random.Generator) -> dict[str, float]:
         """Gravity minus the trunk's own acceleration, in body axes, with noise."""
-        gravity = body[1].T @ _GRAVITY
+        gravity = (body[1].T @ _GRAVITY).tolist()
         drive = self._body.drive
         moving = max(abs(drive[0]), abs(drive[1]))
-        accel = gravity - self.motion + rng.normal(0.0, 0.05 + 0.3 * moving, 3)
-        return {
-            name: min(max(value, _RANGE[name][0]), _RANGE[name][1])
-            for name, value in zip(_ACCEL, accel.tolist(), strict=True)
-        }
+        noise = rng.normal(0.0, 0.05 + 0.3 * moving, 3).tolist()
+        out = {}
+        # gravity - motion + noise in plain floats: numpy's elementwise sums, without converting
+        # the motion to an array every 32 ms
+        for name, g, m, n in zip(_ACCEL, gravity, self.motion, noise, strict=True):
+            lo, hi = _RANGE[name]
+            out[name] = min(max(float((g - m) + n), lo), hi)
+        return out
 
     def _buttons(self, rng: np.random.Generator, time_ms: int) -> dict[str, float]:
         """Paws bear weight unless sitting (hind) or swinging; pads read noise unless touched."""

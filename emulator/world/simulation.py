@@ -138,6 +138,8 @@ class World:
             left * np.array([1.0, -1.0, 1.0]),
             np.asarray(cfg.own_speaker_offset),
         )
+        # microphone's ears, their axes and the loudspeaker in the room, and the pose they are for
+        self._ear_places: tuple[Pose, np.ndarray, np.ndarray, np.ndarray] | None = None
 
     # ------------------------------------------------------------------------------------------
     # time
@@ -316,11 +318,19 @@ class World:
     def microphone(self) -> np.ndarray:
         """The latest 32 ms of sound, (512, 2) int16 (left, right), ending at :attr:`time_ms`."""
         cfg, room = self.config, self.room
-        body, (p_head, r_head) = self._pose()[:2]
-        left, right, speaker = self._ears_and_speaker
-        ears = np.array([p_head + r_head @ left, p_head + r_head @ right])
-        axes = np.array([r_head[:, 1], -r_head[:, 1]])  # out of each side of the head
-        own = body[0] + body[1] @ speaker
+        pose = self._pose()
+        places = self._ear_places
+        if places is None or places[0] is not pose:  # the same pose (object): the same places
+            body, (p_head, r_head) = pose[:2]
+            left, right, speaker = self._ears_and_speaker
+            ears = np.array([p_head + r_head @ left, p_head + r_head @ right])
+            side = r_head[:, 1].tolist()  # out of each side of the head
+            axes = np.array([side, [-v for v in side]])
+            own = body[0] + body[1] @ speaker
+            for array in (ears, axes, own):  # kept while the pose is: nobody may change them
+                array.setflags(write=False)
+            places = self._ear_places = (pose, ears, axes, own)
+        _, ears, axes, own = places
         activity = max(abs(room.speed) / cfg.walk_max_forward, abs(room.turn_rate) / cfg.turn_max)
         listener = Listener(ears, axes, own, min(activity, 1.0))
         return self._sound.record(self._time_ms * RATE // 1000, listener)
