@@ -46,6 +46,8 @@ class Room:
         corner = math.hypot(max(-cfg.body_rear, cfg.body_front), cfg.body_half_width)
         self._touch_reach = (corner + cfg.ball_radius + 1e-6) ** 2
         self._wedged: tuple[tuple[float, float, float] | None, bool] = (None, False)  # last asked
+        # Where a still ball lay when _roll_ball last left it unchanged (most frames: it rests).
+        self._ball_rests_at: tuple[float, float] | None = None
         # Farthest point of the footprint from the trunk centre (a captured ball adds its own).
         self._reach = max(math.hypot(px, py) + r for px, py, r in self._outlines[0])
 
@@ -209,6 +211,20 @@ class Room:
             self.ball_x, self.ball_y = self.to_world(cfg.capture_offset, 0.0)
 
     def _roll_ball(self, dt: float) -> None:
+        if self._ball_rests_at == (self.ball_x, self.ball_y) and not (self.ball_vx or self.ball_vy):
+            return  # lying still where the last call left it unchanged: it would again
+        before = (self.ball_x, self.ball_y, self.ball_vx, self.ball_vy)
+        self._ball_rests_at = None
+        self._move_ball(dt)
+        if not (self.ball_vx or self.ball_vy) and before == (
+            self.ball_x,
+            self.ball_y,
+            self.ball_vx,
+            self.ball_vy,
+        ):
+            self._ball_rests_at = (self.ball_x, self.ball_y)
+
+    def _move_ball(self, dt: float) -> None:
         cfg = self.cfg
         v = math.hypot(self.ball_vx, self.ball_vy)
         if v > 0.0:
