@@ -55,7 +55,7 @@ class Sensing:
 
     Its methods take the current robot time ``time_ms`` and raise what the
     :class:`~emulator.world.simulation.World` methods of the same names raise. ``motion`` is the
-    trunk's own acceleration (body axes), which the world sets every frame.
+    trunk's own acceleration (body axes), from what the world gives :meth:`moved` every frame.
     """
 
     def __init__(
@@ -71,7 +71,8 @@ class Sensing:
         self._body = body
         self._room = room
         self._experimenter = experimenter
-        self.motion = (0.0, 0.0, 0.0)
+        self._motion: tuple[float, float, float] | None = (0.0, 0.0, 0.0)
+        self._motion_terms: tuple[float, ...] = ()  # see moved
         self._presses: dict[str, tuple[float, float]] = {}  # name -> (until s, value)
         self._snapshot: tuple[int, dict[str, float]] | None = None
         self._read_plans: dict[tuple[str, ...], tuple[tuple[object, int | str], ...]] = {}
@@ -80,6 +81,40 @@ class Sensing:
         # The chest IR's place and direction in the body frame (the direction as the same column
         # view of its rotation that was always multiplied), made once.
         self._chest_ir = (np.asarray(cfg.chest_ir_offset), rot_pitch(cfg.chest_ir_pitch)[:, 0])
+
+    @property
+    def motion(self) -> tuple[float, float, float]:
+        """The trunk's own acceleration (body axes, m/s^2) in the last frame: speeding up,
+        turning, and the gait's sway and bob (the bob is walk_bob * sin(2 w), twice per step)."""
+        if self._motion is None:  # worked out when read (every 32 ms), not every 8 ms frame
+            speed, old_speed, dt, turn_rate, activity, phase, step_rate = self._motion_terms
+            w = 2.0 * math.pi * phase
+            self._motion = (
+                (speed - old_speed) / dt,
+                speed * turn_rate + 0.4 * activity * math.sin(w),
+                -self.cfg.walk_bob * activity * (2.0 * step_rate) ** 2 * math.sin(2.0 * w),
+            )
+        return self._motion
+
+    @motion.setter
+    def motion(self, value: tuple[float, float, float]) -> None:
+        self._motion = value
+
+    def moved(
+        self,
+        speed: float,
+        old_speed: float,
+        dt: float,
+        turn_rate: float,
+        activity: float,
+        phase: float,
+        step_rate: float,
+    ) -> None:
+        """A frame of ``dt`` s: the realised forward speed (m/s) before and after it, the yaw rate
+        (rad/s), the gait's activity (0..1), phase (cycles) and step rate (rad/s): what
+        :attr:`motion` is worked out from."""
+        self._motion_terms = (speed, old_speed, dt, turn_rate, activity, phase, step_rate)
+        self._motion = None
 
     def press(self, name: str, duration: float, value: float | None, time_ms: int) -> None:
         """See :meth:`World.press <emulator.world.simulation.World.press>`.

@@ -187,15 +187,11 @@ class World:
         for name, detail in self.experimenter.step(t, room):
             self._log(name, detail)
 
-        # The trunk's own acceleration: speeding up, turning, and the gait's sway and bob (the bob
-        # is walk_bob * sin(2 w), twice per step).
+        # The trunk's own acceleration (Sensing.motion), from this frame's speeds and gait.
         activity = max(abs(fwd), abs(turn))
-        w = 2.0 * math.pi * body.phase
         step_rate = 2.0 * math.pi / period if moving else 0.0
-        self._sensing.motion = (
-            (room.speed - old_speed) / dt,
-            room.speed * room.turn_rate + 0.4 * activity * math.sin(w),
-            -cfg.walk_bob * activity * (2.0 * step_rate) ** 2 * math.sin(2.0 * w),
+        self._sensing.moved(
+            room.speed, old_speed, dt, room.turn_rate, activity, body.phase, step_rate
         )
         drain = cfg.battery_idle_drain + cfg.battery_walk_drain * activity
         self._battery = max(self._battery - drain * dt, 0.0)
