@@ -395,7 +395,11 @@ def cast(
         return t, surface
     # A few rays (the IR sensors' three, every 48 ms): the room in plain floats, by the same IEEE
     # operations as room_hit (a dozen numpy calls on three elements cost far more).
-    rays = list(zip(*(_floats(v, shape) for v in (*origin, *direction)), strict=True))
+    coords = (*origin, *direction)
+    if all(isinstance(v, np.ndarray) and v.shape == shape and v.dtype == _F64 for v in coords):
+        rays = [tuple(ray) for ray in np.array(coords).reshape(6, -1).T.tolist()]  # one copy
+    else:
+        rays = list(zip(*(_floats(v, shape) for v in coords), strict=True))
     hits = [_room_hit_ray(cfg, *ray) for ray in rays]
     # Then, in plain floats too, which objects they could reach before the room: most reach none,
     # and a hit test costs far more than the check (once per ray: the near and far IR sensors
@@ -446,6 +450,7 @@ def _dir_sq_floats(dir_sq: np.ndarray | float, shape: tuple[int, ...]) -> list[f
 
 
 _FEW_RAYS = 8
+_F64 = np.dtype(np.float64)
 # m and relative: a segment that misses the box grown by this misses the object, even allowing
 # for rounding in its hit test (float32 rays included).
 _SLACK = 1e-3
