@@ -141,22 +141,20 @@ class Body:
     def _gait(self, t: float, held: Callable[[float], bool]) -> tuple[float, float, float]:
         """Commanded (forward, turn) as signed fractions of the maxima, and the step period.
         Expires finished commands; zero unless standing with leg motors on and not held."""
-        if self._walk is not None and t >= self._walk[0]:
-            self._walk = None
-        if self._turn is not None and t >= self._turn[0]:
-            self._turn = None
-        standing = self.blend < 0.2 and self._legs_loaded
-        if not standing or held(t):
+        walk, turn = self._walk, self._turn
+        if walk is not None and t >= walk[0]:
+            walk = self._walk = None
+        if turn is not None and t >= turn[0]:
+            turn = self._turn = None
+        # (no command: no drive, whoever holds the robot; held() only asks)
+        if (walk is None and turn is None) or not (self.blend < 0.2 and self._legs_loaded):
             return 0.0, 0.0, 1.0
-        drive = []
-        for command in (self._walk, self._turn):
-            if command is None:
-                drive.append(0.0)
-            else:
-                _, direction, period = command
-                drive.append(direction * min(1.0, self.cfg.walk_min_period / period))
-        period = (self._walk or self._turn or (0.0, 0.0, 1.0))[2]
-        return drive[0], drive[1], period
+        if held(t):
+            return 0.0, 0.0, 1.0
+        shortest = self.cfg.walk_min_period
+        forward = 0.0 if walk is None else walk[1] * min(1.0, shortest / walk[2])
+        turning = 0.0 if turn is None else turn[1] * min(1.0, shortest / turn[2])
+        return forward, turning, (walk or turn or (0.0, 0.0, 1.0))[2]
 
     def _move_joints(self, dt: float, moving: bool) -> None:
         # Runs every 8 ms frame, in plain floats: the same IEEE operations, element by element, as

@@ -48,7 +48,8 @@ class Experimenter:
 
     def step(self, t: float, room: Room) -> list[tuple[str, str]]:
         events: list[tuple[str, str]] = []
-        self._make_noises(t, events)
+        if t >= self._next_clap or t >= self._next_whistle:
+            self._make_noises(t, events)
         if self._pat_until is not None:
             if t >= self._pat_until:
                 self._pat_until = None
