@@ -181,7 +181,8 @@ class Body:
             lo, hi = self._lo, self._hi
             for k in range(4):
                 j1, j3 = _J1[k], _J3[k]
-                # target + offset, then clamped into the joint's range (np.maximum, np.minimum)
+                # target + offset, then clamped into the joint's range (np.maximum, np.minimum;
+                # the other targets are in range already: set_joint clamps to the same limits)
                 v = target[j1] + hip[k] * sway[k]
                 if v < lo[j1]:
                     v = lo[j1]
