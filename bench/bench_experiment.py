@@ -33,11 +33,12 @@ the current tree and on REV, alternating side by side run by run (ABBA, so that 
 weighs on both alike), each run in its own subprocess with PYTHONPATH at that tree. Every run is
 measured by this file's ``--json`` mode, not by the tree's own bench: the measurement is the same
 on both sides, and a revision from before the refactor of issue 13 (``brain.experiments``, no
-``--json``) is measured too. Both trees are byte-compiled first (``compileall``), so that neither
-pays for compiling its sources in each run. It prints each side's CPU ms per robot second, split into the
-emulator child's and the driver and brain's (the run's own process), robot seconds per wall
-second, the events digests (equal digests: the same run) and the ratios base/new (with
-``--mode base`` the emulator runs in the run's process: driver+brain includes it).
+``--json``) is measured too. Both trees are byte-compiled first (``compileall``), so that
+neither pays for compiling its sources in each run. It prints each side's CPU ms per robot
+second, split into the emulator child's and the driver and brain's (the run's own process),
+robot seconds per wall second, the events digests (equal digests: the same run) and the ratios
+base/new (with ``--mode base`` the emulator runs in the run's process: driver+brain includes
+it).
 ``--sweep MINUTES`` then also times the shell command a researcher runs, ``aibo experiment 1
 --seeds 4 --jobs 2 --minutes MINUTES``, once on each side (new, then base): wall and CPU seconds.
 """
