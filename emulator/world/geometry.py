@@ -241,19 +241,6 @@ class Box:
             np.copyto(t_near, np.inf, where=(t_near > t_far) | (t_near <= 0.0))
         return t_near
 
-    def ray_hit(self, origin: Vec3, direction: Vec3, dir_sq: float = 1.0) -> float:
-        """:meth:`hit` of one float64 ray in plain floats, bit for bit."""
-        t_near = t_far = math.nan
-        for axis, (o, d, lo, hi) in enumerate(
-            zip(origin, direction, self.lo, self.hi, strict=True)
-        ):
-            inv = _divide(1.0, d)
-            a, b = (lo - o) * inv, (hi - o) * inv
-            near, far = _minimum(a, b), _maximum(a, b)
-            t_near = near if axis == 0 else _maximum(t_near, near)
-            t_far = far if axis == 0 else _minimum(t_far, far)
-        return math.inf if t_near > t_far or t_near <= 0.0 else t_near
-
 
 @dataclass(frozen=True, slots=True)
 class Cylinder:
@@ -282,18 +269,6 @@ class Cylinder:
             z = oz + t * dz
             np.copyto(t, np.inf, where=~((disc > 0.0) & (t > 0.0) & (z > 0.0) & (z < self.height)))
         return t
-
-    def ray_hit(self, origin: Vec3, direction: Vec3, dir_sq: float = 1.0) -> float:
-        """:meth:`hit` of one float64 ray in plain floats, bit for bit."""
-        ox, oy, oz = origin
-        dx, dy, dz = direction
-        px, py = ox - self.x, oy - self.y
-        a = dx * dx + dy * dy
-        b = dx * px + dy * py
-        disc = b * b - a * (px * px + py * py - self.radius**2)
-        t = _divide(-b - math.sqrt(_maximum(disc, 0.0)), a)
-        z = oz + t * dz
-        return t if disc > 0.0 and t > 0.0 and z > 0.0 and z < self.height else math.inf
 
 
 @dataclass(frozen=True, slots=True)
@@ -324,18 +299,6 @@ class Sphere:
         np.copyto(t, np.inf, where=behind)
         return t
 
-    def ray_hit(self, origin: Vec3, direction: Vec3, dir_sq: float = 1.0) -> float:
-        """:meth:`hit` of one float64 ray in plain floats, bit for bit."""
-        ox, oy, oz = (o - c for o, c in zip(origin, self.centre, strict=True))
-        dx, dy, dz = direction
-        b = dx * ox + dy * oy + dz * oz
-        disc = b * b - dir_sq * (ox * ox + oy * oy + oz * oz - self.radius**2)
-        root = math.sqrt(_maximum(disc, 0.0))
-        t = _divide(-b - root, dir_sq)
-        if t <= 0.0:  # the far side, for a ray from inside the ball
-            t = _divide(root - b, dir_sq)
-        return math.inf if t <= 0.0 or disc <= 0.0 else t
-
 
 Solid = Box | Cylinder | Sphere
 
@@ -353,30 +316,14 @@ def scenery(cfg: RoomConfig) -> tuple[Box, Cylinder]:
 
 def solids(cfg: RoomConfig, ball: Vec3) -> tuple[Solid, ...]:
     """The objects in (and by) the room, the ball at ``ball``."""
-    return (*_scenery_of(cfg)[0], Sphere(ball, cfg.ball_radius))
-
-
-def _scenery_of(cfg: RoomConfig) -> tuple[tuple[Box, Cylinder], tuple[_Grown, _Grown]]:
-    """:func:`scenery` and the boxes :func:`cast` culls it with, made once per config."""
     global _last_scenery
     last = _last_scenery  # one read: emulators in other threads may replace it meanwhile
     if last is None or last[0] is not cfg:  # the IR cast asks every 48 ms
-        fixed = scenery(cfg)
-        last = _last_scenery = (cfg, (fixed, (_grown(fixed[0]), _grown(fixed[1]))))
-    return last[1]
+        last = _last_scenery = (cfg, scenery(cfg))
+    return (*last[1], Sphere(ball, cfg.ball_radius))
 
 
-_Grown = tuple[tuple[float, float], ...]  # a solid's (lo, hi) per axis, grown by _SLACK
-
-
-def _grown(solid: Solid) -> _Grown:
-    lo, hi = solid.bounds
-    return tuple((a - _SLACK, b + _SLACK) for a, b in zip(lo, hi, strict=True))
-
-
-_last_scenery: (
-    tuple[RoomConfig, tuple[tuple[Box, Cylinder], tuple[_Grown, _Grown]]] | None
-) = None
+_last_scenery: tuple[RoomConfig, tuple[Box, Cylinder]] | None = None
 
 
 def cast(
@@ -395,62 +342,25 @@ def cast(
         return t, surface
     # A few rays (the IR sensors' three, every 48 ms): the room in plain floats, by the same IEEE
     # operations as room_hit (a dozen numpy calls on three elements cost far more).
-    coords = (*origin, *direction)
-    if all(isinstance(v, np.ndarray) and v.shape == shape and v.dtype == _F64 for v in coords):
-        rays = [tuple(ray) for ray in np.array(coords).reshape(6, -1).T.tolist()]  # one copy
-    else:
-        rays = list(zip(*(_floats(v, shape) for v in coords), strict=True))
+    rays = list(zip(*(_floats(v, shape) for v in (*origin, *direction)), strict=True))
     hits = [_room_hit_ray(cfg, *ray) for ray in rays]
+    t = np.array([hit[0] for hit in hits]).reshape(shape)
+    surface = np.array([hit[1] for hit in hits], np.uint8).reshape(shape)
     # Then, in plain floats too, which objects they could reach before the room: most reach none,
     # and a hit test costs far more than the check (once per ray: the near and far IR sensors
     # cast the same one).
     segments = dict.fromkeys(
         (ray[:3], ray[3:], hit[0]) for ray, hit in zip(rays, hits, strict=True)
     )
-    (box, person), fixed_grown = _scenery_of(cfg)
-    sphere = Sphere(ball, cfg.ball_radius)
-    # Objects the rays may meet, tested in plain floats too (the same bits as their hit() and
-    # closer(), a numpy hit test on three rays costing ten times more) unless dir_sq is not
-    # float64.
-    sq = _dir_sq_floats(dir_sq, shape)
-    t: np.ndarray | None = None
-    for solid, grown in ((box, fixed_grown[0]), (person, fixed_grown[1]), (sphere, None)):
-        if grown is None:
-            grown = _grown(solid)
-        if not any(_meets_box(grown, *seg) for seg in segments):
-            continue
-        if sq is None:
-            if t is None:
-                t, surface = _hit_arrays(hits, shape)
+    for solid in solids(cfg, ball):
+        lo, hi = solid.bounds
+        grown = tuple((a - _SLACK, b + _SLACK) for a, b in zip(lo, hi, strict=True))
+        if any(_meets_box(grown, *seg) for seg in segments):
             closer(t, surface, solid.hit(origin, direction, dir_sq), solid.surface)
-            continue
-        what = int(solid.surface)
-        for k, ray in enumerate(rays):
-            new = solid.ray_hit(ray[:3], ray[3:], sq[k])
-            if new < hits[k][0]:
-                hits[k] = (new, what)
-    return _hit_arrays(hits, shape) if t is None else (t, surface)
-
-
-def _hit_arrays(
-    hits: list[tuple[float, int]], shape: tuple[int, ...]
-) -> tuple[np.ndarray, np.ndarray]:
-    """Per-ray ``(t, surface)`` floats as :func:`cast`'s arrays."""
-    t = np.array([hit[0] for hit in hits]).reshape(shape)
-    return t, np.array([hit[1] for hit in hits], np.uint8).reshape(shape)
-
-
-def _dir_sq_floats(dir_sq: np.ndarray | float, shape: tuple[int, ...]) -> list[float] | None:
-    """``dir_sq`` as one float per ray, or None if it is not float64 (numpy's hit tests then)."""
-    if isinstance(dir_sq, float | int) and not isinstance(dir_sq, bool):
-        return [float(dir_sq)] * math.prod(shape)
-    if isinstance(dir_sq, np.ndarray | np.floating) and dir_sq.dtype == np.float64:
-        return _floats(dir_sq, shape)
-    return None
+    return t, surface
 
 
 _FEW_RAYS = 8
-_F64 = np.dtype(np.float64)
 # m and relative: a segment that misses the box grown by this misses the object, even allowing
 # for rounding in its hit test (float32 rays included).
 _SLACK = 1e-3

@@ -16,7 +16,7 @@ from emulator.urbi.server import Emulator
 from emulator.world import camera as cam_mod
 from emulator.world.camera import Camera
 from emulator.world.config import RoomConfig
-from emulator.world.geometry import Surface, cast, closer, room_hit, scenery, solids
+from emulator.world.geometry import Surface, cast, closer, room_hit, solids
 from emulator.world.simulation import World
 
 
@@ -229,47 +229,6 @@ def test_the_ir_cast_meets_the_room_bit_for_bit_as_room_hit() -> None:
         for solid in solids(cfg, far):
             closer(t_room, surface_room, solid.hit(tuple(origin), tuple(direction)), solid.surface)
         assert t.tobytes() == t_room.tobytes() and surface.tobytes() == surface_room.tobytes()
-
-
-def test_the_ir_cast_meets_the_objects_bit_for_bit_as_their_hit_tests() -> None:
-    """cast() tests a few float64 rays against the speaker box, the experimenter and the ball in
-    plain floats: the same bits as the objects' numpy hit() and closer(), also for rays aimed at
-    them, from inside the ball, with a zero component of either sign, and with dir_sq an array
-    or a float other than 1."""
-    cfg = RoomConfig()
-    rng = np.random.default_rng(4)
-    box, person = scenery(cfg)
-    for i in range(3000):
-        ball = (*rng.uniform(0.05, 1.17, 2), cfg.ball_radius)
-        n = int(rng.integers(1, 9))
-        origin = rng.uniform(0.0, cfg.size, (3, n)) * np.array([[1.0], [1.0], [0.3]])
-        aim = i % 4
-        if aim == 3:  # from inside the ball
-            origin[:, 0] = np.array(ball) + rng.uniform(-0.5, 0.5, 3) * cfg.ball_radius
-        targets = {
-            0: np.mean(box.bounds, axis=0),
-            1: (person.x, person.y, rng.uniform(0.0, 0.4)),
-            2: ball,
-            3: ball,
-        }
-        direction = np.asarray(targets[aim])[:, None] - origin + rng.normal(0.0, 0.05, (3, n))
-        if i % 2 == 0:  # a zero component, either sign
-            direction[int(rng.integers(0, 3)), int(rng.integers(0, n))] = rng.choice((0.0, -0.0))
-        dir_sq: np.ndarray | float = 1.0
-        if i % 3 == 0:  # rays as they come, with their squared lengths
-            dir_sq = direction[0] * direction[0] + direction[1] * direction[1]
-            dir_sq += direction[2] * direction[2]
-        else:  # unit rays, or of length sqrt(2)
-            direction /= np.linalg.norm(direction, axis=0)
-            if i % 5 == 0:
-                direction *= math.sqrt(2.0)
-                dir_sq = 2.0
-        t, surface = cast(cfg, ball, tuple(origin), tuple(direction), dir_sq)
-        t_all, surface_all = room_hit(cfg, tuple(origin), tuple(direction))
-        for solid in solids(cfg, ball):
-            closer(t_all, surface_all, solid.hit(tuple(origin), tuple(direction), dir_sq),
-                   solid.surface)
-        assert t.tobytes() == t_all.tobytes() and surface.tobytes() == surface_all.tobytes()
 
 
 @pytest.mark.parametrize("bad", [0.0, -1.0, math.nan])
