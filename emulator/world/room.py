@@ -36,7 +36,6 @@ class Room:
         self._time = 0.0
         # The speaker box's centre and half sizes on the floor, the experimenter's spot, and the
         # footprint without and with a captured ball (all checked every frame: worked out once).
-        self._capture_offset = cfg.capture_offset  # (a property: summed on every read)
         sx, sy = cfg.speaker_position
         self._speaker = (sx, sy, 0.5 * cfg.speaker_size[0], 0.5 * cfg.speaker_size[1])
         ex, ey = cfg.experimenter_position
@@ -128,15 +127,10 @@ class Room:
     def nearness(self) -> tuple[bool, bool]:
         """Whether the robot's front is near the speaker and near the experimenter's spot (both
         from one :meth:`front`: the experimenter asks every frame)."""
-        # (front(), to_world() and speaker_distance() written out: asked every 8 ms frame)
-        c, s = math.cos(self.heading), math.sin(self.heading)
-        bx, by = self._capture_offset, 0.0
-        fx, fy = self.x + c * bx - s * by, self.y + s * bx + c * by
-        sx, sy, hx, hy = self._speaker
-        px, py = self._spot
+        fx, fy = self.front()
+        sx, sy = self._spot
         near = self.cfg.near_distance
-        to_speaker = math.hypot(max(abs(fx - sx) - hx, 0.0), max(abs(fy - sy) - hy, 0.0))
-        return to_speaker < near, math.hypot(fx - px, fy - py) < near
+        return self.speaker_distance(fx, fy) < near, math.hypot(fx - sx, fy - sy) < near
 
     # --- stepping
 
