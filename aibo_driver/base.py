@@ -36,7 +36,7 @@ from aibo_driver.errors import AiboError, CorruptFrame, InvalidCommand, Timeout,
 from aibo_driver.observing import ObservationFeeder
 from aibo_driver.safety import Backoff, check_sound, clamp_joints, clamp_led
 from aibo_driver.streams import AudioStream, AudioSubscription, LatestSlot
-from aibo_driver.types import AudioChunk, CameraFrame, LinkStats, SensorFrame
+from aibo_driver.types import AudioChunk, CameraFrame, HeldFrame, LinkStats, SensorFrame
 
 if TYPE_CHECKING:
     from aibo_driver.perception.perceiver import Observation
@@ -66,7 +66,7 @@ class StreamingRobot(ABC):
         clock: RobotClock,
         *,
         sensors: LatestSlot[SensorFrame] | None = None,
-        camera: LatestSlot[CameraFrame] | None = None,
+        camera: LatestSlot[CameraFrame | HeldFrame] | None = None,
         audio: AudioStream | None = None,
         on_corrupt: Callable[[CorruptFrame], None] | None = None,
     ) -> None:
@@ -78,7 +78,9 @@ class StreamingRobot(ABC):
         # the backend's own logger, so that a line keeps its name whichever class writes it
         self._log = logging.getLogger(type(self).__module__)
         self._sensors: LatestSlot[SensorFrame] = sensors if sensors is not None else LatestSlot()
-        self._camera: LatestSlot[CameraFrame] = camera if camera is not None else LatestSlot()
+        self._camera: LatestSlot[CameraFrame | HeldFrame] = (
+            camera if camera is not None else LatestSlot()
+        )
         self._audio = audio if audio is not None else AudioStream()
         self._audio_sub = self._audio.subscribe()
         self._feeder = ObservationFeeder(
@@ -202,12 +204,15 @@ class StreamingRobot(ABC):
         return self._sensors.wait_newer(self._sensors.version, timeout)
 
     def camera(self) -> CameraFrame | None:
-        """The latest camera frame (latest wins), None if none arrived yet."""
-        return self._camera.get()
+        """The latest camera frame (latest wins), None if none arrived yet. With
+        ``frames=fetch`` it is fetched from the robot now: raises
+        :class:`~aibo_driver.errors.CorruptFrame` if that fails."""
+        return _fetched(self._camera.get())
 
     def wait_camera(self, timeout: float = 1.0) -> CameraFrame | None:
-        """The next camera frame that arrives after this call, None on timeout."""
-        return self._camera.wait_newer(self._camera.version, timeout)
+        """The next camera frame that arrives after this call, None on timeout (raises as
+        :meth:`camera`)."""
+        return _fetched(self._camera.wait_newer(self._camera.version, timeout))
 
     def audio(self, timeout: float = 1.0) -> Iterator[AudioChunk]:
         """Iterate over the microphone chunks, oldest first: those queued since the last call,
@@ -427,3 +432,8 @@ class StreamingRobot(ABC):
     @abstractmethod
     def command_expiry(self) -> float:
         """Seconds a walk command lasts unless renewed."""
+
+
+def _fetched(frame: CameraFrame | HeldFrame | None) -> CameraFrame | None:
+    """A camera slot's frame with its bytes (a held one is fetched). Raises CorruptFrame."""
+    return frame.fetch() if isinstance(frame, HeldFrame) else frame

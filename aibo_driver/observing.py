@@ -5,7 +5,8 @@ player and, when its server sends no usable observation vectors, the Link client
 observation the same way: the latest sensor frame, the latest camera frame, and every
 microphone chunk since the previous call.
 Each frame is fed once, however often ``observe()`` is called; a camera frame is decoded only
-when an observation's ball (or camera age) is read, and a corrupt one is reported then. The
+when an observation's ball (or camera age) is read (and a held one, ``frames=fetch``, fetched
+from the robot then), and a corrupt one is reported then. The
 feeder follows the audio from its creation (the last 64 chunks, 2 s), so the first observation
 already hears the room.
 """
@@ -19,7 +20,7 @@ from typing import TYPE_CHECKING
 
 from aibo_driver.errors import CorruptFrame
 from aibo_driver.streams import AudioStream, LatestSlot
-from aibo_driver.types import CameraFrame, SensorFrame
+from aibo_driver.types import CameraFrame, HeldFrame, SensorFrame
 
 if TYPE_CHECKING:
     from aibo_driver.perception.perceiver import Observation
@@ -36,7 +37,7 @@ class ObservationFeeder:
     def __init__(
         self,
         sensors: LatestSlot[SensorFrame],
-        camera: LatestSlot[CameraFrame],
+        camera: LatestSlot[CameraFrame | HeldFrame],
         audio: AudioStream,
         on_corrupt: Callable[[CorruptFrame], None] | None = None,
     ) -> None:

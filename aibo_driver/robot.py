@@ -44,7 +44,7 @@ from aibo_driver.errors import (
 )
 from aibo_driver.safety import MotionAction, Safety
 from aibo_driver.tekkotsu.backend import TekkotsuBackend, TekkotsuConnection
-from aibo_driver.types import CameraFrame, LinkStats, SensorFrame
+from aibo_driver.types import CameraFrame, HeldFrame, LinkStats, SensorFrame
 from aibo_driver.urbi import Backend
 from aibo_driver.urbi.backend import Pending, UrbiConnection
 from aibo_driver.urbi.session import (
@@ -52,6 +52,7 @@ from aibo_driver.urbi.session import (
     BannerDone,
     Battery,
     Event,
+    Exposed,
     Fault,
     RobotErrorEvent,
     Unsolicited,
@@ -428,6 +429,8 @@ class Robot(StreamingRobot):
             self._sensors.put(event)
         elif isinstance(event, CameraFrame):
             self._camera.put(event)
+        elif isinstance(event, Exposed):  # frames=fetch: fetched when somebody looks
+            self._camera.put(HeldFrame(event.robot_time, self._fetch_frame))
         elif isinstance(event, AudioData):
             self._audio.publish(event.robot_time, event.samples, event.rate, event.received)
         elif isinstance(event, Battery):
@@ -448,6 +451,13 @@ class Robot(StreamingRobot):
         elif isinstance(event, BannerDone):
             self._stats.kernel_id = event.kernel_id
             self._stats.banner = list(event.banner)
+
+    def _fetch_frame(self, robot_time: float) -> CameraFrame:
+        """A held frame's bytes, from the link it was taken on. Raises CorruptFrame."""
+        conn = self._conn
+        if not isinstance(conn, UrbiConnection):
+            raise CorruptFrame(f"camera frame at {robot_time:.3f} s: the link is down")
+        return conn.fetch_frame(robot_time, self._link_timeout)
 
     def _establish(self) -> Connection:
         """One connection: banner, safe state, clock, streams."""

@@ -8,6 +8,8 @@ when the driver decoded the message (for link figures; 0.0 when built by hand).
 
 from __future__ import annotations
 
+import threading
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -15,7 +17,7 @@ import numpy as np
 from aibo_driver.errors import CorruptFrame
 from protocols import ers7
 
-__all__ = ["AudioChunk", "CameraFrame", "LinkStats", "SensorFrame", "cycle_seq"]
+__all__ = ["AudioChunk", "CameraFrame", "HeldFrame", "LinkStats", "SensorFrame", "cycle_seq"]
 
 _RAW_DECODE = np.array(ers7.URBI_YCBCR.decode())  # a raw frame's Y, Cb, Cr -> B, G, R
 
@@ -83,6 +85,35 @@ class CameraFrame:
             ycbcr = np.frombuffer(self.data, np.uint8).reshape(self.height, self.width, 3)
             return cv2.transform(ycbcr, _RAW_DECODE)
         raise CorruptFrame(f"camera frame {self.seq}: unknown format {self.format!r}")
+
+
+class HeldFrame:
+    """A camera frame the robot has taken and holds until asked for (``frames=fetch``, a lockstep
+    emulator): its robot time and sequence number now, its bytes on :meth:`fetch`.
+
+    ``fetch()`` returns the :class:`CameraFrame`, asking the robot once (later calls, from any
+    thread, return the same frame). It raises :class:`CorruptFrame` if the robot no longer
+    holds the frame, the link fails, or the bytes are not an image; the next call asks again.
+    """
+
+    __slots__ = ("_fetch", "_frame", "_lock", "robot_time", "seq")
+
+    def __init__(self, robot_time: float, fetch: Callable[[float], CameraFrame]) -> None:
+        self.robot_time = robot_time
+        self.seq = cycle_seq(robot_time)
+        self._fetch = fetch
+        self._frame: CameraFrame | None = None
+        self._lock = threading.Lock()
+
+    def fetch(self) -> CameraFrame:
+        with self._lock:
+            if self._frame is None:
+                self._frame = self._fetch(self.robot_time)
+            return self._frame
+
+    def __repr__(self) -> str:
+        state = "fetched" if self._frame is not None else "held"
+        return f"HeldFrame(robot_time={self.robot_time!r}, seq={self.seq}, {state})"
 
 
 def _may_hold_orientation(data: bytes) -> bool:

@@ -16,7 +16,9 @@ started with lockstep), with ``pipeline=1`` (lockstep only: the robot computes t
 while the brain handles this one, so commands take effect one cycle later; ``emulator://`` then
 runs the emulator in a child process, unless ``process=0``), and driver options ``expiry``
 (command expiry, s), ``stale`` (real time only: seconds without data from the robot after which
-commands raise :class:`~aibo_driver.errors.LinkStale`, 0 for never; default 0.3), ``camera``
+commands raise :class:`~aibo_driver.errors.LinkStale`, 0 for never; default 0.3), ``frames=fetch``
+(lockstep only: the emulator takes each cycle's frame without sending it, and the driver fetches
+the frames an observation's ball reads, byte for byte the ones a stream sends), ``camera``
 (``jpeg``, ``YCbCr`` or ``off``) with ``resolution`` (0, 1, 2) and ``fps`` (camera frames per
 second; default: one per 32 ms work cycle, which an 802.11b link may not carry). The other
 ``emulator://`` query keys are the emulator's options; they are kept as text in
@@ -65,7 +67,7 @@ ROBOT_SCHEMES = (*URBI_SCHEMES, "tekkotsu")
 SCHEMES = (*ROBOT_SCHEMES, "link", "replay")
 FIRMWARES = ("urbi", "tekkotsu")
 _DRIVER_KEYS = {"expiry", "stale", "camera", "resolution", "fps"}
-_URBI_KEYS = {"lockstep", "pipeline"}
+_URBI_KEYS = {"lockstep", "pipeline", "frames"}
 _TEKKOTSU_KEYS = {"lockstep", "layout"}  # layout: the WorldState layout ("4.0" or "2005")
 _LINK_KEYS = {"keys", "client", "name"}
 _LINK_HELP = "use link://HOST[:PORT][?keys=DIR&client=NAME&name=LABEL] (default port 5555)"
@@ -99,6 +101,7 @@ class RobotUrl:
     fps: float | None = None  # None: one frame per work cycle
     emulator: dict[str, str] = field(default_factory=dict)
     pipeline: bool = False  # lockstep: prefetch the next cycle (commands act one cycle later)
+    frames: str = "stream"  # "stream" | "fetch" (lockstep: frames stay on the robot until read)
     process: bool = False
     firmware: str = "urbi"
     layout: str = "4.0"
@@ -254,6 +257,15 @@ def parse_url(text: str) -> RobotUrl:
         opts["pipeline"] = _flag(text, "pipeline", query["pipeline"])
         if opts["pipeline"] and not lockstep:
             raise BadUrl(text, "pipeline=1 needs lockstep=1")
+    if "frames" in query:
+        frames = query["frames"]
+        if frames not in ("stream", "fetch"):
+            raise BadUrl(text, f"frames={frames!r}; use stream or fetch")
+        if frames == "fetch" and not lockstep:
+            raise BadUrl(text, "frames=fetch needs lockstep=1 (an emulator's emulator.frame)")
+        if frames == "fetch" and opts.get("camera") == "off":
+            raise BadUrl(text, "frames=fetch needs a camera (camera=off sends no frames)")
+        opts["frames"] = frames
 
     if firmware == "tekkotsu":
         _tekkotsu_opts(text, query, opts)
@@ -293,6 +305,8 @@ def _tekkotsu_opts(url: str, query: dict[str, str], opts: dict[str, object]) -> 
     """
     if opts.get("pipeline"):
         raise BadUrl(url, "pipeline=1 needs an URBI robot")
+    if opts.get("frames", "stream") != "stream":
+        raise BadUrl(url, "frames=fetch needs an URBI robot")
     layout = query.get("layout", "4.0")
     if layout not in ("4.0", "2005"):
         raise BadUrl(url, f"layout={layout!r}; use 4.0 (Tekkotsu >= 4) or 2005 (as Pyro reads)")

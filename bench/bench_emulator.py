@@ -14,7 +14,7 @@ the top functions (the server's hot path, apart from rendering).
 The experiment's own traffic can be replayed too, without sockets or the brain, so that the
 emulator's side of a lockstep experiment is timed (and profiled) alone and reproducibly:
 
-    python bench/bench_emulator.py --record TRACE [--minutes 2] [--seed 1]
+    python bench/bench_emulator.py --record TRACE [--minutes 2] [--seed 1] [--frames fetch]
     python bench/bench_emulator.py --replay TRACE [--repeats 3] [--profile]
 
 ``--record`` runs experiment 2 on the embedded lockstep emulator and writes what the kernel was
@@ -162,8 +162,9 @@ class _DigestLink(_NullLink):
         return super().send(data)
 
 
-def record(path: str, minutes: float, seed: int) -> None:
-    """Run experiment 2 on the embedded lockstep emulator, logging what its kernel is given."""
+def record(path: str, minutes: float, seed: int, frames: str = "stream") -> None:
+    """Run experiment 2 on the embedded lockstep emulator, logging what its kernel is given
+    (``frames``: the driver's ``frames=`` option, stream or fetch)."""
     from brain.aibo.experiments import run_experiment  # only the recording needs the brain
 
     log: list[tuple[Any, ...]] = []
@@ -203,7 +204,7 @@ def record(path: str, minutes: float, seed: int) -> None:
         setattr(Kernel, name, fn)
     try:
         with tempfile.TemporaryDirectory(prefix="bench-emu-") as out:
-            url = f"emulator://?lockstep=1&seed={seed}&light=bright"
+            url = f"emulator://?lockstep=1&seed={seed}&light=bright&frames={frames}"
             run_experiment("2", out, seed=seed, minutes=minutes, robot=url)
     finally:
         for name, fn in (("__init__", kernel_init), ("connect", connect), ("receive", receive),
@@ -375,13 +376,15 @@ def main() -> None:
     parser.add_argument("--profile", action="store_true", help="also profile the kernel")
     parser.add_argument("--record", metavar="TRACE", help="record experiment 2's emulator input")
     parser.add_argument("--minutes", type=float, default=2.0, help="robot minutes to --record")
+    parser.add_argument("--frames", choices=("stream", "fetch"), default="stream",
+                        help="--record with the driver's frames= option (default stream)")
     parser.add_argument("--replay", metavar="TRACE", help="replay a --record'ed trace")
     parser.add_argument("--repeats", type=int, default=3, help="replays (default 3)")
     parser.add_argument("--socket", action="store_true",
                         help="--replay into an emulator child over a socket")
     args = parser.parse_args()
     if args.record:
-        record(args.record, args.minutes, 1 if args.seed is None else args.seed)
+        record(args.record, args.minutes, 1 if args.seed is None else args.seed, args.frames)
         return
     if args.replay and args.socket:
         if args.profile:

@@ -33,13 +33,14 @@ from aibo_driver.perception.vision import (
     PinkBlob,
     frame_image,
     segment_pink,
+    with_bytes,
 )
 from protocols import ers7
 
 if TYPE_CHECKING:
     from collections.abc import Callable, Mapping, Sequence
 
-    from aibo_driver.types import AudioChunk, CameraFrame, SensorFrame
+    from aibo_driver.types import AudioChunk, CameraFrame, HeldFrame, SensorFrame
 
 __all__ = [
     "REFERENCE_PIXELS",
@@ -517,8 +518,9 @@ class Perception:
             assert view.result is not None
             return view.result
 
-    def _segment(self, frame: CameraFrame) -> tuple[PinkBlob, float]:
+    def _segment(self, frame: CameraFrame | HeldFrame) -> tuple[PinkBlob, float]:
         """(segmentation, robot time) of one frame; raises :class:`PerceptionError`."""
+        frame = with_bytes(frame)
         size = (int(frame.height), int(frame.width))
         buffers = self._camera_buffers.get(size)
         if buffers is None:  # reused frame after frame: no fresh 100 kB arrays 30 times a second

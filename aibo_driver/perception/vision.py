@@ -15,6 +15,7 @@ import cv2
 import numpy as np
 
 from aibo_driver.errors import CorruptFrame
+from aibo_driver.types import HeldFrame
 from protocols import ers7
 
 if TYPE_CHECKING:
@@ -28,6 +29,7 @@ __all__ = [
     "PerceptionError",
     "PinkBlob",
     "frame_image",
+    "with_bytes",
     "segment_pink",
 ]
 
@@ -105,9 +107,22 @@ def segment_pink(
     )
 
 
-def frame_image(frame: CameraFrame, out: np.ndarray | None = None) -> tuple[np.ndarray, bool]:
+def with_bytes(frame: CameraFrame | HeldFrame) -> CameraFrame:
+    """The frame itself, or a held one (``frames=fetch``) fetched from the robot. Raises
+    :class:`PerceptionError` if the fetch fails."""
+    if not isinstance(frame, HeldFrame):
+        return frame
+    try:
+        return frame.fetch()
+    except CorruptFrame as err:
+        raise PerceptionError(str(err)) from err
+
+
+def frame_image(frame: CameraFrame | HeldFrame, out: np.ndarray | None = None) -> tuple[np.ndarray, bool]:
     """The frame as an (H, W, 3) uint8 image and whether its channels are YCbCr (else YCrCb).
-    ``out``: where to put a decoded JPEG's YCrCb pixels (a reused buffer), else a new array."""
+    ``out``: where to put a decoded JPEG's YCrCb pixels (a reused buffer), else a new array.
+    A held frame (``frames=fetch``) is fetched first. Raises :class:`PerceptionError`."""
+    frame = with_bytes(frame)
     width, height, data = int(frame.width), int(frame.height), frame.data
     if width <= 0 or height <= 0:
         raise PerceptionError(f"camera frame {frame.seq} has no pixels: {width}x{height}")

@@ -18,12 +18,14 @@ from collections.abc import Callable
 from aibo_driver.errors import (
     AiboError,
     CommandRejected,
+    CorruptFrame,
     LinkLost,
     ProtocolVersionError,
     Timeout,
     Unsupported,
 )
 from aibo_driver.safety import MotionAction
+from aibo_driver.types import CameraFrame
 from aibo_driver.urbi import session as us
 from aibo_driver.urbi.session import BannerDone, Event, Reply, UrbiSession
 from aibo_driver.url import RobotUrl
@@ -399,6 +401,18 @@ class UrbiConnection:
                     log.exception("stream event handler failed for %r", type(event).__name__)
         return robot_time
 
+    def fetch_frame(self, robot_time: float, timeout: float) -> CameraFrame:
+        """``frames=fetch``: the camera frame the robot took at ``robot_time`` (s), byte for byte
+        the one its camera loop would have sent then. Raises
+        :class:`~aibo_driver.errors.CorruptFrame` if it is no longer held (the kernel keeps the
+        last few cycles'), the link fails or the reply is not an image."""
+        pending = self.submit(self.session.frame_request(robot_time))
+        try:
+            msg = self.wait(pending, timeout)
+        except AiboError as err:
+            raise CorruptFrame(f"camera frame at {robot_time:.3f} s not fetched: {err}") from None
+        return self.session.fetched_frame(msg, robot_time, pending.received)
+
     def _submit_advance(self, ms: int) -> Pending:
         """Send ``emulator.advance(ms)`` as a pipelined advance (its events are held back)."""
         if self._held is None:
@@ -476,6 +490,7 @@ class UrbiBackend:
         host, port = self.address
         conn = UrbiConnection(self.url.text, host, port, on_event, on_down)
         conn.pipeline = self.url.pipeline
+        conn.session.fetch_frames = self.url.frames == "fetch"
         try:
             conn.open(timeout)
         except AiboError:

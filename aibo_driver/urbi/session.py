@@ -26,7 +26,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from aibo_driver.errors import InvalidCommand, ProtocolVersionError
+from aibo_driver.errors import CorruptFrame, InvalidCommand, ProtocolVersionError
 from aibo_driver.types import CameraFrame, SensorFrame, cycle_seq
 from protocols import ers7
 from protocols.errors import ProtocolError
@@ -47,6 +47,7 @@ __all__ = [
     "AudioData",
     "BannerDone",
     "Battery",
+    "Exposed",
     "CameraFormat",
     "Fault",
     "Reply",
@@ -157,6 +158,14 @@ class AudioData:
 
 
 @dataclass(frozen=True, slots=True)
+class Exposed:
+    """The robot took a camera frame at ``robot_time`` and holds it (``emulator.expose()``, the
+    camera loop of a driver that fetches frames): ``emulator.frame(ms)`` sends it."""
+
+    robot_time: float
+
+
+@dataclass(frozen=True, slots=True)
 class Battery:
     level: float  # 0..1
 
@@ -182,7 +191,7 @@ class Unsolicited:
 
 
 Event = (
-    BannerDone | Reply | SensorFrame | CameraFrame | AudioData | Battery | RobotErrorEvent
+    BannerDone | Reply | SensorFrame | CameraFrame | Exposed | AudioData | Battery | RobotErrorEvent
     | Fault | Unsolicited
 )  # fmt: skip
 
@@ -209,6 +218,8 @@ class UrbiSession:
         self._walks: dict[tuple[WalkPlan, int, str], bytes] = {}  # walk_commands' results
         self._statements: dict[str, bytes] = {}  # request(): an expression's untagged bytes
         self._streams = self._stream_routes()  # rebuilt when the banner renames the tags
+        # frames=fetch: the camera loop takes frames (emulator.expose()) and sends none.
+        self.fetch_frames = False
 
     def check_version(self, url: str) -> None:
         """Check the kernel version the banner named.
@@ -302,7 +313,12 @@ class UrbiSession:
         self.battery = min(max(level, 0.0), 1.0)
         return Battery(self.battery)
 
-    def _camera(self, msg: Message, received: float) -> CameraFrame:
+    def _camera(self, msg: Message, received: float) -> CameraFrame | Exposed:
+        if self.fetch_frames and isinstance(msg, NumberMessage):
+            return Exposed(msg.time_ms / 1000.0)
+        return self._image(msg, msg.time_ms / 1000.0, received)
+
+    def _image(self, msg: Message, t: float, received: float) -> CameraFrame:
         if not isinstance(msg, ImageMessage) or msg.format not in _FORMAT_CODE:
             raise _BadPayload(f"expected a jpeg or YCbCr image, got {_describe(msg)}")
         if msg.format == "YCbCr" and len(msg.data) != msg.width * msg.height * 3:
@@ -313,8 +329,24 @@ class UrbiSession:
             msg.data[:2] != b"\xff\xd8" or b"\xff\xd9" not in msg.data[-16:]
         ):
             raise _BadPayload("corrupt JPEG (no start or end marker)")
-        t = msg.time_ms / 1000.0
         return CameraFrame(t, cycle_seq(t), msg.width, msg.height, msg.format, msg.data, received)
+
+    @staticmethod
+    def frame_request(robot_time: float) -> str:
+        """The expression that fetches the frame taken at ``robot_time`` (s) (``frames=fetch``);
+        its reply goes to :meth:`fetched_frame`."""
+        return f"emulator.frame({round(robot_time * 1000.0)})"
+
+    def fetched_frame(self, msg: Message, robot_time: float, received: float) -> CameraFrame:
+        """The frame taken at ``robot_time`` from the reply to :meth:`frame_request` (the reply
+        is stamped with the kernel's time, the frame with the time it was taken).
+
+        Raises :class:`~aibo_driver.errors.CorruptFrame` if the reply is not a usable image.
+        """
+        try:
+            return self._image(msg, robot_time, received)
+        except _BadPayload as err:
+            raise CorruptFrame(f"camera frame at {robot_time:.3f} s: {err}") from None
 
     def _audio(self, msg: Message, received: float) -> AudioData:
         ok = (
@@ -424,11 +456,13 @@ class UrbiSession:
         )
 
     def start_camera_loop(self, fps: float | None = None) -> bytes:
-        """One image per work cycle, or ``fps`` images per second (``every``)."""
+        """One image per work cycle, or ``fps`` images per second (``every``); with
+        :attr:`fetch_frames` the loop only takes them (:class:`Exposed` events)."""
         tag = self.tags.camera
+        take = "emulator.expose()" if self.fetch_frames else "camera.val"
         if fps is None:
-            return commands.loop(tag, f"{tag}: camera.val; noop")
-        return commands.every(tag, round(1000.0 / fps), f"{tag}: camera.val")
+            return commands.loop(tag, f"{tag}: {take}; noop")
+        return commands.every(tag, round(1000.0 / fps), f"{tag}: {take}")
 
     def start_audio(self) -> bytes:
         return commands.loop(self.tags.audio, f"{self.tags.audio}: micro.val; noop")

@@ -18,7 +18,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from emulator.errors import EmulatorError
-from emulator.world.camera import encode_jpeg, to_ycbcr
+from emulator.world.camera import Exposure, encode_jpeg, to_ycbcr
 from protocols import ers7
 from protocols.urbi import SAMPLE_SIGNED, SAMPLE_UNSIGNED, ImageMessage, SoundMessage
 from protocols.urbi.syntax import Binary
@@ -106,6 +106,9 @@ _CAMERA_KNOBS = {
     "wb": (1, (1, 2, 3)),
     "reconstruct": (0, (0, 1)),
 }
+# Frames taken and kept for emulator.frame(ms): a pipelined driver asks for the one of the
+# cycle before the kernel's.
+_EXPOSURES_KEPT = 8
 # std.u's camera.xfov / camera.yfov, in degrees like every URBI angle.
 _CAMERA_FOV_DEG = dict(zip(("xfov", "yfov"), map(math.degrees, ers7.CAMERA.fov), strict=True))
 _SOFT_OBJECTS = frozenset(("camera", "micro", "speaker", "robot", "emulator", *GROUPS))
@@ -132,6 +135,8 @@ class Devices:
         self.turnspeed_ms = 1000.0
         self.variables: dict[tuple[str, ...], Value] = {}
         self._camera_cache: tuple[tuple[int, int, int, int], ImageMessage] | None = None
+        # The last frames taken, by robot ms: (format, resolution, jpegfactor), the exposure.
+        self._exposures: dict[int, tuple[tuple[int, int, int], Exposure]] = {}
         self._micro_cache: tuple[int, SoundMessage] | None = None
         # Paths as written -> their shortcut reader or None (see quick_reader).
         self._quick: dict[tuple[str, ...], Callable[[], float] | None] = {}
@@ -253,25 +258,48 @@ class Devices:
         raise DeviceError(f"Unknown identifier: camera.{attr}")
 
     def _camera(self) -> ImageMessage:
-        """One frame in the current format; rendered once per robot time and setting."""
-        key = (
-            self.world.time_ms,
-            self.camera_format,
-            self.camera_resolution,
-            self.camera_jpegfactor,
-        )
+        """One frame in the current format; taken and rendered once per robot time and setting."""
+        now = self.world.time_ms
+        return self._develop(now, self._expose(now))
+
+    def _expose(self, now: int) -> tuple[tuple[int, int, int], Exposure]:
+        """The frame taken at robot time ``now`` in the current settings (taken on the first
+        ask: ``camera.val`` and ``emulator.expose()`` in one cycle share it)."""
+        settings = (self.camera_format, self.camera_resolution, self.camera_jpegfactor)
+        taken = self._exposures.get(now)
+        if taken is None or taken[0] != settings:
+            width, height = ers7.CAMERA.resolutions[self.camera_resolution]
+            taken = (settings, self.world.expose(width, height))
+            self._exposures.pop(now, None)
+            self._exposures[now] = taken
+            while len(self._exposures) > _EXPOSURES_KEPT:
+                del self._exposures[next(iter(self._exposures))]
+        return taken
+
+    def _develop(self, when: int, taken: tuple[tuple[int, int, int], Exposure]) -> ImageMessage:
+        """The URBI image of an exposure taken at robot time ``when``, stamped with that time."""
+        key = (when, *taken[0])
         if self._camera_cache is not None and self._camera_cache[0] == key:
             return self._camera_cache[1]
-        width, height = ers7.CAMERA.resolutions[self.camera_resolution]
-        bgr = self.world.camera(width, height)
-        now = self.world.time_ms
-        if ers7.CAMERA.formats[self.camera_format] == "jpeg":
-            data = encode_jpeg(bgr, self.camera_jpegfactor)
-            value = ImageMessage(now, None, "jpeg", width, height, data)
+        (fmt, _, jpegfactor), shot = taken
+        bgr = self.world.develop(shot)
+        if ers7.CAMERA.formats[fmt] == "jpeg":
+            value = ImageMessage(when, None, "jpeg", shot.width, shot.height,
+                                 encode_jpeg(bgr, jpegfactor))
         else:
-            value = ImageMessage(now, None, "YCbCr", width, height, to_ycbcr(bgr))
+            value = ImageMessage(when, None, "YCbCr", shot.width, shot.height, to_ycbcr(bgr))
         self._camera_cache = (key, value)
         return value
+
+    def _frame(self, ms: float) -> ImageMessage:
+        """``emulator.frame(ms)``: the image of the frame taken at robot time ``ms`` (by
+        ``emulator.expose()`` or ``camera.val``), byte for byte what ``camera.val`` sent or
+        would have sent then."""
+        taken = self._exposures.get(int(ms)) if ms == int(ms) else None
+        if taken is None:
+            kept = ", ".join(str(t) for t in self._exposures) or "none"
+            raise DeviceError(f"emulator.frame: no frame taken at {ms:g} ms (kept: {kept})")
+        return self._develop(int(ms), taken)
 
     def _micro(self) -> SoundMessage:
         """The latest 32 ms of stereo sound: always 2048 bytes (manual 4.1.6)."""
@@ -443,6 +471,12 @@ class Devices:
                 return CallResult(wait_ms=abs(ms), tag="walk", on_stop=w.stop_walk)
             w.turn(ms / 1000.0, period=self.turnspeed_ms / 1000.0)
             return CallResult(wait_ms=abs(ms), tag="turn", on_stop=w.stop_turn)
+        if name == "emulator.expose" and not args:  # emulator-only (lockstep fetching)
+            now = w.time_ms
+            self._expose(now)
+            return CallResult(float(now))
+        if name == "emulator.frame" and len(args) == 1:
+            return CallResult(self._frame(_number(args[0], name)))
         if name in ("robot.sit", "robot.stand") and not args:
             (w.sit if name == "robot.sit" else w.stand)()
             return CallResult(wait_ms=_POSTURE_MS)

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Iterable
+from dataclasses import dataclass
 
 import cv2
 import numpy as np
@@ -33,7 +34,7 @@ from emulator.world.geometry import Solid, Sphere, Surface, closer, scenery, wal
 from protocols import ers7
 from protocols.errors import BadArgument
 
-__all__ = ["MAX_SIZE", "Camera", "RasterCamera", "encode_jpeg", "to_ycbcr"]
+__all__ = ["MAX_SIZE", "Camera", "Exposure", "RasterCamera", "encode_jpeg", "to_ycbcr"]
 
 #: The largest frame rendered: Tekkotsu's reconstructed double layer.
 MAX_SIZE = ers7.CAMERA.tekkotsu_layers[-1]
@@ -163,6 +164,20 @@ class _Rays:
         self.bgra = np.empty(shape, np.uint32)
 
 
+@dataclass(frozen=True, slots=True)
+class Exposure:
+    """One frame taken and not yet rendered (:meth:`Camera.expose`): the camera pose, the ball,
+    the light, the size and the frame's sensor noise (an offset into the light's bank)."""
+
+    origin: np.ndarray
+    rotation: np.ndarray
+    ball: Vec3
+    light: str
+    width: int
+    height: int
+    noise_offset: int
+
+
 class Camera:
     """Renders BGR frames of the room from a camera pose. Caches per frame size and lighting."""
 
@@ -186,14 +201,41 @@ class Camera:
         height: int,
     ) -> np.ndarray:
         """One (height, width, 3) uint8 BGR frame seen from ``origin`` looking along
-        ``rotation[:, 0]`` (``rotation[:, 2]`` is the image's up)."""
-        table = self._table(light)  # validates the light name first
+        ``rotation[:, 0]`` (``rotation[:, 2]`` is the image's up): :meth:`develop` of
+        :meth:`expose`."""
+        return self.develop(self.expose(origin, rotation, ball, light, width, height))
+
+    def expose(
+        self,
+        origin: np.ndarray,
+        rotation: np.ndarray,
+        ball: tuple[float, float, float],
+        light: str,
+        width: int,
+        height: int,
+    ) -> Exposure:
+        """Take a frame without rendering it: the scene and this frame's sensor noise, drawn now
+        (what :meth:`render` draws), so that :meth:`develop` makes the same pixels whenever it
+        runs, or never. Raises :class:`~emulator.errors.ConfigError` for an unknown light and
+        :class:`~protocols.errors.BadArgument` for a size outside 1x1..MAX_SIZE."""
+        self._table(light)  # validates the light name first
+        self._rays_for(width, height)  # and the size
+        self._noise_bank(light)  # a light's bank is drawn on its first frame
+        offset = int(self._rng.integers(0, _BANK - width * height * 3))
+        # The world never changes a pose's arrays in place, and the ball's numbers stay as they
+        # are (their types are part of the scene: see _scene_key).
+        return Exposure(origin, rotation, ball, light, width, height, offset)
+
+    def develop(self, shot: Exposure) -> np.ndarray:
+        """The (height, width, 3) uint8 BGR frame of an exposure (a new array)."""
+        origin, rotation, ball, light = shot.origin, shot.rotation, shot.ball, shot.light
+        width, height = shot.width, shot.height
         key = _scene_key(origin, rotation, ball, light, width, height)
         if self._last is not None and self._last[0] == key:
-            return self._add_noise(self._last[1], light)
-        bgr = self._render_scene(table, origin, rotation, ball, width, height)
+            return self._add_noise(self._last[1], light, shot.noise_offset)
+        bgr = self._render_scene(self._table(light), origin, rotation, ball, width, height)
         self._last = (key, bgr)  # never handed out: _add_noise returns a new array
-        return self._add_noise(bgr, light)
+        return self._add_noise(bgr, light, shot.noise_offset)
 
     def labels(
         self, origin: np.ndarray, rotation: np.ndarray, ball: Vec3, width: int, height: int
@@ -458,11 +500,11 @@ class Camera:
                 rects[solid.surface] = rect
         return rects
 
-    def _add_noise(self, bgr: np.ndarray, light: str) -> np.ndarray:
-        """Sensor noise: a slice of the pre-drawn bank at a random offset, added with saturation."""
+    def _add_noise(self, bgr: np.ndarray, light: str, off: int) -> np.ndarray:
+        """Sensor noise: a slice of the pre-drawn bank at the exposure's offset, added with
+        saturation."""
         pos, neg = self._noise_bank(light)
         n = bgr.size
-        off = int(self._rng.integers(0, _BANK - n))
         bgr = cv2.add(bgr, pos[off : off + n].reshape(bgr.shape))
         return cv2.subtract(bgr, neg[off : off + n].reshape(bgr.shape))
 

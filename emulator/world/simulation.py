@@ -48,7 +48,7 @@ import numpy as np
 from emulator.errors import ConfigError
 from emulator.world.audio import RATE, Listener, Soundscape
 from emulator.world.body import SIT, STAND, Body, Pose, number
-from emulator.world.camera import Camera
+from emulator.world.camera import Camera, Exposure
 from emulator.world.config import RoomConfig
 from emulator.world.experimenter import Experimenter
 from emulator.world.geometry import quaternion
@@ -302,14 +302,26 @@ class World:
     def camera(
         self, width: int = ers7.CAMERA.width, height: int = ers7.CAMERA.height
     ) -> np.ndarray:
-        """A fresh (height, width, 3) uint8 BGR frame from the head camera."""
+        """A fresh (height, width, 3) uint8 BGR frame from the head camera: :meth:`develop` of
+        :meth:`expose`."""
+        return self._camera.develop(self.expose(width, height))
+
+    def expose(self, width: int = ers7.CAMERA.width, height: int = ers7.CAMERA.height) -> Exposure:
+        """Take a head-camera frame now without rendering it (its noise is drawn now, as
+        :meth:`camera` draws it): :meth:`develop` makes its pixels, later or never. Raises
+        :class:`~protocols.errors.BadArgument` for a size that is not two integers in range."""
         for v in (width, height):
             if isinstance(v, bool) or not isinstance(v, int | np.integer):
                 raise BadArgument(f"camera size must be integers, got {width!r}x{height!r}")
         origin, rotation = self._pose()[2]
-        return self._camera.render(
+        return self._camera.expose(
             origin, rotation, self._ball_xyz(), self._light, int(width), int(height)
         )
+
+    def develop(self, shot: Exposure) -> np.ndarray:
+        """The (height, width, 3) uint8 BGR frame of an :meth:`expose` (a new array), the pixels
+        :meth:`camera` would have returned when it was taken."""
+        return self._camera.develop(shot)
 
     def microphone(self) -> np.ndarray:
         """The latest 32 ms of sound, (512, 2) int16 (left, right), ending at :attr:`time_ms`."""
