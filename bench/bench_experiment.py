@@ -9,9 +9,10 @@ run's events log is hashed too, all but its header line (which names the robot U
 seed every repetition of a mode must print the same digest.
 
 ``--mode`` picks the lockstep emulator: ``base`` (in this process, unpipelined), ``process`` (a
-child process, unpipelined) or ``pipeline`` (a child process one cycle ahead of the brain: the
-default robot of brain/aibo/experiments.py); several modes alternate run by run, so that a busy
-machine weighs on each alike (default: base and pipeline).
+child process, unpipelined), ``pipeline`` (a child process one cycle ahead of the brain) or
+``fetch`` (``pipeline`` with ``frames=fetch``: the default robot of brain/aibo/experiments.py);
+several modes alternate run by run, so that a busy machine weighs on each alike (default: base
+and pipeline).
 
     python bench/bench_experiment.py [--repeats 3] [--minutes 2] [--seed 1]
         [--mode base,pipeline | --robot URL] [--json] [--profile]
@@ -22,11 +23,12 @@ emulator too in the ``base`` mode; waits cost nothing), and prints the top funct
 cumulative and by own time; the emulator child's side is profiled by
 ``bench/bench_emulator.py --record/--replay --profile``.
 
-Side by side with another revision (default seed 0, mode ``pipeline``: the experiment's own
-robot):
+Side by side with another revision (default seed 0; each side on its experiments' own robot:
+this tree in mode ``fetch``, REV in ``--base-mode``, default ``pipeline``, which a revision from
+before ``frames=fetch`` can run; both give the same events):
 
     python bench/bench_experiment.py --base REV [--repeats 3] [--minutes 2] [--seed 0]
-        [--sweep MINUTES]
+        [--mode fetch] [--base-mode pipeline] [--sweep MINUTES]
 
 checks REV out in a temporary git worktree (removed afterwards) and runs the same experiment on
 the current tree and on REV, alternating side by side run by run (ABBA, so that a drifting load
@@ -70,6 +72,7 @@ MODES = {
     "base": "emulator://?lockstep=1&seed={seed}&light=bright",
     "process": "emulator://?lockstep=1&process=1&seed={seed}&light=bright",
     "pipeline": "emulator://?lockstep=1&pipeline=1&seed={seed}&light=bright",
+    "fetch": "emulator://?lockstep=1&pipeline=1&frames=fetch&seed={seed}&light=bright",
 }
 ROOT = Path(__file__).resolve().parent.parent
 # The module that holds run_experiment, newest layout first (brain.experiments before issue 13).
@@ -284,7 +287,7 @@ def _ratio(a: float, b: float) -> str:
     return f"{a / b:.2f}" if b else "-"
 
 
-def side_by_side(args: argparse.Namespace, robot: str) -> None:
+def side_by_side(args: argparse.Namespace, robot: str, base_robot: str) -> None:
     sides: dict[str, list[dict[str, Any]]] = {"new": [], "base": []}
     with worktree(args.base) as base_tree:
         trees = {"new": ROOT, "base": base_tree}
@@ -292,13 +295,14 @@ def side_by_side(args: argparse.Namespace, robot: str) -> None:
             compile_tree(tree)
         head = _git("rev-parse", "--short", "HEAD")
         dirty = " + uncommitted changes" if _git("status", "--porcelain") else ""
-        print(f"experiment 2, seed {args.seed}, {args.minutes:g} robot min x {args.repeats}, "
-              f"{robot}: new = this tree ({head}{dirty}), base = {args.base} "
-              f"({_git('rev-parse', '--short', args.base)})", flush=True)
+        print(f"experiment 2, seed {args.seed}, {args.minutes:g} robot min x {args.repeats}: "
+              f"new = this tree ({head}{dirty}) on {robot}, base = {args.base} "
+              f"({_git('rev-parse', '--short', args.base)}) on {base_robot}", flush=True)
         for i in range(args.repeats):
             order = ("new", "base") if i % 2 == 0 else ("base", "new")
             for side in order:
-                run = run_tree(trees[side], args.minutes, args.seed, robot)
+                url = robot if side == "new" else base_robot
+                run = run_tree(trees[side], args.minutes, args.seed, url)
                 sides[side].append(run)
                 r = run["robot_s"]
                 print(f"  {side:4} run {i + 1}: {r:.1f} robot s in {run['wall_s']:.2f} wall s "
@@ -352,6 +356,9 @@ def main() -> None:
                         help=f"comma-separated lockstep modes, alternated: {', '.join(MODES)} "
                         "(default base,pipeline; pipeline with --base or --profile)")
     parser.add_argument("--robot", default=None, help="robot URL (instead of --mode)")
+    parser.add_argument("--base-mode", default="pipeline",
+                        help="with --base: the base's mode (default pipeline: a revision from "
+                        "before frames=fetch cannot run fetch)")
     parser.add_argument("--json", action="store_true", help="one JSON line per run")
     parser.add_argument("--profile", action="store_true",
                         help="one run under cProfile: top functions by cumulative and own time")
@@ -367,7 +374,8 @@ def main() -> None:
     if args.robot is not None:
         robots = {"robot": args.robot}
     else:
-        names = [m.strip() for m in (args.mode or ("pipeline" if single else "base,pipeline"))
+        default = "fetch" if args.base is not None else "pipeline" if single else "base,pipeline"
+        names = [m.strip() for m in (args.mode or default)
                  .split(",") if m.strip()]
         unknown = [m for m in names if m not in MODES]
         if unknown or not names:
@@ -383,7 +391,10 @@ def main() -> None:
         profile_once(args.minutes, args.seed, next(iter(robots.values())))
     elif args.base is not None:
         try:
-            side_by_side(args, next(iter(robots.values())))
+            if args.base_mode not in MODES:
+                parser.error(f"unknown --base-mode {args.base_mode}; use {', '.join(MODES)}")
+            base_robot = args.robot or MODES[args.base_mode].format(seed=args.seed)
+            side_by_side(args, next(iter(robots.values())), base_robot)
         except KeyboardInterrupt:
             raise SystemExit("interrupted; the temporary worktree is removed") from None
     else:

@@ -17,7 +17,9 @@ Ray cluster) into ``seed_<S>/`` subdirectories and writes ``summary.json`` with 
 spreads (:func:`summarise`). Default robot: the embedded lockstep emulator in a
 child process, pipelined (one cycle ahead of the brain, so commands act 32 ms later, as over a
 real link; faster than in-process lockstep, see ``bench/bench_experiment.py``, and as
-reproducible), ``emulator://?lockstep=1&pipeline=1&seed=S&light=L``.
+reproducible) and fetching only the camera frames the brain looks at (``frames=fetch``: those
+frames byte for byte as a stream sends them, so the same runs),
+``emulator://?lockstep=1&pipeline=1&frames=fetch&seed=S&light=L``.
 """
 
 from __future__ import annotations
@@ -65,7 +67,7 @@ __all__ = [
 
 log = logging.getLogger(__name__)
 
-DEFAULT_ROBOT = "emulator://?lockstep=1&pipeline=1&seed={seed}&light={light}"
+DEFAULT_ROBOT = "emulator://?lockstep=1&pipeline=1&frames=fetch&seed={seed}&light={light}"
 EXPERIMENTS = ("1", "2", "3", "lighting")
 RESULTS, EVENT_LOG, OPTIONS = "results.json", "events.jsonl", "options.json"
 FORMAT, VERSION = "aibo-imrl-results", 1
