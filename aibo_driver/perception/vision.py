@@ -29,8 +29,8 @@ __all__ = [
     "PerceptionError",
     "PinkBlob",
     "frame_image",
-    "with_bytes",
     "segment_pink",
+    "with_bytes",
 ]
 
 #: Pixels of the ERS-7's full camera layer (208x160). Pink pixel counts are also given scaled to
@@ -118,7 +118,9 @@ def with_bytes(frame: CameraFrame | HeldFrame) -> CameraFrame:
         raise PerceptionError(str(err)) from err
 
 
-def frame_image(frame: CameraFrame | HeldFrame, out: np.ndarray | None = None) -> tuple[np.ndarray, bool]:
+def frame_image(
+    frame: CameraFrame | HeldFrame, out: np.ndarray | None = None
+) -> tuple[np.ndarray, bool]:
     """The frame as an (H, W, 3) uint8 image and whether its channels are YCbCr (else YCrCb).
     ``out``: where to put a decoded JPEG's YCrCb pixels (a reused buffer), else a new array.
     A held frame (``frames=fetch``) is fetched first. Raises :class:`PerceptionError`."""

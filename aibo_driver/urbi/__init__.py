@@ -7,7 +7,9 @@
   in a thread or (``?process=1``) a child process.
 
 Both take ``?lockstep=1&pipeline=1``: the connection keeps the robot one advance ahead of the
-caller (:meth:`.urbi.UrbiConnection.advance`).
+caller (:meth:`.urbi.UrbiConnection.advance`); and, with lockstep, ``frames=fetch``: the camera
+loop only takes frames and the ones looked at are fetched
+(:meth:`.urbi.UrbiConnection.fetch_frame`).
 """
 
 from __future__ import annotations

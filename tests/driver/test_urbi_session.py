@@ -8,7 +8,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from aibo_driver.errors import InvalidCommand, ProtocolVersionError
+from aibo_driver.errors import CorruptFrame, InvalidCommand, ProtocolVersionError
 from aibo_driver.safety import clamp_joints
 from aibo_driver.types import CameraFrame, SensorFrame
 from aibo_driver.urbi import session as us
@@ -17,6 +17,7 @@ from aibo_driver.urbi.session import (
     AudioData,
     BannerDone,
     Battery,
+    Exposed,
     Fault,
     Reply,
     RobotErrorEvent,
@@ -166,6 +167,27 @@ def test_camera_and_audio_frames():
     assert isinstance(audio, AudioData) and audio.samples.shape == (512, 2)
     assert audio.samples[1, 0] == 2 and audio.rate == 16000
     assert ycbcr.format == "YCbCr" and ycbcr.data == bytes(range(12))
+
+
+def test_fetching_frames_the_camera_loop_takes_them_and_a_reply_becomes_the_frame():
+    s = UrbiSession()
+    s.fetch_frames = True
+    loop = s.start_camera_loop()
+    parses(loop)
+    assert b"emulator.expose()" in loop and b"camera.val" not in loop
+    assert b"emulator.expose()" in s.start_camera_loop(fps=10)
+    (taken,) = feed(s, b"[00000064:drvC] 64.000000\n")
+    assert taken == Exposed(0.064)
+    assert s.frame_request(0.064) == "emulator.frame(64)"
+    jpeg = b"\xff\xd8" + b"\x00" * 10 + b"\xff\xd9"
+    (reply,) = feed(s, b"[00000128:drvR1] BIN %d jpeg 208 160\n" % len(jpeg) + jpeg)
+    frame = s.fetched_frame(reply.message, 0.064, 2.0)  # the time it was taken, not sent
+    assert (frame.robot_time, frame.seq, frame.data, frame.received) == (0.064, 2, jpeg, 2.0)
+    (bad,) = feed(s, b"[00000128:drvR2] 12.000000\n")
+    with pytest.raises(CorruptFrame, match=r"camera frame at 0\.064 s: expected a jpeg"):
+        s.fetched_frame(bad.message, 0.064, 2.0)
+    s.fetch_frames = False  # a streaming session: a number on the camera tag is a fault
+    assert [type(e) for e in feed(s, b"[00000096:drvC] 96.000000\n")] == [Fault]
 
 
 def test_wrong_payloads_on_stream_tags_are_faults_not_crashes():

@@ -73,6 +73,12 @@ def _emulator(text):
         (parse_url, "urbi://h?stale=0.01", "stale must be 0 (never) or between 0.05 and 60"),
         (parse_url, "urbi://h?stale=x", "stale='x' is not a number"),
         (parse_url, "emulator://?lockstep=1&stale=0.3", "lockstep=1 never goes stale"),
+        (parse_url, "emulator://?frames=fetch", "frames=fetch needs lockstep=1"),
+        (parse_url, "urbi://h?frames=fetch", "frames=fetch needs lockstep=1"),
+        (parse_url, "emulator://?lockstep=1&frames=lazy", "frames='lazy'; use stream or fetch"),
+        (parse_url, "emulator://?lockstep=1&frames=fetch&camera=off", "needs a camera"),
+        (parse_url, "emulator://?lockstep=1&firmware=tekkotsu&frames=fetch", "an URBI robot"),
+        (parse_url, "tekkotsu://h?lockstep=1&frames=fetch", "unknown option(s) frames"),
         (_emulator, "emulator://?light=purple", "light='purple'; use bright or dim"),
         (_emulator, "emulator://?seed=x", "seed='x' is not an integer >= 0"),
         (_emulator, "emulator://?seed=-1", "seed must be an integer >= 0"),
@@ -181,3 +187,10 @@ def test_bad_tekkotsu_urls_say_what_is_wrong(text, words):
     with pytest.raises(BadUrl) as info:
         parse_url(text)
     assert words in str(info.value)
+
+
+def test_frames_fetch_is_a_lockstep_urbi_option_and_stream_the_default():
+    assert parse_url("emulator://?lockstep=1").frames == "stream"
+    url = parse_url("emulator://?lockstep=1&pipeline=1&frames=fetch&seed=2")
+    assert url.frames == "fetch" and "frames" not in url.emulator  # the driver's, not the world's
+    assert parse_url("urbi://127.0.0.1:54001?lockstep=1&frames=fetch").frames == "fetch"

@@ -16,18 +16,7 @@ import pytest
 from emulator.urbi.kernel import Kernel
 from emulator.world.simulation import World
 from protocols.urbi import ErrorMessage, ImageMessage, NumberMessage, UrbiDecoder
-
-
-class _Recorder:
-    def __init__(self) -> None:
-        self.data = bytearray()
-
-    def send(self, data: bytes) -> bool:
-        self.data += data
-        return True
-
-    def close(self) -> None:
-        pass
+from tests.emulator.test_exchanges import Recorder
 
 
 def _walking_world(seed: int) -> World:
@@ -65,7 +54,7 @@ def _kernel_run(script: bytes, cycles: int, fetch_at: list[int] | None = None) -
     two cycles later (as a pipelined driver does, behind the advance computed ahead)."""
     world = World(seed=3)
     kernel = Kernel(world, lockstep=True, battery_monitor=False)
-    out = _Recorder()
+    out = Recorder()
     session = kernel.connect(out)
     kernel.receive(session, b"motors on; robot.walk(20000),\n" + script)
     times = []
@@ -97,7 +86,7 @@ def test_emulator_frame_sends_the_bytes_camera_val_sent() -> None:
 def test_a_frame_no_longer_held_is_refused_with_the_times_kept() -> None:
     world = World(seed=3)
     kernel = Kernel(world, lockstep=True, battery_monitor=False)
-    out = _Recorder()
+    out = Recorder()
     session = kernel.connect(out)
     kernel.receive(session, b"C: loop {C: emulator.expose(); noop},\n")
     for _ in range(12):
