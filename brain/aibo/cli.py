@@ -64,7 +64,7 @@ def _experiment_parser(parser: argparse.ArgumentParser) -> None:
                         "options), 3 (options from experiment 2), the lighting study, or all")
     parser.add_argument("--robot", metavar="URL", default=None,
                         help="robot URL, e.g. urbi://aibo.local (default: the embedded lockstep "
-                        "emulator emulator://?lockstep=1&pipeline=1&seed=S&light=L)")
+                        "emulator emulator://?lockstep=1&pipeline=1&frames=fetch&seed=S&light=L)")
     parser.add_argument("--seed", type=int, default=0, help="seed (first seed with --seeds)")
     parser.add_argument("--seeds", type=int, default=1, metavar="N", help="number of seeds")
     parser.add_argument("--minutes", type=float, default=30.0,
