@@ -144,6 +144,7 @@ class Robot(StreamingRobot):
         self._connect_timeout = connect_timeout
         self._ping_interval = ping_interval
         self._link_timeout = link_timeout
+        self._advance_timeout = 0.0  # lockstep: the last advance's (see _step)
         if stale is None:
             stale = url.stale
         if url.lockstep or stale == 0:
@@ -260,8 +261,9 @@ class Robot(StreamingRobot):
             if action.kind != "none":
                 conn.walk(action)
         self._advancing = True
+        self._advance_timeout = 10.0 + 5.0 * ms / 1000.0  # a pipelined fetch waits behind it
         try:
-            return conn.advance(ms, timeout=10.0 + 5.0 * ms / 1000.0)
+            return conn.advance(ms, timeout=self._advance_timeout)
         finally:
             self._advancing = False
 
@@ -430,7 +432,10 @@ class Robot(StreamingRobot):
         elif isinstance(event, CameraFrame):
             self._camera.put(event)
         elif isinstance(event, Exposed):  # frames=fetch: fetched when somebody looks
-            self._camera.put(HeldFrame(event.robot_time, self._fetch_frame))
+            # The link it was taken on: events come from the current one (None while it is
+            # being established: it becomes the current one then).
+            conn = self._conn
+            self._camera.put(HeldFrame(event.robot_time, lambda t: self._fetch_frame(conn, t)))
         elif isinstance(event, AudioData):
             self._audio.publish(event.robot_time, event.samples, event.rate, event.received)
         elif isinstance(event, Battery):
@@ -452,12 +457,15 @@ class Robot(StreamingRobot):
             self._stats.kernel_id = event.kernel_id
             self._stats.banner = list(event.banner)
 
-    def _fetch_frame(self, robot_time: float) -> CameraFrame:
-        """A held frame's bytes, from the link it was taken on. Raises CorruptFrame."""
-        conn = self._conn
-        if not isinstance(conn, UrbiConnection):
-            raise CorruptFrame(f"camera frame at {robot_time:.3f} s: the link is down")
-        return conn.fetch_frame(robot_time, self._link_timeout)
+    def _fetch_frame(self, conn: Connection | None, robot_time: float) -> CameraFrame:
+        """A held frame's bytes, from the link it was taken on (a robot restarted since may hold
+        another frame at that time). Raises CorruptFrame."""
+        if conn is None:
+            conn = self._conn
+        if not isinstance(conn, UrbiConnection) or conn is not self._conn or not conn.alive:
+            raise CorruptFrame(f"camera frame at {robot_time:.3f} s: the link it was taken on "
+                               "is down")
+        return conn.fetch_frame(robot_time, max(self._link_timeout, self._advance_timeout))
 
     def _establish(self) -> Connection:
         """One connection: banner, safe state, clock, streams."""

@@ -249,9 +249,9 @@ class AiboEnv(gymnasium.Env[np.ndarray, np.ndarray]):
         """``rgb_array``: the latest camera frame as (H, W, 3) uint8 RGB (black before one)."""
         if self.render_mode != "rgb_array":
             return None
-        frame = self.robot.camera()
-        if frame is not None:
-            with contextlib.suppress(CorruptFrame):
+        with contextlib.suppress(CorruptFrame):  # frames=fetch: fetching it may fail too
+            frame = self.robot.camera()
+            if frame is not None:
                 return np.ascontiguousarray(frame.bgr()[:, :, ::-1])
         return np.zeros((ers7.CAMERA.height, ers7.CAMERA.width, 3), np.uint8)
 

@@ -538,7 +538,9 @@ class Recorder:
         """Record what is new on every stream now: the latest camera frame, every queued
         microphone chunk, the latest sensor frame, then (if anything was new) the observation.
         Lockstep: call it after each ``robot.advance``. Returns the number of messages written.
-        Raises :class:`~aibo_driver.errors.InvalidCommand` if the recorder is closed."""
+        Raises :class:`~aibo_driver.errors.InvalidCommand` if the recorder is closed, and
+        :class:`~aibo_driver.errors.CorruptFrame` if a ``frames=fetch`` robot's frame cannot be
+        fetched."""
         robot = self._robot
         written = 0
         image = robot.camera()

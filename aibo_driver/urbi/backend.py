@@ -403,11 +403,12 @@ class UrbiConnection:
 
     def fetch_frame(self, robot_time: float, timeout: float) -> CameraFrame:
         """``frames=fetch``: the camera frame the robot took at ``robot_time`` (s), byte for byte
-        the one its camera loop would have sent then. Raises
-        :class:`~aibo_driver.errors.CorruptFrame` if it is no longer held (the kernel keeps the
-        last few cycles'), the link fails or the reply is not an image."""
-        pending = self.submit(self.session.frame_request(robot_time))
+        the one its camera loop would have sent then (``timeout``: a pipelined fetch waits
+        behind the advance computed ahead). Raises :class:`~aibo_driver.errors.CorruptFrame` if
+        the robot no longer holds it (the kernel keeps the last 8 frames and the one at the
+        end of each of the last 4 advances), the link fails or the reply is not an image."""
         try:
+            pending = self.submit(self.session.frame_request(robot_time))
             msg = self.wait(pending, timeout)
         except AiboError as err:
             raise CorruptFrame(f"camera frame at {robot_time:.3f} s not fetched: {err}") from None
@@ -449,6 +450,8 @@ class UrbiConnection:
         """Start the sensor, camera, microphone (and battery) loops; say what the kernel has."""
         lists = isinstance(self.probe("[1, 2]"), ListMessage)
         battery = isinstance(self.probe("power()"), NumberMessage)
+        if self.session.fetch_frames and camera != "off":
+            self._check_held_frames()
         out = [self.session.start_sensors(lists), self.session.start_audio()]
         if camera != "off":
             out.append(self.session.camera_settings(camera, resolution))
@@ -461,6 +464,22 @@ class UrbiConnection:
             "streams started (sensor lists: %s, battery: %s, camera: %s)", lists, battery, camera
         )
         return {"lists": lists, "battery": battery}
+
+    def _check_held_frames(self, timeout: float = 2.0) -> None:
+        """``frames=fetch`` needs a kernel that holds frames (this project's emulator): ask it
+        for one that cannot exist and read the refusal. Raises
+        :class:`~aibo_driver.errors.Unsupported` if it knows no ``emulator.frame``."""
+        try:
+            self.request(self.session.frame_request(-0.001), timeout)
+        except CommandRejected as err:
+            if "no frame taken" in str(err):
+                return
+        except Timeout:
+            pass
+        raise Unsupported(
+            f"{self.url} holds no camera frames (no emulator.frame): frames=fetch needs the "
+            "project's emulator in lockstep"
+        )
 
 
 def pong_time(msg: Message) -> float:

@@ -315,7 +315,7 @@ class UrbiSession:
 
     def _camera(self, msg: Message, received: float) -> CameraFrame | Exposed:
         if self.fetch_frames and isinstance(msg, NumberMessage):
-            return Exposed(msg.time_ms / 1000.0)
+            return Exposed(msg.value / 1000.0)  # emulator.expose() answers the frame's time
         return self._image(msg, msg.time_ms / 1000.0, received)
 
     def _image(self, msg: Message, t: float, received: float) -> CameraFrame:

@@ -106,9 +106,12 @@ _CAMERA_KNOBS = {
     "wb": (1, (1, 2, 3)),
     "reconstruct": (0, (0, 1)),
 }
-# Frames taken and kept for emulator.frame(ms): a pipelined driver asks for the one of the
-# cycle before the kernel's.
+# Frames kept for emulator.frame(ms): the last ones taken, and the newest at the end of each of
+# the last advances (a pipelined driver asks for it behind the advance computed ahead).
 _EXPOSURES_KEPT = 8
+_ADVANCES_KEPT = 4
+# A frame taken: the camera settings then (format, resolution, jpegfactor) and the exposure.
+_Taken = tuple[tuple[int, int, int], Exposure]
 # std.u's camera.xfov / camera.yfov, in degrees like every URBI angle.
 _CAMERA_FOV_DEG = dict(zip(("xfov", "yfov"), map(math.degrees, ers7.CAMERA.fov), strict=True))
 _SOFT_OBJECTS = frozenset(("camera", "micro", "speaker", "robot", "emulator", *GROUPS))
@@ -134,9 +137,10 @@ class Devices:
         self.walkspeed_ms = 1000.0  # motion.u: robot.walkspeed = 1s
         self.turnspeed_ms = 1000.0
         self.variables: dict[tuple[str, ...], Value] = {}
-        self._camera_cache: tuple[tuple[int, int, int, int], ImageMessage] | None = None
-        # The last frames taken, by robot ms: (format, resolution, jpegfactor), the exposure.
-        self._exposures: dict[int, tuple[tuple[int, int, int], Exposure]] = {}
+        self._camera_cache: tuple[_Taken, ImageMessage] | None = None  # the last developed
+        # The last frames taken, by robot ms, and the newest at the end of the last advances.
+        self._exposures: dict[int, _Taken] = {}
+        self._kept: dict[int, _Taken] = {}
         self._micro_cache: tuple[int, SoundMessage] | None = None
         # Paths as written -> their shortcut reader or None (see quick_reader).
         self._quick: dict[tuple[str, ...], Callable[[], float] | None] = {}
@@ -262,7 +266,7 @@ class Devices:
         now = self.world.time_ms
         return self._develop(now, self._expose(now))
 
-    def _expose(self, now: int) -> tuple[tuple[int, int, int], Exposure]:
+    def _expose(self, now: int) -> _Taken:
         """The frame taken at robot time ``now`` in the current settings (taken on the first
         ask: ``camera.val`` and ``emulator.expose()`` in one cycle share it)."""
         settings = (self.camera_format, self.camera_resolution, self.camera_jpegfactor)
@@ -276,11 +280,21 @@ class Devices:
                 del self._exposures[next(iter(self._exposures))]
         return taken
 
-    def _develop(self, when: int, taken: tuple[tuple[int, int, int], Exposure]) -> ImageMessage:
+    def keep_frame(self) -> None:
+        """Keep the newest frame taken past the last few (the kernel calls it as an advance
+        ends: a pipelined driver asks for that frame behind the next advance, however many
+        frames that one takes)."""
+        if self._exposures:
+            now = next(reversed(self._exposures))
+            self._kept[now] = self._exposures[now]
+            while len(self._kept) > _ADVANCES_KEPT:
+                del self._kept[next(iter(self._kept))]
+
+    def _develop(self, when: int, taken: _Taken) -> ImageMessage:
         """The URBI image of an exposure taken at robot time ``when``, stamped with that time."""
-        key = (when, *taken[0])
-        if self._camera_cache is not None and self._camera_cache[0] == key:
-            return self._camera_cache[1]
+        cache = self._camera_cache
+        if cache is not None and cache[0] is taken:
+            return cache[1]
         (fmt, _, jpegfactor), shot = taken
         bgr = self.world.develop(shot)
         if ers7.CAMERA.formats[fmt] == "jpeg":
@@ -288,18 +302,20 @@ class Devices:
                                  encode_jpeg(bgr, jpegfactor))
         else:
             value = ImageMessage(when, None, "YCbCr", shot.width, shot.height, to_ycbcr(bgr))
-        self._camera_cache = (key, value)
+        self._camera_cache = (taken, value)
         return value
 
     def _frame(self, ms: float) -> ImageMessage:
         """``emulator.frame(ms)``: the image of the frame taken at robot time ``ms`` (by
         ``emulator.expose()`` or ``camera.val``), byte for byte what ``camera.val`` sent or
-        would have sent then."""
-        taken = self._exposures.get(int(ms)) if ms == int(ms) else None
+        would have sent then: one of the last 8 taken, or the newest at the end of one of the
+        last 4 advances."""
+        when = int(ms) if math.isfinite(ms) and ms.is_integer() else None
+        taken = None if when is None else self._exposures.get(when) or self._kept.get(when)
         if taken is None:
-            kept = ", ".join(str(t) for t in self._exposures) or "none"
+            kept = ", ".join(str(t) for t in sorted({*self._kept, *self._exposures})) or "none"
             raise DeviceError(f"emulator.frame: no frame taken at {ms:g} ms (kept: {kept})")
-        return self._develop(int(ms), taken)
+        return self._develop(when, taken)
 
     def _micro(self) -> SoundMessage:
         """The latest 32 ms of stereo sound: always 2048 bytes (manual 4.1.6)."""

@@ -255,6 +255,7 @@ class Kernel(Repeats):
 
     def _send_advanced(self, session: Session, tags: tuple[str, ...]) -> None:
         """The reply to ``emulator.advance``, sent after all the output of its cycles."""
+        self.devices.keep_frame()  # a pipelined driver fetches it behind the next advance
         self._info(session, tags, f"advanced {self.time_ms}")
 
     def _send_value(self, session: Session, tags: tuple[str, ...], value: Value | tuple) -> None:

@@ -220,8 +220,7 @@ class Camera:
         :class:`~protocols.errors.BadArgument` for a size outside 1x1..MAX_SIZE."""
         self._table(light)  # validates the light name first
         self._rays_for(width, height)  # and the size
-        self._noise_bank(light)  # a light's bank is drawn on its first frame
-        offset = int(self._rng.integers(0, _BANK - width * height * 3))
+        offset = self._draw_noise(light, width * height * 3)
         # The world never changes a pose's arrays in place, and the ball's numbers stay as they
         # are (their types are part of the scene: see _scene_key).
         return Exposure(origin, rotation, ball, light, width, height, offset)
@@ -499,6 +498,12 @@ class Camera:
             if rect is not None:
                 rects[solid.surface] = rect
         return rects
+
+    def _draw_noise(self, light: str, size: int) -> int:
+        """A frame's sensor noise: the offset of its ``size`` values in the light's bank (drawn
+        on the light's first frame)."""
+        self._noise_bank(light)
+        return int(self._rng.integers(0, _BANK - size))
 
     def _add_noise(self, bgr: np.ndarray, light: str, off: int) -> np.ndarray:
         """Sensor noise: a slice of the pre-drawn bank at the exposure's offset, added with

@@ -108,3 +108,35 @@ def test_a_held_frame_is_fetched_once_and_asked_again_after_a_failure():
         held.fetch()
     assert held.fetch() is frame and held.fetch() is frame
     assert calls == [0.064, 0.064] and "fetched" in repr(held)
+
+
+def test_a_long_pipelined_advance_keeps_the_frame_the_brain_is_at():
+    """The frame of the brain's cycle is fetched behind the advance computed ahead, however many
+    frames that one takes (more than the last 8 the emulator keeps)."""
+    url = f"emulator://?lockstep=1&seed={SEED}&pipeline=1&process=0"
+    rows = {}
+    for frames in ("stream", "fetch"):
+        with aibo_driver.connect(f"{url}&frames={frames}") as robot:
+            robot.motors_on()
+            robot.walk(0.12, 0.4)
+            seen = []
+            for dt in (0.5, 0.5, CYCLE, 1.0, CYCLE):
+                robot.advance(dt)
+                obs = robot.observe()
+                seen.append((obs.robot_time, obs.ball, hashlib.sha1(robot.camera().data).digest()))
+            rows[frames] = seen
+    assert rows["fetch"] == rows["stream"]
+
+
+def test_a_frame_whose_link_is_gone_is_skipped_not_raised():
+    url = f"emulator://?lockstep=1&seed={SEED}&frames=fetch"
+    robot = aibo_driver.connect(url)
+    try:
+        robot.advance(CYCLE)
+        first = robot.observe()
+        assert first.ball.pink_fraction >= 0.0
+        robot.advance(CYCLE)
+        unread = robot.observe()
+    finally:
+        robot.close()
+    assert unread.ball == first.ball  # the frame could not be fetched: the previous state

@@ -50,8 +50,7 @@ def reference_frame(
     lit = (shade * ((c._LEVELS - 1) / c._SHADE_MAX)).astype(np.int32) + c._BALL * c._LEVELS
     level[on_ball] = lit[on_ball]
     bgra = cam._table(light)[level].view(np.uint8).reshape(h, w, 4)
-    cam._noise_bank(light)  # the noise as Camera.expose draws it: the light's bank, an offset
-    offset = int(cam._rng.integers(0, c._BANK - w * h * 3))
+    offset = cam._draw_noise(light, w * h * 3)  # as Camera.expose draws it
     return cam._add_noise(cv2.cvtColor(bgra, cv2.COLOR_BGRA2BGR), light, offset)
 
 

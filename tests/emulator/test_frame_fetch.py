@@ -93,10 +93,14 @@ def test_a_frame_no_longer_held_is_refused_with_the_times_kept() -> None:
         kernel.cycle()
     first = 32  # the first cycle's time, long dropped (8 frames are kept)
     del out.data[:]
-    kernel.receive(session, b"F: emulator.frame(%d); G: emulator.frame(1.5);\n" % first)
+    kernel.receive(
+        session, b"F: emulator.frame(%d); G: emulator.frame(1.5); H: emulator.frame(1e400);\n"
+        % first
+    )
     decoder = UrbiDecoder()
     decoder.feed(bytes(out.data))
     errors = [m for m in decoder.messages() if isinstance(m, ErrorMessage)]
-    assert [m.tag for m in errors] == ["F", "G"]
+    assert [m.tag for m in errors] == ["F", "G", "H"]
     assert re.search(r"no frame taken at 32 ms \(kept: (\d+, ){7}\d+\)", errors[0].text)
     assert "no frame taken at 1.5 ms" in errors[1].text
+    assert "no frame taken at inf ms" in errors[2].text  # not an internal error
