@@ -54,20 +54,29 @@ def test_fetched_frames_and_observations_are_the_streamed_ones(pipeline):
     assert len({row[-1] for row in fetched}) > 5  # the robot moved: the frames differ
 
 
-def test_an_observation_read_late_fetches_its_own_frame():
-    """The ball of an observation read a few cycles after it was made is that cycle's, as with
-    a stream (the deferred frame, not the newest)."""
-    url = f"emulator://?lockstep=1&seed={SEED}&pipeline=1&process=0"
-    balls = {}
+def _walking_in_both(url: str, look) -> dict[str, object]:
+    """``look(robot)`` on a walking, turning robot, with frames streamed and fetched."""
+    out = {}
     for frames in ("stream", "fetch"):
         with aibo_driver.connect(f"{url}&frames={frames}") as robot:
             robot.motors_on()
             robot.walk(0.12, 0.4)
-            kept = []
-            for _ in range(10):
-                robot.advance(CYCLE)
-                kept.append(robot.observe())
-            balls[frames] = [obs.ball for obs in kept[-4:]]  # the last four, read only now
+            out[frames] = look(robot)
+    return out
+
+
+def test_an_observation_read_late_fetches_its_own_frame():
+    """The ball of an observation read a few cycles after it was made is that cycle's, as with
+    a stream (the deferred frame, not the newest)."""
+
+    def look(robot) -> list:
+        kept = []
+        for _ in range(10):
+            robot.advance(CYCLE)
+            kept.append(robot.observe())
+        return [obs.ball for obs in kept[-4:]]  # the last four, read only now
+
+    balls = _walking_in_both(f"emulator://?lockstep=1&seed={SEED}&pipeline=1&process=0", look)
     assert balls["fetch"] == balls["stream"]
 
 
@@ -113,18 +122,16 @@ def test_a_held_frame_is_fetched_once_and_asked_again_after_a_failure():
 def test_a_long_pipelined_advance_keeps_the_frame_the_brain_is_at():
     """The frame of the brain's cycle is fetched behind the advance computed ahead, however many
     frames that one takes (more than the last 8 the emulator keeps)."""
-    url = f"emulator://?lockstep=1&seed={SEED}&pipeline=1&process=0"
-    rows = {}
-    for frames in ("stream", "fetch"):
-        with aibo_driver.connect(f"{url}&frames={frames}") as robot:
-            robot.motors_on()
-            robot.walk(0.12, 0.4)
-            seen = []
-            for dt in (0.5, 0.5, CYCLE, 1.0, CYCLE):
-                robot.advance(dt)
-                obs = robot.observe()
-                seen.append((obs.robot_time, obs.ball, hashlib.sha1(robot.camera().data).digest()))
-            rows[frames] = seen
+
+    def look(robot) -> list:
+        seen = []
+        for dt in (0.5, 0.5, CYCLE, 1.0, CYCLE):
+            robot.advance(dt)
+            obs = robot.observe()
+            seen.append((obs.robot_time, obs.ball, hashlib.sha1(robot.camera().data).digest()))
+        return seen
+
+    rows = _walking_in_both(f"emulator://?lockstep=1&seed={SEED}&pipeline=1&process=0", look)
     assert rows["fetch"] == rows["stream"]
 
 
