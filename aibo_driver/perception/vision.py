@@ -118,13 +118,9 @@ def with_bytes(frame: CameraFrame | HeldFrame) -> CameraFrame:
         raise PerceptionError(str(err)) from err
 
 
-def frame_image(
-    frame: CameraFrame | HeldFrame, out: np.ndarray | None = None
-) -> tuple[np.ndarray, bool]:
+def frame_image(frame: CameraFrame, out: np.ndarray | None = None) -> tuple[np.ndarray, bool]:
     """The frame as an (H, W, 3) uint8 image and whether its channels are YCbCr (else YCrCb).
-    ``out``: where to put a decoded JPEG's YCrCb pixels (a reused buffer), else a new array.
-    A held frame (``frames=fetch``) is fetched first. Raises :class:`PerceptionError`."""
-    frame = with_bytes(frame)
+    ``out``: where to put a decoded JPEG's YCrCb pixels (a reused buffer), else a new array."""
     width, height, data = int(frame.width), int(frame.height), frame.data
     if width <= 0 or height <= 0:
         raise PerceptionError(f"camera frame {frame.seq} has no pixels: {width}x{height}")
