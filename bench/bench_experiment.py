@@ -354,9 +354,9 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=None, help="(default 1; 0 with --base)")
     parser.add_argument("--mode", default=None,
                         help=f"comma-separated lockstep modes, alternated: {', '.join(MODES)} "
-                        "(default base,pipeline; pipeline with --base or --profile)")
+                        "(default base,pipeline; fetch with --base; pipeline with --profile)")
     parser.add_argument("--robot", default=None, help="robot URL (instead of --mode)")
-    parser.add_argument("--base-mode", default="pipeline",
+    parser.add_argument("--base-mode", default="pipeline", choices=tuple(MODES),
                         help="with --base: the base's mode (default pipeline: a revision from "
                         "before frames=fetch cannot run fetch)")
     parser.add_argument("--json", action="store_true", help="one JSON line per run")
@@ -391,8 +391,6 @@ def main() -> None:
         profile_once(args.minutes, args.seed, next(iter(robots.values())))
     elif args.base is not None:
         try:
-            if args.base_mode not in MODES:
-                parser.error(f"unknown --base-mode {args.base_mode}; use {', '.join(MODES)}")
             base_robot = args.robot or MODES[args.base_mode].format(seed=args.seed)
             side_by_side(args, next(iter(robots.values())), base_robot)
         except KeyboardInterrupt:
