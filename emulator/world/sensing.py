@@ -96,10 +96,6 @@ class Sensing:
             )
         return self._motion
 
-    @motion.setter
-    def motion(self, value: tuple[float, float, float]) -> None:
-        self._motion = value
-
     def moved(
         self,
         speed: float,
