@@ -3,6 +3,9 @@
 
 Pure functions over arrays (OpenCV); :class:`~aibo_driver.perception.perceiver.Perception` keeps
 the buffers and the state.
+
+Importing this module runs OpenCV on one thread in this process (``cv2.setNumThreads(1)``; call
+it again after the import to undo that): see the comment at the import.
 """
 
 from __future__ import annotations
@@ -17,6 +20,12 @@ import numpy as np
 from aibo_driver.errors import CorruptFrame
 from aibo_driver.types import HeldFrame
 from protocols import ers7
+
+# The robot's frames are small (208x160 at most), yet OpenCV's thread pool splits them across the
+# cores, and its workers then spin (sched_yield) waiting for the next job: in a lockstep experiment
+# on 2 cores that thread alone cost 2-14% of the driver's CPU, more than the split saved. Every
+# function here gives the same result on one thread.
+cv2.setNumThreads(1)
 
 if TYPE_CHECKING:
     from collections.abc import Sequence

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import itertools
 import math
+import os
 import re
 from pathlib import Path
 
@@ -223,12 +224,15 @@ def _whole_frame_blob(image: np.ndarray, lower, upper) -> tuple:
             2.0 * (cx + 0.5) / w - 1.0, 2.0 * (cy + 0.5) / h - 1.0)
 
 
-def test_segmenting_the_pink_bounding_box_gives_the_whole_frames_numbers() -> None:
-    # Blobs anywhere (odd corners too), specks and equal-area twins (the tie goes to the blob
-    # OpenCV labels first): bit-identical counts, areas and centroids.
-    rng = np.random.default_rng(11)
+BOX_LOWER, BOX_UPPER = (150, 180, 60), (255, 220, 140)  # the pink of blob_images
+
+
+def blob_images(seed: int, count: int) -> list[np.ndarray]:
+    """Pink blobs anywhere (odd corners too), specks and equal-area twins on a plain floor."""
+    rng = np.random.default_rng(seed)
     pink, other = (200, 200, 100), (90, 128, 128)
-    for _ in range(300):
+    images = []
+    for _ in range(count):
         image = np.full((160, 208, 3), other, np.uint8)
         for _ in range(int(rng.integers(0, 6))):
             x, y = int(rng.integers(0, 208)), int(rng.integers(0, 160))
@@ -238,13 +242,36 @@ def test_segmenting_the_pink_bounding_box_gives_the_whole_frames_numbers() -> No
                 size = int(rng.integers(1, 4))
                 image[y : y + size, x : x + size] = pink
                 image[y + 50 : y + 50 + size, x - 40 : x - 40 + size] = pink  # a twin
-        lower, upper = (150, 180, 60), (255, 220, 140)
+        images.append(image)
+    return images
+
+
+def test_segmenting_the_pink_bounding_box_gives_the_whole_frames_numbers() -> None:
+    # Equal-area twins: the tie goes to the blob OpenCV labels first. Bit-identical counts, areas
+    # and centroids.
+    for image in blob_images(11, 300):
+        lower, upper = BOX_LOWER, BOX_UPPER
         blob = segment_pink(image, lower, upper)
         expected = _whole_frame_blob(image, lower, upper)
         if expected == (0,):
             assert blob.pink_pixels == 0
         else:
             assert (blob.pink_pixels, blob.blob_pixels, blob.x, blob.y) == expected
+
+
+def test_opencv_on_one_thread_segments_as_its_thread_pool_does() -> None:
+    # Importing vision runs OpenCV on one thread (its pool's spinning workers cost more than they
+    # save on these frames); the pool's parallel labelling must give the same blobs, ties too.
+    assert cv2.getNumThreads() == 1
+    images = [*blob_images(12, 200), pink_rows(0, 160), pink_rows(30, 160)]
+    one = [repr(segment_pink(image, BOX_LOWER, BOX_UPPER)) for image in images]
+    cv2.setNumThreads(-1)  # OpenCV's default: a pool over every core
+    try:
+        assert cv2.getNumThreads() > 1 or (os.cpu_count() or 1) == 1
+        pooled = [repr(segment_pink(image, BOX_LOWER, BOX_UPPER)) for image in images]
+    finally:
+        cv2.setNumThreads(1)
+    assert pooled == one
 
 
 def test_ball_between_forelimbs_needs_the_head_down_and_a_big_low_blob() -> None:
