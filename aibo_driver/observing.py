@@ -51,12 +51,10 @@ class ObservationFeeder:
 
     def observe(self) -> Observation:
         """Feed what is new in the streams and return the observation."""
-        from aibo_driver.perception.perceiver import (
-            Perception,  # perception is pure; loaded when first used
-        )
-
         with self._lock:
-            if self._perception is None:
+            if self._perception is None:  # perception is pure; loaded when first used
+                from aibo_driver.perception.perceiver import Perception
+
                 self._perception = Perception()
             seen_sensors, seen_camera = self._seen
             frame = self._sensors.get()
