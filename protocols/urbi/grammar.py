@@ -48,7 +48,16 @@ from protocols.urbi.syntax import (
     While,
 )
 
-__all__ = ["MAX_DEPTH", "ScriptError", "Token", "binary_size", "parse_tokens", "tokenize"]
+__all__ = [
+    "MAX_DEPTH",
+    "NUMBER",
+    "ScriptError",
+    "Token",
+    "binary_size",
+    "number_value",
+    "parse_tokens",
+    "tokenize",
+]
 
 MAX_DEPTH = 64  # nested brackets; keeps the recursive-descent parser far from Python's stack limit
 
@@ -79,10 +88,14 @@ _TIME_UNITS = {"ms": 1.0, "s": 1000.0, "m": 60000.0, "h": 3600000.0}
 
 # ----------------------------------------------------------------------------- lexer
 
+# A numeric literal and its time unit (the parse cache finds them in a statement's text too).
+NUMBER = r"(?P<num>(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?)(?P<unit>ms|s|m|h)?(?![A-Za-z0-9_])"
 _TOKEN = re.compile(
     r"""
     (?P<ws>[ \t\r\n\f\v]+|//[^\n]*|\#[^\n]*|/\*.*?\*/)
-  | (?P<num>(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?)(?P<unit>ms|s|m|h)?(?![A-Za-z0-9_])
+  | """
+    + NUMBER
+    + r"""
   | (?P<id>[A-Za-z_][A-Za-z0-9_]*)
   | (?P<str>"(?:[^"\\\n]|\\.)*")
   | (?P<op>&&|\|\||==|!=|<=|>=|->|\+\+|--|\+=|-=|[-+*/%^<>=!~'{}()\[\];,:.|&])
@@ -104,6 +117,11 @@ def _unescape(body: str) -> str:
     return re.sub(r"\\(.)", lambda m: _ESCAPES.get(m.group(1), m.group(1)), body, flags=re.DOTALL)
 
 
+def number_value(num: str, unit: str | None) -> float:
+    """The value of a numeric literal (:data:`NUMBER`'s groups): durations in milliseconds."""
+    return float(num) * (_TIME_UNITS[unit] if unit else 1.0)
+
+
 def tokenize(text: str, base: int) -> list[Token]:
     toks: list[Token] = []
     i, n = 0, len(text)
@@ -113,8 +131,7 @@ def tokenize(text: str, base: int) -> list[Token]:
             raise ScriptError(f"unexpected character {text[i]!r}", base + i)
         kind = m.lastgroup if m.lastgroup != "unit" else "num"
         if kind == "num":
-            unit = m.group("unit")
-            value = float(m.group("num")) * (_TIME_UNITS[unit] if unit else 1.0)
+            value = number_value(m.group("num"), m.group("unit"))
             toks.append(Token("num", m.group(0), value, base + i))
         elif kind == "str":
             toks.append(Token("str", m.group(0), _unescape(m.group(0)[1:-1]), base + i))

@@ -30,18 +30,22 @@ from __future__ import annotations
 
 import re
 from collections import deque
+from typing import Any
 
 from protocols.urbi.grammar import (
     MAX_DEPTH,
+    NUMBER,
     ScriptError,
     Token,
     binary_size,
+    number_value,
     parse_tokens,
     tokenize,
 )
 from protocols.urbi.messages import MAX_TAG_LENGTH
 from protocols.urbi.syntax import (
     Node,
+    Number,
     Statement,
     Tagged,
 )
@@ -79,6 +83,17 @@ _TERMINATORS = frozenset(b";,")
 # so the parse cache keys such statements by ``rest``.
 _TAG_PREFIX = re.compile(r"[ \t\r\n\f\v]*([A-Za-z_][A-Za-z0-9_]*)[ \t\r\n\f\v]*:(.*)", re.DOTALL)
 PARSE_CACHE_SIZE = 256  # statements; a client repeats a handful of them every work cycle
+# Statements that differ only in their numbers (``robot.walkspeed = 2340;``, ``emulator.frame(
+# 1312);``) share a template: the text with each numeric literal replaced by _MARK (a character
+# the lexer rejects, so texts that hold one are never templated). A literal is only taken where
+# the lexer can start one whatever the literal: not after a word character or '.' (it would
+# extend an identifier or a number); see _template.
+_LITERAL = re.compile(r"(?<![A-Za-z0-9_.])" + NUMBER)
+_MARK = "\x00"
+# What a template's tree holds in place of literal k: _SENTINEL + k * _SENTINEL_STEP (negated
+# by a unary minus), exact floats no literal-free node (0 or 1: true, false, ++) can equal.
+_SENTINEL = 2.0**1000
+_SENTINEL_STEP = 2.0**948  # the spacing of floats at 2**1000: each k its own float
 
 
 class ScriptParser:
@@ -101,6 +116,8 @@ class ScriptParser:
         # Parsed statements by text (or by the text after a leading tag): syntax trees are
         # immutable and hold no stream offsets, so a repeated statement is parsed once.
         self._cache: dict[str | tuple[str], tuple[Node, str]] = {}
+        # Templates (keyed as _cache is, by template text) -> (tree with sentinels, terminator).
+        self._templates: dict[str | tuple[str], tuple[Node, str]] = {}
 
     @property
     def buffered(self) -> int:
@@ -289,6 +306,7 @@ class ScriptParser:
         self._out.append(Statement(body, term, offset))
         if text:  # no BIN payload: the text alone decides the tree
             self._remember(text, body, term)
+            self._template(toks, text, offset)
 
     # -- the parse cache ------------------------------------------------------------------
 
@@ -300,14 +318,39 @@ class ScriptParser:
         tag = None
         if hit is None:
             m = _TAG_PREFIX.fullmatch(text)
+            if m is not None and len(m.group(1)) <= MAX_TAG_LENGTH:
+                tag, key = m.group(1), (m.group(2),)
+                hit = cache.get(key)
+            if hit is None:
+                return self._from_templates(text, offset)
+        cache[key] = cache.pop(key)  # most recently used last
+        body, term = hit
+        self._out.append(Statement(body if tag is None else Tagged(tag, body), term, offset))
+        return True
+
+    def _from_templates(self, text: str, offset: int) -> bool:
+        """Emit ``text`` from the template of a statement that differed only in its numbers."""
+        templates = self._templates
+        if not templates or _MARK in text:
+            return False
+        pieces = _LITERAL.split(text)  # text, then (number, unit, text) per literal
+        if len(pieces) == 1:
+            return False
+        key: str | tuple[str] = _MARK.join(pieces[::3])
+        hit = templates.get(key)
+        tag = None
+        if hit is None:  # the tag holds no literal: it is the template's own
+            m = _TAG_PREFIX.fullmatch(key)
             if m is None or len(m.group(1)) > MAX_TAG_LENGTH:
                 return False
             tag, key = m.group(1), (m.group(2),)
-            hit = cache.get(key)
+            hit = templates.get(key)
             if hit is None:
                 return False
-        cache[key] = cache.pop(key)  # most recently used last
+        templates[key] = templates.pop(key)  # most recently used last
+        values = list(map(number_value, pieces[1::3], pieces[2::3]))
         body, term = hit
+        body = _fill(body, values)
         self._out.append(Statement(body if tag is None else Tagged(tag, body), term, offset))
         return True
 
@@ -324,6 +367,60 @@ class ScriptParser:
         if len(cache) >= PARSE_CACHE_SIZE:
             del cache[next(iter(cache))]  # the least recently used
         cache[key] = value
+
+    def _template(self, toks: list[Token], text: str, offset: int) -> None:
+        """Keep the template of a statement just parsed (``toks``), if it has one: its tree
+        with each literal's value a sentinel, so that a statement that differs only in its
+        numbers gets its tree from it (:func:`_fill`).
+
+        A template is made only when its literals are exactly the statement's number tokens.
+        Then another text with the same template lexes to the same tokens but for the numbers
+        at the literals: the text between them is the same, so are the tokens there (none ends
+        at a literal but a blank, an operator, a string or a block comment, whatever literal
+        follows: the character before it is no word character or '.'), and the lexer reads
+        the same number at a literal that _LITERAL read. The grammar reads a number token only
+        for its kind and, in a Number node, its value (possibly negated); statements with
+        ``BIN`` sizes never come here. So the tree is the template's with the sentinels
+        replaced, and a text the grammar rejects never has a template.
+        """
+        if _MARK in text:  # (the lexer rejected it)
+            return
+        literals = list(_LITERAL.finditer(text))
+        numbers = [t for t in toks if t.kind == "num"]
+        if not literals or [(m.start() + offset, m.group()) for m in literals] != [
+            (t.pos, t.text) for t in numbers
+        ]:
+            return
+        sentinels = iter(_SENTINEL + k * _SENTINEL_STEP for k in range(len(numbers)))
+        marked = [
+            t if t.kind != "num" else Token("num", t.text, next(sentinels), t.pos) for t in toks
+        ]
+        body, term = parse_tokens(marked, None)  # parses as toks did
+        key: str | tuple[str] = _MARK.join(_LITERAL.split(text)[::3])
+        m = _TAG_PREFIX.fullmatch(key)
+        if m is not None and type(body) is Tagged and body.tag == m.group(1):
+            key, body = (m.group(2),), body.body
+        templates = self._templates
+        if len(templates) >= PARSE_CACHE_SIZE:
+            del templates[next(iter(templates))]  # the least recently used
+        templates[key] = (body, term)
+
+
+def _fill(node: Any, values: list[float]) -> Any:
+    """A template's tree (or part) with literal k's value ``values[k]`` for its sentinel."""
+    kind = type(node)
+    if kind is Number:
+        value = node.value
+        if abs(value) >= _SENTINEL:
+            k = int((abs(value) - _SENTINEL) / _SENTINEL_STEP)
+            return Number(values[k] if value > 0 else -values[k])
+        return node
+    if kind is tuple:
+        return tuple([_fill(item, values) for item in node])
+    names = getattr(kind, "__dataclass_fields__", None)  # a syntax node's fields, in order
+    if names is None:  # a word, a path's names, a separator, None
+        return node
+    return kind(*[_fill(getattr(node, name), values) for name in names])
 
 
 def drain(parser: ScriptParser) -> list[Statement | ScriptError]:

@@ -408,3 +408,111 @@ def test_at_and_whenever_as_urbi_ini_writes_them() -> None:
     for text in (b"at x;", b"at (1) x onleave;", b"whenever (1 ~) x;", b"whenever (1) x else;"):
         (err,) = parse_script(text)
         assert isinstance(err, ScriptError), text
+
+
+# Statements that differ only in their numbers share a template: pieces of text around number
+# slots, spelled every way the lexer reads numbers, next to what could glue to them.
+_AROUND = [
+    "x", "x.", ".", "e", "E", "-", "- ", "+", " ", "(", ")", ", ", "[", "]", "legLF1", "s", "ms",
+    "h", "a: ", "t << ", "=", " = ", " time:", "loop ", "{", "}", ";", "BIN ", '"', "/", "#",
+    "\n", "<", "true", "++", "for (i = 0; i < ", "headPan.val", "robot.walk(", "emulator.frame(",
+    "_", "9", "var ", "&", "|", "\x00", "*",
+]
+_NUMBERS = st.one_of(
+    st.integers(0, 10**6).map(str),
+    st.sampled_from(
+        ["0", "00", "007", "12.", ".5", "1.5", "1e3", "1E-2", "2e+1", "2s", "500ms", "3m",
+         "1h", "1e400", "0.0", "1.2.3", "5e", "9ms1"]
+    ),
+)
+# ... and statements that parse, "{}" a number slot
+_STATEMENTS = [
+    "x = {} + {} * -{} ^ {} % {}",
+    "drvR{}: emulator.frame({})",
+    " t: f({}, -{}, - -{}, !{}, +{})",
+    "loop {{a: b.val = {} time:{}s; wait({}) }}",
+    "headPan.val = -{} speed:{}",
+    "x: [{}, {}, legLF1.val, {}ms]",
+    "for (i = {}; i < {}; i += {}) x = i",
+    "if ({} <= {}) y = {} else y = -{}",
+    "every ({}ms) noop",
+    "x = true + {} - false",
+    "a: b: c << {} | d & {}",
+    "var x = {}",
+]
+
+
+def _slots(text: str) -> list[str | None]:
+    pieces: list[str | None] = []
+    for piece in text.split("{}"):
+        pieces += [None, piece]
+    return pieces[1:]
+
+
+_SKELETONS = st.one_of(
+    st.lists(st.one_of(st.sampled_from(_AROUND), st.none()), min_size=1, max_size=10),
+    st.sampled_from(_STATEMENTS).map(_slots),
+)
+
+
+def _exactly(items: list) -> list:
+    """outcome() in a form that also tells 0.0 from -0.0 and 1 from 1.0."""
+    return [repr(x) for x in outcome(items)]
+
+
+@settings(max_examples=400, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(_SKELETONS, st.lists(st.lists(_NUMBERS, min_size=10, max_size=10), min_size=2, max_size=4))
+def test_templates_give_what_parsing_gives(skeleton: list, fills: list[list[str]]) -> None:
+    # None in the skeleton is a number slot; every fill spells the same statement's numbers
+    # anew, so from the second on each may come from the first one's template.
+    def statement(numbers: list[str]) -> bytes:
+        it = iter(numbers)
+        return ("".join(next(it) if p is None else p for p in skeleton) + ";").encode("latin-1")
+
+    data = b"".join(statement(numbers) for numbers in fills)
+    cached, uncached = _all(ScriptParser(), data), _all(_Uncached(), data)
+    assert _exactly(cached) == _exactly(uncached)
+
+
+@pytest.mark.parametrize(
+    ("first", "second"),
+    [
+        (b"x = .5;", b"x = 5;"),  # the number's first character matters nowhere ...
+        (b"x.5;", b"x5;"),  # ... but after an identifier: that was never a literal
+        (b"x1.5;", b"x15;"),  # (nor after a digit)
+        (b"f(5, 5);", b"f(\x00, 5);"),  # the template's mark in a text is no literal
+        (b'x = "a" + 5 /* 6 */;', b'x = "a" + 7 /* 6 */;'),
+        (b'x = "a 5" + 5;', b'x = "a 6" + 5;'),
+        (b"x = 1.5;", b"x = 1.5.5;"),
+        (b"x = -0;", b"x = -1;"),
+        (b"x = - -1;", b"x = - -0;"),
+        (b"x = 1e3;", b"x = 1e3e;"),
+        (b"x = 1s;", b"x = 1ms;"),
+        (b"x = 1;", b"x = 1 s;"),
+        (b'x = "1";', b'x = "2";'),
+        (b"drvR1: emulator.frame(12);", b"drvR2: emulator.frame(13.25);"),
+        (b"a: b | c(1);", b"d: b | c(2);"),
+        (b"T" * 64 + b": x = 1;", b"U" * 64 + b": x = 2;"),
+        (b"T" * 64 + b": x = 1;", b"U" * 65 + b": x = 2;"),  # a tag too long is an error
+        (b"for (i = 0; i < 10; i++) x = -i * 2s;", b"for (i = 5; i < 1e2; i++) x = -i * 3m;"),
+    ],
+)
+def test_a_template_gives_exactly_a_fresh_parse(first: bytes, second: bytes) -> None:
+    data = first + second + first
+    assert _exactly(_all(ScriptParser(), data)) == _exactly(_all(_Uncached(), data))
+
+
+def test_a_statement_that_differs_only_in_numbers_is_not_parsed_again(monkeypatch) -> None:
+    parser = ScriptParser()
+    _all(parser, b"drvR1: emulator.frame(1312);\nrobot.walkspeed = -2340;")
+
+    def refuse(*args: object) -> None:
+        raise AssertionError("parsed again")
+
+    monkeypatch.setattr("protocols.urbi.script.parse_tokens", refuse)
+    monkeypatch.setattr("protocols.urbi.script.tokenize", refuse)
+    frame = ExprStatement(Call(("emulator", "frame"), (Number(77.0),)))
+    assert _all(parser, b"drvR2: emulator.frame(77);\nrobot.walkspeed = -.5s;") == [
+        Statement(Tagged("drvR2", frame), ";", 53),
+        Statement(Assign(("robot", "walkspeed"), Number(-500.0)), ";", 79),
+    ]
