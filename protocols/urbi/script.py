@@ -83,6 +83,7 @@ _TERMINATORS = frozenset(b";,")
 # so the parse cache keys such statements by ``rest``.
 _TAG_PREFIX = re.compile(r"[ \t\r\n\f\v]*([A-Za-z_][A-Za-z0-9_]*)[ \t\r\n\f\v]*:(.*)", re.DOTALL)
 PARSE_CACHE_SIZE = 256  # statements; a client repeats a handful of them every work cycle
+_Entry = tuple[Node, str]  # a cached tree (without its leading tag) and its terminator
 # Statements that differ only in their numbers (``robot.walkspeed = 2340;``, ``emulator.frame(
 # 1312);``) share a template: the text with each numeric literal replaced by _MARK (a character
 # the lexer rejects, so texts that hold one are never templated). A literal is only taken where
@@ -115,9 +116,9 @@ class ScriptParser:
         self._out: deque[Statement | ScriptError] = deque()
         # Parsed statements by text (or by the text after a leading tag): syntax trees are
         # immutable and hold no stream offsets, so a repeated statement is parsed once.
-        self._cache: dict[str | tuple[str], tuple[Node, str]] = {}
+        self._cache: dict[str | tuple[str], _Entry] = {}
         # Templates (keyed as _cache is, by template text) -> (tree with sentinels, terminator).
-        self._templates: dict[str | tuple[str], tuple[Node, str]] = {}
+        self._templates: dict[str | tuple[str], _Entry] = {}
 
     @property
     def buffered(self) -> int:
@@ -305,68 +306,34 @@ class ScriptParser:
             return
         self._out.append(Statement(body, term, offset))
         if text:  # no BIN payload: the text alone decides the tree
-            self._remember(text, body, term)
+            _store(self._cache, text, body, term)
             self._template(toks, text, offset)
 
     # -- the parse cache ------------------------------------------------------------------
 
     def _from_cache(self, text: str, offset: int) -> bool:
         """Emit the statement ``text`` from the cache; False if it has to be parsed."""
-        cache = self._cache
-        key: str | tuple[str] = text
-        hit = cache.get(key)
-        tag = None
-        if hit is None:
-            m = _TAG_PREFIX.fullmatch(text)
-            if m is not None and len(m.group(1)) <= MAX_TAG_LENGTH:
-                tag, key = m.group(1), (m.group(2),)
-                hit = cache.get(key)
-            if hit is None:
-                return self._from_templates(text, offset)
-        cache[key] = cache.pop(key)  # most recently used last
-        body, term = hit
+        found = _lookup(self._cache, text)
+        if found is None:
+            return self._from_templates(text, offset)
+        (body, term), tag = found
         self._out.append(Statement(body if tag is None else Tagged(tag, body), term, offset))
         return True
 
     def _from_templates(self, text: str, offset: int) -> bool:
         """Emit ``text`` from the template of a statement that differed only in its numbers."""
-        templates = self._templates
-        if not templates or _MARK in text:
+        if not self._templates or _MARK in text:
             return False
         pieces = _LITERAL.split(text)  # text, then (number, unit, text) per literal
         if len(pieces) == 1:
             return False
-        key: str | tuple[str] = _MARK.join(pieces[::3])
-        hit = templates.get(key)
-        tag = None
-        if hit is None:  # the tag holds no literal: it is the template's own
-            m = _TAG_PREFIX.fullmatch(key)
-            if m is None or len(m.group(1)) > MAX_TAG_LENGTH:
-                return False
-            tag, key = m.group(1), (m.group(2),)
-            hit = templates.get(key)
-            if hit is None:
-                return False
-        templates[key] = templates.pop(key)  # most recently used last
-        values = list(map(number_value, pieces[1::3], pieces[2::3]))
-        body, term = hit
-        body = _fill(body, values)
+        found = _lookup(self._templates, _MARK.join(pieces[::3]))  # a tag holds no literal
+        if found is None:
+            return False
+        (body, term), tag = found
+        body = _fill(body, list(map(number_value, pieces[1::3], pieces[2::3])))
         self._out.append(Statement(body if tag is None else Tagged(tag, body), term, offset))
         return True
-
-    def _remember(self, text: str, body: Node, term: str) -> None:
-        """Cache a parsed statement: ``tag: rest`` parses to ``Tagged(tag, <rest's tree>)``
-        whatever the tag (the grammar only checks its length), so it is kept by ``rest``."""
-        m = _TAG_PREFIX.fullmatch(text)
-        if m is not None and type(body) is Tagged and body.tag == m.group(1):
-            key: str | tuple[str] = (m.group(2),)
-            value = (body.body, term)
-        else:
-            key, value = text, (body, term)
-        cache = self._cache
-        if len(cache) >= PARSE_CACHE_SIZE:
-            del cache[next(iter(cache))]  # the least recently used
-        cache[key] = value
 
     def _template(self, toks: list[Token], text: str, offset: int) -> None:
         """Keep the template of a statement just parsed (``toks``), if it has one: its tree
@@ -396,14 +363,41 @@ class ScriptParser:
             t if t.kind != "num" else Token("num", t.text, next(sentinels), t.pos) for t in toks
         ]
         body, term = parse_tokens(marked, None)  # parses as toks did
-        key: str | tuple[str] = _MARK.join(_LITERAL.split(text)[::3])
-        m = _TAG_PREFIX.fullmatch(key)
-        if m is not None and type(body) is Tagged and body.tag == m.group(1):
-            key, body = (m.group(2),), body.body
-        templates = self._templates
-        if len(templates) >= PARSE_CACHE_SIZE:
-            del templates[next(iter(templates))]  # the least recently used
-        templates[key] = (body, term)
+        _store(self._templates, _MARK.join(_LITERAL.split(text)[::3]), body, term)
+
+
+def _lookup(
+    table: dict[str | tuple[str], _Entry], text: str
+) -> tuple[_Entry, str | None] | None:
+    """``text``'s entry in ``table`` (the parse cache or the templates), kept by the text or by
+    the text after a leading tag (:func:`_store`), and that tag or None; marked most recently
+    used. None if there is none."""
+    key: str | tuple[str] = text
+    tag = None
+    hit = table.get(key)
+    if hit is None:
+        m = _TAG_PREFIX.fullmatch(text)
+        if m is None or len(m.group(1)) > MAX_TAG_LENGTH:
+            return None
+        tag, key = m.group(1), (m.group(2),)
+        hit = table.get(key)
+        if hit is None:
+            return None
+    table[key] = table.pop(key)  # most recently used last
+    return hit, tag
+
+
+def _store(table: dict[str | tuple[str], _Entry], text: str, body: Node, term: str) -> None:
+    """Keep a parsed statement's tree in ``table``, evicting the least recently used past
+    PARSE_CACHE_SIZE: ``tag: rest`` parses to ``Tagged(tag, <rest's tree>)`` whatever the tag
+    (the grammar only checks its length), so it is kept by ``rest``."""
+    m = _TAG_PREFIX.fullmatch(text)
+    key: str | tuple[str] = text
+    if m is not None and type(body) is Tagged and body.tag == m.group(1):
+        key, body = (m.group(2),), body.body
+    if len(table) >= PARSE_CACHE_SIZE:
+        del table[next(iter(table))]
+    table[key] = (body, term)
 
 
 def _fill(node: Any, values: list[float]) -> Any:
